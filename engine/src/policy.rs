@@ -1,0 +1,277 @@
+//! Controllers: the decision-point callback, the loop that drives it, and the baseline policies
+//! (`random`, `fifo`, `greedy`) that learners must beat.
+
+use std::collections::VecDeque;
+
+use rand_chacha::ChaCha8Rng;
+
+use crate::cell::{StationId, StationKind};
+use crate::rng;
+use crate::scenario::Scenario;
+use crate::sim::{Action, ActionError, Candidate, CellWp, DecisionPoint, EndReason, Sim, Status};
+
+/// Decides for a robot at a decision point. It reads the simulation and returns an action as
+/// data; it cannot change the simulation.
+pub trait Controller {
+    /// Called before each episode, with the episode's seed.
+    fn begin(&mut self, _sim: &Sim, _seed: u64) {}
+    /// The action for the robot at `point`. `sim.mask()` tells which moves are feasible.
+    fn decide(&mut self, sim: &Sim, point: &DecisionPoint) -> Action;
+}
+
+/// Runs one episode of `sim` seeded with `seed` under `ctl`.
+pub fn run(sim: &mut Sim, seed: u64, ctl: &mut dyn Controller) -> Result<EndReason, ActionError> {
+    ctl.begin(sim, seed);
+    let mut step = sim.reset(seed);
+    loop {
+        match step.status {
+            Status::Done(reason) => return Ok(reason),
+            Status::Decide(dp) => {
+                let a = ctl.decide(sim, &dp);
+                step = sim.step(a)?;
+            }
+        }
+    }
+}
+
+/// The baseline policies by name.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Baseline {
+    Random,
+    Fifo,
+    Greedy,
+}
+
+impl Baseline {
+    pub const ALL: [Baseline; 3] = [Baseline::Random, Baseline::Fifo, Baseline::Greedy];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Baseline::Random => "random",
+            Baseline::Fifo => "fifo",
+            Baseline::Greedy => "greedy",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<Baseline> {
+        Baseline::ALL.into_iter().find(|b| b.name() == name)
+    }
+
+    pub fn controller(self) -> Box<dyn Controller + Send> {
+        match self {
+            Baseline::Random => Box::new(RandomPolicy::default()),
+            Baseline::Fifo => Box::new(FifoPolicy),
+            Baseline::Greedy => Box::new(GreedyPolicy::default()),
+        }
+    }
+}
+
+/// A feasible move chosen uniformly at random from the stream `policy/random` of the episode seed.
+#[derive(Debug, Default)]
+pub struct RandomPolicy {
+    rng: Option<ChaCha8Rng>,
+}
+
+impl Controller for RandomPolicy {
+    fn begin(&mut self, _sim: &Sim, seed: u64) {
+        self.rng = Some(rng::stream(seed, "policy/random"));
+    }
+
+    fn decide(&mut self, sim: &Sim, _point: &DecisionPoint) -> Action {
+        let rng = self
+            .rng
+            .get_or_insert_with(|| rng::stream(sim.seed(), "policy/random"));
+        let feasible = sim.mask().iter().filter(|&&f| f).count() as u64;
+        let pick = rng::below(rng, feasible.max(1)) as usize;
+        match sim.mask().iter().enumerate().filter(|(_, &f)| f).nth(pick) {
+            Some((i, _)) => Action::Move(i),
+            None => Action::Wait,
+        }
+    }
+}
+
+/// The workpiece that has waited longest goes first; ties by the robot's action order (link
+/// order, then type order). Robots are asked in index order, which breaks ties between robots.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct FifoPolicy;
+
+impl Controller for FifoPolicy {
+    fn decide(&mut self, sim: &Sim, _point: &DecisionPoint) -> Action {
+        sim.candidates()
+            .min_by_key(|c| (c.ready, c.action))
+            .map_or(Action::Wait, |c| Action::Move(c.action))
+    }
+}
+
+/// A deadlock-avoiding heuristic.
+///
+/// Safety is checked with a banker's-algorithm test: a state is *safe* when the workpieces in
+/// the cell can be finished one at a time, each moving alone along its remaining route through
+/// free capacity while the others stay put. Such an order always exists from a safe state, so
+/// the target is always reached. Among safe moves it prefers unblocking finished machines,
+/// then the workpiece closest to completion, direct moves into machines over buffer moves, the
+/// longest-waiting workpiece, and the shortest transfer.
+#[derive(Debug, Default)]
+pub struct GreedyPolicy {
+    check: SafetyCheck,
+}
+
+impl Controller for GreedyPolicy {
+    fn decide(&mut self, sim: &Sim, point: &DecisionPoint) -> Action {
+        let sc = sim.scenario();
+        let base = sim.cell_workpieces();
+        let mut cands: Vec<Candidate> = sim.candidates().collect();
+        cands.sort_by_key(|c| greedy_key(sc, c));
+        for c in &cands {
+            if self.check.is_safe(sc, &after_move(sc, &base, c)) {
+                return Action::Move(c.action);
+            }
+        }
+        // No safe move. If the cell is safe as it is, waiting keeps it so; otherwise (or when
+        // waiting is not allowed) take the best move anyway.
+        if point.wait_allowed && self.check.is_safe(sc, &base) {
+            return Action::Wait;
+        }
+        cands
+            .first()
+            .map_or(Action::Wait, |c| Action::Move(c.action))
+    }
+}
+
+fn greedy_key(sc: &Scenario, c: &Candidate) -> (u8, usize, u8, u64, u64, usize) {
+    let from_kind = match sc.station(c.from).kind {
+        StationKind::Machine => 0,
+        StationKind::Buffer => 1,
+        _ => 2,
+    };
+    let to_kind = sc.station(c.to).kind;
+    let steps_left = sc
+        .wp_type(c.mv.ty)
+        .route
+        .len()
+        .saturating_sub(c.step as usize);
+    let into = match to_kind {
+        StationKind::Sink | StationKind::Machine => 0,
+        _ => 1,
+    };
+    // A buffer-to-buffer move makes no progress: last resort.
+    let class = if from_kind == 1 && to_kind == StationKind::Buffer {
+        3
+    } else {
+        from_kind
+    };
+    (class, steps_left, into, c.ready, c.duration, c.action)
+}
+
+/// The cell's workpieces as they will be once move `c` is made.
+fn after_move(sc: &Scenario, base: &[CellWp], c: &Candidate) -> Vec<CellWp> {
+    let mut wps = base.to_vec();
+    if sc.station(c.from).is_bounded() {
+        if let Some(i) = wps
+            .iter()
+            .position(|w| w.ty == c.mv.ty && w.at == c.from && w.next_step == c.step)
+        {
+            wps.swap_remove(i);
+        }
+    }
+    match sc.station(c.to).kind {
+        StationKind::Machine => wps.push(CellWp {
+            ty: c.mv.ty,
+            at: c.to,
+            next_step: c.step + 1,
+        }),
+        StationKind::Buffer => wps.push(CellWp {
+            ty: c.mv.ty,
+            at: c.to,
+            next_step: c.step,
+        }),
+        _ => {}
+    }
+    wps
+}
+
+/// The banker's-algorithm safety test, with its scratch space kept between calls.
+#[derive(Debug, Default)]
+pub struct SafetyCheck {
+    occ: Vec<u32>,
+    seen: Vec<bool>,
+    queue: VecDeque<(StationId, u32)>,
+}
+
+impl SafetyCheck {
+    /// Whether `wps` can all be finished one at a time.
+    pub fn is_safe(&mut self, sc: &Scenario, wps: &[CellWp]) -> bool {
+        let n = sc.cell.station_count();
+        self.occ.clear();
+        self.occ.resize(n, 0);
+        for w in wps {
+            self.occ[w.at.index()] += 1;
+        }
+        let mut left: Vec<CellWp> = wps.to_vec();
+        loop {
+            let before = left.len();
+            let mut i = 0;
+            while i < left.len() {
+                if self.can_finish(sc, left[i]) {
+                    self.occ[left[i].at.index()] -= 1;
+                    left.swap_remove(i);
+                } else {
+                    i += 1;
+                }
+            }
+            if left.is_empty() {
+                return true;
+            }
+            if left.len() == before {
+                return false;
+            }
+        }
+    }
+
+    /// Whether `w` alone can reach its sink through free capacity.
+    fn can_finish(&mut self, sc: &Scenario, w: CellWp) -> bool {
+        let def = sc.wp_type(w.ty);
+        let steps = def.route.len() as u32 + 1;
+        let n = sc.cell.station_count();
+        self.seen.clear();
+        self.seen.resize(n * steps as usize, false);
+        self.queue.clear();
+        self.queue.push_back((w.at, w.next_step));
+        self.seen[w.at.index() * steps as usize + w.next_step.min(steps - 1) as usize] = true;
+        let graph = sc.cell.graph();
+        while let Some((s, step)) = self.queue.pop_front() {
+            for e in graph.edges(petgraph::graph::NodeIndex::new(s.index())) {
+                let link = e.weight();
+                if !link.types.contains(&w.ty) || link.robots.is_empty() {
+                    continue;
+                }
+                let b = link.to;
+                let st = sc.station(b);
+                let occ = self.occ[b.index()] - u32::from(b == w.at);
+                let free = occ < st.capacity;
+                let next = match st.kind {
+                    StationKind::Sink if b == def.sink && step as usize >= def.route.len() => {
+                        return true
+                    }
+                    StationKind::Machine
+                        if free
+                            && def
+                                .route
+                                .get(step as usize)
+                                .is_some_and(|alts| alts.contains(&b)) =>
+                    {
+                        step + 1
+                    }
+                    StationKind::Buffer if free => step,
+                    _ => continue,
+                };
+                let key = b.index() * steps as usize + next as usize;
+                if !self.seen[key] {
+                    self.seen[key] = true;
+                    self.queue.push_back((b, next));
+                }
+            }
+        }
+        false
+    }
+}

@@ -1,0 +1,161 @@
+//! Scenarios: a RON file is parsed into `*Spec` structs, then validated into a [`Scenario`], the
+//! only form the engine runs.
+
+mod error;
+pub mod span;
+pub mod spec;
+mod validate;
+
+use std::collections::HashMap;
+
+pub use error::{ErrorKind, ScenarioError, ScenarioErrors};
+pub use spec::ScenarioSpec;
+
+use crate::cell::{Cell, Link, LinkId, Robot, RobotId, Station, StationId, WpType, WpTypeDef};
+use crate::reward::RewardSpec;
+use crate::rng::Dist;
+use crate::time::Tick;
+
+/// Default truncation: 24 hours of simulated time.
+pub const DEFAULT_TIME_LIMIT: Tick = 24 * 3600 * 1000;
+/// Default truncation: one million decisions.
+pub const DEFAULT_DECISION_LIMIT: u64 = 1_000_000;
+
+/// When an episode is truncated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Limits {
+    pub time: Tick,
+    pub decisions: u64,
+}
+
+/// A validated cell and its workload: everything the engine needs, nothing it must check again.
+#[derive(Clone, Debug)]
+pub struct Scenario {
+    pub name: String,
+    pub description: Option<String>,
+    pub cell: Cell,
+    pub robots: Vec<Robot>,
+    pub types: Vec<WpTypeDef>,
+    pub limits: Limits,
+    pub reward: RewardSpec,
+    /// Processing time per (station, type): `process[station * types + type]`.
+    process: Vec<Option<Dist>>,
+    /// For each station, the robots with a link from or to it, ascending.
+    station_robots: Vec<Vec<RobotId>>,
+    /// For each link, `(robot, loaded travel ticks)` for every robot that serves it.
+    link_ticks: Vec<Vec<(RobotId, Tick)>>,
+}
+
+impl Scenario {
+    /// Parses and validates RON text. `file` names the source in error messages.
+    pub fn from_ron(src: &str, file: &str) -> Result<Scenario, ScenarioErrors> {
+        validate::from_ron(src, file)
+    }
+
+    /// Validates an already-deserialized spec (errors carry no positions).
+    pub fn from_spec(spec: &ScenarioSpec, file: &str) -> Result<Scenario, ScenarioErrors> {
+        validate::from_spec(spec, file, None)
+    }
+
+    /// The same cell with every type's source quantity (and so the episode target) set to `n`.
+    pub fn with_target(&self, n: u64) -> Scenario {
+        let mut s = self.clone();
+        for t in &mut s.types {
+            t.quantity = n.max(1);
+        }
+        s
+    }
+
+    pub fn station(&self, id: StationId) -> &Station {
+        self.cell.station(id)
+    }
+
+    pub fn link(&self, id: LinkId) -> &Link {
+        self.cell.link(id)
+    }
+
+    pub fn robot(&self, id: RobotId) -> &Robot {
+        &self.robots[id.index()]
+    }
+
+    pub fn wp_type(&self, id: WpType) -> &WpTypeDef {
+        &self.types[id.index()]
+    }
+
+    pub fn robot_ids(&self) -> impl ExactSizeIterator<Item = RobotId> {
+        (0..self.robots.len() as u32).map(RobotId)
+    }
+
+    pub fn type_ids(&self) -> impl ExactSizeIterator<Item = WpType> {
+        (0..self.types.len() as u32).map(WpType)
+    }
+
+    /// The processing time of `ty` on `machine`, if the scenario gives one.
+    pub fn process_time(&self, machine: StationId, ty: WpType) -> Option<&Dist> {
+        self.process[machine.index() * self.types.len() + ty.index()].as_ref()
+    }
+
+    /// Robots that serve a link from or to `station`, ascending.
+    pub fn robots_at(&self, station: StationId) -> &[RobotId] {
+        &self.station_robots[station.index()]
+    }
+
+    /// Empty travel ticks for robot `r` from `a` to `b`: `ceil(euclid(a, b) / speed)`.
+    #[inline]
+    pub fn travel(&self, r: RobotId, a: StationId, b: StationId) -> Tick {
+        if a == b {
+            return 0;
+        }
+        let (pa, pb) = (self.station(a).pos, self.station(b).pos);
+        let (dx, dy) = (pb.0 - pa.0, pb.1 - pa.1);
+        let dist = (dx * dx + dy * dy).sqrt();
+        (dist * 1000.0 / self.robot(r).speed).ceil() as Tick
+    }
+
+    /// Loaded travel ticks for robot `r` along `link`: its override if any, else by positions.
+    #[inline]
+    pub fn link_travel(&self, r: RobotId, link: LinkId) -> Tick {
+        match self.link_ticks[link.index()]
+            .iter()
+            .find(|(rr, _)| *rr == r)
+        {
+            Some(&(_, t)) => t,
+            None => {
+                let l = self.link(link);
+                self.travel(r, l.from, l.to)
+            }
+        }
+    }
+
+    /// Per-robot loaded travel ticks of a link, for reports.
+    pub fn link_ticks(&self, link: LinkId) -> &[(RobotId, Tick)] {
+        &self.link_ticks[link.index()]
+    }
+
+    /// The id of each station by name.
+    pub fn station_names(&self) -> HashMap<&str, StationId> {
+        self.cell
+            .station_ids()
+            .map(|id| (self.station(id).name.as_str(), id))
+            .collect()
+    }
+
+    /// The workpieces of every type together.
+    pub fn total_quantity(&self) -> u64 {
+        self.types.iter().map(|t| t.quantity).sum()
+    }
+
+    /// The most actions any robot has (the width of a shared action head).
+    pub fn max_actions(&self) -> usize {
+        self.robots
+            .iter()
+            .map(|r| r.actions.len())
+            .max()
+            .unwrap_or(0)
+    }
+
+    /// Whether any processing time is random.
+    pub fn is_stochastic(&self) -> bool {
+        self.process.iter().flatten().any(Dist::is_random)
+    }
+}

@@ -1,0 +1,1127 @@
+//! The simulation: state, events, feasibility, decision points, and the stepping API.
+//!
+//! One code path serves both faces: [`Sim::reset`] and [`Sim::step`] advance the event loop to
+//! the next decision point, and [`crate::policy::run`] drives them with a `Controller`.
+//!
+//! Feasibility is maintained incrementally: an event marks the robots that serve a link at the
+//! stations it touched as *dirty*, and only dirty robots are checked at the next decision round,
+//! so a decision never scans the whole cell.
+
+use std::collections::VecDeque;
+use std::sync::Arc;
+
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use crate::cell::{LinkId, Move, RobotId, StationId, StationKind, WpType};
+use crate::metrics::{EpisodeMetrics, MachineMetrics, RobotMetrics, TypeMetrics};
+use crate::queue::EventQueue;
+use crate::reward::RewardSpec;
+use crate::rng::{self, Dist};
+use crate::scenario::Scenario;
+use crate::time::Tick;
+use crate::trace::{TraceEvent, TraceKind, WpRef};
+
+/// Why an episode ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EndReason {
+    /// Every type's target is complete.
+    TargetReached,
+    /// No robot has a feasible move, nothing is pending, and the target is not reached.
+    Deadlock,
+    /// The next event lies beyond the time limit (truncation).
+    TimeLimit,
+    /// The decision limit was reached (truncation).
+    DecisionLimit,
+}
+
+impl EndReason {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            EndReason::TargetReached => "target_reached",
+            EndReason::Deadlock => "deadlock",
+            EndReason::TimeLimit => "time_limit",
+            EndReason::DecisionLimit => "decision_limit",
+        }
+    }
+
+    /// Whether the episode was cut short rather than finished.
+    pub fn is_truncation(self) -> bool {
+        matches!(self, EndReason::TimeLimit | EndReason::DecisionLimit)
+    }
+}
+
+/// What a robot is told to do.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Action {
+    /// Ask again after the next event.
+    Wait,
+    /// The move at this index of the robot's action list.
+    Move(usize),
+}
+
+/// A robot must decide.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct DecisionPoint {
+    pub time: Tick,
+    pub robot: RobotId,
+    /// `Wait` is allowed (an event is pending, or a later robot of this round can move).
+    pub wait_allowed: bool,
+}
+
+/// Where the episode stands after `reset` or `step`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Status {
+    Decide(DecisionPoint),
+    Done(EndReason),
+}
+
+/// The result of `reset` or `step`: the next status and the extrinsic reward paid since the
+/// previous decision point.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Step {
+    pub status: Status,
+    pub reward: f64,
+}
+
+/// An action the engine refused; the state is unchanged.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum ActionError {
+    #[error("no decision is pending: call reset first")]
+    NotStarted,
+    #[error("the episode is over")]
+    EpisodeOver,
+    #[error("robot {robot} has {len} actions; {index} is out of range")]
+    OutOfRange {
+        robot: String,
+        index: usize,
+        len: usize,
+    },
+    #[error("action {index} of robot {robot} is not feasible now")]
+    Infeasible { robot: String, index: usize },
+    #[error("robot {robot} may not wait: nothing is pending")]
+    WaitNotAllowed { robot: String },
+}
+
+/// How a simulation runs.
+#[derive(Clone, Debug, Default)]
+pub struct SimConfig {
+    /// Record the event trace.
+    pub trace: bool,
+    /// Reward settings; `None` uses the scenario's.
+    pub reward: Option<RewardSpec>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Event {
+    Release(WpType),
+    Pick(RobotId),
+    Place(RobotId),
+    ProcessEnd(StationId),
+}
+
+/// A workpiece in the cell (sources hold theirs as counts until a robot reserves one).
+#[derive(Clone, Copy, Debug)]
+struct Wp {
+    ty: WpType,
+    k: u64,
+    /// Index of the next route step.
+    step: u32,
+    released: Tick,
+    /// Since when it has been waiting where it is (FIFO order).
+    ready: Tick,
+    reserved: bool,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Task {
+    wp: u32,
+    link: LinkId,
+    start: Tick,
+    end: Tick,
+    picked: bool,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum RobotPhase {
+    Loaded,
+    Empty,
+    Idle,
+}
+
+#[derive(Clone, Debug)]
+struct RobotState {
+    pos: StationId,
+    task: Option<Task>,
+    phase: RobotPhase,
+    since: Tick,
+    totals: [Tick; 3],
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum MachinePhase {
+    Starved,
+    Busy,
+    Blocked,
+}
+
+#[derive(Clone, Debug)]
+struct MachineState {
+    wp: Option<u32>,
+    started: Tick,
+    until: Tick,
+    phase: MachinePhase,
+    since: Tick,
+    totals: [Tick; 3],
+}
+
+#[derive(Clone, Copy, Debug, Default)]
+struct SourceState {
+    released: u64,
+    reserved: u64,
+}
+
+/// A feasible move, as a policy sees it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Candidate {
+    pub action: usize,
+    pub mv: Move,
+    pub from: StationId,
+    pub to: StationId,
+    /// Since when the workpiece has waited at `from`.
+    pub ready: Tick,
+    /// The workpiece's next route step before the move.
+    pub step: u32,
+    /// Ticks from now until the workpiece is placed.
+    pub duration: Tick,
+}
+
+/// A workpiece in the cell as the deadlock check sees it: where it is or is going, and the
+/// route step it will need next once there.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct CellWp {
+    pub ty: WpType,
+    pub at: StationId,
+    pub next_step: u32,
+}
+
+/// One simulation of a scenario.
+#[derive(Debug)]
+pub struct Sim {
+    sc: Arc<Scenario>,
+    reward_spec: RewardSpec,
+    trace_on: bool,
+    seed: u64,
+    n_types: usize,
+
+    now: Tick,
+    queue: EventQueue<Event>,
+    occ: Vec<u32>,
+    reserved_in: Vec<u32>,
+    /// Buffer contents per (station, type), oldest first.
+    items: Vec<VecDeque<u32>>,
+    machines: Vec<MachineState>,
+    sources: Vec<SourceState>,
+    rngs: Vec<Option<ChaCha8Rng>>,
+    wps: Vec<Wp>,
+    free_wps: Vec<u32>,
+    robots: Vec<RobotState>,
+    completed: Vec<u64>,
+    flow_sum: Vec<u128>,
+
+    dirty: Vec<bool>,
+    dirty_list: Vec<RobotId>,
+    round: Vec<RobotId>,
+    round_pos: usize,
+    current: Option<DecisionPoint>,
+    mask: Vec<bool>,
+
+    decisions: u64,
+    events: u64,
+    reward_acc: f64,
+    return_acc: f64,
+    outcome: Option<EndReason>,
+    makespan: Tick,
+    trace: Option<Vec<TraceEvent>>,
+}
+
+impl Sim {
+    /// A simulation of `scenario`; call [`Sim::reset`] to start an episode.
+    pub fn new(scenario: Arc<Scenario>, config: SimConfig) -> Sim {
+        let n_st = scenario.cell.station_count();
+        let n_types = scenario.types.len();
+        let n_robots = scenario.robots.len();
+        let reward_spec = config.reward.unwrap_or_else(|| scenario.reward.clone());
+        let max_actions = scenario.max_actions();
+        Sim {
+            reward_spec,
+            trace_on: config.trace,
+            seed: 0,
+            n_types,
+            now: 0,
+            queue: EventQueue::default(),
+            occ: vec![0; n_st],
+            reserved_in: vec![0; n_st],
+            items: vec![VecDeque::new(); n_st * n_types],
+            machines: (0..n_st)
+                .map(|_| MachineState {
+                    wp: None,
+                    started: 0,
+                    until: 0,
+                    phase: MachinePhase::Starved,
+                    since: 0,
+                    totals: [0; 3],
+                })
+                .collect(),
+            sources: vec![SourceState::default(); n_types],
+            rngs: vec![None; n_st],
+            wps: Vec::new(),
+            free_wps: Vec::new(),
+            robots: scenario
+                .robots
+                .iter()
+                .map(|r| RobotState {
+                    pos: r.home,
+                    task: None,
+                    phase: RobotPhase::Idle,
+                    since: 0,
+                    totals: [0; 3],
+                })
+                .collect(),
+            completed: vec![0; n_types],
+            flow_sum: vec![0; n_types],
+            dirty: vec![false; n_robots],
+            dirty_list: Vec::with_capacity(n_robots),
+            round: Vec::with_capacity(n_robots),
+            round_pos: 0,
+            current: None,
+            mask: vec![false; max_actions],
+            decisions: 0,
+            events: 0,
+            reward_acc: 0.0,
+            return_acc: 0.0,
+            outcome: None,
+            makespan: 0,
+            trace: None,
+            sc: scenario,
+        }
+    }
+
+    /// Starts a new episode seeded with `seed` and runs to the first decision point.
+    pub fn reset(&mut self, seed: u64) -> Step {
+        let sc = Arc::clone(&self.sc);
+        self.seed = seed;
+        self.now = 0;
+        self.queue.clear();
+        self.occ.fill(0);
+        self.reserved_in.fill(0);
+        for q in &mut self.items {
+            q.clear();
+        }
+        for (i, m) in self.machines.iter_mut().enumerate() {
+            *m = MachineState {
+                wp: None,
+                started: 0,
+                until: 0,
+                phase: MachinePhase::Starved,
+                since: 0,
+                totals: [0; 3],
+            };
+            let id = StationId(i as u32);
+            let st = sc.station(id);
+            self.rngs[i] = (st.kind == StationKind::Machine
+                && sc
+                    .type_ids()
+                    .any(|t| sc.process_time(id, t).is_some_and(|d| d.is_random())))
+            .then(|| rng::stream(seed, &format!("process/{}", st.name)));
+        }
+        self.sources.fill(SourceState::default());
+        self.wps.clear();
+        self.free_wps.clear();
+        for (r, def) in self.robots.iter_mut().zip(&sc.robots) {
+            *r = RobotState {
+                pos: def.home,
+                task: None,
+                phase: RobotPhase::Idle,
+                since: 0,
+                totals: [0; 3],
+            };
+        }
+        self.completed.fill(0);
+        self.flow_sum.fill(0);
+        self.dirty.fill(false);
+        self.dirty_list.clear();
+        self.round.clear();
+        self.round_pos = 0;
+        self.current = None;
+        self.decisions = 0;
+        self.events = 0;
+        self.reward_acc = 0.0;
+        self.return_acc = 0.0;
+        self.outcome = None;
+        self.makespan = 0;
+        self.trace = if self.trace_on {
+            Some(self.trace.take().unwrap_or_default())
+        } else {
+            None
+        };
+        if let Some(t) = &mut self.trace {
+            t.clear();
+        }
+        for ty in sc.type_ids() {
+            self.queue.push(0, Event::Release(ty));
+        }
+        for r in sc.robot_ids() {
+            self.mark_dirty(r);
+        }
+        self.advance()
+    }
+
+    /// Applies the pending decision and runs to the next decision point or the episode end.
+    pub fn step(&mut self, action: Action) -> Result<Step, ActionError> {
+        let dp = match (self.current, self.outcome) {
+            (_, Some(_)) => return Err(ActionError::EpisodeOver),
+            (None, None) => return Err(ActionError::NotStarted),
+            (Some(dp), None) => dp,
+        };
+        let r = dp.robot;
+        let robot_name = || self.sc.robot(r).name.clone();
+        match action {
+            Action::Wait => {
+                if !dp.wait_allowed {
+                    return Err(ActionError::WaitNotAllowed {
+                        robot: robot_name(),
+                    });
+                }
+                self.record(TraceKind::Decide {
+                    robot: r,
+                    action: None,
+                });
+                // Asked again after the next event.
+                self.mark_dirty(r);
+            }
+            Action::Move(i) => {
+                let len = self.sc.robot(r).actions.len();
+                if i >= len {
+                    return Err(ActionError::OutOfRange {
+                        robot: robot_name(),
+                        index: i,
+                        len,
+                    });
+                }
+                if !self.mask[i] {
+                    return Err(ActionError::Infeasible {
+                        robot: robot_name(),
+                        index: i,
+                    });
+                }
+                self.start_move(r, self.sc.robot(r).actions[i]);
+            }
+        }
+        self.decisions += 1;
+        self.current = None;
+        self.round_pos += 1;
+        Ok(self.advance())
+    }
+
+    fn take_reward(&mut self) -> f64 {
+        std::mem::take(&mut self.reward_acc)
+    }
+
+    fn pay(&mut self, r: f64) {
+        self.reward_acc += r;
+        self.return_acc += r;
+    }
+
+    fn record(&mut self, kind: TraceKind) {
+        if let Some(t) = &mut self.trace {
+            t.push(TraceEvent { t: self.now, kind });
+        }
+    }
+
+    #[inline]
+    fn mark_dirty(&mut self, r: RobotId) {
+        if !self.dirty[r.index()] {
+            self.dirty[r.index()] = true;
+            self.dirty_list.push(r);
+        }
+    }
+
+    fn mark_station(&mut self, s: StationId) {
+        let sc = Arc::clone(&self.sc);
+        for &r in sc.robots_at(s) {
+            self.mark_dirty(r);
+        }
+    }
+
+    /// The event loop: finish the current decision round, then process instants until a robot
+    /// must decide or the episode ends.
+    fn advance(&mut self) -> Step {
+        loop {
+            while self.round_pos < self.round.len() {
+                let r = self.round[self.round_pos];
+                if self.robots[r.index()].task.is_none() && self.fill_mask(r) {
+                    if self.decisions >= self.sc.limits.decisions {
+                        return self.finish(EndReason::DecisionLimit);
+                    }
+                    let wait_allowed = !self.queue.is_empty()
+                        || self.round[self.round_pos + 1..].iter().any(|&o| {
+                            self.robots[o.index()].task.is_none() && self.any_feasible(o)
+                        });
+                    let dp = DecisionPoint {
+                        time: self.now,
+                        robot: r,
+                        wait_allowed,
+                    };
+                    self.current = Some(dp);
+                    return Step {
+                        status: Status::Decide(dp),
+                        reward: self.take_reward(),
+                    };
+                }
+                self.round_pos += 1;
+            }
+            let Some(t) = self.queue.peek_time() else {
+                return self.finish(EndReason::Deadlock);
+            };
+            if t > self.sc.limits.time {
+                self.accrue_time(self.sc.limits.time);
+                return self.finish(EndReason::TimeLimit);
+            }
+            self.accrue_time(t);
+            while self.queue.peek_time() == Some(t) {
+                if let Some((_, ev)) = self.queue.pop() {
+                    self.events += 1;
+                    self.apply(ev);
+                }
+            }
+            if self.target_reached() {
+                return self.finish(EndReason::TargetReached);
+            }
+            std::mem::swap(&mut self.round, &mut self.dirty_list);
+            self.dirty_list.clear();
+            self.round.sort_unstable();
+            for &r in &self.round {
+                self.dirty[r.index()] = false;
+            }
+            self.round_pos = 0;
+        }
+    }
+
+    fn accrue_time(&mut self, t: Tick) {
+        if self.reward_spec.per_second != 0.0 && t > self.now {
+            self.pay(self.reward_spec.per_second * (t - self.now) as f64 / 1000.0);
+        }
+        self.now = t;
+    }
+
+    fn target_reached(&self) -> bool {
+        self.sc
+            .types
+            .iter()
+            .zip(&self.completed)
+            .all(|(t, &c)| c >= t.quantity)
+    }
+
+    fn finish(&mut self, reason: EndReason) -> Step {
+        match reason {
+            EndReason::TargetReached => self.pay(self.reward_spec.on_target),
+            EndReason::Deadlock => self.pay(self.reward_spec.on_deadlock),
+            _ => {}
+        }
+        self.outcome = Some(reason);
+        self.makespan = self.now;
+        self.current = None;
+        let now = self.now;
+        for m in &mut self.machines {
+            m.totals[m.phase as usize] += now - m.since;
+            m.since = now;
+        }
+        for r in &mut self.robots {
+            r.totals[r.phase as usize] += now - r.since;
+            r.since = now;
+        }
+        self.record(TraceKind::EpisodeEnd {
+            reason,
+            makespan: now,
+        });
+        Step {
+            status: Status::Done(reason),
+            reward: self.take_reward(),
+        }
+    }
+
+    fn wp_ref(&self, w: u32) -> WpRef {
+        let wp = &self.wps[w as usize];
+        WpRef { ty: wp.ty, k: wp.k }
+    }
+
+    fn set_machine_phase(&mut self, s: StationId, phase: MachinePhase) {
+        let now = self.now;
+        let m = &mut self.machines[s.index()];
+        m.totals[m.phase as usize] += now - m.since;
+        m.phase = phase;
+        m.since = now;
+    }
+
+    fn set_robot_phase(&mut self, r: RobotId, phase: RobotPhase) {
+        let now = self.now;
+        let st = &mut self.robots[r.index()];
+        st.totals[st.phase as usize] += now - st.since;
+        st.phase = phase;
+        st.since = now;
+    }
+
+    fn apply(&mut self, ev: Event) {
+        let sc = Arc::clone(&self.sc);
+        match ev {
+            Event::Release(ty) => {
+                let def = sc.wp_type(ty);
+                let src = &mut self.sources[ty.index()];
+                let first = src.released;
+                src.released = match def.interval {
+                    Some(_) => first + 1,
+                    None => def.quantity,
+                };
+                let last = src.released;
+                if let (Some(dt), true) = (def.interval, last < def.quantity) {
+                    self.queue
+                        .push(self.now.saturating_add(dt), Event::Release(ty));
+                }
+                if self.trace.is_some() {
+                    for k in first..last {
+                        self.record(TraceKind::Release {
+                            wp: WpRef { ty, k },
+                            station: def.source,
+                        });
+                    }
+                }
+                self.mark_station(def.source);
+            }
+            Event::Pick(r) => {
+                let Some(task) = self.robots[r.index()].task.as_mut() else {
+                    return;
+                };
+                task.picked = true;
+                let task = *task;
+                let link = sc.link(task.link);
+                let a = link.from;
+                match sc.station(a).kind {
+                    StationKind::Machine => {
+                        self.machines[a.index()].wp = None;
+                        self.occ[a.index()] -= 1;
+                        self.set_machine_phase(a, MachinePhase::Starved);
+                    }
+                    StationKind::Buffer => {
+                        let ty = self.wps[task.wp as usize].ty;
+                        let q = &mut self.items[a.index() * self.n_types + ty.index()];
+                        if let Some(i) = q.iter().position(|&w| w == task.wp) {
+                            q.remove(i);
+                        }
+                        self.occ[a.index()] -= 1;
+                    }
+                    StationKind::Source | StationKind::Sink => {}
+                }
+                self.robots[r.index()].pos = a;
+                self.set_robot_phase(r, RobotPhase::Loaded);
+                let end = self
+                    .now
+                    .saturating_add(sc.link_travel(r, task.link))
+                    .saturating_add(sc.robot(r).place);
+                self.queue.push(end, Event::Place(r));
+                self.record(TraceKind::Pick {
+                    robot: r,
+                    wp: self.wp_ref(task.wp),
+                    station: a,
+                });
+                if sc.station(a).is_bounded() {
+                    self.mark_station(a);
+                }
+            }
+            Event::Place(r) => {
+                let Some(task) = self.robots[r.index()].task.take() else {
+                    return;
+                };
+                let b = sc.link(task.link).to;
+                let w = task.wp;
+                self.robots[r.index()].pos = b;
+                self.set_robot_phase(r, RobotPhase::Idle);
+                self.mark_dirty(r);
+                let wref = self.wp_ref(w);
+                self.record(TraceKind::Place {
+                    robot: r,
+                    wp: wref,
+                    station: b,
+                });
+                match sc.station(b).kind {
+                    StationKind::Machine => {
+                        self.reserved_in[b.index()] -= 1;
+                        self.occ[b.index()] += 1;
+                        let wp = &mut self.wps[w as usize];
+                        wp.reserved = false;
+                        let d = match (sc.process_time(b, wp.ty), self.rngs[b.index()].as_mut()) {
+                            (Some(Dist::Fixed(t)), _) => *t,
+                            (Some(dist), Some(rng)) => dist.sample(rng),
+                            _ => 0,
+                        };
+                        let until = self.now.saturating_add(d);
+                        let m = &mut self.machines[b.index()];
+                        m.wp = Some(w);
+                        m.started = self.now;
+                        m.until = until;
+                        self.set_machine_phase(b, MachinePhase::Busy);
+                        self.queue.push(until, Event::ProcessEnd(b));
+                        self.record(TraceKind::ProcessStart {
+                            station: b,
+                            wp: wref,
+                            until,
+                        });
+                        self.pay(self.reward_spec.per_step);
+                    }
+                    StationKind::Buffer => {
+                        self.reserved_in[b.index()] -= 1;
+                        self.occ[b.index()] += 1;
+                        let wp = &mut self.wps[w as usize];
+                        wp.reserved = false;
+                        wp.ready = self.now;
+                        let ty = wp.ty;
+                        self.items[b.index() * self.n_types + ty.index()].push_back(w);
+                    }
+                    StationKind::Sink => {
+                        let wp = self.wps[w as usize];
+                        self.completed[wp.ty.index()] += 1;
+                        self.flow_sum[wp.ty.index()] += u128::from(self.now - wp.released);
+                        self.free_wps.push(w);
+                        self.record(TraceKind::Complete { wp: wref });
+                        self.pay(self.reward_spec.per_part);
+                    }
+                    StationKind::Source => {}
+                }
+                if sc.station(b).kind != StationKind::Sink {
+                    self.mark_station(b);
+                }
+            }
+            Event::ProcessEnd(s) => {
+                let Some(w) = self.machines[s.index()].wp else {
+                    return;
+                };
+                let wp = &mut self.wps[w as usize];
+                wp.step += 1;
+                wp.ready = self.now;
+                self.set_machine_phase(s, MachinePhase::Blocked);
+                self.record(TraceKind::ProcessEnd {
+                    station: s,
+                    wp: self.wp_ref(w),
+                });
+                self.mark_station(s);
+            }
+        }
+    }
+
+    /// The workpiece a move would take from `a` for type `ty`, as `(slot or None for a source
+    /// workpiece not yet created, step, ready)`.
+    #[inline]
+    fn available(&self, a: StationId, ty: WpType) -> Option<(Option<u32>, u32, Tick)> {
+        match self.sc.station(a).kind {
+            StationKind::Source => {
+                let def = self.sc.wp_type(ty);
+                let src = &self.sources[ty.index()];
+                (def.source == a && src.released > src.reserved).then(|| {
+                    let released = def.interval.map_or(0, |dt| dt.saturating_mul(src.reserved));
+                    (None, 0, released)
+                })
+            }
+            StationKind::Machine => {
+                let m = &self.machines[a.index()];
+                let w = m.wp?;
+                let wp = &self.wps[w as usize];
+                (wp.ty == ty && m.phase == MachinePhase::Blocked && !wp.reserved).then_some((
+                    Some(w),
+                    wp.step,
+                    wp.ready,
+                ))
+            }
+            StationKind::Buffer => self.items[a.index() * self.n_types + ty.index()]
+                .iter()
+                .map(|&w| (w, &self.wps[w as usize]))
+                .find(|(_, wp)| !wp.reserved)
+                .map(|(w, wp)| (Some(w), wp.step, wp.ready)),
+            StationKind::Sink => None,
+        }
+    }
+
+    /// Whether move `m` is feasible for an idle robot now; returns the workpiece's step and ready time.
+    #[inline]
+    fn check_move(&self, m: Move) -> Option<(Option<u32>, u32, Tick)> {
+        let link = self.sc.link(m.link);
+        let b = link.to;
+        let bst = self.sc.station(b);
+        if bst.is_bounded() && self.occ[b.index()] + self.reserved_in[b.index()] >= bst.capacity {
+            return None;
+        }
+        let found = self.available(link.from, m.ty)?;
+        let def = self.sc.wp_type(m.ty);
+        let step = found.1 as usize;
+        let ok = match bst.kind {
+            StationKind::Machine => def.route.get(step).is_some_and(|alts| alts.contains(&b)),
+            StationKind::Buffer => true,
+            StationKind::Sink => step >= def.route.len() && b == def.sink,
+            StationKind::Source => false,
+        };
+        ok.then_some(found)
+    }
+
+    fn fill_mask(&mut self, r: RobotId) -> bool {
+        let sc = Arc::clone(&self.sc);
+        let actions = &sc.robot(r).actions;
+        let mut any = false;
+        for (i, &m) in actions.iter().enumerate() {
+            let f = self.check_move(m).is_some();
+            self.mask[i] = f;
+            any |= f;
+        }
+        for v in &mut self.mask[actions.len()..] {
+            *v = false;
+        }
+        any
+    }
+
+    fn any_feasible(&self, r: RobotId) -> bool {
+        self.sc
+            .robot(r)
+            .actions
+            .iter()
+            .any(|&m| self.check_move(m).is_some())
+    }
+
+    fn start_move(&mut self, r: RobotId, m: Move) {
+        let sc = Arc::clone(&self.sc);
+        let link = sc.link(m.link);
+        let (a, b) = (link.from, link.to);
+        let Some((slot, _, _)) = self.available(a, m.ty) else {
+            return;
+        };
+        let w = match slot {
+            Some(w) => w,
+            None => {
+                let def = sc.wp_type(m.ty);
+                let src = &mut self.sources[m.ty.index()];
+                let k = src.reserved;
+                src.reserved += 1;
+                let released = def.interval.map_or(0, |dt| dt.saturating_mul(k));
+                let wp = Wp {
+                    ty: m.ty,
+                    k,
+                    step: 0,
+                    released,
+                    ready: released,
+                    reserved: false,
+                };
+                match self.free_wps.pop() {
+                    Some(w) => {
+                        self.wps[w as usize] = wp;
+                        w
+                    }
+                    None => {
+                        self.wps.push(wp);
+                        (self.wps.len() - 1) as u32
+                    }
+                }
+            }
+        };
+        self.wps[w as usize].reserved = true;
+        if sc.station(b).is_bounded() {
+            self.reserved_in[b.index()] += 1;
+        }
+        let pos = self.robots[r.index()].pos;
+        let robot = sc.robot(r);
+        let pick_at = self
+            .now
+            .saturating_add(sc.travel(r, pos, a))
+            .saturating_add(robot.pick);
+        let end = pick_at
+            .saturating_add(sc.link_travel(r, m.link))
+            .saturating_add(robot.place);
+        self.robots[r.index()].task = Some(Task {
+            wp: w,
+            link: m.link,
+            start: self.now,
+            end,
+            picked: false,
+        });
+        self.set_robot_phase(r, RobotPhase::Empty);
+        self.queue.push(pick_at, Event::Pick(r));
+        let wref = self.wp_ref(w);
+        self.record(TraceKind::Decide {
+            robot: r,
+            action: Some(m),
+        });
+        self.record(TraceKind::MoveStart {
+            robot: r,
+            wp: wref,
+            from: a,
+            to: b,
+        });
+    }
+
+    // ---- Read-only views for controllers, observers and tests ----
+
+    pub fn scenario(&self) -> &Arc<Scenario> {
+        &self.sc
+    }
+
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+
+    pub fn now(&self) -> Tick {
+        self.now
+    }
+
+    /// The pending decision, if any.
+    pub fn decision(&self) -> Option<DecisionPoint> {
+        self.current
+    }
+
+    /// The feasibility of each action of the deciding robot (its action list's length).
+    pub fn mask(&self) -> &[bool] {
+        let n = self
+            .current
+            .map_or(0, |dp| self.sc.robot(dp.robot).actions.len());
+        &self.mask[..n]
+    }
+
+    /// The feasible moves of the deciding robot, with what a policy needs to rank them.
+    pub fn candidates(&self) -> impl Iterator<Item = Candidate> + '_ {
+        let dp = self.current;
+        let robot = dp.map(|dp| dp.robot);
+        let actions = robot
+            .map(|r| self.sc.robot(r).actions.as_slice())
+            .unwrap_or(&[]);
+        actions
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| self.mask[*i])
+            .filter_map(move |(i, &m)| {
+                let r = robot?;
+                let (_, step, ready) = self.check_move(m)?;
+                let link = self.sc.link(m.link);
+                let pos = self.robots[r.index()].pos;
+                let duration = self.sc.travel(r, pos, link.from)
+                    + self.sc.robot(r).pick
+                    + self.sc.link_travel(r, m.link)
+                    + self.sc.robot(r).place;
+                Some(Candidate {
+                    action: i,
+                    mv: m,
+                    from: link.from,
+                    to: link.to,
+                    ready,
+                    step,
+                    duration,
+                })
+            })
+    }
+
+    /// Every workpiece in the cell (not at its source, not bound for the sink), where it is or
+    /// is going, and the route step it needs next once there.
+    pub fn cell_workpieces(&self) -> Vec<CellWp> {
+        let mut out = Vec::new();
+        for m in self.sc.cell.station_ids() {
+            let st = &self.machines[m.index()];
+            let Some(w) = st.wp else { continue };
+            let wp = &self.wps[w as usize];
+            if !wp.reserved {
+                let next = if st.phase == MachinePhase::Busy {
+                    wp.step + 1
+                } else {
+                    wp.step
+                };
+                out.push(CellWp {
+                    ty: wp.ty,
+                    at: m,
+                    next_step: next,
+                });
+            }
+        }
+        for (i, q) in self.items.iter().enumerate() {
+            let s = StationId((i / self.n_types.max(1)) as u32);
+            for &w in q {
+                let wp = &self.wps[w as usize];
+                if !wp.reserved {
+                    out.push(CellWp {
+                        ty: wp.ty,
+                        at: s,
+                        next_step: wp.step,
+                    });
+                }
+            }
+        }
+        for r in &self.robots {
+            if let Some(t) = r.task {
+                let b = self.sc.link(t.link).to;
+                let wp = &self.wps[t.wp as usize];
+                match self.sc.station(b).kind {
+                    StationKind::Machine => out.push(CellWp {
+                        ty: wp.ty,
+                        at: b,
+                        next_step: wp.step + 1,
+                    }),
+                    StationKind::Buffer => out.push(CellWp {
+                        ty: wp.ty,
+                        at: b,
+                        next_step: wp.step,
+                    }),
+                    _ => {}
+                }
+            }
+        }
+        out
+    }
+
+    /// Workpieces physically at a station (machines and buffers).
+    pub fn occupancy(&self, s: StationId) -> u32 {
+        self.occ[s.index()]
+    }
+
+    /// Capacity reserved by robots on their way to a station.
+    pub fn reserved_in(&self, s: StationId) -> u32 {
+        self.reserved_in[s.index()]
+    }
+
+    /// Completed workpieces per type.
+    pub fn completed(&self) -> &[u64] {
+        &self.completed
+    }
+
+    /// Workpieces of `ty` not yet taken from their source (released or not).
+    pub fn left_at_source(&self, ty: WpType) -> u64 {
+        self.sc.wp_type(ty).quantity - self.sources[ty.index()].reserved
+    }
+
+    /// Workpieces of `ty` released and waiting at their source.
+    pub fn waiting_at_source(&self, ty: WpType) -> u64 {
+        let s = &self.sources[ty.index()];
+        s.released - s.reserved
+    }
+
+    /// A machine's content: `(type, finished)`, or `None` when empty.
+    pub fn machine_content(&self, s: StationId) -> Option<(WpType, bool)> {
+        let m = &self.machines[s.index()];
+        m.wp.map(|w| (self.wps[w as usize].ty, m.phase == MachinePhase::Blocked))
+    }
+
+    /// Fraction of the current processing left on a machine (0 when not processing).
+    pub fn machine_remaining(&self, s: StationId) -> f32 {
+        let m = &self.machines[s.index()];
+        if m.phase != MachinePhase::Busy || m.until <= m.started {
+            return 0.0;
+        }
+        (m.until.saturating_sub(self.now)) as f32 / (m.until - m.started) as f32
+    }
+
+    /// Workpieces of `ty` in a buffer.
+    pub fn buffer_count(&self, s: StationId, ty: WpType) -> usize {
+        self.items[s.index() * self.n_types + ty.index()].len()
+    }
+
+    /// A robot's state: `(station it is at or heading to, carried type, remaining fraction of its
+    /// task)`; `None` for the last two when idle.
+    pub fn robot_state(&self, r: RobotId) -> (StationId, Option<WpType>, Option<f32>) {
+        let st = &self.robots[r.index()];
+        match st.task {
+            None => (st.pos, None, None),
+            Some(t) => {
+                let link = self.sc.link(t.link);
+                let at = if t.picked { link.to } else { link.from };
+                let carried = t.picked.then(|| self.wps[t.wp as usize].ty);
+                let rem = if t.end > t.start {
+                    t.end.saturating_sub(self.now) as f32 / (t.end - t.start) as f32
+                } else {
+                    0.0
+                };
+                (at, carried, Some(rem))
+            }
+        }
+    }
+
+    /// Decisions taken so far.
+    pub fn decisions(&self) -> u64 {
+        self.decisions
+    }
+
+    /// How the episode ended, once it has.
+    pub fn outcome(&self) -> Option<EndReason> {
+        self.outcome
+    }
+
+    /// Extrinsic reward paid so far this episode.
+    pub fn extrinsic_return(&self) -> f64 {
+        self.return_acc
+    }
+
+    /// The recorded trace (empty when recording is off).
+    pub fn trace(&self) -> &[TraceEvent] {
+        self.trace.as_deref().unwrap_or(&[])
+    }
+
+    /// The episode's metrics so far (final once the episode is over).
+    pub fn metrics(&self) -> EpisodeMetrics {
+        let sc = &self.sc;
+        let now = self.now;
+        EpisodeMetrics {
+            outcome: self.outcome.unwrap_or(EndReason::TimeLimit),
+            makespan: if self.outcome.is_some() {
+                self.makespan
+            } else {
+                now
+            },
+            types: sc
+                .types
+                .iter()
+                .enumerate()
+                .map(|(i, t)| TypeMetrics {
+                    name: t.name.clone(),
+                    target: t.quantity,
+                    parts_out: self.completed[i],
+                    mean_flow_s: (self.completed[i] > 0)
+                        .then(|| self.flow_sum[i] as f64 / self.completed[i] as f64 / 1000.0),
+                })
+                .collect(),
+            machines: sc
+                .cell
+                .station_ids()
+                .filter(|&s| sc.station(s).kind == StationKind::Machine)
+                .map(|s| {
+                    let m = &self.machines[s.index()];
+                    let mut t = m.totals;
+                    t[m.phase as usize] += now - m.since;
+                    MachineMetrics {
+                        name: sc.station(s).name.clone(),
+                        starved: t[0],
+                        busy: t[1],
+                        blocked: t[2],
+                    }
+                })
+                .collect(),
+            robots: sc
+                .robot_ids()
+                .map(|r| {
+                    let st = &self.robots[r.index()];
+                    let mut t = st.totals;
+                    t[st.phase as usize] += now - st.since;
+                    RobotMetrics {
+                        name: sc.robot(r).name.clone(),
+                        loaded: t[0],
+                        empty: t[1],
+                        idle: t[2],
+                    }
+                })
+                .collect(),
+            decisions: self.decisions,
+            events: self.events,
+            extrinsic_return: self.return_acc,
+        }
+    }
+}

@@ -1,0 +1,1 @@
+//! Learners for rmc (A2C, ICM, gradient monitoring, curriculum).

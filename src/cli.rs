@@ -1,0 +1,196 @@
+//! Verbs and flags, and what each verb does.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+use rmc_engine::policy::{run as run_episode, Baseline, Controller};
+use rmc_engine::{trace, ObsLayout, Scenario, Sim, SimConfig};
+
+use crate::output::{check_writable, load_scenario, write_atomic};
+use crate::{gantt, report, InvalidInput};
+
+/// rmc: a deterministic discrete-event simulator of robot manufacturing cells.
+///
+/// Cells are RON files (see scenarios/README.md). Same scenario, seed and policy give the
+/// same trace, byte for byte.
+#[derive(Debug, Parser)]
+#[command(name = "rmc", version, about, long_about = None, propagate_version = true)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Check scenario files; print every error with its line and column.
+    Validate {
+        /// Scenario files (.ron).
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+    },
+    /// Show a scenario as the engine resolved it: stations, links, robots, types, times in ticks.
+    Inspect {
+        /// Scenario file (.ron).
+        file: PathBuf,
+        /// Print JSON instead of tables.
+        #[arg(long)]
+        json: bool,
+        /// List the observation features instead.
+        #[arg(long)]
+        obs: bool,
+    },
+    /// Run episodes under a policy and summarise them.
+    Simulate(SimulateArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct SimulateArgs {
+    /// Scenario file (.ron).
+    pub file: PathBuf,
+    /// Policy: random, fifo or greedy.
+    #[arg(long, default_value = "greedy")]
+    pub policy: String,
+    /// Run seed (with --episodes, the first of consecutive seeds).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Number of episodes (seeds seed, seed+1, …); prints statistics over them.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+    pub episodes: u64,
+    /// Override every type's target (source quantity).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    pub target: Option<u64>,
+    /// Write the event trace as JSON Lines (first episode).
+    #[arg(long, value_name = "FILE")]
+    pub trace: Option<PathBuf>,
+    /// Write a Gantt chart as SVG (first episode).
+    #[arg(long, value_name = "FILE")]
+    pub gantt: Option<PathBuf>,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Validate { files } => validate(&files),
+        Command::Inspect { file, json, obs } => inspect(&file, json, obs),
+        Command::Simulate(args) => simulate(&args),
+    }
+}
+
+fn validate(files: &[PathBuf]) -> Result<()> {
+    let mut failed = Vec::new();
+    for f in files {
+        match load_scenario(f) {
+            Ok(sc) => println!(
+                "ok: {} ({}: {} stations, {} links, {} robots, {} types)",
+                f.display(),
+                sc.name,
+                sc.cell.station_count(),
+                sc.cell.link_count(),
+                sc.robots.len(),
+                sc.types.len()
+            ),
+            Err(e) => failed.push(e.to_string()),
+        }
+    }
+    if failed.is_empty() {
+        Ok(())
+    } else {
+        Err(InvalidInput(failed.join("\n")).into())
+    }
+}
+
+fn inspect(file: &PathBuf, json: bool, obs: bool) -> Result<()> {
+    let sc = load_scenario(file)?;
+    if obs {
+        let layout = ObsLayout::new(&sc);
+        if json {
+            println!("{}", serde_json::to_string_pretty(layout.names())?);
+        } else {
+            println!("{} observation features (all in [0, 1]):", layout.len());
+            for (i, n) in layout.names().iter().enumerate() {
+                println!("{i:>5}  {n}");
+            }
+        }
+        return Ok(());
+    }
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&report::scenario_json(&sc))?
+        );
+    } else {
+        print!("{}", report::scenario_tables(&sc));
+    }
+    Ok(())
+}
+
+/// A policy by name, or an `InvalidInput` listing the choices.
+pub fn policy_by_name(name: &str) -> Result<Box<dyn Controller + Send>> {
+    match Baseline::from_name(name) {
+        Some(b) => Ok(b.controller()),
+        None => Err(InvalidInput(format!(
+            "unknown policy \"{name}\"; choose one of: {}",
+            Baseline::ALL.map(|b| b.name()).join(", ")
+        ))
+        .into()),
+    }
+}
+
+fn simulate(args: &SimulateArgs) -> Result<()> {
+    let mut sc = load_scenario(&args.file)?;
+    if let Some(n) = args.target {
+        sc = Arc::new(Scenario::with_target(&sc, n));
+    }
+    let mut ctl = policy_by_name(&args.policy)?;
+    for p in [&args.trace, &args.gantt].into_iter().flatten() {
+        check_writable(p)?;
+    }
+    let wants_trace = args.trace.is_some() || args.gantt.is_some();
+    let mut runs = Vec::new();
+    for i in 0..args.episodes {
+        let seed = args.seed.wrapping_add(i);
+        let mut sim = Sim::new(
+            Arc::clone(&sc),
+            SimConfig {
+                trace: wants_trace && i == 0,
+                reward: None,
+            },
+        );
+        run_episode(&mut sim, seed, ctl.as_mut())?;
+        if i == 0 {
+            if let Some(p) = &args.trace {
+                write_atomic(p, trace::to_jsonl(&sc, seed, sim.trace()).as_bytes())?;
+            }
+            if let Some(p) = &args.gantt {
+                write_atomic(
+                    p,
+                    gantt::svg(
+                        &sc,
+                        sim.trace(),
+                        &format!("{} · {} · seed {seed}", sc.name, args.policy),
+                    )
+                    .as_bytes(),
+                )?;
+            }
+        }
+        runs.push((seed, sim.metrics()));
+    }
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&report::runs_json(&sc, &args.policy, &runs))?
+        );
+    } else if runs.len() == 1 {
+        print!(
+            "{}",
+            report::summary(&sc, &args.policy, runs[0].0, &runs[0].1)
+        );
+    } else {
+        print!("{}", report::statistics(&sc, &args.policy, &runs));
+    }
+    Ok(())
+}
