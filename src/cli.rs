@@ -85,13 +85,13 @@ fn validate(files: &[PathBuf]) -> Result<()> {
     for f in files {
         match load_scenario(f) {
             Ok(sc) => println!(
-                "ok: {} ({}: {} stations, {} links, {} robots, {} types)",
+                "ok: {} ({}: {}, {}, {}, {})",
                 f.display(),
                 sc.name,
-                sc.cell.station_count(),
-                sc.cell.link_count(),
-                sc.robots.len(),
-                sc.types.len()
+                report::count(sc.cell.station_count(), "station"),
+                report::count(sc.cell.link_count(), "link"),
+                report::count(sc.robots.len(), "robot"),
+                report::count(sc.types.len(), "type"),
             ),
             Err(e) => failed.push(e.to_string()),
         }
@@ -103,7 +103,7 @@ fn validate(files: &[PathBuf]) -> Result<()> {
     }
 }
 
-fn inspect(file: &PathBuf, json: bool, obs: bool) -> Result<()> {
+fn inspect(file: &std::path::Path, json: bool, obs: bool) -> Result<()> {
     let sc = load_scenario(file)?;
     if obs {
         let layout = ObsLayout::new(&sc);
@@ -118,10 +118,7 @@ fn inspect(file: &PathBuf, json: bool, obs: bool) -> Result<()> {
         return Ok(());
     }
     if json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&report::scenario_json(&sc))?
-        );
+        println!("{}", serde_json::to_string_pretty(&report::scenario_json(&sc))?);
     } else {
         print!("{}", report::scenario_tables(&sc));
     }
@@ -153,13 +150,7 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
     let mut runs = Vec::new();
     for i in 0..args.episodes {
         let seed = args.seed.wrapping_add(i);
-        let mut sim = Sim::new(
-            Arc::clone(&sc),
-            SimConfig {
-                trace: wants_trace && i == 0,
-                reward: None,
-            },
-        );
+        let mut sim = Sim::new(Arc::clone(&sc), SimConfig { trace: wants_trace && i == 0, reward: None });
         run_episode(&mut sim, seed, ctl.as_mut())?;
         if i == 0 {
             if let Some(p) = &args.trace {
@@ -168,27 +159,17 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
             if let Some(p) = &args.gantt {
                 write_atomic(
                     p,
-                    gantt::svg(
-                        &sc,
-                        sim.trace(),
-                        &format!("{} · {} · seed {seed}", sc.name, args.policy),
-                    )
-                    .as_bytes(),
+                    gantt::svg(&sc, sim.trace(), &format!("{} · {} · seed {seed}", sc.name, args.policy))
+                        .as_bytes(),
                 )?;
             }
         }
         runs.push((seed, sim.metrics()));
     }
     if args.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&report::runs_json(&sc, &args.policy, &runs))?
-        );
+        println!("{}", serde_json::to_string_pretty(&report::runs_json(&sc, &args.policy, &runs))?);
     } else if runs.len() == 1 {
-        print!(
-            "{}",
-            report::summary(&sc, &args.policy, runs[0].0, &runs[0].1)
-        );
+        print!("{}", report::summary(&sc, &args.policy, runs[0].0, &runs[0].1));
     } else {
         print!("{}", report::statistics(&sc, &args.policy, &runs));
     }

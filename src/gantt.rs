@@ -8,9 +8,8 @@ use std::fmt::Write as _;
 use rmc_engine::trace::{TraceEvent, TraceKind};
 use rmc_engine::{Scenario, StationKind, Tick, WpType};
 
-const PALETTE: [&str; 8] = [
-    "#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#17becf",
-];
+const PALETTE: [&str; 8] =
+    ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#17becf"];
 
 #[derive(Clone, Copy)]
 enum Style {
@@ -28,23 +27,14 @@ struct Bar {
 }
 
 fn esc(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
+    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
 }
 
 /// The chart of `events` (a trace of one episode) as an SVG document.
 pub fn svg(sc: &Scenario, events: &[TraceEvent], title: &str) -> String {
-    let machines: Vec<_> = sc
-        .cell
-        .station_ids()
-        .filter(|&s| sc.station(s).kind == StationKind::Machine)
-        .collect();
-    let mut rows: Vec<String> = machines
-        .iter()
-        .map(|&s| sc.station(s).name.clone())
-        .collect();
+    let machines: Vec<_> =
+        sc.cell.station_ids().filter(|&s| sc.station(s).kind == StationKind::Machine).collect();
+    let mut rows: Vec<String> = machines.iter().map(|&s| sc.station(s).name.clone()).collect();
     let machine_row: HashMap<_, _> = machines.iter().enumerate().map(|(i, &s)| (s, i)).collect();
     let robot_row = |r: rmc_engine::RobotId| machines.len() + r.index();
     rows.extend(sc.robots.iter().map(|r| r.name.clone()));
@@ -63,13 +53,7 @@ pub fn svg(sc: &Scenario, events: &[TraceEvent], title: &str) -> String {
             }
             TraceKind::ProcessEnd { station, wp } => {
                 if let Some((t0, ty)) = open_proc.remove(&station) {
-                    bars.push(Bar {
-                        row: machine_row[&station],
-                        from: t0,
-                        to: e.t,
-                        ty,
-                        style: Style::Solid,
-                    });
+                    bars.push(Bar { row: machine_row[&station], from: t0, to: e.t, ty, style: Style::Solid });
                 }
                 open_block.insert(station, (e.t, wp.ty));
             }
@@ -78,13 +62,7 @@ pub fn svg(sc: &Scenario, events: &[TraceEvent], title: &str) -> String {
             }
             TraceKind::Pick { robot, station, .. } => {
                 if let Some((t0, ty)) = open_move.remove(&robot) {
-                    bars.push(Bar {
-                        row: robot_row(robot),
-                        from: t0,
-                        to: e.t,
-                        ty,
-                        style: Style::Pale,
-                    });
+                    bars.push(Bar { row: robot_row(robot), from: t0, to: e.t, ty, style: Style::Pale });
                     open_load.insert(robot, (e.t, ty));
                 }
                 if let Some((t0, ty)) = open_block.remove(&station) {
@@ -99,13 +77,7 @@ pub fn svg(sc: &Scenario, events: &[TraceEvent], title: &str) -> String {
             }
             TraceKind::Place { robot, .. } => {
                 if let Some((t0, ty)) = open_load.remove(&robot) {
-                    bars.push(Bar {
-                        row: robot_row(robot),
-                        from: t0,
-                        to: e.t,
-                        ty,
-                        style: Style::Solid,
-                    });
+                    bars.push(Bar { row: robot_row(robot), from: t0, to: e.t, ty, style: Style::Solid });
                 }
             }
             _ => {}
@@ -113,13 +85,7 @@ pub fn svg(sc: &Scenario, events: &[TraceEvent], title: &str) -> String {
     }
     // Still blocked at the end (e.g. a deadlock): draw to the end.
     for (s, (t0, ty)) in open_block {
-        bars.push(Bar {
-            row: machine_row[&s],
-            from: t0,
-            to: end,
-            ty,
-            style: Style::Hatched,
-        });
+        bars.push(Bar { row: machine_row[&s], from: t0, to: end, ty, style: Style::Hatched });
     }
 
     let (left, top, row_h, width) = (110.0, 40.0, 26.0, 1100.0);
@@ -139,23 +105,11 @@ pub fn svg(sc: &Scenario, events: &[TraceEvent], title: &str) -> String {
         );
     }
     o.push_str("</defs>\n");
-    let _ = writeln!(
-        o,
-        r#"<rect width="{width}" height="{height}" fill="white"/>"#
-    );
-    let _ = writeln!(
-        o,
-        r#"<text x="{left}" y="22" font-size="14">{}</text>"#,
-        esc(title)
-    );
+    let _ = writeln!(o, r#"<rect width="{width}" height="{height}" fill="white"/>"#);
+    let _ = writeln!(o, r#"<text x="{left}" y="22" font-size="14">{}</text>"#, esc(title));
     for (i, name) in rows.iter().enumerate() {
         let y = top + row_h * i as f64;
-        let _ = writeln!(
-            o,
-            r#"<text x="8" y="{:.1}">{}</text>"#,
-            y + row_h * 0.65,
-            esc(name)
-        );
+        let _ = writeln!(o, r#"<text x="8" y="{:.1}">{}</text>"#, y + row_h * 0.65, esc(name));
         let _ = writeln!(
             o,
             r##"<line x1="{left}" y1="{y:.1}" x2="{:.1}" y2="{y:.1}" stroke="#eee"/>"##,
@@ -170,11 +124,7 @@ pub fn svg(sc: &Scenario, events: &[TraceEvent], title: &str) -> String {
             Style::Pale => c.to_owned(),
             Style::Hatched => format!("url(#h{})", b.ty.index() % PALETTE.len()),
         };
-        let opacity = if matches!(b.style, Style::Pale) {
-            0.35
-        } else {
-            1.0
-        };
+        let opacity = if matches!(b.style, Style::Pale) { 0.35 } else { 1.0 };
         let _ = writeln!(
             o,
             r#"<rect x="{:.2}" y="{y:.1}" width="{:.2}" height="{:.1}" fill="{fill}" fill-opacity="{opacity}"/>"#,
@@ -196,18 +146,8 @@ pub fn svg(sc: &Scenario, events: &[TraceEvent], title: &str) -> String {
     let mut lx = left;
     for (i, t) in sc.types.iter().enumerate() {
         let c = PALETTE[i % PALETTE.len()];
-        let _ = writeln!(
-            o,
-            r#"<rect x="{lx}" y="{:.1}" width="12" height="12" fill="{c}"/>"#,
-            axis_y + 12.0
-        );
-        let _ = writeln!(
-            o,
-            r#"<text x="{}" y="{:.1}">{}</text>"#,
-            lx + 16.0,
-            axis_y + 22.0,
-            esc(&t.name)
-        );
+        let _ = writeln!(o, r#"<rect x="{lx}" y="{:.1}" width="12" height="12" fill="{c}"/>"#, axis_y + 12.0);
+        let _ = writeln!(o, r#"<text x="{}" y="{:.1}">{}</text>"#, lx + 16.0, axis_y + 22.0, esc(&t.name));
         lx += 90.0;
     }
     let _ = writeln!(

@@ -14,14 +14,9 @@ use crate::InvalidInput;
 /// Reads a text file, turning a missing file or a directory into an `InvalidInput`.
 pub fn read_text(path: &Path) -> Result<String> {
     if path.is_dir() {
-        return Err(InvalidInput(format!(
-            "{} is a directory, expected a file",
-            path.display()
-        ))
-        .into());
+        return Err(InvalidInput(format!("{} is a directory, expected a file", path.display())).into());
     }
-    fs::read_to_string(path)
-        .map_err(|e| InvalidInput(format!("cannot read {}: {e}", path.display())).into())
+    fs::read_to_string(path).map_err(|e| InvalidInput(format!("cannot read {}: {e}", path.display())).into())
 }
 
 /// Reads and validates a scenario file.
@@ -33,21 +28,14 @@ pub fn load_scenario(path: &Path) -> Result<Arc<Scenario>> {
 }
 
 fn temp_path(path: &Path) -> PathBuf {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "out".into());
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "out".into());
     path.with_file_name(format!(".{name}.tmp{}", std::process::id()))
 }
 
 /// Writes `bytes` to `path` atomically.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     if path.is_dir() {
-        return Err(InvalidInput(format!(
-            "{} is a directory, expected a file path",
-            path.display()
-        ))
-        .into());
+        return Err(InvalidInput(format!("{} is a directory, expected a file path", path.display())).into());
     }
     let tmp = temp_path(path);
     let result = (|| -> std::io::Result<()> {
@@ -73,16 +61,9 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
 /// long run does not fail at the end.
 pub fn check_writable(path: &Path) -> Result<()> {
     if path.is_dir() {
-        return Err(InvalidInput(format!(
-            "{} is a directory, expected a file path",
-            path.display()
-        ))
-        .into());
+        return Err(InvalidInput(format!("{} is a directory, expected a file path", path.display())).into());
     }
-    let dir = path
-        .parent()
-        .filter(|d| !d.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
+    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
     if !dir.is_dir() {
         return Err(InvalidInput(format!(
             "cannot write {}: directory {} does not exist",

@@ -6,6 +6,11 @@ use rmc_engine::rng::Dist;
 use rmc_engine::{EndReason, EpisodeMetrics, Scenario, StationKind, Tick};
 use serde_json::{json, Value};
 
+/// "1 robot", "3 robots".
+pub fn count(n: usize, what: &str) -> String {
+    format!("{n} {what}{}", if n == 1 { "" } else { "s" })
+}
+
 fn secs(t: Tick) -> String {
     format!("{:.3}", t as f64 / 1000.0)
 }
@@ -32,13 +37,7 @@ fn dist_ticks(d: &Dist) -> String {
 fn table(rows: &[Vec<String>]) -> String {
     let n = rows.iter().map(Vec::len).max().unwrap_or(0);
     let widths: Vec<usize> = (0..n)
-        .map(|c| {
-            rows.iter()
-                .filter_map(|r| r.get(c))
-                .map(|s| s.chars().count())
-                .max()
-                .unwrap_or(0)
-        })
+        .map(|c| rows.iter().filter_map(|r| r.get(c)).map(|s| s.chars().count()).max().unwrap_or(0))
         .collect();
     let mut out = String::new();
     for r in rows {
@@ -66,10 +65,7 @@ pub fn scenario_tables(sc: &Scenario) -> String {
         out,
         "scenario {}{}",
         sc.name,
-        sc.description
-            .as_ref()
-            .map(|d| format!(": {d}"))
-            .unwrap_or_default()
+        sc.description.as_ref().map(|d| format!(": {d}")).unwrap_or_default()
     );
     let _ = writeln!(
         out,
@@ -88,8 +84,7 @@ pub fn scenario_tables(sc: &Scenario) -> String {
         let procs: Vec<String> = sc
             .type_ids()
             .filter_map(|t| {
-                sc.process_time(id, t)
-                    .map(|d| format!("{}: {}", sc.wp_type(t).name, dist_ticks(d)))
+                sc.process_time(id, t).map(|d| format!("{}: {}", sc.wp_type(t).name, dist_ticks(d)))
             })
             .collect();
         rows.push(vec![
@@ -102,20 +97,12 @@ pub fn scenario_tables(sc: &Scenario) -> String {
     }
     out.push_str(&table(&rows));
     out.push('\n');
-    let mut rows = vec![vec![
-        "link".into(),
-        "types".into(),
-        "robot: loaded travel (ticks)".into(),
-    ]];
+    let mut rows = vec![vec!["link".into(), "types".into(), "robot: loaded travel (ticks)".into()]];
     for lid in sc.cell.link_ids() {
         let l = sc.link(lid);
         rows.push(vec![
             format!("{} -> {}", sc.station(l.from).name, sc.station(l.to).name),
-            l.types
-                .iter()
-                .map(|t| sc.wp_type(*t).name.clone())
-                .collect::<Vec<_>>()
-                .join(", "),
+            l.types.iter().map(|t| sc.wp_type(*t).name.clone()).collect::<Vec<_>>().join(", "),
             sc.link_ticks(lid)
                 .iter()
                 .map(|(r, t)| format!("{}: {t}", sc.robot(*r).name))
@@ -158,16 +145,10 @@ pub fn scenario_tables(sc: &Scenario) -> String {
             t.name.clone(),
             sc.station(t.source).name.clone(),
             t.quantity.to_string(),
-            t.interval
-                .map_or("all at 0".into(), |i| format!("every {i}")),
+            t.interval.map_or("all at 0".into(), |i| format!("every {i}")),
             t.route
                 .iter()
-                .map(|alts| {
-                    alts.iter()
-                        .map(|m| sc.station(*m).name.clone())
-                        .collect::<Vec<_>>()
-                        .join("|")
-                })
+                .map(|alts| alts.iter().map(|m| sc.station(*m).name.clone()).collect::<Vec<_>>().join("|"))
                 .collect::<Vec<_>>()
                 .join(" -> "),
             sc.station(t.sink).name.clone(),
@@ -220,31 +201,17 @@ pub fn summary(sc: &Scenario, policy: &str, seed: u64, m: &EpisodeMetrics) -> St
     let _ = writeln!(out, "scenario {}  policy {policy}  seed {seed}", sc.name);
     let _ = writeln!(out, "outcome   {}", m.outcome.as_str());
     let _ = writeln!(out, "makespan  {} s", secs(m.makespan));
-    let parts: Vec<String> = m
-        .types
-        .iter()
-        .map(|t| format!("{} {}/{}", t.name, t.parts_out, t.target))
-        .collect();
+    let parts: Vec<String> =
+        m.types.iter().map(|t| format!("{} {}/{}", t.name, t.parts_out, t.target)).collect();
     let _ = writeln!(out, "parts out {}", parts.join("  "));
     let flows: Vec<String> = m
         .types
         .iter()
-        .map(|t| {
-            format!(
-                "{} {}",
-                t.name,
-                t.mean_flow_s.map_or("-".into(), |f| format!("{f:.1} s"))
-            )
-        })
+        .map(|t| format!("{} {}", t.name, t.mean_flow_s.map_or("-".into(), |f| format!("{f:.1} s"))))
         .collect();
     let _ = writeln!(out, "mean flow {}", flows.join("  "));
     let _ = writeln!(out, "decisions {}  events {}\n", m.decisions, m.events);
-    let mut rows = vec![vec![
-        "machine".into(),
-        "busy".into(),
-        "blocked".into(),
-        "starved".into(),
-    ]];
+    let mut rows = vec![vec!["machine".into(), "busy".into(), "blocked".into(), "starved".into()]];
     for mm in &m.machines {
         rows.push(vec![
             mm.name.clone(),
@@ -255,12 +222,7 @@ pub fn summary(sc: &Scenario, policy: &str, seed: u64, m: &EpisodeMetrics) -> St
     }
     out.push_str(&table(&rows));
     out.push('\n');
-    let mut rows = vec![vec![
-        "robot".into(),
-        "loaded".into(),
-        "empty".into(),
-        "idle".into(),
-    ]];
+    let mut rows = vec![vec!["robot".into(), "loaded".into(), "empty".into(), "idle".into()]];
     for r in &m.robots {
         rows.push(vec![
             r.name.clone(),
@@ -283,16 +245,11 @@ fn stats(xs: impl Iterator<Item = f64>) -> (f64, f64, f64) {
 }
 
 fn outcome_counts(runs: &[(u64, EpisodeMetrics)]) -> Vec<(EndReason, usize)> {
-    [
-        EndReason::TargetReached,
-        EndReason::Deadlock,
-        EndReason::TimeLimit,
-        EndReason::DecisionLimit,
-    ]
-    .into_iter()
-    .map(|r| (r, runs.iter().filter(|(_, m)| m.outcome == r).count()))
-    .filter(|(_, n)| *n > 0)
-    .collect()
+    [EndReason::TargetReached, EndReason::Deadlock, EndReason::TimeLimit, EndReason::DecisionLimit]
+        .into_iter()
+        .map(|r| (r, runs.iter().filter(|(_, m)| m.outcome == r).count()))
+        .filter(|(_, n)| *n > 0)
+        .collect()
 }
 
 pub fn statistics(sc: &Scenario, policy: &str, runs: &[(u64, EpisodeMetrics)]) -> String {
@@ -305,44 +262,24 @@ pub fn statistics(sc: &Scenario, policy: &str, runs: &[(u64, EpisodeMetrics)]) -
         sc.name,
         runs.len()
     );
-    let counts: Vec<String> = outcome_counts(runs)
-        .iter()
-        .map(|(r, n)| format!("{} {n}", r.as_str()))
-        .collect();
+    let counts: Vec<String> =
+        outcome_counts(runs).iter().map(|(r, n)| format!("{} {n}", r.as_str())).collect();
     let _ = writeln!(out, "outcomes  {}\n", counts.join("  "));
     let mut rows = vec![vec!["".into(), "mean".into(), "min".into(), "max".into()]];
     let (mean, min, max) = stats(runs.iter().map(|(_, m)| m.makespan as f64 / 1000.0));
-    rows.push(vec![
-        "makespan (s)".into(),
-        format!("{mean:.3}"),
-        format!("{min:.3}"),
-        format!("{max:.3}"),
-    ]);
+    rows.push(vec!["makespan (s)".into(), format!("{mean:.3}"), format!("{min:.3}"), format!("{max:.3}")]);
     for (i, t) in sc.types.iter().enumerate() {
         let (mean, min, max) = stats(runs.iter().map(|(_, m)| m.types[i].parts_out as f64));
-        rows.push(vec![
-            format!("{} out", t.name),
-            format!("{mean:.2}"),
-            format!("{min}"),
-            format!("{max}"),
-        ]);
+        rows.push(vec![format!("{} out", t.name), format!("{mean:.2}"), format!("{min}"), format!("{max}")]);
     }
     let (mean, min, max) = stats(runs.iter().map(|(_, m)| m.decisions as f64));
-    rows.push(vec![
-        "decisions".into(),
-        format!("{mean:.1}"),
-        format!("{min}"),
-        format!("{max}"),
-    ]);
+    rows.push(vec!["decisions".into(), format!("{mean:.1}"), format!("{min}"), format!("{max}")]);
     out.push_str(&table(&rows));
     out
 }
 
 pub fn runs_json(sc: &Scenario, policy: &str, runs: &[(u64, EpisodeMetrics)]) -> Value {
-    let episodes: Vec<Value> = runs
-        .iter()
-        .map(|(seed, m)| json!({"seed": seed, "metrics": m}))
-        .collect();
+    let episodes: Vec<Value> = runs.iter().map(|(seed, m)| json!({"seed": seed, "metrics": m})).collect();
     let (mean, min, max) = stats(runs.iter().map(|(_, m)| m.makespan as f64 / 1000.0));
     json!({
         "scenario": sc.name,

@@ -143,10 +143,7 @@ impl Cell {
     }
 
     pub(crate) fn add_link(&mut self, link: Link) -> LinkId {
-        let (a, b) = (
-            NodeIndex::new(link.from.index()),
-            NodeIndex::new(link.to.index()),
-        );
+        let (a, b) = (NodeIndex::new(link.from.index()), NodeIndex::new(link.to.index()));
         LinkId(self.graph.add_edge(a, b, link).index() as u32)
     }
 
@@ -199,9 +196,6 @@ impl Cell {
     }
 
     pub fn station_by_name(&self, name: &str) -> Option<StationId> {
-        self.graph
-            .node_indices()
-            .find(|&n| self.graph[n].name == name)
-            .map(|n| StationId(n.index() as u32))
+        self.graph.node_indices().find(|&n| self.graph[n].name == name).map(|n| StationId(n.index() as u32))
     }
 }

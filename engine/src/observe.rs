@@ -70,9 +70,7 @@ impl ObsLayout {
                             format!("station.{}.{}.finished", st_name(s), ty_name(t)),
                         );
                     }
-                    StationKind::Buffer
-                        if sc.cell.links().any(|l| l.to == s && l.types.contains(&t)) =>
-                    {
+                    StationKind::Buffer if sc.cell.links().any(|l| l.to == s && l.types.contains(&t)) => {
                         push(
                             Feature::BufferCount(s, t),
                             format!("station.{}.{}.waiting", st_name(s), ty_name(t)),
@@ -82,44 +80,26 @@ impl ObsLayout {
                 }
             }
             if st.kind == StationKind::Machine {
-                push(
-                    Feature::Remaining(s),
-                    format!("station.{}.remaining", st_name(s)),
-                );
+                push(Feature::Remaining(s), format!("station.{}.remaining", st_name(s)));
             }
             if st.is_bounded() {
-                push(
-                    Feature::Reserved(s),
-                    format!("station.{}.reserved", st_name(s)),
-                );
+                push(Feature::Reserved(s), format!("station.{}.reserved", st_name(s)));
             }
         }
         for r in sc.robot_ids() {
             let rn = &sc.robot(r).name;
             for s in sc.cell.station_ids() {
-                push(
-                    Feature::RobotAt(r, s),
-                    format!("robot.{rn}.at.{}", st_name(s)),
-                );
+                push(Feature::RobotAt(r, s), format!("robot.{rn}.at.{}", st_name(s)));
             }
             push(Feature::RobotBusy(r), format!("robot.{rn}.busy"));
             for t in sc.type_ids() {
-                push(
-                    Feature::RobotCarries(r, t),
-                    format!("robot.{rn}.carries.{}", ty_name(t)),
-                );
+                push(Feature::RobotCarries(r, t), format!("robot.{rn}.carries.{}", ty_name(t)));
             }
             push(Feature::RobotRemaining(r), format!("robot.{rn}.remaining"));
         }
         for t in sc.type_ids() {
-            push(
-                Feature::Completed(t),
-                format!("type.{}.completed", ty_name(t)),
-            );
-            push(
-                Feature::AtSource(t),
-                format!("type.{}.at_source", ty_name(t)),
-            );
+            push(Feature::Completed(t), format!("type.{}.completed", ty_name(t)));
+            push(Feature::AtSource(t), format!("type.{}.at_source", ty_name(t)));
         }
         ObsLayout { features, names }
     }
@@ -143,20 +123,16 @@ impl ObsLayout {
         let frac = |a: u64, b: u64| if b == 0 { 0.0 } else { a as f32 / b as f32 };
         for (o, f) in out.iter_mut().zip(&self.features) {
             *o = match *f {
-                Feature::SourceWaiting(_, t) => {
-                    frac(sim.waiting_at_source(t), sc.wp_type(t).quantity)
-                }
+                Feature::SourceWaiting(_, t) => frac(sim.waiting_at_source(t), sc.wp_type(t).quantity),
                 Feature::InProcess(s, t) => f32::from(sim.machine_content(s) == Some((t, false))),
                 Feature::Finished(s, t) => f32::from(sim.machine_content(s) == Some((t, true))),
-                Feature::BufferCount(s, t) => frac(
-                    sim.buffer_count(s, t) as u64,
-                    u64::from(sc.station(s).capacity),
-                ),
+                Feature::BufferCount(s, t) => {
+                    frac(sim.buffer_count(s, t) as u64, u64::from(sc.station(s).capacity))
+                }
                 Feature::Remaining(s) => sim.machine_remaining(s),
-                Feature::Reserved(s) => frac(
-                    u64::from(sim.reserved_in(s)),
-                    u64::from(sc.station(s).capacity),
-                ),
+                Feature::Reserved(s) => {
+                    frac(u64::from(sim.reserved_in(s)), u64::from(sc.station(s).capacity))
+                }
                 Feature::RobotAt(r, s) => f32::from(sim.robot_state(r).0 == s),
                 Feature::RobotBusy(r) => f32::from(sim.robot_state(r).2.is_some()),
                 Feature::RobotCarries(r, t) => f32::from(sim.robot_state(r).1 == Some(t)),
@@ -176,16 +152,8 @@ impl ObsLayout {
 }
 
 /// Names of the per-node features of [`GraphObs`], before the per-type counts.
-pub const NODE_FEATURES: [&str; 8] = [
-    "is_source",
-    "is_machine",
-    "is_buffer",
-    "is_sink",
-    "fill",
-    "reserved",
-    "remaining",
-    "finished",
-];
+pub const NODE_FEATURES: [&str; 8] =
+    ["is_source", "is_machine", "is_buffer", "is_sink", "fill", "reserved", "remaining", "finished"];
 
 /// The cell as a graph: node features, typed edges and robot features.
 #[derive(Clone, Debug, PartialEq)]
@@ -209,49 +177,22 @@ impl GraphObs {
         let mut nodes = Vec::with_capacity(sc.cell.station_count() * node_width);
         for s in sc.cell.station_ids() {
             let st = sc.station(s);
-            let kind = [
-                StationKind::Source,
-                StationKind::Machine,
-                StationKind::Buffer,
-                StationKind::Sink,
-            ];
+            let kind = [StationKind::Source, StationKind::Machine, StationKind::Buffer, StationKind::Sink];
             nodes.extend(kind.iter().map(|&k| f32::from(st.kind == k)));
-            let cap = if st.is_bounded() {
-                st.capacity as f32
-            } else {
-                1.0
-            };
-            nodes.push(if st.is_bounded() {
-                sim.occupancy(s) as f32 / cap
-            } else {
-                0.0
-            });
-            nodes.push(if st.is_bounded() {
-                sim.reserved_in(s) as f32 / cap
-            } else {
-                0.0
-            });
-            nodes.push(if st.kind == StationKind::Machine {
-                sim.machine_remaining(s)
-            } else {
-                0.0
-            });
+            let cap = if st.is_bounded() { st.capacity as f32 } else { 1.0 };
+            nodes.push(if st.is_bounded() { sim.occupancy(s) as f32 / cap } else { 0.0 });
+            nodes.push(if st.is_bounded() { sim.reserved_in(s) as f32 / cap } else { 0.0 });
+            nodes.push(if st.kind == StationKind::Machine { sim.machine_remaining(s) } else { 0.0 });
             nodes.push(f32::from(
                 sim.machine_content(s).is_some_and(|(_, f)| f) && st.kind == StationKind::Machine,
             ));
             for t in sc.type_ids() {
                 let q = sc.wp_type(t).quantity.max(1) as f32;
                 let n = match st.kind {
-                    StationKind::Source if sc.wp_type(t).source == s => {
-                        sim.waiting_at_source(t) as f32
-                    }
-                    StationKind::Machine => {
-                        f32::from(sim.machine_content(s).is_some_and(|(ty, _)| ty == t))
-                    }
+                    StationKind::Source if sc.wp_type(t).source == s => sim.waiting_at_source(t) as f32,
+                    StationKind::Machine => f32::from(sim.machine_content(s).is_some_and(|(ty, _)| ty == t)),
                     StationKind::Buffer => sim.buffer_count(s, t) as f32,
-                    StationKind::Sink if sc.wp_type(t).sink == s => {
-                        sim.completed()[t.index()] as f32
-                    }
+                    StationKind::Sink if sc.wp_type(t).sink == s => sim.completed()[t.index()] as f32,
                     _ => 0.0,
                 };
                 nodes.push(n / q);
@@ -273,12 +214,6 @@ impl GraphObs {
             robots.extend(sc.type_ids().map(|t| f32::from(carried == Some(t))));
             robots.push(at.0 as f32);
         }
-        GraphObs {
-            nodes,
-            node_width,
-            edges,
-            robots,
-            robot_width,
-        }
+        GraphObs { nodes, node_width, edges, robots, robot_width }
     }
 }

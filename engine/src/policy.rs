@@ -78,9 +78,7 @@ impl Controller for RandomPolicy {
     }
 
     fn decide(&mut self, sim: &Sim, _point: &DecisionPoint) -> Action {
-        let rng = self
-            .rng
-            .get_or_insert_with(|| rng::stream(sim.seed(), "policy/random"));
+        let rng = self.rng.get_or_insert_with(|| rng::stream(sim.seed(), "policy/random"));
         let feasible = sim.mask().iter().filter(|&&f| f).count() as u64;
         let pick = rng::below(rng, feasible.max(1)) as usize;
         match sim.mask().iter().enumerate().filter(|(_, &f)| f).nth(pick) {
@@ -97,9 +95,7 @@ pub struct FifoPolicy;
 
 impl Controller for FifoPolicy {
     fn decide(&mut self, sim: &Sim, _point: &DecisionPoint) -> Action {
-        sim.candidates()
-            .min_by_key(|c| (c.ready, c.action))
-            .map_or(Action::Wait, |c| Action::Move(c.action))
+        sim.candidates().min_by_key(|c| (c.ready, c.action)).map_or(Action::Wait, |c| Action::Move(c.action))
     }
 }
 
@@ -132,9 +128,7 @@ impl Controller for GreedyPolicy {
         if point.wait_allowed && self.check.is_safe(sc, &base) {
             return Action::Wait;
         }
-        cands
-            .first()
-            .map_or(Action::Wait, |c| Action::Move(c.action))
+        cands.first().map_or(Action::Wait, |c| Action::Move(c.action))
     }
 }
 
@@ -145,21 +139,13 @@ fn greedy_key(sc: &Scenario, c: &Candidate) -> (u8, usize, u8, u64, u64, usize) 
         _ => 2,
     };
     let to_kind = sc.station(c.to).kind;
-    let steps_left = sc
-        .wp_type(c.mv.ty)
-        .route
-        .len()
-        .saturating_sub(c.step as usize);
+    let steps_left = sc.wp_type(c.mv.ty).route.len().saturating_sub(c.step as usize);
     let into = match to_kind {
         StationKind::Sink | StationKind::Machine => 0,
         _ => 1,
     };
     // A buffer-to-buffer move makes no progress: last resort.
-    let class = if from_kind == 1 && to_kind == StationKind::Buffer {
-        3
-    } else {
-        from_kind
-    };
+    let class = if from_kind == 1 && to_kind == StationKind::Buffer { 3 } else { from_kind };
     (class, steps_left, into, c.ready, c.duration, c.action)
 }
 
@@ -167,24 +153,13 @@ fn greedy_key(sc: &Scenario, c: &Candidate) -> (u8, usize, u8, u64, u64, usize) 
 fn after_move(sc: &Scenario, base: &[CellWp], c: &Candidate) -> Vec<CellWp> {
     let mut wps = base.to_vec();
     if sc.station(c.from).is_bounded() {
-        if let Some(i) = wps
-            .iter()
-            .position(|w| w.ty == c.mv.ty && w.at == c.from && w.next_step == c.step)
-        {
+        if let Some(i) = wps.iter().position(|w| w.ty == c.mv.ty && w.at == c.from && w.next_step == c.step) {
             wps.swap_remove(i);
         }
     }
     match sc.station(c.to).kind {
-        StationKind::Machine => wps.push(CellWp {
-            ty: c.mv.ty,
-            at: c.to,
-            next_step: c.step + 1,
-        }),
-        StationKind::Buffer => wps.push(CellWp {
-            ty: c.mv.ty,
-            at: c.to,
-            next_step: c.step,
-        }),
+        StationKind::Machine => wps.push(CellWp { ty: c.mv.ty, at: c.to, next_step: c.step + 1 }),
+        StationKind::Buffer => wps.push(CellWp { ty: c.mv.ty, at: c.to, next_step: c.step }),
         _ => {}
     }
     wps
@@ -250,15 +225,9 @@ impl SafetyCheck {
                 let occ = self.occ[b.index()] - u32::from(b == w.at);
                 let free = occ < st.capacity;
                 let next = match st.kind {
-                    StationKind::Sink if b == def.sink && step as usize >= def.route.len() => {
-                        return true
-                    }
+                    StationKind::Sink if b == def.sink && step as usize >= def.route.len() => return true,
                     StationKind::Machine
-                        if free
-                            && def
-                                .route
-                                .get(step as usize)
-                                .is_some_and(|alts| alts.contains(&b)) =>
+                        if free && def.route.get(step as usize).is_some_and(|alts| alts.contains(&b)) =>
                     {
                         step + 1
                     }

@@ -57,10 +57,7 @@ pub struct EventQueue<E> {
 
 impl<E> Default for EventQueue<E> {
     fn default() -> Self {
-        EventQueue {
-            pq: PriorityQueue::with_default_hasher(),
-            seq: 0,
-        }
+        EventQueue { pq: PriorityQueue::with_default_hasher(), seq: 0 }
     }
 }
 
@@ -113,9 +110,6 @@ mod tests {
         q.push(3, 'd');
         q.push(0, 'e');
         let order: Vec<_> = std::iter::from_fn(|| q.pop()).collect();
-        assert_eq!(
-            order,
-            vec![(0, 'e'), (3, 'b'), (3, 'd'), (5, 'a'), (5, 'c')]
-        );
+        assert_eq!(order, vec![(0, 'e'), (3, 'b'), (3, 'd'), (5, 'a'), (5, 'c')]);
     }
 }

@@ -22,13 +22,7 @@ pub struct RewardSpec {
 impl Default for RewardSpec {
     /// The sparse setting: 1 on reaching the target, nothing else.
     fn default() -> Self {
-        RewardSpec {
-            per_part: 0.0,
-            per_step: 0.0,
-            on_target: 1.0,
-            on_deadlock: 0.0,
-            per_second: 0.0,
-        }
+        RewardSpec { per_part: 0.0, per_step: 0.0, on_target: 1.0, on_deadlock: 0.0, per_second: 0.0 }
     }
 }
 
@@ -36,24 +30,12 @@ impl RewardSpec {
     /// A hand-shaped reward in the style of reward-engineered scheduling RL: progress per step
     /// and part, a bonus on the target, a penalty on deadlock and on elapsed time.
     pub fn shaped() -> Self {
-        RewardSpec {
-            per_part: 1.0,
-            per_step: 0.25,
-            on_target: 10.0,
-            on_deadlock: -10.0,
-            per_second: -0.01,
-        }
+        RewardSpec { per_part: 1.0, per_step: 0.25, on_target: 10.0, on_deadlock: -10.0, per_second: -0.01 }
     }
 
     /// Nothing at all (for purely intrinsic learning).
     pub fn none() -> Self {
-        RewardSpec {
-            per_part: 0.0,
-            per_step: 0.0,
-            on_target: 0.0,
-            on_deadlock: 0.0,
-            per_second: 0.0,
-        }
+        RewardSpec { per_part: 0.0, per_step: 0.0, on_target: 0.0, on_deadlock: 0.0, per_second: 0.0 }
     }
 
     /// Fields that are not finite numbers, by name.

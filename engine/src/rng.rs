@@ -119,9 +119,8 @@ mod tests {
     fn sample_means_match_parameters() {
         let mut rng = stream(2, "mean");
         let n = 20_000;
-        let mean = |d: Dist, rng: &mut ChaCha8Rng| {
-            (0..n).map(|_| d.sample(rng) as f64).sum::<f64>() / n as f64
-        };
+        let mean =
+            |d: Dist, rng: &mut ChaCha8Rng| (0..n).map(|_| d.sample(rng) as f64).sum::<f64>() / n as f64;
         // Expected means: (a+b)/2, (a+m+b)/3, mean, mean; tolerance about 4 standard errors.
         assert!((mean(Dist::Uniform(1000.0, 3000.0), &mut rng) - 2000.0).abs() < 25.0);
         assert!((mean(Dist::Triangular(1000.0, 1500.0, 3500.0), &mut rng) - 2000.0).abs() < 20.0);

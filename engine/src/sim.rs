@@ -93,11 +93,7 @@ pub enum ActionError {
     #[error("the episode is over")]
     EpisodeOver,
     #[error("robot {robot} has {len} actions; {index} is out of range")]
-    OutOfRange {
-        robot: String,
-        index: usize,
-        len: usize,
-    },
+    OutOfRange { robot: String, index: usize, len: usize },
     #[error("action {index} of robot {robot} is not feasible now")]
     Infeasible { robot: String, index: usize },
     #[error("robot {robot} may not wait: nothing is pending")]
@@ -331,22 +327,14 @@ impl Sim {
             let id = StationId(i as u32);
             let st = sc.station(id);
             self.rngs[i] = (st.kind == StationKind::Machine
-                && sc
-                    .type_ids()
-                    .any(|t| sc.process_time(id, t).is_some_and(|d| d.is_random())))
+                && sc.type_ids().any(|t| sc.process_time(id, t).is_some_and(|d| d.is_random())))
             .then(|| rng::stream(seed, &format!("process/{}", st.name)));
         }
         self.sources.fill(SourceState::default());
         self.wps.clear();
         self.free_wps.clear();
         for (r, def) in self.robots.iter_mut().zip(&sc.robots) {
-            *r = RobotState {
-                pos: def.home,
-                task: None,
-                phase: RobotPhase::Idle,
-                since: 0,
-                totals: [0; 3],
-            };
+            *r = RobotState { pos: def.home, task: None, phase: RobotPhase::Idle, since: 0, totals: [0; 3] };
         }
         self.completed.fill(0);
         self.flow_sum.fill(0);
@@ -361,11 +349,7 @@ impl Sim {
         self.return_acc = 0.0;
         self.outcome = None;
         self.makespan = 0;
-        self.trace = if self.trace_on {
-            Some(self.trace.take().unwrap_or_default())
-        } else {
-            None
-        };
+        self.trace = if self.trace_on { Some(self.trace.take().unwrap_or_default()) } else { None };
         if let Some(t) = &mut self.trace {
             t.clear();
         }
@@ -390,31 +374,19 @@ impl Sim {
         match action {
             Action::Wait => {
                 if !dp.wait_allowed {
-                    return Err(ActionError::WaitNotAllowed {
-                        robot: robot_name(),
-                    });
+                    return Err(ActionError::WaitNotAllowed { robot: robot_name() });
                 }
-                self.record(TraceKind::Decide {
-                    robot: r,
-                    action: None,
-                });
+                self.record(TraceKind::Decide { robot: r, action: None });
                 // Asked again after the next event.
                 self.mark_dirty(r);
             }
             Action::Move(i) => {
                 let len = self.sc.robot(r).actions.len();
                 if i >= len {
-                    return Err(ActionError::OutOfRange {
-                        robot: robot_name(),
-                        index: i,
-                        len,
-                    });
+                    return Err(ActionError::OutOfRange { robot: robot_name(), index: i, len });
                 }
                 if !self.mask[i] {
-                    return Err(ActionError::Infeasible {
-                        robot: robot_name(),
-                        index: i,
-                    });
+                    return Err(ActionError::Infeasible { robot: robot_name(), index: i });
                 }
                 self.start_move(r, self.sc.robot(r).actions[i]);
             }
@@ -466,19 +438,12 @@ impl Sim {
                         return self.finish(EndReason::DecisionLimit);
                     }
                     let wait_allowed = !self.queue.is_empty()
-                        || self.round[self.round_pos + 1..].iter().any(|&o| {
-                            self.robots[o.index()].task.is_none() && self.any_feasible(o)
-                        });
-                    let dp = DecisionPoint {
-                        time: self.now,
-                        robot: r,
-                        wait_allowed,
-                    };
+                        || self.round[self.round_pos + 1..]
+                            .iter()
+                            .any(|&o| self.robots[o.index()].task.is_none() && self.any_feasible(o));
+                    let dp = DecisionPoint { time: self.now, robot: r, wait_allowed };
                     self.current = Some(dp);
-                    return Step {
-                        status: Status::Decide(dp),
-                        reward: self.take_reward(),
-                    };
+                    return Step { status: Status::Decide(dp), reward: self.take_reward() };
                 }
                 self.round_pos += 1;
             }
@@ -517,11 +482,7 @@ impl Sim {
     }
 
     fn target_reached(&self) -> bool {
-        self.sc
-            .types
-            .iter()
-            .zip(&self.completed)
-            .all(|(t, &c)| c >= t.quantity)
+        self.sc.types.iter().zip(&self.completed).all(|(t, &c)| c >= t.quantity)
     }
 
     fn finish(&mut self, reason: EndReason) -> Step {
@@ -542,14 +503,8 @@ impl Sim {
             r.totals[r.phase as usize] += now - r.since;
             r.since = now;
         }
-        self.record(TraceKind::EpisodeEnd {
-            reason,
-            makespan: now,
-        });
-        Step {
-            status: Status::Done(reason),
-            reward: self.take_reward(),
-        }
+        self.record(TraceKind::EpisodeEnd { reason, makespan: now });
+        Step { status: Status::Done(reason), reward: self.take_reward() }
     }
 
     fn wp_ref(&self, w: u32) -> WpRef {
@@ -586,15 +541,11 @@ impl Sim {
                 };
                 let last = src.released;
                 if let (Some(dt), true) = (def.interval, last < def.quantity) {
-                    self.queue
-                        .push(self.now.saturating_add(dt), Event::Release(ty));
+                    self.queue.push(self.now.saturating_add(dt), Event::Release(ty));
                 }
                 if self.trace.is_some() {
                     for k in first..last {
-                        self.record(TraceKind::Release {
-                            wp: WpRef { ty, k },
-                            station: def.source,
-                        });
+                        self.record(TraceKind::Release { wp: WpRef { ty, k }, station: def.source });
                     }
                 }
                 self.mark_station(def.source);
@@ -625,16 +576,10 @@ impl Sim {
                 }
                 self.robots[r.index()].pos = a;
                 self.set_robot_phase(r, RobotPhase::Loaded);
-                let end = self
-                    .now
-                    .saturating_add(sc.link_travel(r, task.link))
-                    .saturating_add(sc.robot(r).place);
+                let end =
+                    self.now.saturating_add(sc.link_travel(r, task.link)).saturating_add(sc.robot(r).place);
                 self.queue.push(end, Event::Place(r));
-                self.record(TraceKind::Pick {
-                    robot: r,
-                    wp: self.wp_ref(task.wp),
-                    station: a,
-                });
+                self.record(TraceKind::Pick { robot: r, wp: self.wp_ref(task.wp), station: a });
                 if sc.station(a).is_bounded() {
                     self.mark_station(a);
                 }
@@ -649,11 +594,7 @@ impl Sim {
                 self.set_robot_phase(r, RobotPhase::Idle);
                 self.mark_dirty(r);
                 let wref = self.wp_ref(w);
-                self.record(TraceKind::Place {
-                    robot: r,
-                    wp: wref,
-                    station: b,
-                });
+                self.record(TraceKind::Place { robot: r, wp: wref, station: b });
                 match sc.station(b).kind {
                     StationKind::Machine => {
                         self.reserved_in[b.index()] -= 1;
@@ -672,11 +613,7 @@ impl Sim {
                         m.until = until;
                         self.set_machine_phase(b, MachinePhase::Busy);
                         self.queue.push(until, Event::ProcessEnd(b));
-                        self.record(TraceKind::ProcessStart {
-                            station: b,
-                            wp: wref,
-                            until,
-                        });
+                        self.record(TraceKind::ProcessStart { station: b, wp: wref, until });
                         self.pay(self.reward_spec.per_step);
                     }
                     StationKind::Buffer => {
@@ -710,10 +647,7 @@ impl Sim {
                 wp.step += 1;
                 wp.ready = self.now;
                 self.set_machine_phase(s, MachinePhase::Blocked);
-                self.record(TraceKind::ProcessEnd {
-                    station: s,
-                    wp: self.wp_ref(w),
-                });
+                self.record(TraceKind::ProcessEnd { station: s, wp: self.wp_ref(w) });
                 self.mark_station(s);
             }
         }
@@ -788,11 +722,7 @@ impl Sim {
     }
 
     fn any_feasible(&self, r: RobotId) -> bool {
-        self.sc
-            .robot(r)
-            .actions
-            .iter()
-            .any(|&m| self.check_move(m).is_some())
+        self.sc.robot(r).actions.iter().any(|&m| self.check_move(m).is_some())
     }
 
     fn start_move(&mut self, r: RobotId, m: Move) {
@@ -810,14 +740,7 @@ impl Sim {
                 let k = src.reserved;
                 src.reserved += 1;
                 let released = def.interval.map_or(0, |dt| dt.saturating_mul(k));
-                let wp = Wp {
-                    ty: m.ty,
-                    k,
-                    step: 0,
-                    released,
-                    ready: released,
-                    reserved: false,
-                };
+                let wp = Wp { ty: m.ty, k, step: 0, released, ready: released, reserved: false };
                 match self.free_wps.pop() {
                     Some(w) => {
                         self.wps[w as usize] = wp;
@@ -836,33 +759,14 @@ impl Sim {
         }
         let pos = self.robots[r.index()].pos;
         let robot = sc.robot(r);
-        let pick_at = self
-            .now
-            .saturating_add(sc.travel(r, pos, a))
-            .saturating_add(robot.pick);
-        let end = pick_at
-            .saturating_add(sc.link_travel(r, m.link))
-            .saturating_add(robot.place);
-        self.robots[r.index()].task = Some(Task {
-            wp: w,
-            link: m.link,
-            start: self.now,
-            end,
-            picked: false,
-        });
+        let pick_at = self.now.saturating_add(sc.travel(r, pos, a)).saturating_add(robot.pick);
+        let end = pick_at.saturating_add(sc.link_travel(r, m.link)).saturating_add(robot.place);
+        self.robots[r.index()].task = Some(Task { wp: w, link: m.link, start: self.now, end, picked: false });
         self.set_robot_phase(r, RobotPhase::Empty);
         self.queue.push(pick_at, Event::Pick(r));
         let wref = self.wp_ref(w);
-        self.record(TraceKind::Decide {
-            robot: r,
-            action: Some(m),
-        });
-        self.record(TraceKind::MoveStart {
-            robot: r,
-            wp: wref,
-            from: a,
-            to: b,
-        });
+        self.record(TraceKind::Decide { robot: r, action: Some(m) });
+        self.record(TraceKind::MoveStart { robot: r, wp: wref, from: a, to: b });
     }
 
     // ---- Read-only views for controllers, observers and tests ----
@@ -886,9 +790,7 @@ impl Sim {
 
     /// The feasibility of each action of the deciding robot (its action list's length).
     pub fn mask(&self) -> &[bool] {
-        let n = self
-            .current
-            .map_or(0, |dp| self.sc.robot(dp.robot).actions.len());
+        let n = self.current.map_or(0, |dp| self.sc.robot(dp.robot).actions.len());
         &self.mask[..n]
     }
 
@@ -896,32 +798,18 @@ impl Sim {
     pub fn candidates(&self) -> impl Iterator<Item = Candidate> + '_ {
         let dp = self.current;
         let robot = dp.map(|dp| dp.robot);
-        let actions = robot
-            .map(|r| self.sc.robot(r).actions.as_slice())
-            .unwrap_or(&[]);
-        actions
-            .iter()
-            .enumerate()
-            .filter(|(i, _)| self.mask[*i])
-            .filter_map(move |(i, &m)| {
-                let r = robot?;
-                let (_, step, ready) = self.check_move(m)?;
-                let link = self.sc.link(m.link);
-                let pos = self.robots[r.index()].pos;
-                let duration = self.sc.travel(r, pos, link.from)
-                    + self.sc.robot(r).pick
-                    + self.sc.link_travel(r, m.link)
-                    + self.sc.robot(r).place;
-                Some(Candidate {
-                    action: i,
-                    mv: m,
-                    from: link.from,
-                    to: link.to,
-                    ready,
-                    step,
-                    duration,
-                })
-            })
+        let actions = robot.map(|r| self.sc.robot(r).actions.as_slice()).unwrap_or(&[]);
+        actions.iter().enumerate().filter(|(i, _)| self.mask[*i]).filter_map(move |(i, &m)| {
+            let r = robot?;
+            let (_, step, ready) = self.check_move(m)?;
+            let link = self.sc.link(m.link);
+            let pos = self.robots[r.index()].pos;
+            let duration = self.sc.travel(r, pos, link.from)
+                + self.sc.robot(r).pick
+                + self.sc.link_travel(r, m.link)
+                + self.sc.robot(r).place;
+            Some(Candidate { action: i, mv: m, from: link.from, to: link.to, ready, step, duration })
+        })
     }
 
     /// Every workpiece in the cell (not at its source, not bound for the sink), where it is or
@@ -933,16 +821,8 @@ impl Sim {
             let Some(w) = st.wp else { continue };
             let wp = &self.wps[w as usize];
             if !wp.reserved {
-                let next = if st.phase == MachinePhase::Busy {
-                    wp.step + 1
-                } else {
-                    wp.step
-                };
-                out.push(CellWp {
-                    ty: wp.ty,
-                    at: m,
-                    next_step: next,
-                });
+                let next = if st.phase == MachinePhase::Busy { wp.step + 1 } else { wp.step };
+                out.push(CellWp { ty: wp.ty, at: m, next_step: next });
             }
         }
         for (i, q) in self.items.iter().enumerate() {
@@ -950,11 +830,7 @@ impl Sim {
             for &w in q {
                 let wp = &self.wps[w as usize];
                 if !wp.reserved {
-                    out.push(CellWp {
-                        ty: wp.ty,
-                        at: s,
-                        next_step: wp.step,
-                    });
+                    out.push(CellWp { ty: wp.ty, at: s, next_step: wp.step });
                 }
             }
         }
@@ -963,16 +839,8 @@ impl Sim {
                 let b = self.sc.link(t.link).to;
                 let wp = &self.wps[t.wp as usize];
                 match self.sc.station(b).kind {
-                    StationKind::Machine => out.push(CellWp {
-                        ty: wp.ty,
-                        at: b,
-                        next_step: wp.step + 1,
-                    }),
-                    StationKind::Buffer => out.push(CellWp {
-                        ty: wp.ty,
-                        at: b,
-                        next_step: wp.step,
-                    }),
+                    StationKind::Machine => out.push(CellWp { ty: wp.ty, at: b, next_step: wp.step + 1 }),
+                    StationKind::Buffer => out.push(CellWp { ty: wp.ty, at: b, next_step: wp.step }),
                     _ => {}
                 }
             }
@@ -1072,11 +940,7 @@ impl Sim {
         let now = self.now;
         EpisodeMetrics {
             outcome: self.outcome.unwrap_or(EndReason::TimeLimit),
-            makespan: if self.outcome.is_some() {
-                self.makespan
-            } else {
-                now
-            },
+            makespan: if self.outcome.is_some() { self.makespan } else { now },
             types: sc
                 .types
                 .iter()
@@ -1111,12 +975,7 @@ impl Sim {
                     let st = &self.robots[r.index()];
                     let mut t = st.totals;
                     t[st.phase as usize] += now - st.since;
-                    RobotMetrics {
-                        name: sc.robot(r).name.clone(),
-                        loaded: t[0],
-                        empty: t[1],
-                        idle: t[2],
-                    }
+                    RobotMetrics { name: sc.robot(r).name.clone(), loaded: t[0], empty: t[1], idle: t[2] }
                 })
                 .collect(),
             decisions: self.decisions,

@@ -130,43 +130,26 @@ impl TraceEvent {
                     }
                 }
             }
-            TraceKind::MoveStart {
-                robot: r,
-                wp: w,
-                from,
-                to,
-            } => {
+            TraceKind::MoveStart { robot: r, wp: w, from, to } => {
                 o.push_str("\"move_start\"");
                 robot(&mut o, r);
                 wp(&mut o, w);
                 station(&mut o, "from", from);
                 station(&mut o, "to", to);
             }
-            TraceKind::Pick {
-                robot: r,
-                wp: w,
-                station: s,
-            } => {
+            TraceKind::Pick { robot: r, wp: w, station: s } => {
                 o.push_str("\"pick\"");
                 robot(&mut o, r);
                 wp(&mut o, w);
                 station(&mut o, "station", s);
             }
-            TraceKind::Place {
-                robot: r,
-                wp: w,
-                station: s,
-            } => {
+            TraceKind::Place { robot: r, wp: w, station: s } => {
                 o.push_str("\"place\"");
                 robot(&mut o, r);
                 wp(&mut o, w);
                 station(&mut o, "station", s);
             }
-            TraceKind::ProcessStart {
-                station: s,
-                wp: w,
-                until,
-            } => {
+            TraceKind::ProcessStart { station: s, wp: w, until } => {
                 o.push_str("\"process_start\"");
                 station(&mut o, "station", s);
                 wp(&mut o, w);
@@ -183,11 +166,8 @@ impl TraceEvent {
                 ty(&mut o, w.ty);
             }
             TraceKind::EpisodeEnd { reason, makespan } => {
-                let _ = write!(
-                    o,
-                    "\"episode_end\",\"reason\":\"{}\",\"makespan\":{makespan}",
-                    reason.as_str()
-                );
+                let _ =
+                    write!(o, "\"episode_end\",\"reason\":\"{}\",\"makespan\":{makespan}", reason.as_str());
             }
         }
         o.push('}');

@@ -36,30 +36,17 @@ pub enum ErrorKind {
     #[error("syntax error: {0}")]
     Syntax(String),
     #[error("unknown {what} \"{name}\"{}", suggest(.suggestion))]
-    UnknownName {
-        what: &'static str,
-        name: String,
-        suggestion: Option<String>,
-    },
+    UnknownName { what: &'static str, name: String, suggestion: Option<String> },
     #[error("duplicate {what} name \"{name}\"")]
     DuplicateName { what: &'static str, name: String },
     #[error("{what} must not be empty")]
     Empty { what: String },
     #[error("{context}: \"{name}\" is a {found}, expected a {expected}")]
-    WrongKind {
-        context: String,
-        name: String,
-        expected: &'static str,
-        found: &'static str,
-    },
+    WrongKind { context: String, name: String, expected: &'static str, found: &'static str },
     #[error("buffer \"{station}\" has capacity 0; a buffer must hold at least one workpiece")]
     ZeroCapacity { station: String },
     #[error("{what} is {value}: {reason}")]
-    BadNumber {
-        what: String,
-        value: f64,
-        reason: &'static str,
-    },
+    BadNumber { what: String, value: f64, reason: &'static str },
     #[error("robot \"{robot}\" has speed {value}; speed must be a finite number > 0 (mm/s)")]
     BadSpeed { robot: String, value: f64 },
     #[error("type \"{ty}\" has an empty route; give at least one process step")]
@@ -68,9 +55,7 @@ pub enum ErrorKind {
     NoQuantity { ty: String },
     #[error("machine \"{machine}\" has no processing time for type \"{ty}\", which its route sends there")]
     NoProcessTime { machine: String, ty: String },
-    #[error(
-        "station \"{station}\" is a {kind} and cannot have processing times; only machines process"
-    )]
+    #[error("station \"{station}\" is a {kind} and cannot have processing times; only machines process")]
     ProcessOnNonMachine { station: String, kind: &'static str },
     #[error("duplicate {what} \"{key}\"")]
     DuplicateKey { what: String, key: String },
@@ -79,37 +64,15 @@ pub enum ErrorKind {
     #[error("link {from} -> {to} allows no workpiece type")]
     NoTypesOnLink { from: String, to: String },
     #[error("link {from} -> {to}: {reason}")]
-    BadLink {
-        from: String,
-        to: String,
-        reason: String,
-    },
+    BadLink { from: String, to: String, reason: String },
     #[error("link {from} -> {to} for type \"{ty}\" and robot \"{robot}\" is given twice")]
-    DuplicateLink {
-        from: String,
-        to: String,
-        ty: String,
-        robot: String,
-    },
+    DuplicateLink { from: String, to: String, ty: String, robot: String },
     #[error("link {from} -> {to} gives a duration for robot \"{robot}\", which does not serve it")]
-    DurationForNonServingRobot {
-        from: String,
-        to: String,
-        robot: String,
-    },
+    DurationForNonServingRobot { from: String, to: String, robot: String },
     #[error("type \"{ty}\", route step {step}: no path of links allowed for \"{ty}\" leads from \"{from}\" to {to}")]
-    NoPath {
-        ty: String,
-        step: usize,
-        from: String,
-        to: String,
-    },
+    NoPath { ty: String, step: usize, from: String, to: String },
     #[error("type \"{ty}\": no path of links allowed for \"{ty}\" leads from \"{from}\" (its last step) to its sink \"{sink}\"")]
-    UnreachableSink {
-        ty: String,
-        from: String,
-        sink: String,
-    },
+    UnreachableSink { ty: String, from: String, sink: String },
 }
 
 /// Every problem found in one file; `Display` prints one per line.

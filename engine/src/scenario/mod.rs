@@ -115,10 +115,7 @@ impl Scenario {
     /// Loaded travel ticks for robot `r` along `link`: its override if any, else by positions.
     #[inline]
     pub fn link_travel(&self, r: RobotId, link: LinkId) -> Tick {
-        match self.link_ticks[link.index()]
-            .iter()
-            .find(|(rr, _)| *rr == r)
-        {
+        match self.link_ticks[link.index()].iter().find(|(rr, _)| *rr == r) {
             Some(&(_, t)) => t,
             None => {
                 let l = self.link(link);
@@ -134,10 +131,7 @@ impl Scenario {
 
     /// The id of each station by name.
     pub fn station_names(&self) -> HashMap<&str, StationId> {
-        self.cell
-            .station_ids()
-            .map(|id| (self.station(id).name.as_str(), id))
-            .collect()
+        self.cell.station_ids().map(|id| (self.station(id).name.as_str(), id)).collect()
     }
 
     /// The workpieces of every type together.
@@ -147,11 +141,7 @@ impl Scenario {
 
     /// The most actions any robot has (the width of a shared action head).
     pub fn max_actions(&self) -> usize {
-        self.robots
-            .iter()
-            .map(|r| r.actions.len())
-            .max()
-            .unwrap_or(0)
+        self.robots.iter().map(|r| r.actions.len()).max().unwrap_or(0)
     }
 
     /// Whether any processing time is random.

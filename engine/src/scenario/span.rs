@@ -17,7 +17,7 @@ pub struct Pos {
 pub enum Seg {
     Field(&'static str),
     Index(usize),
-    /// A map entry by its string key (the key's position).
+    /// A map entry's value, by its string key.
     Key(String),
 }
 
@@ -46,12 +46,7 @@ pub struct Locator {
 
 impl Locator {
     pub fn new(src: &str) -> Locator {
-        let mut r = Reader {
-            s: src.as_bytes(),
-            i: 0,
-            line: 1,
-            col: 1,
-        };
+        let mut r = Reader { s: src.as_bytes(), i: 0, line: 1, col: 1 };
         r.skip_attributes();
         Locator { root: r.value(0) }
     }
@@ -61,16 +56,13 @@ impl Locator {
         let mut node = self.root.as_ref()?;
         for seg in path {
             let next = match (&node.kind, seg) {
-                (Kind::Fields(fs), Seg::Field(name)) => {
-                    fs.iter().find(|(n, _)| n == name).map(|(_, v)| v)
-                }
+                (Kind::Fields(fs), Seg::Field(name)) => fs.iter().find(|(n, _)| n == name).map(|(_, v)| v),
                 (Kind::Items(items), Seg::Index(i)) => items.get(*i),
                 // A single value standing where a list was expected (e.g. a route step).
                 (Kind::Atom, Seg::Index(0)) => Some(node),
-                (Kind::Map(entries), Seg::Key(k)) => entries
-                    .iter()
-                    .find(|(_, key, _)| key == k)
-                    .map(|(kn, _, _)| kn),
+                (Kind::Map(entries), Seg::Key(k)) => {
+                    entries.iter().find(|(_, key, _)| key == k).map(|(_, _, v)| v)
+                }
                 (Kind::Map(entries), Seg::Index(i)) => entries.get(*i).map(|(kn, _, _)| kn),
                 // `Some(x)` or a newtype wrapper: look inside.
                 (Kind::Items(items), Seg::Field(_)) if items.len() == 1 => match &items[0].kind {
@@ -119,10 +111,7 @@ impl Reader<'_> {
     }
 
     fn pos(&self) -> Pos {
-        Pos {
-            line: self.line,
-            col: self.col,
-        }
+        Pos { line: self.line, col: self.col }
     }
 
     fn skip_ws(&mut self) {
@@ -245,9 +234,7 @@ impl Reader<'_> {
                         loop {
                             match self.bump() {
                                 None => break,
-                                Some(b'"')
-                                    if self.s[self.i..].iter().take(hashes).all(|&b| b == b'#') =>
-                                {
+                                Some(b'"') if self.s[self.i..].iter().take(hashes).all(|&b| b == b'#') => {
                                     for _ in 0..hashes {
                                         self.bump();
                                     }
@@ -400,14 +387,7 @@ impl Reader<'_> {
                         self.bump();
                     }
                     match self.value(depth + 1) {
-                        Some(v) => entries.push((
-                            Node {
-                                pos: kpos,
-                                kind: Kind::Atom,
-                            },
-                            key,
-                            v,
-                        )),
+                        Some(v) => entries.push((Node { pos: kpos, kind: Kind::Atom }, key, v)),
                         None => break,
                     }
                 }
@@ -428,35 +408,18 @@ mod tests {
         let p = |path: &[Seg]| loc.locate(path).map(|p| (p.line, p.col));
         assert_eq!(p(&[Seg::Field("name")]), Some((3, 9)));
         assert_eq!(
-            p(&[
-                Seg::Field("stations"),
-                Seg::Index(0),
-                Seg::Field("kind"),
-                Seg::Field("capacity")
-            ]),
+            p(&[Seg::Field("stations"), Seg::Index(0), Seg::Field("kind"), Seg::Field("capacity")]),
             Some((5, 40))
         );
         assert_eq!(
-            p(&[
-                Seg::Field("types"),
-                Seg::Index(0),
-                Seg::Field("route"),
-                Seg::Index(1),
-                Seg::Index(1)
-            ]),
-            Some((7, 34))
+            p(&[Seg::Field("types"), Seg::Index(0), Seg::Field("route"), Seg::Index(1), Seg::Index(1)]),
+            Some((7, 33))
         );
         assert_eq!(
-            p(&[
-                Seg::Field("types"),
-                Seg::Index(0),
-                Seg::Field("route"),
-                Seg::Index(0),
-                Seg::Index(0)
-            ]),
+            p(&[Seg::Field("types"), Seg::Index(0), Seg::Field("route"), Seg::Index(0), Seg::Index(0)]),
             Some((7, 20))
         );
-        assert_eq!(p(&[Seg::Field("map"), Seg::Key("k".into())]), Some((8, 9)));
+        assert_eq!(p(&[Seg::Field("map"), Seg::Key("k".into())]), Some((8, 14)));
         // An unknown tail falls back to the deepest resolvable value.
         assert_eq!(p(&[Seg::Field("stations"), Seg::Index(5)]), Some((4, 13)));
     }

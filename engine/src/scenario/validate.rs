@@ -9,11 +9,9 @@ use super::error::{ErrorKind, ScenarioError, ScenarioErrors};
 use super::span::{Locator, Path, Pos, Seg};
 use super::spec::{DistSpec, ScenarioSpec, StationKindSpec};
 use super::{Limits, Scenario, DEFAULT_DECISION_LIMIT, DEFAULT_TIME_LIMIT};
-use crate::cell::{
-    Cell, Link, Move, Robot, RobotId, Station, StationId, StationKind, WpType, WpTypeDef,
-};
+use crate::cell::{Cell, Link, Move, Robot, RobotId, Station, StationId, StationKind, WpType, WpTypeDef};
 use crate::rng::Dist;
-use crate::time::{seconds_to_ticks, Tick, MAX_SECONDS};
+use crate::time::{seconds_to_ticks, Tick};
 
 /// The RON options every file is read with: `Some(..)` may be left out around optional values.
 pub fn ron_options() -> Options {
@@ -24,10 +22,7 @@ pub(super) fn from_ron(src: &str, file: &str) -> Result<Scenario, ScenarioErrors
     let spec: ScenarioSpec = ron_options().from_str(src).map_err(|e| {
         ScenarioErrors(vec![ScenarioError {
             file: file.to_owned(),
-            pos: Some(Pos {
-                line: e.span.start.line,
-                col: e.span.start.col,
-            }),
+            pos: Some(Pos { line: e.span.start.line, col: e.span.start.col }),
             kind: ErrorKind::Syntax(e.code.to_string()),
         }])
     })?;
@@ -58,14 +53,7 @@ impl Check<'_> {
             } else {
                 "larger than the 1e9 s a scenario may give"
             };
-            self.err(
-                path,
-                ErrorKind::BadNumber {
-                    what,
-                    value: secs,
-                    reason,
-                },
-            );
+            self.err(path, ErrorKind::BadNumber { what, value: secs, reason });
         }
         r
     }
@@ -87,7 +75,7 @@ fn levenshtein(a: &str, b: &str) -> usize {
 
 /// The closest known name, if it is close enough to be a typo.
 fn did_you_mean<'a>(name: &str, known: impl Iterator<Item = &'a str>) -> Option<String> {
-    let limit = (name.chars().count() / 3).max(1).min(3);
+    let limit = (name.chars().count().div_ceil(3)).clamp(1, 3);
     known
         .map(|k| (levenshtein(name, k), k))
         .filter(|(d, _)| *d <= limit)
@@ -113,20 +101,9 @@ impl<'a> Names<'a> {
         let mut order = Vec::new();
         for (i, n) in names.enumerate() {
             if n.trim().is_empty() {
-                ck.err(
-                    path(i),
-                    ErrorKind::Empty {
-                        what: format!("{what} name"),
-                    },
-                );
+                ck.err(path(i), ErrorKind::Empty { what: format!("{what} name") });
             } else if ids.contains_key(n) {
-                ck.err(
-                    path(i),
-                    ErrorKind::DuplicateName {
-                        what,
-                        name: n.to_owned(),
-                    },
-                );
+                ck.err(path(i), ErrorKind::DuplicateName { what, name: n.to_owned() });
             } else {
                 ids.insert(n, i as u32);
             }
@@ -139,14 +116,7 @@ impl<'a> Names<'a> {
         let r = self.ids.get(name).copied();
         if r.is_none() {
             let suggestion = did_you_mean(name, self.order.iter().copied());
-            ck.err(
-                path,
-                ErrorKind::UnknownName {
-                    what: self.what,
-                    name: name.to_owned(),
-                    suggestion,
-                },
-            );
+            ck.err(path, ErrorKind::UnknownName { what: self.what, name: name.to_owned(), suggestion });
         }
         r
     }
@@ -230,10 +200,7 @@ pub(super) fn from_spec(
     file: &str,
     loc: Option<&Locator>,
 ) -> Result<Scenario, ScenarioErrors> {
-    let mut ck = Check {
-        file,
-        errors: Vec::new(),
-    };
+    let mut ck = Check { file, errors: Vec::new() };
     let scenario = build(&mut ck, spec);
     if ck.errors.is_empty() {
         if let Some(s) = scenario {
@@ -253,7 +220,6 @@ pub(super) fn from_spec(
     // Report in file order; errors without a position last. The sort is stable.
     errs.sort_by_key(|e| e.pos.map(|p| (0, p.line, p.col)).unwrap_or((1, 0, 0)));
     errs.dedup();
-    Ok::<(), ()>(()).ok();
     Err(ScenarioErrors(errs))
 }
 
@@ -261,12 +227,7 @@ fn build(ck: &mut Check, spec: &ScenarioSpec) -> Option<Scenario> {
     use Seg::{Field as F, Index as I};
 
     if spec.name.trim().is_empty() {
-        ck.err(
-            p(&[F("name")]),
-            ErrorKind::Empty {
-                what: "scenario name".into(),
-            },
-        );
+        ck.err(p(&[F("name")]), ErrorKind::Empty { what: "scenario name".into() });
     }
     for (what, empty, field) in [
         ("stations", spec.stations.is_empty(), "stations"),
@@ -279,24 +240,15 @@ fn build(ck: &mut Check, spec: &ScenarioSpec) -> Option<Scenario> {
         }
     }
 
-    let stations = Names::build(
-        ck,
-        "station",
-        spec.stations.iter().map(|s| s.name.as_str()),
-        |i| p(&[F("stations"), I(i), F("name")]),
-    );
-    let robots = Names::build(
-        ck,
-        "robot",
-        spec.robots.iter().map(|r| r.name.as_str()),
-        |i| p(&[F("robots"), I(i), F("name")]),
-    );
-    let types = Names::build(
-        ck,
-        "type",
-        spec.types.iter().map(|t| t.name.as_str()),
-        |i| p(&[F("types"), I(i), F("name")]),
-    );
+    let stations = Names::build(ck, "station", spec.stations.iter().map(|s| s.name.as_str()), |i| {
+        p(&[F("stations"), I(i), F("name")])
+    });
+    let robots = Names::build(ck, "robot", spec.robots.iter().map(|r| r.name.as_str()), |i| {
+        p(&[F("robots"), I(i), F("name")])
+    });
+    let types = Names::build(ck, "type", spec.types.iter().map(|t| t.name.as_str()), |i| {
+        p(&[F("types"), I(i), F("name")])
+    });
     let n_types = spec.types.len();
 
     // Stations.
@@ -308,9 +260,7 @@ fn build(ck: &mut Check, spec: &ScenarioSpec) -> Option<Scenario> {
             StationKindSpec::Buffer { capacity: 0 } => {
                 ck.err(
                     p(&[F("stations"), I(i), F("kind"), F("capacity")]),
-                    ErrorKind::ZeroCapacity {
-                        station: s.name.clone(),
-                    },
+                    ErrorKind::ZeroCapacity { station: s.name.clone() },
                 );
                 1
             }
@@ -333,10 +283,7 @@ fn build(ck: &mut Check, spec: &ScenarioSpec) -> Option<Scenario> {
         if kind != StationKind::Machine && !s.process.0.is_empty() {
             ck.err(
                 p(&[F("stations"), I(i), F("process")]),
-                ErrorKind::ProcessOnNonMachine {
-                    station: s.name.clone(),
-                    kind: kind.as_str(),
-                },
+                ErrorKind::ProcessOnNonMachine { station: s.name.clone(), kind: kind.as_str() },
             );
         }
         let mut seen = HashSet::new();
@@ -354,35 +301,23 @@ fn build(ck: &mut Check, spec: &ScenarioSpec) -> Option<Scenario> {
             }
             let t = types.get(ck, tname, path.clone());
             let what = format!("processing time of \"{tname}\" on \"{}\"", s.name);
-            let mut dpath = p(&[F("stations"), I(i), F("process"), Seg::Key(tname.clone())]);
-            if let Some(l) = dpath.last_mut() {
-                *l = Seg::Key(tname.clone());
-            }
-            let d = dist(ck, path_of_value(&dpath), &what, d);
+            let d = dist(ck, p(&[F("stations"), I(i), F("process"), Seg::Key(tname.clone())]), &what, d);
             if let (Some(t), Some(d)) = (t, d) {
                 process[i * n_types + t as usize] = Some(d);
             }
         }
-        cell.add_station(Station {
-            name: s.name.clone(),
-            kind,
-            pos: s.pos,
-            capacity,
-        });
+        cell.add_station(Station { name: s.name.clone(), kind, pos: s.pos, capacity });
     }
     let station_kind = |id: u32| kind_of(&spec.stations[id as usize].kind);
 
     // Robots.
-    let mut robot_defs = Vec::new();
+    let mut robot_defs: Vec<Robot> = Vec::new();
     for (i, r) in spec.robots.iter().enumerate() {
         let home = stations.get(ck, &r.home, p(&[F("robots"), I(i), F("home")]));
         if !(r.speed.is_finite() && r.speed > 0.0) {
             ck.err(
                 p(&[F("robots"), I(i), F("speed")]),
-                ErrorKind::BadSpeed {
-                    robot: r.name.clone(),
-                    value: r.speed,
-                },
+                ErrorKind::BadSpeed { robot: r.name.clone(), value: r.speed },
             );
         }
         let pick = ck.duration(
@@ -398,11 +333,7 @@ fn build(ck: &mut Check, spec: &ScenarioSpec) -> Option<Scenario> {
         robot_defs.push(Robot {
             name: r.name.clone(),
             home: StationId(home.unwrap_or(0)),
-            speed: if r.speed.is_finite() && r.speed > 0.0 {
-                r.speed
-            } else {
-                1.0
-            },
+            speed: if r.speed.is_finite() && r.speed > 0.0 { r.speed } else { 1.0 },
             pick: pick.unwrap_or(0),
             place: place.unwrap_or(0),
             actions: Vec::new(),
@@ -418,26 +349,25 @@ fn build(ck: &mut Check, spec: &ScenarioSpec) -> Option<Scenario> {
             v.extend_from_slice(segs);
             v
         };
-        let expect_kind =
-            |ck: &mut Check, name: &str, path: Path, want: StationKind, context: String| {
-                let id = stations.get(ck, name, path.clone());
-                if let Some(id) = id {
-                    let found = station_kind(id);
-                    if found != want {
-                        ck.err(
-                            path,
-                            ErrorKind::WrongKind {
-                                context,
-                                name: name.to_owned(),
-                                expected: want.as_str(),
-                                found: found.as_str(),
-                            },
-                        );
-                        return None;
-                    }
+        let expect_kind = |ck: &mut Check, name: &str, path: Path, want: StationKind, context: String| {
+            let id = stations.get(ck, name, path.clone());
+            if let Some(id) = id {
+                let found = station_kind(id);
+                if found != want {
+                    ck.err(
+                        path,
+                        ErrorKind::WrongKind {
+                            context,
+                            name: name.to_owned(),
+                            expected: want.as_str(),
+                            found: found.as_str(),
+                        },
+                    );
+                    return None;
                 }
-                id
-            };
+            }
+            id
+        };
         let source = expect_kind(
             ck,
             &t.source,
@@ -453,27 +383,22 @@ fn build(ck: &mut Check, spec: &ScenarioSpec) -> Option<Scenario> {
             format!("type \"{}\" sink", t.name),
         );
         if t.quantity == 0 {
-            ck.err(
-                tp(&[F("quantity")]),
-                ErrorKind::NoQuantity { ty: t.name.clone() },
-            );
+            ck.err(tp(&[F("quantity")]), ErrorKind::NoQuantity { ty: t.name.clone() });
         }
-        let interval =
-            t.interval.and_then(|s| {
-                let v = ck.duration(
+        let interval = t.interval.and_then(|s| {
+            let v = ck.duration(tp(&[F("interval")]), format!("type \"{}\" release interval", t.name), s);
+            if v == Some(0) {
+                ck.err(
                     tp(&[F("interval")]),
-                    format!("type \"{}\" release interval", t.name),
-                    s,
+                    ErrorKind::BadNumber {
+                        what: format!("type \"{}\" release interval", t.name),
+                        value: s,
+                        reason: "an interval must be > 0 (leave it out to release everything at t = 0)",
+                    },
                 );
-                if v == Some(0) {
-                    ck.err(tp(&[F("interval")]), ErrorKind::BadNumber {
-                    what: format!("type \"{}\" release interval", t.name),
-                    value: s,
-                    reason: "an interval must be > 0 (leave it out to release everything at t = 0)",
-                });
-                }
-                v
-            });
+            }
+            v
+        });
         if t.route.is_empty() {
             ck.err(tp(&[F("route")]), ErrorKind::NoRoute { ty: t.name.clone() });
         }
@@ -483,9 +408,7 @@ fn build(ck: &mut Check, spec: &ScenarioSpec) -> Option<Scenario> {
             if step.0.is_empty() {
                 ck.err(
                     tp(&[F("route"), I(j)]),
-                    ErrorKind::Empty {
-                        what: format!("type \"{}\" route step {}", t.name, j + 1),
-                    },
+                    ErrorKind::Empty { what: format!("type \"{}\" route step {}", t.name, j + 1) },
                 );
                 ok = false;
             }
@@ -504,29 +427,18 @@ fn build(ck: &mut Check, spec: &ScenarioSpec) -> Option<Scenario> {
                             ck.err(
                                 path,
                                 ErrorKind::DuplicateKey {
-                                    what: format!(
-                                        "alternative in type \"{}\" route step {}",
-                                        t.name,
-                                        j + 1
-                                    ),
+                                    what: format!("alternative in type \"{}\" route step {}", t.name, j + 1),
                                     key: m.clone(),
                                 },
                             );
                         } else {
                             alts.push(StationId(id));
                             if process[id as usize * n_types + i].is_none()
-                                && !spec.stations[id as usize]
-                                    .process
-                                    .0
-                                    .iter()
-                                    .any(|(n, _)| n == &t.name)
+                                && !spec.stations[id as usize].process.0.iter().any(|(n, _)| n == &t.name)
                             {
                                 ck.err(
                                     path,
-                                    ErrorKind::NoProcessTime {
-                                        machine: m.clone(),
-                                        ty: t.name.clone(),
-                                    },
+                                    ErrorKind::NoProcessTime { machine: m.clone(), ty: t.name.clone() },
                                 );
                             }
                         }
@@ -563,24 +475,14 @@ fn build(ck: &mut Check, spec: &ScenarioSpec) -> Option<Scenario> {
             let reason = if a == b {
                 Some("a link must join two different stations".to_owned())
             } else if station_kind(b) == StationKind::Source {
-                Some(format!(
-                    "\"{}\" is a source; nothing can be moved into a source",
-                    l.to
-                ))
+                Some(format!("\"{}\" is a source; nothing can be moved into a source", l.to))
             } else if station_kind(a) == StationKind::Sink {
                 Some(format!("\"{}\" is a sink; nothing leaves a sink", l.from))
             } else {
                 None
             };
             if let Some(reason) = reason {
-                ck.err(
-                    lp(&[F("to")]),
-                    ErrorKind::BadLink {
-                        from: l.from.clone(),
-                        to: l.to.clone(),
-                        reason,
-                    },
-                );
+                ck.err(lp(&[F("to")]), ErrorKind::BadLink { from: l.from.clone(), to: l.to.clone(), reason });
                 link_ok = false;
             }
         }
@@ -593,13 +495,7 @@ fn build(ck: &mut Check, spec: &ScenarioSpec) -> Option<Scenario> {
             }
         }
         if l.types.is_empty() {
-            ck.err(
-                lp(&[F("types")]),
-                ErrorKind::NoTypesOnLink {
-                    from: l.from.clone(),
-                    to: l.to.clone(),
-                },
-            );
+            ck.err(lp(&[F("types")]), ErrorKind::NoTypesOnLink { from: l.from.clone(), to: l.to.clone() });
         }
         let mut lrobots = Vec::new();
         for (k, rn) in l.robots.iter().enumerate() {
@@ -610,20 +506,10 @@ fn build(ck: &mut Check, spec: &ScenarioSpec) -> Option<Scenario> {
             }
         }
         if l.robots.is_empty() {
-            ck.err(
-                lp(&[F("robots")]),
-                ErrorKind::UnservedLink {
-                    from: l.from.clone(),
-                    to: l.to.clone(),
-                },
-            );
+            ck.err(lp(&[F("robots")]), ErrorKind::UnservedLink { from: l.from.clone(), to: l.to.clone() });
         }
         let duration = l.duration.and_then(|s| {
-            ck.duration(
-                lp(&[F("duration")]),
-                format!("link {} -> {} duration", l.from, l.to),
-                s,
-            )
+            ck.duration(lp(&[F("duration")]), format!("link {} -> {} duration", l.from, l.to), s)
         });
         let mut robot_durations = Vec::new();
         let mut seen = HashSet::new();
@@ -653,11 +539,7 @@ fn build(ck: &mut Check, spec: &ScenarioSpec) -> Option<Scenario> {
                 );
             }
             let what = format!("link {} -> {} duration for robot \"{rn}\"", l.from, l.to);
-            if let Some(t) = ck.duration(
-                path_of_value(&lp(&[F("durations"), Seg::Key(rn.clone())])),
-                what,
-                *s,
-            ) {
+            if let Some(t) = ck.duration(lp(&[F("durations"), Seg::Key(rn.clone())]), what, *s) {
                 robot_durations.push((RobotId(r), t));
             }
         }
@@ -730,20 +612,12 @@ fn build(ck: &mut Check, spec: &ScenarioSpec) -> Option<Scenario> {
                     } else {
                         format!(
                             "any of {}",
-                            step.iter()
-                                .map(|&m| format!("\"{}\"", name(m)))
-                                .collect::<Vec<_>>()
-                                .join(", ")
+                            step.iter().map(|&m| format!("\"{}\"", name(m))).collect::<Vec<_>>().join(", ")
                         )
                     };
                     ck.err(
                         path.clone(),
-                        ErrorKind::NoPath {
-                            ty: t.name.clone(),
-                            step: j + 1,
-                            from: name(s),
-                            to,
-                        },
+                        ErrorKind::NoPath { ty: t.name.clone(), step: j + 1, from: name(s), to },
                     );
                 }
             }
@@ -751,11 +625,8 @@ fn build(ck: &mut Check, spec: &ScenarioSpec) -> Option<Scenario> {
                 if !reached.iter().any(|r| r.contains(&m)) && step.len() > 1 {
                     let mut q = path.clone();
                     q.push(I(k));
-                    let from = prev
-                        .iter()
-                        .map(|&s| format!("\"{}\"", name(s)))
-                        .collect::<Vec<_>>()
-                        .join(" or ");
+                    let from =
+                        prev.iter().map(|&s| format!("\"{}\"", name(s))).collect::<Vec<_>>().join(" or ");
                     ck.err(
                         q,
                         ErrorKind::NoPath {
@@ -773,11 +644,7 @@ fn build(ck: &mut Check, spec: &ScenarioSpec) -> Option<Scenario> {
             if !reach(s).contains(&t.sink) {
                 ck.err(
                     p(&[F("types"), I(i), F("sink")]),
-                    ErrorKind::UnreachableSink {
-                        ty: t.name.clone(),
-                        from: name(s),
-                        sink: name(t.sink),
-                    },
+                    ErrorKind::UnreachableSink { ty: t.name.clone(), from: name(s), sink: name(t.sink) },
                 );
             }
         }
@@ -785,9 +652,9 @@ fn build(ck: &mut Check, spec: &ScenarioSpec) -> Option<Scenario> {
 
     // Limits and reward.
     let time = match spec.limits.time {
-        Some(s) => ck
-            .duration(p(&[F("limits"), F("time")]), "time limit".into(), s)
-            .unwrap_or(DEFAULT_TIME_LIMIT),
+        Some(s) => {
+            ck.duration(p(&[F("limits"), F("time")]), "time limit".into(), s).unwrap_or(DEFAULT_TIME_LIMIT)
+        }
         None => DEFAULT_TIME_LIMIT,
     };
     if spec.limits.time.is_some_and(|s| s <= 0.0) {
@@ -821,7 +688,6 @@ fn build(ck: &mut Check, spec: &ScenarioSpec) -> Option<Scenario> {
             },
         );
     }
-    let _ = MAX_SECONDS;
 
     if !ck.errors.is_empty() {
         return None;
@@ -830,10 +696,8 @@ fn build(ck: &mut Check, spec: &ScenarioSpec) -> Option<Scenario> {
     // Assemble: links into the graph, each robot's action list in scenario order.
     let mut link_ticks = Vec::new();
     for (_, l) in links {
-        let id = cell.add_link(l);
-        let _ = id;
+        cell.add_link(l);
     }
-    let mut robot_defs = robot_defs;
     for lid in cell.link_ids() {
         let l = cell.link(lid);
         for &r in &l.robots {
@@ -889,10 +753,4 @@ fn build(ck: &mut Check, spec: &ScenarioSpec) -> Option<Scenario> {
     }
     scenario.link_ticks = link_ticks;
     Some(scenario)
-}
-
-/// The path of a map entry's value: the key's position is where the entry starts, which is
-/// what the locator returns for a `Key` segment.
-fn path_of_value(path: &Path) -> Path {
-    path.clone()
 }

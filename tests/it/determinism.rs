@@ -1,0 +1,53 @@
+//! Determinism: the same scenario, seed and policy give the same trace byte for byte; seeds
+//! matter exactly where something is random.
+
+use rmc_engine::policy::Baseline;
+
+use crate::{scenario, traced};
+
+#[test]
+fn same_seed_same_trace() {
+    for file in ["scenarios/srmc.ron", "scenarios/grmc.ron", "scenarios/flex.ron"] {
+        let sc = scenario(file);
+        for policy in Baseline::ALL {
+            let (a, _) = traced(&sc, policy, 11);
+            let (b, _) = traced(&sc, policy, 11);
+            assert_eq!(a, b, "{file} under {} is not reproducible", policy.name());
+        }
+    }
+}
+
+#[test]
+fn seeds_change_stochastic_cells_only() {
+    let flex = scenario("scenarios/flex.ron");
+    assert!(flex.is_stochastic());
+    let (a, _) = traced(&flex, Baseline::Greedy, 1);
+    let (b, _) = traced(&flex, Baseline::Greedy, 2);
+    assert_ne!(a, b, "different seeds gave the same trace on a stochastic cell");
+
+    // The sRMC is deterministic: under a deterministic policy only the header's seed differs.
+    let srmc = scenario("scenarios/srmc.ron");
+    assert!(!srmc.is_stochastic());
+    let (a, _) = traced(&srmc, Baseline::Greedy, 1);
+    let (b, _) = traced(&srmc, Baseline::Greedy, 2);
+    assert_eq!(a.lines().skip(1).collect::<Vec<_>>(), b.lines().skip(1).collect::<Vec<_>>());
+
+    // The random policy draws from the seed.
+    let (a, _) = traced(&srmc, Baseline::Random, 1);
+    let (b, _) = traced(&srmc, Baseline::Random, 3);
+    let (c, _) = traced(&srmc, Baseline::Random, 1);
+    assert_eq!(a, c);
+    let _ = b;
+}
+
+#[test]
+fn trace_recording_does_not_change_the_run() {
+    use rmc_engine::{policy::run, Sim, SimConfig};
+    let sc = scenario("scenarios/flex.ron");
+    let mut on = Sim::new(sc.clone(), SimConfig { trace: true, reward: None });
+    let mut off = Sim::new(sc, SimConfig::default());
+    run(&mut on, 5, Baseline::Greedy.controller().as_mut()).unwrap();
+    run(&mut off, 5, Baseline::Greedy.controller().as_mut()).unwrap();
+    assert_eq!(on.metrics(), off.metrics());
+    assert!(off.trace().is_empty());
+}
