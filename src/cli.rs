@@ -43,13 +43,17 @@ pub enum Command {
     },
     /// Run episodes under a policy and summarise them.
     Simulate(SimulateArgs),
+    /// Train agents (A2C, ICM, gradient monitoring, curriculum) and write a run folder.
+    Train(crate::train::TrainArgs),
+    /// Compare a learned policy with the baseline policies.
+    Eval(crate::train::EvalArgs),
 }
 
 #[derive(Debug, clap::Args)]
 pub struct SimulateArgs {
     /// Scenario file (.ron).
     pub file: PathBuf,
-    /// Policy: random, fifo or greedy.
+    /// Policy: random, fifo, greedy, or checkpoint:PATH (a run folder or its policy.json).
     #[arg(long, default_value = "greedy")]
     pub policy: String,
     /// Run seed (with --episodes, the first of consecutive seeds).
@@ -77,6 +81,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Validate { files } => validate(&files),
         Command::Inspect { file, json, obs } => inspect(&file, json, obs),
         Command::Simulate(args) => simulate(&args),
+        Command::Train(args) => crate::train::train(&args),
+        Command::Eval(args) => crate::train::eval(&args),
     }
 }
 
@@ -130,7 +136,7 @@ pub fn policy_by_name(name: &str) -> Result<Box<dyn Controller + Send>> {
     match Baseline::from_name(name) {
         Some(b) => Ok(b.controller()),
         None => Err(InvalidInput(format!(
-            "unknown policy \"{name}\"; choose one of: {}",
+            "unknown policy \"{name}\"; choose one of: {}, checkpoint:PATH",
             Baseline::ALL.map(|b| b.name()).join(", ")
         ))
         .into()),
@@ -142,7 +148,10 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
     if let Some(n) = args.target {
         sc = Arc::new(Scenario::with_target(&sc, n));
     }
-    let mut ctl = policy_by_name(&args.policy)?;
+    let mut ctl = match args.policy.strip_prefix("checkpoint:") {
+        Some(path) => crate::train::checkpoint_controller(std::path::Path::new(path), &sc)?,
+        None => policy_by_name(&args.policy)?,
+    };
     for p in [&args.trace, &args.gantt].into_iter().flatten() {
         check_writable(p)?;
     }

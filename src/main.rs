@@ -5,7 +5,9 @@
 mod cli;
 mod gantt;
 mod output;
+mod plots;
 mod report;
+mod train;
 
 use std::process::ExitCode;
 

@@ -1,0 +1,361 @@
+//! Training configurations: RON files beside the cells (`scenarios/train/*.ron`), parsed into
+//! [`TrainConfig`] and checked with the same quality of errors as scenarios.
+
+use serde::{Deserialize, Serialize};
+
+use rmc_engine::scenario::span::{Locator, Seg};
+use rmc_engine::RewardSpec;
+
+use crate::gm::GmConfig;
+use crate::nn::OptimizerSpec;
+
+/// Who decides.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum AgentsMode {
+    /// One agent per robot, each with its own networks (the paper's setting).
+    #[default]
+    Distributed,
+    /// One agent for every robot; the acting robot is part of its input.
+    Central,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct A2cConfig {
+    pub lr: f32,
+    pub optimizer: OptimizerSpec,
+    /// Decisions per agent per environment between updates.
+    pub n_steps: usize,
+    pub gamma: f32,
+    pub gae_lambda: f32,
+    pub ent_coef: f32,
+    pub vf_coef: f32,
+    pub max_grad_norm: f32,
+    /// Hidden layer sizes of the actor and of the critic.
+    pub hidden: Vec<usize>,
+}
+
+impl Default for A2cConfig {
+    /// stable-baselines3's A2C defaults, with GAE λ 0.95 and entropy 0.01.
+    fn default() -> Self {
+        A2cConfig {
+            lr: 7e-4,
+            optimizer: OptimizerSpec::RmsProp { alpha: 0.99, eps: 1e-5 },
+            n_steps: 5,
+            gamma: 0.99,
+            gae_lambda: 0.95,
+            ent_coef: 0.01,
+            vf_coef: 0.5,
+            max_grad_norm: 0.5,
+            hidden: vec![64, 64],
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct IcmConfig {
+    /// Size of φ(s).
+    pub features: usize,
+    pub hidden: usize,
+    /// Forward against inverse loss.
+    pub beta: f32,
+    /// Policy loss against the ICM loss.
+    pub lambda: f32,
+    /// Intrinsic reward scale: `r_i = η/2 ‖φ̂(s') − φ(s')‖²`.
+    pub eta: f32,
+    pub lr: f32,
+    pub optimizer: OptimizerSpec,
+    /// Divide `r_i` by the running std of the discounted intrinsic return.
+    pub normalize: bool,
+    pub ext_coef: f32,
+    pub int_coef: f32,
+}
+
+impl Default for IcmConfig {
+    fn default() -> Self {
+        IcmConfig {
+            features: 32,
+            hidden: 64,
+            beta: 0.2,
+            lambda: 0.1,
+            eta: 0.5,
+            lr: 1e-3,
+            optimizer: OptimizerSpec::Adam { beta1: 0.9, beta2: 0.999, eps: 1e-8 },
+            normalize: true,
+            ext_coef: 1.0,
+            int_coef: 1.0,
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CurriculumConfig {
+    /// Targets per type, in order.
+    pub targets: Vec<u64>,
+    /// Episodes over which the success rate is measured.
+    #[serde(default = "default_window")]
+    pub window: usize,
+    /// Success rate that promotes to the next target.
+    #[serde(default = "default_threshold")]
+    pub threshold: f64,
+}
+
+fn default_window() -> usize {
+    20
+}
+fn default_threshold() -> f64 {
+    0.8
+}
+
+/// A training run: the cell, the learner, the seed and the budget.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename = "Train", deny_unknown_fields)]
+pub struct TrainConfig {
+    /// The scenario file, relative to this file.
+    pub scenario: String,
+    #[serde(default)]
+    pub seed: u64,
+    /// Episode budget.
+    pub episodes: u64,
+    #[serde(default = "default_envs")]
+    pub n_envs: usize,
+    /// Threads that step the environments (results do not depend on it).
+    #[serde(default = "default_threads")]
+    pub threads: usize,
+    #[serde(default)]
+    pub agents: AgentsMode,
+    /// Extrinsic reward; absent: the scenario's.
+    #[serde(default)]
+    pub reward: Option<RewardSpec>,
+    #[serde(default)]
+    pub a2c: A2cConfig,
+    #[serde(default)]
+    pub icm: Option<IcmConfig>,
+    #[serde(default)]
+    pub gm: Option<GmConfig>,
+    #[serde(default)]
+    pub curriculum: Option<CurriculumConfig>,
+    /// Stop early once this many consecutive episodes at the final target succeed.
+    #[serde(default)]
+    pub stop_after_successes: Option<u64>,
+    /// Write a checkpoint every this many episodes (0: only at the end).
+    #[serde(default = "default_checkpoint_every")]
+    pub checkpoint_every: u64,
+}
+
+fn default_envs() -> usize {
+    8
+}
+fn default_threads() -> usize {
+    1
+}
+fn default_checkpoint_every() -> u64 {
+    100
+}
+
+/// One problem in a config file.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("{file}{}: {message}", .pos.map(|(l, c)| format!(":{l}:{c}")).unwrap_or_default())]
+pub struct ConfigError {
+    pub file: String,
+    pub pos: Option<(usize, usize)>,
+    pub message: String,
+}
+
+/// Every problem found in a config file, one per line.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("{}", .0.iter().map(|e| format!("error: {e}")).collect::<Vec<_>>().join("\n"))]
+pub struct ConfigErrors(pub Vec<ConfigError>);
+
+impl TrainConfig {
+    /// The built-in default run: the sRMC with ICM and gradient monitoring.
+    pub fn default_srmc() -> TrainConfig {
+        TrainConfig {
+            scenario: "scenarios/srmc.ron".into(),
+            seed: 1,
+            episodes: 1000,
+            n_envs: default_envs(),
+            threads: 1,
+            agents: AgentsMode::Distributed,
+            reward: None,
+            a2c: A2cConfig::default(),
+            icm: Some(IcmConfig::default()),
+            gm: Some(GmConfig::default()),
+            curriculum: None,
+            stop_after_successes: None,
+            checkpoint_every: default_checkpoint_every(),
+        }
+    }
+
+    /// Parses and checks RON text; `file` names it in errors.
+    pub fn from_ron(src: &str, file: &str) -> Result<TrainConfig, ConfigErrors> {
+        let opts = ron::Options::default().with_default_extension(ron::extensions::Extensions::IMPLICIT_SOME);
+        let cfg: TrainConfig = opts.from_str(src).map_err(|e| {
+            ConfigErrors(vec![ConfigError {
+                file: file.into(),
+                pos: Some((e.span.start.line, e.span.start.col)),
+                message: format!("syntax error: {}", e.code),
+            }])
+        })?;
+        let loc = Locator::new(src);
+        let errs: Vec<ConfigError> = cfg
+            .problems()
+            .into_iter()
+            .map(|(path, message)| ConfigError {
+                file: file.into(),
+                pos: loc.locate(&path).map(|p| (p.line, p.col)),
+                message,
+            })
+            .collect();
+        if errs.is_empty() {
+            Ok(cfg)
+        } else {
+            Err(ConfigErrors(errs))
+        }
+    }
+
+    /// Every out-of-range value, with its path.
+    pub fn problems(&self) -> Vec<(Vec<Seg>, String)> {
+        use Seg::Field as F;
+        let mut out = Vec::new();
+        let mut need = |ok: bool, path: Vec<Seg>, msg: String| {
+            if !ok {
+                out.push((path, msg));
+            }
+        };
+        let pos = |x: f32| x.is_finite() && x > 0.0;
+        let unit = |x: f32| x.is_finite() && (0.0..=1.0).contains(&x);
+        need(!self.scenario.trim().is_empty(), vec![F("scenario")], "scenario must name a file".into());
+        need(self.episodes > 0, vec![F("episodes")], "episodes must be > 0".into());
+        need(
+            (1..=4096).contains(&self.n_envs),
+            vec![F("n_envs")],
+            format!("n_envs is {}; it must be in 1..=4096", self.n_envs),
+        );
+        need(
+            (1..=256).contains(&self.threads),
+            vec![F("threads")],
+            format!("threads is {}; it must be in 1..=256", self.threads),
+        );
+        let a = &self.a2c;
+        need(
+            pos(a.lr),
+            vec![F("a2c"), F("lr")],
+            format!("a2c.lr is {}; it must be a finite number > 0", a.lr),
+        );
+        need(
+            a.n_steps > 0 && a.n_steps <= 100_000,
+            vec![F("a2c"), F("n_steps")],
+            "a2c.n_steps must be in 1..=100000".into(),
+        );
+        need(
+            unit(a.gamma),
+            vec![F("a2c"), F("gamma")],
+            format!("a2c.gamma is {}; it must lie in [0, 1]", a.gamma),
+        );
+        need(
+            unit(a.gae_lambda),
+            vec![F("a2c"), F("gae_lambda")],
+            format!("a2c.gae_lambda is {}; it must lie in [0, 1]", a.gae_lambda),
+        );
+        need(
+            a.ent_coef.is_finite() && a.ent_coef >= 0.0,
+            vec![F("a2c"), F("ent_coef")],
+            "a2c.ent_coef must be ≥ 0".into(),
+        );
+        need(
+            a.vf_coef.is_finite() && a.vf_coef >= 0.0,
+            vec![F("a2c"), F("vf_coef")],
+            "a2c.vf_coef must be ≥ 0".into(),
+        );
+        need(
+            a.max_grad_norm.is_finite() && a.max_grad_norm >= 0.0,
+            vec![F("a2c"), F("max_grad_norm")],
+            "a2c.max_grad_norm must be ≥ 0 (0: no clipping)".into(),
+        );
+        need(
+            !a.hidden.is_empty() && a.hidden.iter().all(|&h| (1..=4096).contains(&h)),
+            vec![F("a2c"), F("hidden")],
+            "a2c.hidden must list layer sizes in 1..=4096".into(),
+        );
+        optimizer_problems(&a.optimizer, vec![F("a2c"), F("optimizer")], &mut need);
+        if let Some(i) = &self.icm {
+            need(
+                (1..=4096).contains(&i.features),
+                vec![F("icm"), F("features")],
+                "icm.features must be in 1..=4096".into(),
+            );
+            need(
+                (1..=4096).contains(&i.hidden),
+                vec![F("icm"), F("hidden")],
+                "icm.hidden must be in 1..=4096".into(),
+            );
+            need(
+                unit(i.beta),
+                vec![F("icm"), F("beta")],
+                format!("icm.beta is {}; it must lie in [0, 1]", i.beta),
+            );
+            need(pos(i.lambda), vec![F("icm"), F("lambda")], "icm.lambda must be > 0".into());
+            need(i.eta.is_finite() && i.eta >= 0.0, vec![F("icm"), F("eta")], "icm.eta must be ≥ 0".into());
+            need(pos(i.lr), vec![F("icm"), F("lr")], "icm.lr must be > 0".into());
+            need(
+                i.ext_coef.is_finite() && i.int_coef.is_finite(),
+                vec![F("icm")],
+                "icm.ext_coef and icm.int_coef must be finite".into(),
+            );
+            optimizer_problems(&i.optimizer, vec![F("icm"), F("optimizer")], &mut need);
+        }
+        if let Some(g) = &self.gm {
+            need(
+                unit(g.beta),
+                vec![F("gm"), F("beta")],
+                format!("gm.beta is {}; it must lie in [0, 1]", g.beta),
+            );
+            need(
+                unit(g.lf_min)
+                    && unit(g.lf_max)
+                    && g.lf_min <= g.lf_max
+                    && (g.lf_min..=g.lf_max).contains(&g.lf),
+                vec![F("gm"), F("lf")],
+                format!("gm needs 0 <= lf_min <= lf ({}) <= lf_max <= 1", g.lf),
+            );
+            need(
+                g.alpha.is_finite() && g.alpha >= 0.0,
+                vec![F("gm"), F("alpha")],
+                "gm.alpha must be ≥ 0".into(),
+            );
+            need(g.repeat_k > 0, vec![F("gm"), F("repeat_k")], "gm.repeat_k must be > 0".into());
+        }
+        if let Some(c) = &self.curriculum {
+            need(
+                !c.targets.is_empty(),
+                vec![F("curriculum"), F("targets")],
+                "curriculum.targets must not be empty".into(),
+            );
+            need(
+                c.targets.iter().all(|&t| t > 0),
+                vec![F("curriculum"), F("targets")],
+                "curriculum targets must be > 0".into(),
+            );
+            need(c.window > 0, vec![F("curriculum"), F("window")], "curriculum.window must be > 0".into());
+            need(
+                c.threshold.is_finite() && c.threshold > 0.0 && c.threshold <= 1.0,
+                vec![F("curriculum"), F("threshold")],
+                "curriculum.threshold must lie in (0, 1]".into(),
+            );
+        }
+        out
+    }
+}
+
+fn optimizer_problems(o: &OptimizerSpec, path: Vec<Seg>, need: &mut impl FnMut(bool, Vec<Seg>, String)) {
+    let ok = match *o {
+        OptimizerSpec::RmsProp { alpha, eps } => (0.0..1.0).contains(&alpha) && eps.is_finite() && eps > 0.0,
+        OptimizerSpec::Adam { beta1, beta2, eps } => {
+            (0.0..1.0).contains(&beta1) && (0.0..1.0).contains(&beta2) && eps.is_finite() && eps > 0.0
+        }
+    };
+    need(ok, path, "optimizer needs alpha/beta in [0, 1) and eps > 0".into());
+}

@@ -1,0 +1,401 @@
+//! The one module that touches candle: tanh MLPs whose forward and backward run in candle, with
+//! parameters, gradients and optimizer state exchanged with the rest of the crate as plain
+//! `Vec<f32>` so that gradient monitoring, optimizers and checkpoints stay simple and exact.
+
+use candle_core::{DType, Device, Tensor, Var, D};
+use rand_core::RngCore;
+use serde::{Deserialize, Serialize};
+
+use crate::LearnError;
+
+pub type Result<T> = std::result::Result<T, LearnError>;
+
+impl From<candle_core::Error> for LearnError {
+    fn from(e: candle_core::Error) -> Self {
+        LearnError::Tensor(e.to_string())
+    }
+}
+
+/// Pins candle's CPU thread count (it reads `RAYON_NUM_THREADS` on every matmul and otherwise
+/// asks the OS each time, which is slow). One thread: batches are small, and environments are
+/// what runs in parallel.
+pub fn pin_threads() {
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        std::env::set_var("RAYON_NUM_THREADS", "1");
+    }
+}
+
+fn device() -> Device {
+    Device::Cpu
+}
+
+/// A batch as a `[rows, cols]` tensor.
+pub fn matrix(data: &[f32], rows: usize, cols: usize) -> Result<Tensor> {
+    Ok(Tensor::from_slice(data, (rows, cols), &device())?)
+}
+
+/// A `[rows]` tensor.
+pub fn vector(data: &[f32]) -> Result<Tensor> {
+    Ok(Tensor::from_slice(data, data.len(), &device())?)
+}
+
+/// A `[rows, 1]` tensor of indices.
+pub fn indices(data: &[u32]) -> Result<Tensor> {
+    Ok(Tensor::from_slice(data, (data.len(), 1), &device())?)
+}
+
+pub fn to_rows(t: &Tensor) -> Result<Vec<Vec<f32>>> {
+    Ok(t.to_dtype(DType::F32)?.to_vec2::<f32>()?)
+}
+
+pub fn to_vec(t: &Tensor) -> Result<Vec<f32>> {
+    Ok(t.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?)
+}
+
+pub fn scalar(t: &Tensor) -> Result<f32> {
+    Ok(t.to_dtype(DType::F32)?.to_scalar::<f32>()?)
+}
+
+/// Row-wise log-softmax.
+pub fn log_softmax(t: &Tensor) -> Result<Tensor> {
+    Ok(candle_nn::ops::log_softmax(t, D::Minus1)?)
+}
+
+/// A fully connected tanh network; the last layer is linear.
+#[derive(Debug)]
+pub struct Mlp {
+    layers: Vec<(Var, Var)>,
+}
+
+/// The plain numbers of an `Mlp`: per layer `(weights [out × in] row-major, bias [out], in, out)`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MlpParams {
+    pub layers: Vec<(Vec<f32>, Vec<f32>, usize, usize)>,
+}
+
+impl Mlp {
+    /// Sizes `[in, hidden…, out]`; weights uniform in ±1/sqrt(in) (PyTorch's `Linear` default),
+    /// the last layer scaled by `last_scale`, biases zero.
+    pub fn new(sizes: &[usize], last_scale: f32, rng: &mut impl RngCore) -> Result<Mlp> {
+        let mut params = MlpParams { layers: Vec::new() };
+        for (i, w) in sizes.windows(2).enumerate() {
+            let (n_in, n_out) = (w[0], w[1]);
+            let bound = 1.0 / (n_in.max(1) as f32).sqrt();
+            let scale = if i + 2 == sizes.len() { last_scale } else { 1.0 };
+            let weights = (0..n_in * n_out)
+                .map(|_| {
+                    let u = rmc_engine::rng::unit_f64(rng) as f32;
+                    (2.0 * u - 1.0) * bound * scale
+                })
+                .collect();
+            params.layers.push((weights, vec![0.0; n_out], n_in, n_out));
+        }
+        Mlp::from_params(&params)
+    }
+
+    pub fn from_params(p: &MlpParams) -> Result<Mlp> {
+        let mut layers = Vec::new();
+        for (w, b, n_in, n_out) in &p.layers {
+            if w.len() != n_in * n_out || b.len() != *n_out {
+                return Err(LearnError::Checkpoint("a layer's size does not match its shape".into()));
+            }
+            layers.push((
+                Var::from_tensor(&Tensor::from_slice(w, (*n_out, *n_in), &device())?)?,
+                Var::from_tensor(&Tensor::from_slice(b, *n_out, &device())?)?,
+            ));
+        }
+        Ok(Mlp { layers })
+    }
+
+    pub fn params(&self) -> Result<MlpParams> {
+        let mut layers = Vec::new();
+        for (w, b) in &self.layers {
+            let (n_out, n_in) = w.as_tensor().dims2()?;
+            layers.push((to_vec(w.as_tensor())?, to_vec(b.as_tensor())?, n_in, n_out));
+        }
+        Ok(MlpParams { layers })
+    }
+
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let mut h = x.clone();
+        let n = self.layers.len();
+        for (i, (w, b)) in self.layers.iter().enumerate() {
+            h = h.matmul(&w.as_tensor().t()?)?.broadcast_add(b.as_tensor())?;
+            if i + 1 < n {
+                h = h.tanh()?;
+            }
+        }
+        Ok(h)
+    }
+
+    pub fn input_size(&self) -> usize {
+        self.layers.first().map_or(0, |(w, _)| w.as_tensor().dims()[1])
+    }
+
+    pub fn output_size(&self) -> usize {
+        self.layers.last().map_or(0, |(w, _)| w.as_tensor().dims()[0])
+    }
+
+    fn vars(&self) -> impl Iterator<Item = (&Var, bool)> {
+        self.layers.iter().flat_map(|(w, b)| [(w, true), (b, false)])
+    }
+}
+
+/// Several networks updated by one optimizer: their tensors in a fixed order.
+#[derive(Debug)]
+pub struct Group<'a> {
+    pub nets: Vec<&'a Mlp>,
+}
+
+/// One tensor's numbers, and whether it is a weight matrix (gradient monitoring masks those).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Slot {
+    pub data: Vec<f32>,
+    pub is_weight: bool,
+}
+
+impl Group<'_> {
+    /// Current values of every tensor.
+    pub fn values(&self) -> Result<Vec<Slot>> {
+        let mut out = Vec::new();
+        for net in &self.nets {
+            for (v, is_weight) in net.vars() {
+                out.push(Slot { data: to_vec(v.as_tensor())?, is_weight });
+            }
+        }
+        Ok(out)
+    }
+
+    /// The gradient of every tensor (zero where the loss does not depend on it).
+    pub fn grads(&self, store: &candle_core::backprop::GradStore) -> Result<Vec<Slot>> {
+        let mut out = Vec::new();
+        for net in &self.nets {
+            for (v, is_weight) in net.vars() {
+                let data = match store.get(v.as_tensor()) {
+                    Some(g) => to_vec(g)?,
+                    None => vec![0.0; v.as_tensor().elem_count()],
+                };
+                out.push(Slot { data, is_weight });
+            }
+        }
+        Ok(out)
+    }
+
+    /// Writes new values into every tensor.
+    pub fn set(&self, values: &[Slot]) -> Result<()> {
+        let mut it = values.iter();
+        for net in &self.nets {
+            for (v, _) in net.vars() {
+                let s = it.next().ok_or_else(|| LearnError::Checkpoint("too few tensors".into()))?;
+                let t = Tensor::from_slice(&s.data, v.as_tensor().shape(), &device())?;
+                v.set(&t)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Optimizer choice, as configured.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum OptimizerSpec {
+    /// `sq = alpha·sq + (1 − alpha)·g²; p −= lr·g / (sqrt(sq) + eps)` (PyTorch's RMSprop).
+    RmsProp { alpha: f32, eps: f32 },
+    /// Adam without weight decay.
+    Adam { beta1: f32, beta2: f32, eps: f32 },
+}
+
+/// Optimizer state: plain numbers, checkpointed as they are.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Optimizer {
+    pub spec: OptimizerSpec,
+    pub lr: f32,
+    pub t: u64,
+    pub m: Vec<Vec<f32>>,
+    pub v: Vec<Vec<f32>>,
+}
+
+impl Optimizer {
+    pub fn new(spec: OptimizerSpec, lr: f32) -> Optimizer {
+        Optimizer { spec, lr, t: 0, m: Vec::new(), v: Vec::new() }
+    }
+
+    /// One step: `params -= update(grads)`.
+    pub fn step(&mut self, params: &mut [Slot], grads: &[Slot]) {
+        if self.v.len() != params.len() {
+            self.m = params.iter().map(|p| vec![0.0; p.data.len()]).collect();
+            self.v = self.m.clone();
+        }
+        self.t += 1;
+        match self.spec {
+            OptimizerSpec::RmsProp { alpha, eps } => {
+                for ((p, g), sq) in params.iter_mut().zip(grads).zip(&mut self.v) {
+                    for ((x, &gi), s) in p.data.iter_mut().zip(&g.data).zip(sq.iter_mut()) {
+                        *s = alpha * *s + (1.0 - alpha) * gi * gi;
+                        *x -= self.lr * gi / (s.sqrt() + eps);
+                    }
+                }
+            }
+            OptimizerSpec::Adam { beta1, beta2, eps } => {
+                let bc1 = 1.0 - beta1.powi(self.t.min(i32::MAX as u64) as i32);
+                let bc2 = 1.0 - beta2.powi(self.t.min(i32::MAX as u64) as i32);
+                for (((p, g), m), v) in params.iter_mut().zip(grads).zip(&mut self.m).zip(&mut self.v) {
+                    for (((x, &gi), mi), vi) in
+                        p.data.iter_mut().zip(&g.data).zip(m.iter_mut()).zip(v.iter_mut())
+                    {
+                        *mi = beta1 * *mi + (1.0 - beta1) * gi;
+                        *vi = beta2 * *vi + (1.0 - beta2) * gi * gi;
+                        *x -= self.lr * (*mi / bc1) / ((*vi / bc2).sqrt() + eps);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Scales `grads` so their global L2 norm is at most `max_norm`; returns the norm before.
+pub fn clip_grad_norm(grads: &mut [Slot], max_norm: f32) -> f32 {
+    let norm =
+        grads.iter().flat_map(|g| &g.data).map(|&x| f64::from(x) * f64::from(x)).sum::<f64>().sqrt() as f32;
+    if max_norm > 0.0 && norm > max_norm {
+        let k = max_norm / (norm + 1e-6);
+        for g in grads.iter_mut() {
+            for x in &mut g.data {
+                *x *= k;
+            }
+        }
+    }
+    norm
+}
+
+/// The intrinsic curiosity module's three networks.
+#[derive(Debug)]
+pub struct IcmNets {
+    /// φ: observation → features.
+    pub encoder: Mlp,
+    /// g: [φ(s), φ(s')] → action logits.
+    pub inverse: Mlp,
+    /// f: [φ(s), one-hot(a)] → φ̂(s').
+    pub forward: Mlp,
+}
+
+/// A training batch of one agent, row-major.
+#[derive(Debug)]
+pub struct Batch<'a> {
+    pub n: usize,
+    pub obs_dim: usize,
+    pub n_actions: usize,
+    pub obs: &'a [f32],
+    pub next_obs: &'a [f32],
+    pub actions: &'a [u32],
+    /// 0 for valid actions, a large negative number for masked ones (`n × n_actions`).
+    pub mask_add: &'a [f32],
+    pub advantages: &'a [f32],
+    pub returns: &'a [f32],
+}
+
+/// Loss weights.
+#[derive(Clone, Copy, Debug)]
+pub struct LossCoefs {
+    pub ent_coef: f32,
+    pub vf_coef: f32,
+    /// Weight of the policy loss against the ICM loss (the paper's λ).
+    pub lambda: f32,
+    /// Forward against inverse loss (the paper's β).
+    pub beta: f32,
+}
+
+/// Losses and gradients of one update.
+#[derive(Debug)]
+pub struct LossOut {
+    pub policy: f32,
+    pub value: f32,
+    pub entropy: f32,
+    pub inverse: f32,
+    pub forward: f32,
+    pub ac_grads: Vec<Slot>,
+    pub icm_grads: Option<Vec<Slot>>,
+}
+
+/// Masked log-probabilities and values for `n` observations.
+pub fn policy_forward(
+    actor: &Mlp,
+    critic: &Mlp,
+    obs: &[f32],
+    n: usize,
+    mask_add: &[f32],
+) -> Result<(Vec<f32>, Vec<f32>)> {
+    let x = matrix(obs, n, actor.input_size())?;
+    let logits = actor.forward(&x)?.add(&matrix(mask_add, n, actor.output_size())?)?;
+    let logp = to_vec(&log_softmax(&logits)?)?;
+    let v = to_vec(&critic.forward(&x)?)?;
+    Ok((logp, v))
+}
+
+/// The forward model's squared prediction error `‖φ̂(s') − φ(s')‖²` per sample.
+pub fn icm_errors(icm: &IcmNets, b: &Batch) -> Result<Vec<f32>> {
+    let (phi, phi_next) = icm_features(icm, b)?;
+    let pred = icm.forward.forward(&Tensor::cat(&[&phi, &one_hot(b)?], 1)?)?;
+    to_vec(&pred.sub(&phi_next)?.sqr()?.sum(1)?)
+}
+
+fn icm_features(icm: &IcmNets, b: &Batch) -> Result<(Tensor, Tensor)> {
+    let phi = icm.encoder.forward(&matrix(b.obs, b.n, b.obs_dim)?)?;
+    let phi_next = icm.encoder.forward(&matrix(b.next_obs, b.n, b.obs_dim)?)?;
+    Ok((phi, phi_next))
+}
+
+fn one_hot(b: &Batch) -> Result<Tensor> {
+    let mut oh = vec![0.0f32; b.n * b.n_actions];
+    for (i, &a) in b.actions.iter().enumerate() {
+        oh[i * b.n_actions + a as usize] = 1.0;
+    }
+    matrix(&oh, b.n, b.n_actions)
+}
+
+/// Runs the joint loss `λ·L_AC + (1 − β)·L_I + β·L_F` forward and backward.
+pub fn losses(actor: &Mlp, critic: &Mlp, icm: Option<&IcmNets>, b: &Batch, c: LossCoefs) -> Result<LossOut> {
+    let n = b.n;
+    let x = matrix(b.obs, n, b.obs_dim)?;
+    let logits = actor.forward(&x)?.add(&matrix(b.mask_add, n, b.n_actions)?)?;
+    let logp_all = log_softmax(&logits)?;
+    let acts = indices(b.actions)?;
+    let logp = logp_all.gather(&acts, 1)?.squeeze(1)?;
+    let adv = vector(b.advantages)?;
+    let policy = logp.mul(&adv)?.mean_all()?.neg()?;
+    let entropy = logp_all.exp()?.mul(&logp_all)?.sum(1)?.mean_all()?.neg()?;
+    let value = critic.forward(&x)?.squeeze(1)?;
+    let value_loss = value.sub(&vector(b.returns)?)?.sqr()?.mean_all()?;
+    let ac = policy
+        .sub(&entropy.affine(f64::from(c.ent_coef), 0.0)?)?
+        .add(&value_loss.affine(f64::from(c.vf_coef), 0.0)?)?;
+    let (total, inv, fwd) = match icm {
+        Some(icm) => {
+            let (phi, phi_next) = icm_features(icm, b)?;
+            let inv_logits = icm.inverse.forward(&Tensor::cat(&[&phi, &phi_next], 1)?)?;
+            let inv_logits = inv_logits.add(&matrix(b.mask_add, n, b.n_actions)?)?;
+            let inv = log_softmax(&inv_logits)?.gather(&acts, 1)?.mean_all()?.neg()?;
+            let pred = icm.forward.forward(&Tensor::cat(&[&phi, &one_hot(b)?], 1)?)?;
+            let fwd = pred.sub(&phi_next.detach())?.sqr()?.sum(1)?.mean_all()?.affine(0.5, 0.0)?;
+            let icm_loss =
+                inv.affine(f64::from(1.0 - c.beta), 0.0)?.add(&fwd.affine(f64::from(c.beta), 0.0)?)?;
+            (ac.affine(f64::from(c.lambda), 0.0)?.add(&icm_loss)?, Some(inv), Some(fwd))
+        }
+        None => (ac, None, None),
+    };
+    let store = total.backward()?;
+    let ac_grads = Group { nets: vec![actor, critic] }.grads(&store)?;
+    let icm_grads = match icm {
+        Some(i) => Some(Group { nets: vec![&i.encoder, &i.inverse, &i.forward] }.grads(&store)?),
+        None => None,
+    };
+    Ok(LossOut {
+        policy: scalar(&policy)?,
+        value: scalar(&value_loss)?,
+        entropy: scalar(&entropy)?,
+        inverse: inv.map(|t| scalar(&t)).transpose()?.unwrap_or(0.0),
+        forward: fwd.map(|t| scalar(&t)).transpose()?.unwrap_or(0.0),
+        ac_grads,
+        icm_grads,
+    })
+}
