@@ -266,6 +266,10 @@ pub fn train(args: &TrainArgs) -> Result<()> {
         }
     };
 
+    if args.resume.is_none() {
+        // A first checkpoint at once, so a run killed at any moment can be resumed.
+        save_checkpoint(&trainer, &rec, &dir)?;
+    }
     let budget = trainer.cfg.episodes;
     let bar = ProgressBar::new(budget);
     bar.set_style(
@@ -295,8 +299,11 @@ pub fn train(args: &TrainArgs) -> Result<()> {
             ));
         }
     }
-    trainer.flush(&mut rec).map_err(|e| anyhow::anyhow!("{e}"))?;
+    // The last checkpoint is taken before the flush below, whose lines it does not count: a
+    // run continued with `--resume DIR --episodes N` cuts them and goes on exactly as if it had
+    // never stopped.
     save_checkpoint(&trainer, &rec, &dir)?;
+    trainer.flush(&mut rec).map_err(|e| anyhow::anyhow!("{e}"))?;
     bar.finish_and_clear();
     let wall = started.elapsed().as_secs_f64();
     let summary = serde_json::json!({
