@@ -399,3 +399,103 @@ pub fn losses(actor: &Mlp, critic: &Mlp, icm: Option<&IcmNets>, b: &Batch, c: Lo
         icm_grads,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn layer(w: &[f32], n_in: usize, n_out: usize) -> Mlp {
+        Mlp::from_params(&MlpParams { layers: vec![(w.to_vec(), vec![0.0; n_out], n_in, n_out)] }).unwrap()
+    }
+
+    #[test]
+    fn icm_loss_and_reward_by_hand() {
+        // One linear layer each. φ = identity, so φ(s) = [1, 0], φ(s') = [0, 1].
+        // Forward model f([φ, onehot(a=0)]) with rows [1,0,0,0] and [0,0,1,0]: φ̂ = [1, 1].
+        // ‖φ̂ − φ(s')‖² = 1 + 0 = 1 → L_F = 0.5, r_i = η/2 · 1.
+        // Inverse model all zeros: logits [0, 0] → L_I = ln 2.
+        let icm = IcmNets {
+            encoder: layer(&[1.0, 0.0, 0.0, 1.0], 2, 2),
+            inverse: layer(&[0.0; 8], 4, 2),
+            forward: layer(&[1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0], 4, 2),
+        };
+        let b = Batch {
+            n: 1,
+            obs_dim: 2,
+            n_actions: 2,
+            obs: &[1.0, 0.0],
+            next_obs: &[0.0, 1.0],
+            actions: &[0],
+            mask_add: &[0.0, 0.0],
+            advantages: &[0.0],
+            returns: &[0.0],
+        };
+        assert_eq!(icm_errors(&icm, &b).unwrap(), vec![1.0]);
+        let actor = layer(&[0.0; 4], 2, 2);
+        let critic = layer(&[0.0; 2], 2, 1);
+        let c = LossCoefs { ent_coef: 0.0, vf_coef: 0.5, lambda: 0.1, beta: 0.2 };
+        let out = losses(&actor, &critic, Some(&icm), &b, c).unwrap();
+        assert!((out.forward - 0.5).abs() < 1e-6, "{}", out.forward);
+        assert!((out.inverse - std::f32::consts::LN_2).abs() < 1e-6, "{}", out.inverse);
+        // Zero actor: uniform over two actions → entropy ln 2; zero critic, zero returns → 0.
+        assert!((out.entropy - std::f32::consts::LN_2).abs() < 1e-6);
+        assert_eq!(out.value, 0.0);
+        // Gradients by hand; tensors in order: encoder W, b, inverse W, b, forward W, b.
+        // β·L_F = 0.1·‖φ̂ − φ'‖², ∂/∂φ̂ = β(φ̂ − φ') = [0.2, 0]:
+        //   forward W: [0.2, 0]ᵀ ⊗ [φ, onehot] = [[0.2, 0, 0.2, 0], [0, 0, 0, 0]], bias [0.2, 0];
+        //   encoder W through φ(s) only: (W_f[:, :2]ᵀ·[0.2, 0]) ⊗ s = [[0.2, 0], [0, 0]]. Were the
+        //   target φ(s') not detached, a term −[0.2, 0]ᵀ ⊗ s' would add −0.2 at [0][1].
+        let g = out.icm_grads.unwrap();
+        let close = |a: &[f32], b: &[f32]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-6);
+        assert!(close(&g[4].data, &[0.2, 0.0, 0.2, 0.0, 0.0, 0.0, 0.0, 0.0]), "{:?}", g[4].data);
+        assert!(close(&g[5].data, &[0.2, 0.0]), "{:?}", g[5].data);
+        assert!(close(&g[0].data, &[0.2, 0.0, 0.0, 0.0]), "{:?}", g[0].data);
+    }
+
+    #[test]
+    fn masked_actions_get_probability_zero() {
+        let actor = layer(&[0.3, -0.2, 0.5, 0.1, -0.4, 0.2], 2, 3);
+        let critic = layer(&[0.0; 2], 2, 1);
+        let mask = [0.0, crate::agent::MASKED, 0.0];
+        let (logp, _) = policy_forward(&actor, &critic, &[1.0, 2.0], 1, &mask).unwrap();
+        let p: Vec<f32> = logp.iter().map(|l| l.exp()).collect();
+        assert_eq!(p[1], 0.0);
+        assert!((p[0] + p[2] - 1.0).abs() < 1e-6);
+        // The entropy over the valid actions stays finite.
+        let b = Batch {
+            n: 1,
+            obs_dim: 2,
+            n_actions: 3,
+            obs: &[1.0, 2.0],
+            next_obs: &[1.0, 2.0],
+            actions: &[2],
+            mask_add: &mask,
+            advantages: &[1.0],
+            returns: &[0.0],
+        };
+        let c = LossCoefs { ent_coef: 0.01, vf_coef: 0.5, lambda: 1.0, beta: 0.2 };
+        let out = losses(&actor, &critic, None, &b, c).unwrap();
+        assert!(out.entropy.is_finite() && out.entropy > 0.0 && out.entropy <= std::f32::consts::LN_2 + 1e-6);
+        assert!(out.ac_grads.iter().all(|g| g.data.iter().all(|x| x.is_finite())));
+    }
+
+    #[test]
+    fn optimizers_step_by_hand() {
+        // RMSprop, α = 0.5, one step on g = 2: sq = 0.5·4 = 2, p −= 0.1·2/(√2 + 0) = 0.1414…
+        let mut p = [Slot { data: vec![1.0], is_weight: true }];
+        let g = [Slot { data: vec![2.0], is_weight: true }];
+        let mut o = Optimizer::new(OptimizerSpec::RmsProp { alpha: 0.5, eps: 0.0 }, 0.1);
+        o.step(&mut p, &g);
+        assert!((p[0].data[0] - (1.0 - 0.2 / 2f32.sqrt())).abs() < 1e-6);
+        // Adam's first step moves every parameter by lr (bias-corrected m/√v = ±1).
+        let mut p = [Slot { data: vec![1.0, 1.0], is_weight: true }];
+        let g = [Slot { data: vec![3.0, -0.5], is_weight: true }];
+        let mut o = Optimizer::new(OptimizerSpec::Adam { beta1: 0.9, beta2: 0.999, eps: 0.0 }, 0.01);
+        o.step(&mut p, &g);
+        assert!((p[0].data[0] - 0.99).abs() < 1e-6 && (p[0].data[1] - 1.01).abs() < 1e-6);
+        // Clipping scales to the norm.
+        let mut g = [Slot { data: vec![3.0, 4.0], is_weight: true }];
+        assert_eq!(clip_grad_norm(&mut g, 1.0), 5.0);
+        assert!((g[0].data[0] - 0.6).abs() < 1e-5 && (g[0].data[1] - 0.8).abs() < 1e-5);
+    }
+}

@@ -4,8 +4,10 @@
 mod cli;
 mod deadlock;
 mod determinism;
+mod learning;
 mod physics;
 mod snapshots;
+mod training_cli;
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;

@@ -1,0 +1,130 @@
+//! Learning runs: bit-identical across runs and thread counts, resumable exactly, curriculum
+//! promotion, and the shipped training configs.
+
+use std::sync::Arc;
+
+use rmc_learners::{EpisodeRecord, LearnError, Recorder, TrainConfig, Trainer, UpdateRecord};
+
+use crate::{rel, root, scenario};
+
+/// Keeps every record, formatted with `{:?}` so that comparisons are bit for bit (and tell
+/// -0.0 from 0.0).
+#[derive(Default)]
+struct Mem {
+    lines: Vec<String>,
+    episodes: Vec<EpisodeRecord>,
+}
+
+impl Recorder for Mem {
+    fn episode(&mut self, r: &EpisodeRecord) -> Result<(), LearnError> {
+        self.lines.push(format!("{r:?}"));
+        self.episodes.push(r.clone());
+        Ok(())
+    }
+    fn update(&mut self, r: &UpdateRecord) -> Result<(), LearnError> {
+        self.lines.push(format!("{r:?}"));
+        Ok(())
+    }
+}
+
+fn small() -> (TrainConfig, Arc<rmc_engine::Scenario>) {
+    let path = root().join("tests/data/train/small.ron");
+    let cfg = TrainConfig::from_ron(&std::fs::read_to_string(&path).unwrap(), "small.ron").unwrap();
+    (cfg, scenario("scenarios/srmc.ron"))
+}
+
+fn train(cfg: TrainConfig, sc: &Arc<rmc_engine::Scenario>) -> (Mem, String) {
+    let mut t = Trainer::new(cfg, Arc::clone(sc)).unwrap();
+    let mut m = Mem::default();
+    while !t.finished() {
+        t.tick(&mut m).unwrap();
+    }
+    let policy = serde_json::to_string(&t.policy().unwrap()).unwrap();
+    (m, policy)
+}
+
+#[test]
+fn training_is_bit_identical_across_runs_and_thread_counts() {
+    let (cfg, sc) = small();
+    let (a, pa) = train(cfg.clone(), &sc);
+    let (b, pb) = train(cfg.clone(), &sc);
+    let (c, pc) = train(TrainConfig { threads: 2, ..cfg.clone() }, &sc);
+    assert!(a.episodes.len() >= 20, "too few episodes logged: {}", a.episodes.len());
+    assert!(a.lines.iter().any(|l| l.starts_with("UpdateRecord")), "no update ran");
+    assert_eq!(a.lines, b.lines, "two runs differ");
+    assert_eq!(pa, pb, "two runs end with different networks");
+    assert_eq!(a.lines, c.lines, "1 and 2 threads differ");
+    assert_eq!(pa, pc);
+    // A different seed is a different run.
+    let (d, _) = train(TrainConfig { seed: 6, ..cfg }, &sc);
+    assert_ne!(a.lines, d.lines);
+}
+
+#[test]
+fn resumed_run_equals_uninterrupted_run() {
+    let (cfg, sc) = small();
+    let (whole, whole_policy) = train(cfg.clone(), &sc);
+
+    let mut first = Trainer::new(TrainConfig { episodes: 9, ..cfg.clone() }, Arc::clone(&sc)).unwrap();
+    let mut m = Mem::default();
+    while !first.finished() {
+        first.tick(&mut m).unwrap();
+    }
+    // Through JSON, as on disk.
+    let json = serde_json::to_string(&first.checkpoint(Default::default()).unwrap()).unwrap();
+    drop(first);
+    let mut ck: rmc_learners::Checkpoint = serde_json::from_str(&json).unwrap();
+    ck.config.episodes = cfg.episodes;
+    let mut second = Trainer::resume(ck, Arc::clone(&sc)).unwrap();
+    while !second.finished() {
+        second.tick(&mut m).unwrap();
+    }
+    assert_eq!(m.lines, whole.lines, "the resumed run logged something else");
+    assert_eq!(serde_json::to_string(&second.policy().unwrap()).unwrap(), whole_policy);
+}
+
+#[test]
+fn curriculum_promotes_on_an_easy_target() {
+    // gRMC with one workpiece of each type: the buffers make it easy from the start.
+    let sc = scenario("scenarios/grmc.ron");
+    let cfg = TrainConfig {
+        episodes: 40,
+        n_envs: 4,
+        icm: Some(Default::default()),
+        curriculum: Some(rmc_learners::config::CurriculumConfig {
+            targets: vec![1, 2, 3],
+            window: 4,
+            threshold: 0.5,
+        }),
+        ..TrainConfig::default_srmc()
+    };
+    let (m, _) = train(cfg, &sc);
+    let stages: Vec<usize> = m.episodes.iter().map(|e| e.stage).collect();
+    assert_eq!(stages[0], 0);
+    assert!(stages.iter().any(|&s| s >= 1), "never promoted: {stages:?}");
+    // Each episode's target is its stage's.
+    for e in &m.episodes {
+        assert_eq!(e.target, [1, 2, 3][e.stage]);
+    }
+}
+
+#[test]
+fn shipped_training_configs_validate() {
+    insta::glob!("../../scenarios/train", "*.ron", |file| {
+        let text = std::fs::read_to_string(file).unwrap();
+        let cfg = TrainConfig::from_ron(&text, &rel(file)).unwrap_or_else(|e| panic!("{e}"));
+        let cell = file.parent().unwrap().join(&cfg.scenario);
+        assert!(cell.exists(), "{} names a missing scenario", rel(file));
+        scenario(&rel(&cell.canonicalize().unwrap()));
+    });
+}
+
+#[test]
+fn invalid_training_configs() {
+    insta::glob!("../data/invalid-train", "*.ron", |file| {
+        let text = std::fs::read_to_string(file).unwrap();
+        let errors = TrainConfig::from_ron(&text, &rel(file)).expect_err("an invalid config validated");
+        assert!(errors.0.iter().all(|e| e.pos.is_some()), "{errors}");
+        insta::assert_snapshot!("errors", errors.to_string());
+    });
+}
