@@ -155,6 +155,9 @@ fn load_cell(path: &Path) -> Result<Arc<Scenario>> {
     crate::output::load_scenario(path)
 }
 
+/// The built-in default run's cell, so `rmc train` works from any directory.
+const DEFAULT_SCENARIO: &str = include_str!("../scenarios/srmc.ron");
+
 /// Opens a CSV for appending after cutting it to `len` bytes (drops lines written after the
 /// checkpoint, so a resumed run's files equal an uninterrupted run's).
 fn reopen(path: &Path, len: u64) -> Result<File> {
@@ -199,18 +202,20 @@ pub fn train(args: &TrainArgs) -> Result<()> {
             (trainer, dir.clone(), CsvRecorder { episodes, updates, lengths, last: None, type_names })
         }
         None => {
-            let (mut cfg, scenario_path, stem) = match &args.config {
+            let (mut cfg, scenario_text, stem) = match &args.config {
                 Some(p) => {
                     let (cfg, sp) = load_config(p)?;
                     let stem = p
                         .file_stem()
                         .map(|s| s.to_string_lossy().into_owned())
                         .unwrap_or_else(|| "run".into());
-                    (cfg, sp, stem)
+                    (cfg, (read_text(&sp)?, sp.display().to_string()), stem)
                 }
-                None => {
-                    (TrainConfig::default_srmc(), PathBuf::from("scenarios/srmc.ron"), "srmc-icm-gm".into())
-                }
+                None => (
+                    TrainConfig::default_srmc(),
+                    (DEFAULT_SCENARIO.to_owned(), "srmc.ron (built in)".to_owned()),
+                    "srmc-icm-gm".to_owned(),
+                ),
             };
             if let Some(s) = args.seed {
                 cfg.seed = s;
@@ -221,7 +226,9 @@ pub fn train(args: &TrainArgs) -> Result<()> {
             if let Some(t) = args.threads {
                 cfg.threads = t as usize;
             }
-            let sc = load_cell(&scenario_path)?;
+            let sc = Scenario::from_ron(&scenario_text.0, &scenario_text.1)
+                .map(Arc::new)
+                .map_err(|e| InvalidInput(e.to_string()))?;
             let dir =
                 args.out.clone().unwrap_or_else(|| PathBuf::from(format!("runs/{stem}-seed{}", cfg.seed)));
             if dir.exists() {
@@ -239,7 +246,7 @@ pub fn train(args: &TrainArgs) -> Result<()> {
             }
             fs::create_dir_all(&dir)
                 .map_err(|e| InvalidInput(format!("cannot create {}: {e}", dir.display())))?;
-            write_atomic(&dir.join("scenario.ron"), read_text(&scenario_path)?.as_bytes())?;
+            write_atomic(&dir.join("scenario.ron"), scenario_text.0.as_bytes())?;
             let mut resolved = cfg.clone();
             resolved.scenario = "scenario.ron".into();
             let pretty = ron::ser::PrettyConfig::new().struct_names(true);

@@ -13,10 +13,23 @@ pub fn gae(
     gamma: f32,
     lambda: f32,
 ) -> (Vec<f32>, Vec<f32>) {
+    gae_with(rewards, values, next_values, dones, |_| gamma, lambda)
+}
+
+/// GAE with a discount per transition (`gamma_of(t)`), for semi-MDP discounting `γ^Δt`.
+pub fn gae_with(
+    rewards: &[f32],
+    values: &[f32],
+    next_values: &[f32],
+    dones: &[bool],
+    gamma_of: impl Fn(usize) -> f32,
+    lambda: f32,
+) -> (Vec<f32>, Vec<f32>) {
     let n = rewards.len();
     let mut adv = vec![0.0; n];
     let mut next_adv = 0.0;
     for t in (0..n).rev() {
+        let gamma = gamma_of(t);
         let not_done = if dones[t] { 0.0 } else { 1.0 };
         let delta = rewards[t] + gamma * not_done * next_values[t] - values[t];
         next_adv = delta + gamma * lambda * not_done * next_adv;
@@ -82,6 +95,14 @@ mod tests {
         // λ = 1, no terminal: A0 + V0 = r0 + γ r1 + γ² V(s2).
         let (_, ret) = gae(&[1.0, 2.0], &[0.0, 0.0], &[0.0, 10.0], &[false, false], 0.5, 1.0);
         assert!((ret[0] - (1.0 + 0.5 * 2.0 + 0.25 * 10.0)).abs() < 1e-6);
+    }
+
+    #[test]
+    fn semi_mdp_discount_per_transition() {
+        // One step of 3 s at γ = 0.9 per second: the bootstrap is discounted by 0.9³ = 0.729.
+        let dt = [3.0f32];
+        let (_, ret) = gae_with(&[0.0], &[0.0], &[1.0], &[false], |t| 0.9f32.powf(dt[t]), 1.0);
+        assert!((ret[0] - 0.729).abs() < 1e-6);
     }
 
     #[test]

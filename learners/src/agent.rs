@@ -4,7 +4,7 @@
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::a2c::{gae, RunningStats};
+use crate::a2c::{gae, gae_with, RunningStats};
 use crate::config::{A2cConfig, IcmConfig};
 use crate::gm::{GmConfig, GmState};
 use crate::nn::{self, clip_grad_norm, Batch, Group, IcmNets, LossCoefs, Mlp, MlpParams, Optimizer, Result};
@@ -54,6 +54,8 @@ pub struct Transition {
     pub next_obs: Vec<f32>,
     pub next_value: f32,
     pub done: bool,
+    /// Simulated seconds from this decision to the next one.
+    pub dt: f32,
     /// Which episode it belongs to: `(env, episode of that env)`.
     pub episode: (usize, u64),
 }
@@ -237,7 +239,11 @@ impl Agent {
             let v: Vec<f32> = g.iter().map(|t| t.value).collect();
             let nv: Vec<f32> = g.iter().map(|t| t.next_value).collect();
             let dn: Vec<bool> = g.iter().map(|t| t.done).collect();
-            let (a, ret) = gae(&r, &v, &nv, &dn, a2c.gamma, a2c.gae_lambda);
+            let (a, ret) = if a2c.per_second {
+                gae_with(&r, &v, &nv, &dn, |k| a2c.gamma.powf(g[k].dt), a2c.gae_lambda)
+            } else {
+                gae(&r, &v, &nv, &dn, a2c.gamma, a2c.gae_lambda)
+            };
             advantages.extend(a);
             returns.extend(ret);
             per_group.push(int_rewards[i..i + m].to_vec());

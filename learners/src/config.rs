@@ -26,7 +26,10 @@ pub struct A2cConfig {
     pub optimizer: OptimizerSpec,
     /// Decisions per agent per environment between updates.
     pub n_steps: usize,
+    /// Discount per decision, or per simulated second when `per_second` is set.
     pub gamma: f32,
+    /// Semi-MDP discounting: a transition lasting Δt seconds is discounted by `gamma^Δt`.
+    pub per_second: bool,
     pub gae_lambda: f32,
     pub ent_coef: f32,
     pub vf_coef: f32,
@@ -43,6 +46,7 @@ impl Default for A2cConfig {
             optimizer: OptimizerSpec::RmsProp { alpha: 0.99, eps: 1e-5 },
             n_steps: 5,
             gamma: 0.99,
+            per_second: false,
             gae_lambda: 0.95,
             ent_coef: 0.01,
             vf_coef: 0.5,
@@ -179,7 +183,7 @@ impl TrainConfig {
             n_envs: default_envs(),
             threads: 1,
             agents: AgentsMode::Distributed,
-            reward: None,
+            reward: Some(RewardSpec::default()),
             a2c: A2cConfig::default(),
             icm: Some(IcmConfig::default()),
             gm: Some(GmConfig::default()),

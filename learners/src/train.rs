@@ -59,6 +59,8 @@ struct Pending {
     action: u32,
     value: f32,
     reward: f32,
+    /// Simulated time of the decision, ticks.
+    at: u64,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -458,6 +460,7 @@ impl Trainer {
                         next_obs: env.obs.clone(),
                         next_value: values[k],
                         done: false,
+                        dt: (env.sim.now() - p.at) as f32 / 1000.0,
                         episode: (i, env.st.episode),
                     };
                     self.logs.entry((i, env.st.episode)).or_default().pending += 1;
@@ -469,6 +472,7 @@ impl Trainer {
                     action,
                     value: values[k],
                     reward: 0.0,
+                    at: env.sim.now(),
                 });
                 chosen[i] = Some(action);
             }
@@ -546,6 +550,7 @@ impl Trainer {
                     next_obs: final_obs.clone(),
                     next_value: 0.0,
                     done: true,
+                    dt: (env.sim.now() - p.at) as f32 / 1000.0,
                     episode: key,
                 };
                 self.logs.entry(key).or_default().pending += 1;

@@ -128,3 +128,11 @@ fn invalid_training_configs() {
         insta::assert_snapshot!("errors", errors.to_string());
     });
 }
+
+#[test]
+fn the_built_in_default_is_the_shipped_srmc_icm_gm_config() {
+    let text = std::fs::read_to_string(root().join("scenarios/train/srmc-icm-gm.ron")).unwrap();
+    let shipped = TrainConfig::from_ron(&text, "srmc-icm-gm.ron").unwrap();
+    let builtin = TrainConfig::default_srmc();
+    assert_eq!(TrainConfig { scenario: builtin.scenario.clone(), ..shipped }, builtin);
+}
