@@ -287,8 +287,12 @@ pub fn train(args: &TrainArgs) -> Result<()> {
     bar.set_position(trainer.episodes_ended());
     let every = trainer.cfg.checkpoint_every;
     let mut next_ck = trainer.episodes_ended().checked_div(every).map_or(u64::MAX, |k| (k + 1) * every);
+    let mut first_success_wall = None;
     while !trainer.finished() {
         trainer.tick(&mut rec).map_err(|e| anyhow::anyhow!("training failed: {e}"))?;
+        if first_success_wall.is_none() && trainer.first_success().is_some() {
+            first_success_wall = Some(started.elapsed().as_secs_f64());
+        }
         if trainer.episodes_ended() >= next_ck && !trainer.finished() {
             save_checkpoint(&trainer, &rec, &dir)?;
             next_ck += every;
@@ -320,6 +324,7 @@ pub fn train(args: &TrainArgs) -> Result<()> {
         "final_stage": trainer.stage(),
         "final_stage_target": trainer.stage_target(),
         "wall_seconds": wall,
+        "wall_seconds_to_first_success": first_success_wall,
     });
     write_atomic(&dir.join("summary.json"), serde_json::to_string_pretty(&summary)?.as_bytes())?;
     if !args.no_plots {
