@@ -136,3 +136,22 @@ fn the_built_in_default_is_the_shipped_srmc_icm_gm_config() {
     let builtin = TrainConfig::default_srmc();
     assert_eq!(TrainConfig { scenario: builtin.scenario.clone(), ..shipped }, builtin);
 }
+
+#[test]
+fn a_central_agent_decides_for_every_robot() {
+    // srmc-shared: either robot may move either type, so one agent must learn for both.
+    let sc = scenario("scenarios/srmc-shared.ron");
+    let (cfg, _) = small();
+    let cfg = TrainConfig { agents: rmc_learners::AgentsMode::Central, episodes: 8, ..cfg };
+    let (a, pa) = train(cfg.clone(), &sc);
+    let (b, pb) = train(cfg, &sc);
+    assert!(!a.episodes.is_empty());
+    assert_eq!(a.lines, b.lines);
+    assert_eq!(pa, pb);
+    let policy: rmc_learners::PolicyFile = serde_json::from_str(&pa).unwrap();
+    assert_eq!(policy.agents.len(), 1);
+    // Its input carries the acting robot: the layout's features plus one flag per robot.
+    let layout = rmc_engine::ObsLayout::new(&sc);
+    assert_eq!(policy.agents[0].obs_dim, layout.len() + sc.robots.len());
+    assert!(a.lines.iter().any(|l| l.contains("agent: 0")));
+}
