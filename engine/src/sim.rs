@@ -22,6 +22,8 @@ use crate::scenario::Scenario;
 use crate::time::Tick;
 use crate::trace::{TraceEvent, TraceKind, WpRef};
 
+mod invariants;
+
 /// Why an episode ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
 #[serde(rename_all = "snake_case")]

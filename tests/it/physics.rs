@@ -1,6 +1,8 @@
 //! The trace checker: replays a JSON Lines trace against its scenario and asserts the physics
 //! of CELL-MODEL.md — conservation, capacities, one transfer per robot at a time, route order,
-//! travel and process durations, reservations, a monotone clock, and the §6 fields.
+//! travel and process durations, reservations, release times, FIFO order, decisions only for
+//! idle robots with a feasible move, a monotone clock, what each episode end claims, and the §6
+//! fields.
 
 use std::collections::HashMap;
 
@@ -24,11 +26,14 @@ struct Wp {
     /// Processing at its machine has finished (or it never was processed there).
     ready: bool,
     reserved: bool,
+    /// When it arrived where it is, as (time, line): the FIFO order of a buffer.
+    arrived: (Tick, usize),
 }
 
 #[derive(Clone, Debug)]
 struct Transfer {
     wp: String,
+    ty: usize,
     from: StationId,
     to: StationId,
     start: Tick,
@@ -59,6 +64,69 @@ pub struct Replay {
     pub reason: String,
     pub makespan: Tick,
     pub completed: Vec<u64>,
+    pub decisions: u64,
+}
+
+/// The cell as the trace has built it so far.
+struct State<'a> {
+    sc: &'a Scenario,
+    wps: HashMap<String, Wp>,
+    robots: Vec<RobotSt>,
+    occupancy: Vec<u32>,
+    reserved: Vec<u32>,
+}
+
+impl State<'_> {
+    /// The workpiece a move of type `ty` takes from `a`: at a source the lowest id, at a buffer
+    /// the oldest arrival (FIFO per type), at a machine the finished one.
+    fn available(&self, a: StationId, ty: usize) -> Option<&str> {
+        self.wps
+            .iter()
+            .filter(|(_, w)| w.ty == ty && w.place == Place::At(a) && !w.reserved && w.ready)
+            .min_by_key(|(_, w)| w.arrived)
+            .map(|(n, _)| n.as_str())
+    }
+
+    /// Whether `mv` is feasible for an idle robot now (CELL-MODEL.md §4).
+    fn feasible(&self, mv: rmc_engine::Move) -> bool {
+        let sc = self.sc;
+        let l = sc.link(mv.link);
+        let b = l.to;
+        let st = sc.station(b);
+        if st.is_bounded() && self.occupancy[b.index()] + self.reserved[b.index()] >= st.capacity {
+            return false;
+        }
+        let Some(name) = self.available(l.from, mv.ty.index()) else { return false };
+        let wp = &self.wps[name];
+        let def = &sc.types[wp.ty];
+        match st.kind {
+            StationKind::Machine => def.route.get(wp.step).is_some_and(|alts| alts.contains(&b)),
+            StationKind::Buffer => true,
+            StationKind::Sink => wp.step == def.route.len() && b == def.sink,
+            StationKind::Source => false,
+        }
+    }
+
+    fn any_feasible(&self, r: RobotId) -> bool {
+        self.sc.robot(r).actions.iter().any(|&m| self.feasible(m))
+    }
+
+    /// The robot's move along `from -> to` for type `ty`: (from, to, type, robot) names at most
+    /// one link, since validation refuses duplicates.
+    fn find_move(&self, r: RobotId, from: StationId, to: StationId, ty: usize) -> Option<rmc_engine::Move> {
+        self.sc.robot(r).actions.iter().copied().find(|m| {
+            let l = self.sc.link(m.link);
+            l.from == from && l.to == to && m.ty.index() == ty
+        })
+    }
+}
+
+/// Releases due by time `t`: everything at 0, or one every `interval` from 0.
+fn due(def: &rmc_engine::WpTypeDef, t: Tick) -> u64 {
+    match def.interval {
+        None => def.quantity,
+        Some(dt) => (t / dt).saturating_add(1).min(def.quantity),
+    }
 }
 
 /// Replays `jsonl` against `sc`; an `Err` names the first violated rule and the line.
@@ -68,15 +136,22 @@ pub fn check_trace(sc: &Scenario, jsonl: &str) -> Result<Replay> {
     let ty_of: HashMap<&str, usize> =
         sc.types.iter().enumerate().map(|(i, t)| (t.name.as_str(), i)).collect();
     let st = |name: &str| station.get(name).copied().ok_or_else(|| anyhow!("unknown station {name}"));
+    let ty_named = |name: &str| ty_of.get(name).copied().ok_or_else(|| anyhow!("unknown type {name}"));
 
-    let mut wps: HashMap<String, Wp> = HashMap::new();
-    let mut robots: Vec<RobotSt> =
-        sc.robots.iter().map(|r| RobotSt { pos: r.home, transfer: None }).collect();
-    let mut occupancy = vec![0u32; sc.cell.station_count()];
-    let mut reserved = vec![0u32; sc.cell.station_count()];
+    let mut s = State {
+        sc,
+        wps: HashMap::new(),
+        robots: sc.robots.iter().map(|r| RobotSt { pos: r.home, transfer: None }).collect(),
+        occupancy: vec![0u32; sc.cell.station_count()],
+        reserved: vec![0u32; sc.cell.station_count()],
+    };
     let mut processing: HashMap<StationId, (String, Tick)> = HashMap::new();
-    let mut last_place: Option<(Tick, String, StationId)> = None;
+    let mut released = vec![0u64; sc.types.len()];
     let mut completed = vec![0u64; sc.types.len()];
+    let mut decisions = 0u64;
+    // The line that must come next: (event, field, its value), and why.
+    let mut expect: Option<(&str, &str, String, &str)> = None;
+    let mut last_place: Option<(Tick, String, StationId)> = None;
     let mut clock = 0;
     let mut ended = None;
     let mut lines = jsonl.lines();
@@ -95,37 +170,85 @@ pub fn check_trace(sc: &Scenario, jsonl: &str) -> Result<Replay> {
         let at = || format!("line {lineno} (t={t}, {ev})");
         ensure!(ended.is_none(), "{}: event after episode_end", at());
         ensure!(t >= clock, "{}: clock went back from {clock}", at());
+        ensure!(t <= sc.limits.time, "{}: past the time limit {}", at(), sc.limits.time);
+        if let Some((want, key, who, why)) = expect.take() {
+            let got = v.get(key).and_then(Value::as_str).unwrap_or("");
+            ensure!(ev == want && got == who, "{}: expected {want} of {who} ({why})", at());
+        }
         clock = t;
         match ev {
             "release" => {
                 let name = text(&v, "wp")?.to_owned();
-                let ty = *ty_of.get(text(&v, "type")?).context("unknown type")?;
-                let s = st(text(&v, "station")?)?;
-                ensure!(s == sc.types[ty].source, "{}: released away from its source", at());
-                ensure!(name.starts_with(&format!("{}#", sc.types[ty].name)), "{}: bad id {name}", at());
-                ensure!(!wps.contains_key(&name), "{}: {name} released twice", at());
-                wps.insert(name, Wp { ty, place: Place::At(s), step: 0, ready: true, reserved: false });
+                let ty = ty_named(text(&v, "type")?)?;
+                let def = &sc.types[ty];
+                let s_at = st(text(&v, "station")?)?;
+                ensure!(s_at == def.source, "{}: released away from its source", at());
+                let k = released[ty];
+                ensure!(k < def.quantity, "{}: more releases than the quantity {}", at(), def.quantity);
+                ensure!(
+                    name == format!("{}#{k}", def.name),
+                    "{}: release {name} out of order, expected #{k}",
+                    at()
+                );
+                let when = def.interval.map_or(0, |dt| dt.saturating_mul(k));
+                ensure!(t == when, "{}: {name} released at {t}, its interval says {when}", at());
+                released[ty] += 1;
+                ensure!(!s.wps.contains_key(&name), "{}: {name} released twice", at());
+                s.wps.insert(
+                    name,
+                    Wp {
+                        ty,
+                        place: Place::At(s_at),
+                        step: 0,
+                        ready: true,
+                        reserved: false,
+                        arrived: (t, lineno),
+                    },
+                );
             }
             "decide" => {
                 let r = *robot.get(text(&v, "robot")?).context("unknown robot")?;
-                ensure!(robots[r.index()].transfer.is_none(), "{}: a busy robot decided", at());
+                ensure!(s.robots[r.index()].transfer.is_none(), "{}: a busy robot decided", at());
+                ensure!(s.any_feasible(r), "{}: asked a robot that has no feasible move", at());
+                decisions += 1;
+                ensure!(decisions <= sc.limits.decisions, "{}: past the decision limit", at());
                 let action = field(&v, "action")?;
                 if action.as_str() != Some("wait") {
                     let link = field(action, "link")?.as_array().context("link is not a list")?;
                     ensure!(link.len() == 2, "{}: link needs two stations", at());
-                    text(action, "type")?;
+                    let name = |i: usize| link[i].as_str().context("station is not a string");
+                    let (from, to) = (st(name(0)?)?, st(name(1)?)?);
+                    let ty = ty_named(text(action, "type")?)?;
+                    let mv = s
+                        .find_move(r, from, to, ty)
+                        .with_context(|| format!("{}: not in the robot's action list", at()))?;
+                    ensure!(s.feasible(mv), "{}: an infeasible move was taken", at());
+                    expect = Some((
+                        "move_start",
+                        "robot",
+                        text(&v, "robot")?.to_owned(),
+                        "a move starts when decided",
+                    ));
                 }
             }
             "move_start" => {
                 let r = *robot.get(text(&v, "robot")?).context("unknown robot")?;
                 let (from, to) = (st(text(&v, "from")?)?, st(text(&v, "to")?)?);
                 let name = text(&v, "wp")?.to_owned();
+                let first =
+                    s.available(from, s.wps.get(&name).map_or(usize::MAX, |w| w.ty)).map(str::to_owned);
+                let State { robots, wps, occupancy, reserved, .. } = &mut s;
                 let rs = &mut robots[r.index()];
                 ensure!(rs.transfer.is_none(), "{}: robot already busy (two transfers at once)", at());
                 let wp = wps.get_mut(&name).with_context(|| format!("{}: unknown workpiece {name}", at()))?;
                 ensure!(wp.place == Place::At(from), "{}: {name} is not at {from:?}", at());
                 ensure!(!wp.reserved, "{}: {name} already reserved", at());
                 ensure!(wp.ready, "{}: {name} still in process", at());
+                ensure!(
+                    first.as_deref() == Some(name.as_str()),
+                    "{}: {name} jumps the queue ({first:?} first)",
+                    at()
+                );
                 let def = &sc.types[wp.ty];
                 let link_ok = sc.cell.link_ids().any(|l| {
                     let l = sc.link(l);
@@ -157,77 +280,84 @@ pub fn check_trace(sc: &Scenario, jsonl: &str) -> Result<Replay> {
                     reserved[to.index()] += 1;
                 }
                 wp.reserved = true;
-                rs.transfer = Some(Transfer { wp: name, from, to, start: t, picked_at: None });
+                rs.transfer = Some(Transfer { wp: name, ty: wp.ty, from, to, start: t, picked_at: None });
             }
             "pick" => {
                 let r = *robot.get(text(&v, "robot")?).context("unknown robot")?;
-                let s = st(text(&v, "station")?)?;
+                let s_at = st(text(&v, "station")?)?;
                 let name = text(&v, "wp")?;
-                let rs = &mut robots[r.index()];
+                let rs = &mut s.robots[r.index()];
                 let tr =
                     rs.transfer.as_mut().with_context(|| format!("{}: pick without a transfer", at()))?;
                 ensure!(
-                    tr.wp == name && tr.from == s && tr.picked_at.is_none(),
+                    tr.wp == name && tr.from == s_at && tr.picked_at.is_none(),
                     "{}: pick does not match its move",
                     at()
                 );
-                let expect = tr.start + sc.travel(r, rs.pos, s) + sc.robot(r).pick;
-                ensure!(t == expect, "{}: pick at {t}, travel and pick time say {expect}", at());
+                let expect_t = tr.start + sc.travel(r, rs.pos, s_at) + sc.robot(r).pick;
+                ensure!(t == expect_t, "{}: pick at {t}, travel and pick time say {expect_t}", at());
                 tr.picked_at = Some(t);
-                let wp = wps.get_mut(name).context("unknown workpiece")?;
-                if sc.station(s).is_bounded() {
-                    occupancy[s.index()] -= 1;
+                let wp = s.wps.get_mut(name).context("unknown workpiece")?;
+                if sc.station(s_at).is_bounded() {
+                    s.occupancy[s_at.index()] -= 1;
                 }
                 wp.place = Place::Carried(r);
-                rs.pos = s;
+                rs.pos = s_at;
             }
             "place" => {
                 let r = *robot.get(text(&v, "robot")?).context("unknown robot")?;
-                let s = st(text(&v, "station")?)?;
+                let s_at = st(text(&v, "station")?)?;
                 let name = text(&v, "wp")?.to_owned();
-                let rs = &mut robots[r.index()];
-                let tr = rs.transfer.take().with_context(|| format!("{}: place without a transfer", at()))?;
+                let tr = s.robots[r.index()]
+                    .transfer
+                    .take()
+                    .with_context(|| format!("{}: place without a transfer", at()))?;
                 let picked = tr.picked_at.with_context(|| format!("{}: place before pick", at()))?;
-                ensure!(tr.wp == name && tr.to == s, "{}: place does not match its move", at());
-                let link = sc
-                    .cell
-                    .link_ids()
-                    .find(|&l| {
-                        sc.link(l).from == tr.from && sc.link(l).to == s && sc.link(l).robots.contains(&r)
-                    })
-                    .context("no link")?;
-                let expect = picked + sc.link_travel(r, link) + sc.robot(r).place;
-                ensure!(t == expect, "{}: place at {t}, travel and place time say {expect}", at());
-                let wp = wps.get_mut(&name).context("unknown workpiece")?;
+                ensure!(tr.wp == name && tr.to == s_at, "{}: place does not match its move", at());
+                let mv = s.find_move(r, tr.from, s_at, tr.ty).context("no link for this transfer")?;
+                let expect_t = picked + sc.link_travel(r, mv.link) + sc.robot(r).place;
+                ensure!(t == expect_t, "{}: place at {t}, travel and place time say {expect_t}", at());
+                s.robots[r.index()].pos = s_at;
+                let wp = s.wps.get_mut(&name).context("unknown workpiece")?;
                 ensure!(wp.place == Place::Carried(r), "{}: {name} is not on this robot", at());
                 wp.reserved = false;
-                rs.pos = s;
-                if sc.station(s).is_bounded() {
-                    reserved[s.index()] -= 1;
-                    occupancy[s.index()] += 1;
+                if sc.station(s_at).is_bounded() {
+                    s.reserved[s_at.index()] -= 1;
+                    s.occupancy[s_at.index()] += 1;
                     ensure!(
-                        occupancy[s.index()] <= sc.station(s).capacity,
-                        "{}: capacity exceeded at {s:?}",
+                        s.occupancy[s_at.index()] <= sc.station(s_at).capacity,
+                        "{}: capacity exceeded at {s_at:?}",
                         at()
                     );
                 }
-                wp.place = Place::At(s);
-                wp.ready = sc.station(s).kind != StationKind::Machine;
-                last_place = Some((t, name, s));
+                wp.place = Place::At(s_at);
+                wp.arrived = (t, lineno);
+                wp.ready = sc.station(s_at).kind != StationKind::Machine;
+                match sc.station(s_at).kind {
+                    StationKind::Machine => {
+                        expect = Some(("process_start", "wp", name.clone(), "processing starts on the place"))
+                    }
+                    StationKind::Sink => {
+                        expect = Some(("complete", "wp", name.clone(), "a part completes on the place"))
+                    }
+                    _ => {}
+                }
+                last_place = Some((t, name, s_at));
             }
             "process_start" => {
-                let s = st(text(&v, "station")?)?;
+                let s_at = st(text(&v, "station")?)?;
                 let name = text(&v, "wp")?.to_owned();
                 let until = num(&v, "until")?;
                 ensure!(
-                    last_place.as_ref() == Some(&(t, name.clone(), s)),
+                    last_place.as_ref() == Some(&(t, name.clone(), s_at)),
                     "{}: processing does not start with the place",
                     at()
                 );
-                let wp = &wps[&name];
+                let wp = &s.wps[&name];
                 let ty = rmc_engine::WpType(wp.ty as u32);
+                ensure!(until >= t, "{}: processing ends before it starts", at());
                 let d = until - t;
-                match sc.process_time(s, ty).context("no processing time")? {
+                match sc.process_time(s_at, ty).context("no processing time")? {
                     Dist::Fixed(x) => {
                         ensure!(d == *x, "{}: processing took {d}, the scenario says {x}", at())
                     }
@@ -246,24 +376,25 @@ pub fn check_trace(sc: &Scenario, jsonl: &str) -> Result<Replay> {
                     Dist::Normal(..) | Dist::Exponential(..) => {}
                 }
                 ensure!(
-                    processing.insert(s, (name, until)).is_none(),
+                    processing.insert(s_at, (name, until)).is_none(),
                     "{}: machine already processing",
                     at()
                 );
             }
             "process_end" => {
-                let s = st(text(&v, "station")?)?;
+                let s_at = st(text(&v, "station")?)?;
                 let name = text(&v, "wp")?;
                 let (w, until) =
-                    processing.remove(&s).with_context(|| format!("{}: nothing in process", at()))?;
+                    processing.remove(&s_at).with_context(|| format!("{}: nothing in process", at()))?;
                 ensure!(w == name && until == t, "{}: process_end does not match its start", at());
-                let wp = wps.get_mut(name).context("unknown workpiece")?;
+                let wp = s.wps.get_mut(name).context("unknown workpiece")?;
                 wp.step += 1;
                 wp.ready = true;
+                wp.arrived = (t, lineno);
             }
             "complete" => {
                 let name = text(&v, "wp")?;
-                let wp = wps.get_mut(name).context("unknown workpiece")?;
+                let wp = s.wps.get_mut(name).context("unknown workpiece")?;
                 let def = &sc.types[wp.ty];
                 ensure!(text(&v, "type")? == def.name, "{}: wrong type", at());
                 ensure!(wp.place == Place::At(def.sink), "{}: completed away from its sink", at());
@@ -275,21 +406,49 @@ pub fn check_trace(sc: &Scenario, jsonl: &str) -> Result<Replay> {
                 let reason = text(&v, "reason")?.to_owned();
                 let makespan = num(&v, "makespan")?;
                 ensure!(makespan == t, "{}: makespan is not the end time", at());
+                for (ty, def) in sc.types.iter().enumerate() {
+                    ensure!(
+                        released[ty] == due(def, t),
+                        "{}: {} of {} released, {} due",
+                        at(),
+                        released[ty],
+                        def.name,
+                        due(def, t)
+                    );
+                }
+                let target = sc.types.iter().zip(&completed).all(|(d, &c)| c == d.quantity);
                 match reason.as_str() {
-                    "target_reached" => ensure!(
-                        sc.types.iter().zip(&completed).all(|(d, &c)| c == d.quantity),
-                        "{}: target_reached with {completed:?} completed",
-                        at()
-                    ),
+                    "target_reached" => {
+                        ensure!(target, "{}: target_reached with {completed:?} completed", at())
+                    }
                     "deadlock" => {
+                        ensure!(!target, "{}: deadlock with the target reached", at());
                         ensure!(
-                            robots.iter().all(|r| r.transfer.is_none()),
+                            s.robots.iter().all(|r| r.transfer.is_none()),
                             "{}: deadlock while a robot is busy",
                             at()
                         );
                         ensure!(processing.is_empty(), "{}: deadlock while a machine processes", at());
+                        ensure!(
+                            sc.types.iter().zip(&released).all(|(d, &n)| n == d.quantity),
+                            "{}: deadlock with releases pending",
+                            at()
+                        );
+                        for r in sc.robot_ids() {
+                            ensure!(
+                                !s.any_feasible(r),
+                                "{}: deadlock while {} can move",
+                                at(),
+                                sc.robot(r).name
+                            );
+                        }
                     }
-                    "time_limit" | "decision_limit" => {}
+                    "time_limit" => ensure!(t == sc.limits.time, "{}: time_limit before the limit", at()),
+                    "decision_limit" => ensure!(
+                        decisions == sc.limits.decisions,
+                        "{}: decision_limit after {decisions} decisions",
+                        at()
+                    ),
                     other => bail!("{}: unknown reason {other}", at()),
                 }
                 ended = Some((reason, makespan));
@@ -298,9 +457,10 @@ pub fn check_trace(sc: &Scenario, jsonl: &str) -> Result<Replay> {
         }
         // Conservation: every released workpiece is in exactly one place, and the counts add up.
         let in_cell =
-            wps.values().filter(|w| matches!(w.place, Place::At(s) if sc.station(s).is_bounded())).count();
-        ensure!(in_cell as u32 == occupancy.iter().sum::<u32>(), "{}: workpieces lost or duplicated", at());
+            s.wps.values().filter(|w| matches!(w.place, Place::At(a) if sc.station(a).is_bounded())).count();
+        ensure!(in_cell as u32 == s.occupancy.iter().sum::<u32>(), "{}: workpieces lost or duplicated", at());
     }
+    ensure!(expect.is_none(), "the trace ends in the middle of an event: {expect:?}");
     let (reason, makespan) = ended.context("trace has no episode_end")?;
-    Ok(Replay { reason, makespan, completed })
+    Ok(Replay { reason, makespan, completed, decisions })
 }

@@ -1,0 +1,66 @@
+//! What every fuzz target shares: turning raw bytes into text, and running a validated
+//! scenario for a bounded number of decisions so one input never takes long.
+//!
+//! A new input format (a training configuration, say) gets a target in `fuzz_targets/` that
+//! calls its parser through [`text`] and, when the parser accepts, exercises the result as
+//! [`simulate_capped`] does for scenarios.
+
+use std::sync::Arc;
+
+use rmc_engine::policy::Baseline;
+use rmc_engine::{Action, Scenario, Sim, SimConfig, Status};
+
+/// The file name errors are reported under.
+pub const FILE: &str = "fuzz.ron";
+
+/// The input as text; invalid UTF-8 is replaced, as a lossy reader of a file would.
+pub fn text(data: &[u8]) -> std::borrow::Cow<'_, str> {
+    String::from_utf8_lossy(data)
+}
+
+/// Parses and validates; an error must name the file and, for text that parsed, a position.
+pub fn check_scenario(src: &str) -> Option<Scenario> {
+    match Scenario::from_ron(src, FILE) {
+        Ok(sc) => Some(sc),
+        Err(errs) => {
+            assert!(!errs.0.is_empty(), "an error result without errors");
+            for e in &errs.0 {
+                assert_eq!(e.file, FILE);
+                assert!(e.pos.is_some(), "error without a position: {e}");
+                assert!(!e.to_string().is_empty());
+            }
+            None
+        }
+    }
+}
+
+/// Runs one episode of `sc` under `policy` with at most `decisions` decisions and `secs`
+/// simulated seconds, checking the engine's invariants after every step.
+pub fn simulate_capped(sc: &Scenario, policy: Baseline, seed: u64, decisions: u64, secs: u64) {
+    let mut sc = sc.clone();
+    sc.limits.decisions = sc.limits.decisions.min(decisions);
+    sc.limits.time = sc.limits.time.min(secs * 1000);
+    let mut sim = Sim::new(Arc::new(sc), SimConfig::default());
+    let mut ctl = policy.controller();
+    ctl.begin(&sim, seed);
+    let mut step = sim.reset(seed);
+    loop {
+        if let Err(e) = sim.check_invariants() {
+            panic!("invariant broken: {e}");
+        }
+        match step.status {
+            Status::Done(_) => return,
+            Status::Decide(dp) => {
+                let a = ctl.decide(&sim, &dp);
+                step = match sim.step(a) {
+                    Ok(s) => s,
+                    // A baseline may answer Wait when it is refused; take any feasible move.
+                    Err(_) => {
+                        let i = sim.mask().iter().position(|&f| f).expect("a decision without a feasible move");
+                        sim.step(Action::Move(i)).expect("a feasible move was refused")
+                    }
+                };
+            }
+        }
+    }
+}
