@@ -9,6 +9,7 @@ use crate::cell::{StationId, StationKind};
 use crate::rng;
 use crate::scenario::Scenario;
 use crate::sim::{Action, ActionError, Candidate, CellWp, DecisionPoint, EndReason, Sim, Status};
+use crate::time::Tick;
 
 /// Decides for a robot at a decision point. It reads the simulation and returns an action as
 /// data; it cannot change the simulation.
@@ -119,7 +120,7 @@ impl Controller for GreedyPolicy {
         let mut cands: Vec<Candidate> = sim.candidates().collect();
         cands.sort_by_key(|c| greedy_key(sc, c));
         for c in &cands {
-            if self.check.is_safe(sc, &after_move(sc, &base, c)) {
+            if self.check.is_safe(sc, &after_move(sc, &base, c, sim.now())) {
                 return Action::Move(c.action);
             }
         }
@@ -149,26 +150,34 @@ fn greedy_key(sc: &Scenario, c: &Candidate) -> (u8, usize, u8, u64, u64, usize) 
     (class, steps_left, into, c.ready, c.duration, c.action)
 }
 
-/// The cell's workpieces as they will be once move `c` is made.
-fn after_move(sc: &Scenario, base: &[CellWp], c: &Candidate) -> Vec<CellWp> {
+/// The cell's workpieces as they will be once move `c`, decided at `now`, is made.
+fn after_move(sc: &Scenario, base: &[CellWp], c: &Candidate, now: Tick) -> Vec<CellWp> {
     let mut wps = base.to_vec();
+    let since = now.saturating_add(c.duration);
     if sc.station(c.from).is_bounded() {
         if let Some(i) = wps.iter().position(|w| w.ty == c.mv.ty && w.at == c.from && w.next_step == c.step) {
-            wps.swap_remove(i);
+            // `remove`, not `swap_remove`: the order is the FIFO order of buffers.
+            wps.remove(i);
         }
     }
     match sc.station(c.to).kind {
-        StationKind::Machine => wps.push(CellWp { ty: c.mv.ty, at: c.to, next_step: c.step + 1 }),
-        StationKind::Buffer => wps.push(CellWp { ty: c.mv.ty, at: c.to, next_step: c.step }),
+        StationKind::Machine => wps.push(CellWp { ty: c.mv.ty, at: c.to, next_step: c.step + 1, since }),
+        StationKind::Buffer => wps.push(CellWp { ty: c.mv.ty, at: c.to, next_step: c.step, since }),
         _ => {}
     }
     wps
 }
 
 /// The banker's-algorithm safety test, with its scratch space kept between calls.
+///
+/// Buffers are FIFO per type (CELL-MODEL.md §4), so a workpiece in a buffer can leave only
+/// when no older one of its type is there, and one that enters a buffer on its way waits
+/// behind every workpiece of its type already there.
 #[derive(Debug, Default)]
 pub struct SafetyCheck {
     occ: Vec<u32>,
+    /// Workpieces per (station, type) not yet finished in the test.
+    per_type: Vec<u32>,
     seen: Vec<bool>,
     queue: VecDeque<(StationId, u32)>,
 }
@@ -177,19 +186,33 @@ impl SafetyCheck {
     /// Whether `wps` can all be finished one at a time.
     pub fn is_safe(&mut self, sc: &Scenario, wps: &[CellWp]) -> bool {
         let n = sc.cell.station_count();
+        let nt = sc.types.len();
         self.occ.clear();
         self.occ.resize(n, 0);
+        self.per_type.clear();
+        self.per_type.resize(n * nt, 0);
         for w in wps {
             self.occ[w.at.index()] += 1;
+            self.per_type[w.at.index() * nt + w.ty.index()] += 1;
         }
         let mut left: Vec<CellWp> = wps.to_vec();
         loop {
             let before = left.len();
             let mut i = 0;
             while i < left.len() {
-                if self.can_finish(sc, left[i]) {
-                    self.occ[left[i].at.index()] -= 1;
-                    left.swap_remove(i);
+                let w = left[i];
+                // Ties in arrival go by list order: a move decided now places after the
+                // workpieces already on their way.
+                let behind = sc.station(w.at).kind == StationKind::Buffer
+                    && left
+                        .iter()
+                        .enumerate()
+                        .any(|(j, o)| o.at == w.at && o.ty == w.ty && (o.since, j) < (w.since, i));
+                if !behind && self.can_finish(sc, w) {
+                    self.occ[w.at.index()] -= 1;
+                    self.per_type[w.at.index() * nt + w.ty.index()] -= 1;
+                    // `remove` keeps the FIFO order of the others.
+                    left.remove(i);
                 } else {
                     i += 1;
                 }
@@ -231,7 +254,14 @@ impl SafetyCheck {
                     {
                         step + 1
                     }
-                    StationKind::Buffer if free => step,
+                    // Behind an older workpiece of its type, it could not leave alone.
+                    StationKind::Buffer
+                        if free
+                            && self.per_type[b.index() * sc.types.len() + w.ty.index()]
+                                == u32::from(b == w.at) =>
+                    {
+                        step
+                    }
                     _ => continue,
                 };
                 let key = b.index() * steps as usize + next as usize;

@@ -202,6 +202,8 @@ pub struct CellWp {
     pub ty: WpType,
     pub at: StationId,
     pub next_step: u32,
+    /// When it arrived, or will arrive, at `at`: a buffer's FIFO order.
+    pub since: Tick,
 }
 
 /// One simulation of a scenario.
@@ -815,7 +817,9 @@ impl Sim {
     }
 
     /// Every workpiece in the cell (not at its source, not bound for the sink), where it is or
-    /// is going, and the route step it needs next once there.
+    /// is going, the route step it needs next once there, and since when it is (or from when it
+    /// will be) there. Workpieces of one type at one buffer come oldest first, the order in
+    /// which they can leave it.
     pub fn cell_workpieces(&self) -> Vec<CellWp> {
         let mut out = Vec::new();
         for m in self.sc.cell.station_ids() {
@@ -824,7 +828,7 @@ impl Sim {
             let wp = &self.wps[w as usize];
             if !wp.reserved {
                 let next = if st.phase == MachinePhase::Busy { wp.step + 1 } else { wp.step };
-                out.push(CellWp { ty: wp.ty, at: m, next_step: next });
+                out.push(CellWp { ty: wp.ty, at: m, next_step: next, since: st.started });
             }
         }
         for (i, q) in self.items.iter().enumerate() {
@@ -832,19 +836,24 @@ impl Sim {
             for &w in q {
                 let wp = &self.wps[w as usize];
                 if !wp.reserved {
-                    out.push(CellWp { ty: wp.ty, at: s, next_step: wp.step });
+                    out.push(CellWp { ty: wp.ty, at: s, next_step: wp.step, since: wp.ready });
                 }
             }
         }
-        for r in &self.robots {
-            if let Some(t) = r.task {
-                let b = self.sc.link(t.link).to;
-                let wp = &self.wps[t.wp as usize];
-                match self.sc.station(b).kind {
-                    StationKind::Machine => out.push(CellWp { ty: wp.ty, at: b, next_step: wp.step + 1 }),
-                    StationKind::Buffer => out.push(CellWp { ty: wp.ty, at: b, next_step: wp.step }),
-                    _ => {}
+        // Workpieces on their way arrive in the order their robots place them.
+        let mut tasks: Vec<_> = self.robots.iter().filter_map(|r| r.task).collect();
+        tasks.sort_by_key(|t| t.end);
+        for t in tasks {
+            let b = self.sc.link(t.link).to;
+            let wp = &self.wps[t.wp as usize];
+            match self.sc.station(b).kind {
+                StationKind::Machine => {
+                    out.push(CellWp { ty: wp.ty, at: b, next_step: wp.step + 1, since: t.end })
                 }
+                StationKind::Buffer => {
+                    out.push(CellWp { ty: wp.ty, at: b, next_step: wp.step, since: t.end })
+                }
+                _ => {}
             }
         }
         out

@@ -1,10 +1,12 @@
 //! The integration tests, one binary: data-driven snapshots through `check`, and tests named by
 //! the behaviour they pin down.
 
+mod cellgen;
 mod cli;
 mod deadlock;
 mod determinism;
 mod physics;
+mod random_cells;
 mod snapshots;
 
 use std::path::{Path, PathBuf};

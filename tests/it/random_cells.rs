@@ -1,0 +1,145 @@
+//! Random valid cells under random policies: after every step the engine's own invariants
+//! hold, the clock never goes back, every episode ends with a reason, its trace passes the
+//! physics checker, and the same seed gives the same trace.
+
+use std::sync::Arc;
+
+use proptest::prelude::*;
+use rmc_engine::policy::{run, Baseline, Controller};
+use rmc_engine::rng::{self, below};
+use rmc_engine::{trace, Action, DecisionPoint, EndReason, Scenario, Sim, SimConfig, Status};
+
+use crate::cellgen::{cell_p, config};
+use crate::physics::check_trace;
+
+/// Seeded random choice among the feasible moves, and `Wait` (when allowed) with weight
+/// `wait` in 8.
+struct RandomWithWait {
+    rng: rand_chacha::ChaCha8Rng,
+    wait: u64,
+}
+
+impl RandomWithWait {
+    fn new(seed: u64, wait: u64) -> Self {
+        RandomWithWait { rng: rng::stream(seed, "test/random-with-wait"), wait }
+    }
+
+    fn choose(&mut self, sim: &Sim, dp: &DecisionPoint) -> Action {
+        if dp.wait_allowed && below(&mut self.rng, 8) < self.wait {
+            return Action::Wait;
+        }
+        let feasible: Vec<usize> =
+            sim.mask().iter().enumerate().filter(|(_, &f)| f).map(|(i, _)| i).collect();
+        Action::Move(feasible[below(&mut self.rng, feasible.len() as u64) as usize])
+    }
+}
+
+/// Drives one episode by hand, checking after every step; returns the trace (when on) and
+/// the metrics.
+pub fn checked_episode(
+    sc: &Arc<Scenario>,
+    seed: u64,
+    wait: u64,
+    trace_on: bool,
+) -> Result<(String, Sim), TestCaseError> {
+    let mut sim = Sim::new(Arc::clone(sc), SimConfig { trace: trace_on, reward: None });
+    let mut policy = RandomWithWait::new(seed, wait);
+    let mut step = sim.reset(seed);
+    let mut clock = 0;
+    let mut steps = 0u64;
+    loop {
+        if let Err(e) = sim.check_invariants() {
+            return Err(TestCaseError::fail(format!("after {steps} steps: {e}")));
+        }
+        prop_assert!(sim.now() >= clock, "the clock went back from {clock} to {}", sim.now());
+        clock = sim.now();
+        match step.status {
+            Status::Done(reason) => {
+                prop_assert_eq!(sim.outcome(), Some(reason));
+                prop_assert_eq!(sim.metrics().outcome, reason);
+                break;
+            }
+            Status::Decide(dp) => {
+                prop_assert_eq!(sim.decision(), Some(dp));
+                prop_assert!(steps <= sc.limits.decisions, "more decisions than the limit");
+                let a = policy.choose(&sim, &dp);
+                step = sim.step(a).map_err(|e| TestCaseError::fail(format!("{a:?} refused: {e}")))?;
+                steps += 1;
+            }
+        }
+    }
+    let jsonl = trace::to_jsonl(sc, seed, sim.trace());
+    Ok((jsonl, sim))
+}
+
+/// A baseline with the engine's invariants checked at every decision it is asked for.
+struct Checked(Box<dyn Controller + Send>);
+
+impl Controller for Checked {
+    fn begin(&mut self, sim: &Sim, seed: u64) {
+        self.0.begin(sim, seed);
+    }
+    fn decide(&mut self, sim: &Sim, point: &DecisionPoint) -> Action {
+        if let Err(e) = sim.check_invariants() {
+            panic!("{e}");
+        }
+        self.0.decide(sim, point)
+    }
+}
+
+/// The whole property for one cell file and seed.
+pub fn check_cell(ron: &str, seed: u64, wait: u64) -> Result<(), TestCaseError> {
+    let sc =
+        Arc::new(Scenario::from_ron(ron, "generated.ron").map_err(|e| TestCaseError::fail(e.to_string()))?);
+
+    let (jsonl, sim) = checked_episode(&sc, seed, wait, true)?;
+    let replay = check_trace(&sc, &jsonl).map_err(|e| TestCaseError::fail(format!("{e:#}")))?;
+    let outcome = sim.outcome().unwrap();
+    prop_assert_eq!(replay.reason.as_str(), outcome.as_str());
+    prop_assert_eq!(replay.makespan, sim.metrics().makespan);
+    prop_assert_eq!(&replay.completed[..], sim.completed());
+    prop_assert_eq!(replay.decisions, sim.decisions());
+
+    // Same seed, same trace; recording it changes nothing.
+    let (again, _) = checked_episode(&sc, seed, wait, true)?;
+    prop_assert!(jsonl == again, "the same seed gave another trace");
+    let (_, quiet) = checked_episode(&sc, seed, wait, false)?;
+    prop_assert_eq!(quiet.metrics(), sim.metrics());
+
+    // The baselines obey the physics too; greedy never deadlocks (CELL-MODEL.md §4: it only
+    // makes moves after which every workpiece in the cell can still finish).
+    for policy in Baseline::ALL {
+        let mut sim = Sim::new(Arc::clone(&sc), SimConfig { trace: true, reward: None });
+        let end = run(&mut sim, seed, &mut Checked(policy.controller()))
+            .map_err(|e| TestCaseError::fail(format!("{}: {e}", policy.name())))?;
+        sim.check_invariants().map_err(|e| TestCaseError::fail(format!("{}: {e}", policy.name())))?;
+        check_trace(&sc, &trace::to_jsonl(&sc, seed, sim.trace()))
+            .map_err(|e| TestCaseError::fail(format!("{}: {e:#}", policy.name())))?;
+        if policy == Baseline::Greedy {
+            prop_assert!(end != EndReason::Deadlock, "greedy deadlocked");
+        }
+    }
+    Ok(())
+}
+
+proptest! {
+    #![proptest_config(config(96))]
+
+    #[test]
+    fn physics_hold_after_every_event(cell in cell_p(), seed in any::<u64>(), wait in 0u64..4) {
+        let ron = cell.to_ron();
+        check_cell(&ron, seed, wait).map_err(|e| TestCaseError::fail(format!("{e}\n{ron}")))?;
+    }
+}
+
+/// Every shrunk failure, kept as a file whose third line gives the seed and the wait weight.
+#[test]
+fn shrunk_failures_stay_fixed() {
+    insta::glob!("../data/regressions", "*.ron", |file| {
+        let ron = std::fs::read_to_string(file).unwrap();
+        let line = ron.lines().find(|l| l.starts_with("// seed: ")).expect("no seed line");
+        let (seed, wait) = line["// seed: ".len()..].split_once(", wait: ").expect("no wait weight");
+        check_cell(&ron, seed.parse().unwrap(), wait.parse().unwrap())
+            .unwrap_or_else(|e| panic!("{}: {e}", crate::rel(file)));
+    });
+}
