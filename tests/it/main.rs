@@ -5,6 +5,8 @@ mod cellgen;
 mod cli;
 mod deadlock;
 mod determinism;
+mod extremes;
+mod malformed_input;
 mod physics;
 mod random_cells;
 mod snapshots;

@@ -73,7 +73,7 @@ pub fn checked_episode(
 }
 
 /// A baseline with the engine's invariants checked at every decision it is asked for.
-struct Checked(Box<dyn Controller + Send>);
+pub struct Checked(pub Box<dyn Controller + Send>);
 
 impl Controller for Checked {
     fn begin(&mut self, sim: &Sim, seed: u64) {

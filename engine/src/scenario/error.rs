@@ -49,6 +49,10 @@ pub enum ErrorKind {
     BadNumber { what: String, value: f64, reason: &'static str },
     #[error("robot \"{robot}\" has speed {value}; speed must be a finite number > 0 (mm/s)")]
     BadSpeed { robot: String, value: f64 },
+    #[error("robot \"{robot}\" has speed {value} mm/s: crossing the cell ({span} mm) would take longer than the 1e9 s a scenario may give")]
+    SlowRobot { robot: String, value: f64, span: f64 },
+    #[error("type \"{ty}\" has quantity {value}; a source may hold at most {max} workpieces of a type")]
+    HugeQuantity { ty: String, value: u64, max: u64 },
     #[error("type \"{ty}\" has an empty route; give at least one process step")]
     NoRoute { ty: String },
     #[error("type \"{ty}\" has quantity 0; its source must hold at least one workpiece")]

@@ -21,6 +21,12 @@ pub const DEFAULT_TIME_LIMIT: Tick = 24 * 3600 * 1000;
 /// Default truncation: one million decisions.
 pub const DEFAULT_DECISION_LIMIT: u64 = 1_000_000;
 
+/// The most workpieces of one type a source may hold: 10^15, far beyond any cell (a part a
+/// millisecond for 30 years is 10^12), and small enough that the quantities of a million types
+/// add up without overflow. Workpieces at a source are counters, so a large quantity costs no
+/// memory.
+pub const MAX_QUANTITY: u64 = 1_000_000_000_000_000;
+
 /// When an episode is truncated.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Limits {
@@ -57,11 +63,12 @@ impl Scenario {
         validate::from_spec(spec, file, None)
     }
 
-    /// The same cell with every type's source quantity (and so the episode target) set to `n`.
+    /// The same cell with every type's source quantity (and so the episode target) set to `n`,
+    /// clamped to `1..=MAX_QUANTITY`.
     pub fn with_target(&self, n: u64) -> Scenario {
         let mut s = self.clone();
         for t in &mut s.types {
-            t.quantity = n.max(1);
+            t.quantity = n.clamp(1, MAX_QUANTITY);
         }
         s
     }
@@ -134,9 +141,10 @@ impl Scenario {
         self.cell.station_ids().map(|id| (self.station(id).name.as_str(), id)).collect()
     }
 
-    /// The workpieces of every type together.
+    /// The workpieces of every type together (saturating, though validation keeps the sum of
+    /// up to a million types in range).
     pub fn total_quantity(&self) -> u64 {
-        self.types.iter().map(|t| t.quantity).sum()
+        self.types.iter().fold(0u64, |a, t| a.saturating_add(t.quantity))
     }
 
     /// The most actions any robot has (the width of a shared action head).

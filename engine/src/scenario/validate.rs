@@ -8,10 +8,10 @@ use ron::Options;
 use super::error::{ErrorKind, ScenarioError, ScenarioErrors};
 use super::span::{Locator, Path, Pos, Seg};
 use super::spec::{DistSpec, ScenarioSpec, StationKindSpec};
-use super::{Limits, Scenario, DEFAULT_DECISION_LIMIT, DEFAULT_TIME_LIMIT};
+use super::{Limits, Scenario, DEFAULT_DECISION_LIMIT, DEFAULT_TIME_LIMIT, MAX_QUANTITY};
 use crate::cell::{Cell, Link, Move, Robot, RobotId, Station, StationId, StationKind, WpType, WpTypeDef};
 use crate::rng::Dist;
-use crate::time::{seconds_to_ticks, Tick};
+use crate::time::{seconds_to_ticks, Tick, MAX_SECONDS};
 
 /// The RON options every file is read with: `Some(..)` may be left out around optional values.
 pub fn ron_options() -> Options {
@@ -310,7 +310,20 @@ fn build(ck: &mut Check, spec: &ScenarioSpec) -> Option<Scenario> {
     }
     let station_kind = |id: u32| kind_of(&spec.stations[id as usize].kind);
 
-    // Robots.
+    // Robots. The diagonal of the stations' bounding box bounds every travel distance, so a
+    // speed that crosses it within the duration cap keeps every travel time in range.
+    let finite: Vec<(f64, f64)> =
+        spec.stations.iter().map(|s| s.pos).filter(|(x, y)| x.is_finite() && y.is_finite()).collect();
+    let extent = |f: fn(&(f64, f64)) -> f64| {
+        let lo = finite.iter().map(f).fold(f64::INFINITY, f64::min);
+        let hi = finite.iter().map(f).fold(f64::NEG_INFINITY, f64::max);
+        if hi > lo {
+            hi - lo
+        } else {
+            0.0
+        }
+    };
+    let span = extent(|p| p.0).hypot(extent(|p| p.1));
     let mut robot_defs: Vec<Robot> = Vec::new();
     for (i, r) in spec.robots.iter().enumerate() {
         let home = stations.get(ck, &r.home, p(&[F("robots"), I(i), F("home")]));
@@ -318,6 +331,11 @@ fn build(ck: &mut Check, spec: &ScenarioSpec) -> Option<Scenario> {
             ck.err(
                 p(&[F("robots"), I(i), F("speed")]),
                 ErrorKind::BadSpeed { robot: r.name.clone(), value: r.speed },
+            );
+        } else if span / r.speed > MAX_SECONDS {
+            ck.err(
+                p(&[F("robots"), I(i), F("speed")]),
+                ErrorKind::SlowRobot { robot: r.name.clone(), value: r.speed, span },
             );
         }
         let pick = ck.duration(
@@ -384,6 +402,11 @@ fn build(ck: &mut Check, spec: &ScenarioSpec) -> Option<Scenario> {
         );
         if t.quantity == 0 {
             ck.err(tp(&[F("quantity")]), ErrorKind::NoQuantity { ty: t.name.clone() });
+        } else if t.quantity > MAX_QUANTITY {
+            ck.err(
+                tp(&[F("quantity")]),
+                ErrorKind::HugeQuantity { ty: t.name.clone(), value: t.quantity, max: MAX_QUANTITY },
+            );
         }
         let interval = t.interval.and_then(|s| {
             let v = ck.duration(tp(&[F("interval")]), format!("type \"{}\" release interval", t.name), s);
