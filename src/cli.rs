@@ -6,9 +6,10 @@ use std::sync::Arc;
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 use rmc_engine::policy::{run as run_episode, Baseline, Controller};
+use rmc_engine::scenario::MAX_QUANTITY;
 use rmc_engine::{trace, ObsLayout, Scenario, Sim, SimConfig};
 
-use crate::output::{check_writable, load_scenario, write_atomic};
+use crate::output::{check_writable, load_scenario, same_file, write_atomic, write_atomic_with};
 use crate::{gantt, report, InvalidInput};
 
 /// rmc: a deterministic discrete-event simulator of robot manufacturing cells.
@@ -58,13 +59,14 @@ pub struct SimulateArgs {
     /// Number of episodes (seeds seed, seed+1, …); prints statistics over them.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
     pub episodes: u64,
-    /// Override every type's target (source quantity).
-    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    /// Override every type's target (source quantity), 1 to 10^15.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=MAX_QUANTITY))]
     pub target: Option<u64>,
-    /// Write the event trace as JSON Lines (first episode).
+    /// Write the event trace as JSON Lines (first episode); an existing file is replaced
+    /// atomically, only once the new trace is complete.
     #[arg(long, value_name = "FILE")]
     pub trace: Option<PathBuf>,
-    /// Write a Gantt chart as SVG (first episode).
+    /// Write a Gantt chart as SVG (first episode); an existing file is replaced atomically.
     #[arg(long, value_name = "FILE")]
     pub gantt: Option<PathBuf>,
     /// Print the summary as JSON.
@@ -137,16 +139,45 @@ pub fn policy_by_name(name: &str) -> Result<Box<dyn Controller + Send>> {
     }
 }
 
+/// The most workpieces a traced run may have (every one is a trace line, or more).
+pub const MAX_TRACED_WORKPIECES: u64 = 10_000_000;
+
 fn simulate(args: &SimulateArgs) -> Result<()> {
     let mut sc = load_scenario(&args.file)?;
     if let Some(n) = args.target {
         sc = Arc::new(Scenario::with_target(&sc, n));
     }
     let mut ctl = policy_by_name(&args.policy)?;
-    for p in [&args.trace, &args.gantt].into_iter().flatten() {
+    let outputs: Vec<&PathBuf> = [&args.trace, &args.gantt].into_iter().flatten().collect();
+    for p in &outputs {
         check_writable(p)?;
+        if same_file(p, &args.file) {
+            return Err(InvalidInput(format!(
+                "{} is the scenario file; refusing to overwrite an input with an output",
+                p.display()
+            ))
+            .into());
+        }
     }
-    let wants_trace = args.trace.is_some() || args.gantt.is_some();
+    if let [a, b] = outputs[..] {
+        if same_file(a, b) {
+            return Err(InvalidInput(format!(
+                "--trace and --gantt both name {}; give two files",
+                a.display()
+            ))
+            .into());
+        }
+    }
+    let wants_trace = !outputs.is_empty();
+    // A trace holds a line per workpiece released: refuse one that could not fit in memory.
+    if wants_trace && sc.total_quantity() > MAX_TRACED_WORKPIECES {
+        return Err(InvalidInput(format!(
+            "--trace and --gantt record every workpiece, and this run has {}; at most {MAX_TRACED_WORKPIECES} \
+             can be traced (lower --target)",
+            sc.total_quantity()
+        ))
+        .into());
+    }
     let mut runs = Vec::new();
     for i in 0..args.episodes {
         let seed = args.seed.wrapping_add(i);
@@ -154,14 +185,17 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
         run_episode(&mut sim, seed, ctl.as_mut())?;
         if i == 0 {
             if let Some(p) = &args.trace {
-                write_atomic(p, trace::to_jsonl(&sc, seed, sim.trace()).as_bytes())?;
+                write_atomic_with(p, |w| {
+                    writeln!(w, "{}", trace::header_json(&sc.name, seed))?;
+                    for e in sim.trace() {
+                        writeln!(w, "{}", e.to_json(&sc))?;
+                    }
+                    Ok(())
+                })?;
             }
             if let Some(p) = &args.gantt {
-                write_atomic(
-                    p,
-                    gantt::svg(&sc, sim.trace(), &format!("{} · {} · seed {seed}", sc.name, args.policy))
-                        .as_bytes(),
-                )?;
+                let title = format!("{} · {} · seed {seed}", sc.name, args.policy);
+                write_atomic(p, gantt::svg(&sc, sim.trace(), &title).as_bytes())?;
             }
         }
         runs.push((seed, sim.metrics()));

@@ -59,21 +59,146 @@ fn invalid_files_exit_2_with_positions() {
     assert!(stdout(&o).contains("ok: scenarios/srmc.ron"));
 }
 
+/// A fresh directory for one test, under the system's temporary directory.
+fn scratch(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("rmc-cli-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn entries(d: &std::path::Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(d)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
+
+/// Usage errors exit 2 with an `error:` line first; our own errors are that one line only.
+fn assert_misuse(args: &[&str], says: &str) {
+    let o = rmc(args);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "rmc {args:?}: {err}");
+    assert!(err.starts_with("error: "), "rmc {args:?}: {err}");
+    assert!(err.contains(says), "rmc {args:?}: expected {says:?} in {err}");
+    let ours = !err.contains("For more information, try") && !err.contains("Usage:");
+    if ours {
+        assert_eq!(err.trim_end().lines().count(), 1, "rmc {args:?}: more than one line: {err}");
+    }
+    assert!(stdout(&o).is_empty() || args.first() == Some(&"validate"), "rmc {args:?} printed a result");
+}
+
 #[test]
 fn misuse_exits_2() {
-    for args in [
-        vec!["simulate", "scenarios/srmc.ron", "--policy", "best"],
-        vec!["simulate", "does-not-exist.ron"],
-        vec!["simulate", "scenarios"],
-        vec!["simulate", "scenarios/srmc.ron", "--trace", "no-such-dir/t.jsonl"],
-        vec!["simulate", "scenarios/srmc.ron", "--episodes", "0"],
-        vec!["frobnicate"],
-        vec![],
-    ] {
-        let o = rmc(&args);
-        assert_eq!(o.status.code(), Some(2), "rmc {args:?}: {}", stderr(&o));
-        assert!(!stderr(&o).is_empty());
+    let d = scratch("misuse");
+    let t = d.join("t.jsonl");
+    let t = t.to_str().unwrap();
+    std::fs::create_dir(d.join("out")).unwrap();
+    let out_dir = d.join("out");
+    let out_dir = out_dir.to_str().unwrap();
+    let slash = format!("{}/", d.join("new").display());
+    let bad_utf8 = d.join("latin1.ron");
+    std::fs::write(&bad_utf8, b"Scenario(name: \"caf\xe9\")").unwrap();
+    let srmc = "scenarios/srmc.ron";
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (vec!["simulate", srmc, "--policy", "best"], "unknown policy \"best\""),
+        (vec!["simulate", "does-not-exist.ron"], "cannot read does-not-exist.ron"),
+        (vec!["validate", "does-not-exist.ron"], "cannot read does-not-exist.ron"),
+        (vec!["inspect", "does-not-exist.ron"], "cannot read does-not-exist.ron"),
+        (vec!["simulate", "scenarios"], "scenarios is a directory"),
+        (vec!["inspect", "scenarios/"], "is a directory"),
+        (vec!["validate", bad_utf8.to_str().unwrap()], "not UTF-8"),
+        (vec!["validate", "/dev/zero"], "larger than 64 MiB"),
+        (vec!["simulate", srmc, "--trace", "no-such-dir/t.jsonl"], "directory no-such-dir does not exist"),
+        (vec!["simulate", srmc, "--trace", out_dir], "is a directory, expected a file path"),
+        (vec!["simulate", srmc, "--gantt", out_dir], "is a directory, expected a file path"),
+        (vec!["simulate", srmc, "--trace", &slash], "is a directory, expected a file path"),
+        (vec!["simulate", srmc, "--trace", "/proc/rmc-trace.jsonl"], "cannot write /proc/rmc-trace.jsonl"),
+        (vec!["simulate", srmc, "--trace", srmc], "is the scenario file"),
+        (vec!["simulate", srmc, "--gantt", "./scenarios/../scenarios/srmc.ron"], "is the scenario file"),
+        (vec!["simulate", srmc, "--trace", t, "--gantt", t], "both name"),
+        (vec!["simulate", srmc, "--target", "100000000", "--trace", t], "at most 10000000 can be traced"),
+        (vec!["simulate", srmc, "--episodes", "0"], "--episodes"),
+        (vec!["simulate", srmc, "--episodes", "99999999999"], "--episodes"),
+        (vec!["simulate", srmc, "--episodes", "-1"], "-1"),
+        (vec!["simulate", srmc, "--target", "0"], "--target"),
+        (vec!["simulate", srmc, "--target", "1000000000000001"], "--target"),
+        (vec!["simulate", srmc, "--seed", "18446744073709551616"], "--seed"),
+        (vec!["simulate", srmc, "--trace"], "--trace"),
+        (vec!["simulate"], "required"),
+        (vec!["validate"], "required"),
+        (vec!["frobnicate"], "frobnicate"),
+    ];
+    for (args, says) in &cases {
+        assert_misuse(args, says);
     }
+    // No verb at all: the help, on stderr, as a usage error.
+    let o = rmc(&[]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("Usage: rmc <COMMAND>"));
+    // Nothing was created, and the scenario is intact.
+    assert_eq!(entries(&d), ["latin1.ron", "out"]);
+    assert!(std::fs::read_to_string(root().join(srmc)).unwrap().starts_with("// sRMC"));
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+#[test]
+fn existing_outputs_are_replaced_whole() {
+    let d = scratch("replace");
+    let (t, g) = (d.join("t.jsonl"), d.join("g.svg"));
+    let junk = "junk\n".repeat(100_000);
+    std::fs::write(&t, &junk).unwrap();
+    std::fs::write(&g, &junk).unwrap();
+    let args =
+        ["simulate", "scenarios/srmc.ron", "--trace", t.to_str().unwrap(), "--gantt", g.to_str().unwrap()];
+    let o = rmc(&args);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let trace = std::fs::read_to_string(&t).unwrap();
+    assert!(trace.starts_with(r#"{"ev":"header","version":1,"scenario":"srmc","seed":1,"tick_ms":1}"#));
+    assert!(trace.trim_end().lines().last().unwrap().contains(r#""ev":"episode_end""#));
+    assert!(trace.ends_with('\n') && !trace.contains("junk"));
+    let sc = crate::scenario("scenarios/srmc.ron");
+    crate::physics::check_trace(&sc, &trace).unwrap();
+    let svg = std::fs::read_to_string(&g).unwrap();
+    assert!(svg.starts_with("<svg") && svg.ends_with("</svg>\n") && !svg.contains("junk"));
+    assert_eq!(entries(&d), ["g.svg", "t.jsonl"], "temporary files left behind");
+
+    // A run refused before it starts leaves both files as they were.
+    let again = rmc(&["simulate", "scenarios/srmc.ron", "--policy", "best", "--trace", t.to_str().unwrap()]);
+    assert_eq!(again.status.code(), Some(2));
+    assert_eq!(std::fs::read_to_string(&t).unwrap(), trace);
+    assert_eq!(entries(&d), ["g.svg", "t.jsonl"]);
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+#[test]
+fn traces_go_into_pipes_and_devices_in_place() {
+    let d = scratch("fifo");
+    let fifo = d.join("trace.fifo");
+    let made = Command::new("mkfifo").arg(&fifo).status();
+    if !made.is_ok_and(|s| s.success()) {
+        return; // no mkfifo on this system: nothing to test
+    }
+    let reader = {
+        let fifo = fifo.clone();
+        std::thread::spawn(move || std::fs::read_to_string(fifo).unwrap())
+    };
+    let o = rmc(&["simulate", "scenarios/srmc.ron", "--trace", fifo.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let trace = reader.join().unwrap();
+    assert!(trace.starts_with(r#"{"ev":"header""#) && trace.contains("episode_end"));
+    use std::os::unix::fs::FileTypeExt;
+    assert!(std::fs::metadata(&fifo).unwrap().file_type().is_fifo(), "the pipe was replaced by a file");
+    assert_eq!(entries(&d), ["trace.fifo"]);
+
+    // /dev/stdout: the trace and the summary share the output.
+    let o = rmc(&["simulate", "scenarios/srmc.ron", "--trace", "/dev/stdout"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let out = stdout(&o);
+    assert!(out.starts_with(r#"{"ev":"header""#) && out.contains("outcome   target_reached"), "{out}");
+    std::fs::remove_dir_all(&d).unwrap();
 }
 
 #[test]
