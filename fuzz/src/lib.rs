@@ -56,7 +56,8 @@ pub fn simulate_capped(sc: &Scenario, policy: Baseline, seed: u64, decisions: u6
                     Ok(s) => s,
                     // A baseline may answer Wait when it is refused; take any feasible move.
                     Err(_) => {
-                        let i = sim.mask().iter().position(|&f| f).expect("a decision without a feasible move");
+                        let i =
+                            sim.mask().iter().position(|&f| f).expect("a decision without a feasible move");
                         sim.step(Action::Move(i)).expect("a feasible move was refused")
                     }
                 };

@@ -18,6 +18,10 @@ use crate::physics::check_trace;
 use crate::random_cells::{checked_episode, Checked};
 use crate::{rel, root};
 
+/// The fuzz crate's shared checks, compiled here so that they keep up with the engine.
+#[path = "../../fuzz/src/lib.rs"]
+mod fuzz_lib;
+
 const NAME: &str = "mutant.ron";
 
 /// Numbers at and past every edge the loader has.
@@ -297,8 +301,26 @@ fn every_single_extreme_number_fails_cleanly_or_runs() {
 
 #[test]
 fn fuzzer_findings_fail_cleanly() {
-    insta::glob!("../data/fuzz", "*.ron", |file| {
-        let src = String::from_utf8_lossy(&std::fs::read(file).unwrap()).into_owned();
-        check_text_in_time(src).unwrap_or_else(|e| panic!("{}: {e}", rel(file)));
-    });
+    // A plain directory walk: the directory may be empty (no finding yet).
+    let dir = root().join("tests/data/fuzz");
+    for e in std::fs::read_dir(&dir).into_iter().flatten() {
+        let file = e.unwrap().path();
+        if file.extension().is_some_and(|x| x == "ron") {
+            let src = String::from_utf8_lossy(&std::fs::read(&file).unwrap()).into_owned();
+            check_text_in_time(src).unwrap_or_else(|e| panic!("{}: {e}", rel(&file)));
+        }
+    }
+}
+
+#[test]
+fn fuzz_helpers_accept_the_seed_corpus() {
+    for (name, src) in seeds() {
+        if let Some(sc) = fuzz_lib::check_scenario(&fuzz_lib::text(src.as_bytes())) {
+            for policy in Baseline::ALL {
+                fuzz_lib::simulate_capped(&sc, policy, 1, 200, 3600);
+            }
+        } else {
+            assert!(name.starts_with("tests/data/invalid/"), "{name} did not validate");
+        }
+    }
 }

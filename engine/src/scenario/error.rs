@@ -30,6 +30,17 @@ fn suggest(s: &Option<String>) -> String {
     }
 }
 
+/// A number as a person reads it: plain, or in exponent form when plain would be very long
+/// (`1e-300`, not three hundred zeros).
+fn num(v: &f64) -> String {
+    let v = *v;
+    if v.is_finite() && v != 0.0 && !(1e-3..1e15).contains(&v.abs()) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
+
 /// What is wrong.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum ErrorKind {
@@ -45,11 +56,11 @@ pub enum ErrorKind {
     WrongKind { context: String, name: String, expected: &'static str, found: &'static str },
     #[error("buffer \"{station}\" has capacity 0; a buffer must hold at least one workpiece")]
     ZeroCapacity { station: String },
-    #[error("{what} is {value}: {reason}")]
+    #[error("{what} is {}: {reason}", num(.value))]
     BadNumber { what: String, value: f64, reason: &'static str },
-    #[error("robot \"{robot}\" has speed {value}; speed must be a finite number > 0 (mm/s)")]
+    #[error("robot \"{robot}\" has speed {}; speed must be a finite number > 0 (mm/s)", num(.value))]
     BadSpeed { robot: String, value: f64 },
-    #[error("robot \"{robot}\" has speed {value} mm/s: crossing the cell ({span} mm) would take longer than the 1e9 s a scenario may give")]
+    #[error("robot \"{robot}\" has speed {} mm/s: crossing the cell ({} mm) would take longer than the 1e9 s a scenario may give", num(.value), num(&.span.round()))]
     SlowRobot { robot: String, value: f64, span: f64 },
     #[error("type \"{ty}\" has quantity {value}; a source may hold at most {max} workpieces of a type")]
     HugeQuantity { ty: String, value: u64, max: u64 },
