@@ -292,9 +292,9 @@ fn every_single_extreme_number_fails_cleanly_or_runs() {
     // Exhaustive where it is cheap: each number of srmc.ron replaced by each extreme.
     let src = std::fs::read_to_string(root().join("scenarios/srmc.ron")).unwrap();
     for i in 0..numbers(&src).len() {
-        for k in 0..EXTREMES.len() {
+        for (k, extreme) in EXTREMES.iter().enumerate() {
             let text = apply(&src, &Mutation::Number(i, k));
-            check_text_in_time(text.clone()).unwrap_or_else(|e| panic!("number {i} -> {}: {e}", EXTREMES[k]));
+            check_text_in_time(text).unwrap_or_else(|e| panic!("number {i} -> {extreme}: {e}"));
         }
     }
 }
