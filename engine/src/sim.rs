@@ -234,6 +234,8 @@ pub struct Sim {
     dirty_list: Vec<RobotId>,
     round: Vec<RobotId>,
     round_pos: usize,
+    /// Robots to ask again at this instant: a reservation at a buffer exposed its next workpiece.
+    exposed: Vec<RobotId>,
     current: Option<DecisionPoint>,
     mask: Vec<bool>,
 
@@ -295,6 +297,7 @@ impl Sim {
             dirty_list: Vec::with_capacity(n_robots),
             round: Vec::with_capacity(n_robots),
             round_pos: 0,
+            exposed: Vec::with_capacity(n_robots),
             current: None,
             mask: vec![false; max_actions],
             decisions: 0,
@@ -346,6 +349,7 @@ impl Sim {
         self.dirty_list.clear();
         self.round.clear();
         self.round_pos = 0;
+        self.exposed.clear();
         self.current = None;
         self.decisions = 0;
         self.events = 0;
@@ -450,6 +454,18 @@ impl Sim {
                     return Step { status: Status::Decide(dp), reward: self.take_reward() };
                 }
                 self.round_pos += 1;
+            }
+            // Robots that a decision of this round gave a feasible move are asked now, not
+            // after some later event; robots that waited are asked after the next event.
+            if !self.exposed.is_empty() {
+                std::mem::swap(&mut self.round, &mut self.exposed);
+                self.exposed.clear();
+                self.round.sort_unstable();
+                self.round.dedup();
+                let (dirty, robots) = (&self.dirty, &self.robots);
+                self.round.retain(|&o| !dirty[o.index()] && robots[o.index()].task.is_none());
+                self.round_pos = 0;
+                continue;
             }
             let Some(t) = self.queue.peek_time() else {
                 return self.finish(EndReason::Deadlock);
@@ -758,6 +774,11 @@ impl Sim {
             }
         };
         self.wps[w as usize].reserved = true;
+        // Reserving the oldest workpiece of a type in a buffer exposes the next one, which
+        // may need another move: the only way a decision adds a feasible move.
+        if sc.station(a).kind == StationKind::Buffer {
+            self.exposed.extend(sc.robots_at(a).iter().copied().filter(|&o| o != r));
+        }
         if sc.station(b).is_bounded() {
             self.reserved_in[b.index()] += 1;
         }

@@ -153,6 +153,24 @@ pub fn check_trace(sc: &Scenario, jsonl: &str) -> Result<Replay> {
     let mut expect: Option<(&str, &str, String, &str)> = None;
     let mut last_place: Option<(Tick, String, StationId)> = None;
     let mut clock = 0;
+    // Decision rounds: the line of the last event of the current instant, and of each robot's
+    // last decision. After an instant with events every idle robot with a feasible move has
+    // been asked (CELL-MODEL.md §4), so a missed one means feasibility went stale.
+    let mut last_event_line = 0usize;
+    let mut instant_has_events = false;
+    let mut last_decide = vec![0usize; sc.robots.len()];
+    let all_asked = |s: &State, last_event_line: usize, last_decide: &[usize], t: Tick| -> Result<()> {
+        for r in sc.robot_ids() {
+            ensure!(
+                s.robots[r.index()].transfer.is_some()
+                    || last_decide[r.index()] > last_event_line
+                    || !s.any_feasible(r),
+                "t={t}: robot {} had a feasible move but was not asked after the events of the instant",
+                sc.robot(r).name
+            );
+        }
+        Ok(())
+    };
     let mut ended = None;
     let mut lines = jsonl.lines();
 
@@ -174,6 +192,14 @@ pub fn check_trace(sc: &Scenario, jsonl: &str) -> Result<Replay> {
         if let Some((want, key, who, why)) = expect.take() {
             let got = v.get(key).and_then(Value::as_str).unwrap_or("");
             ensure!(ev == want && got == who, "{}: expected {want} of {who} ({why})", at());
+        }
+        if t > clock && instant_has_events {
+            all_asked(&s, last_event_line, &last_decide, clock)?;
+            instant_has_events = false;
+        }
+        if matches!(ev, "release" | "pick" | "place" | "process_end") {
+            last_event_line = lineno;
+            instant_has_events = true;
         }
         clock = t;
         match ev {
@@ -212,8 +238,27 @@ pub fn check_trace(sc: &Scenario, jsonl: &str) -> Result<Replay> {
                 ensure!(s.any_feasible(r), "{}: asked a robot that has no feasible move", at());
                 decisions += 1;
                 ensure!(decisions <= sc.limits.decisions, "{}: past the decision limit", at());
+                last_decide[r.index()] = lineno;
                 let action = field(&v, "action")?;
-                if action.as_str() != Some("wait") {
+                if action.as_str() == Some("wait") {
+                    // Allowed while an event is pending, or a later robot of the round can move.
+                    let pending = s.robots.iter().any(|r| r.transfer.is_some())
+                        || !processing.is_empty()
+                        || sc
+                            .types
+                            .iter()
+                            .zip(&released)
+                            .any(|(d, &n)| d.interval.is_some() && n < d.quantity);
+                    let later = sc
+                        .robot_ids()
+                        .filter(|o| o.index() > r.index())
+                        .any(|o| s.robots[o.index()].transfer.is_none() && s.any_feasible(o));
+                    ensure!(
+                        pending || later,
+                        "{}: a wait with nothing pending and no later robot to move",
+                        at()
+                    );
+                } else {
                     let link = field(action, "link")?.as_array().context("link is not a list")?;
                     ensure!(link.len() == 2, "{}: link needs two stations", at());
                     let name = |i: usize| link[i].as_str().context("station is not a string");
@@ -417,6 +462,9 @@ pub fn check_trace(sc: &Scenario, jsonl: &str) -> Result<Replay> {
                     );
                 }
                 let target = sc.types.iter().zip(&completed).all(|(d, &c)| c == d.quantity);
+                if matches!(reason.as_str(), "deadlock" | "time_limit") && instant_has_events {
+                    all_asked(&s, last_event_line, &last_decide, t)?;
+                }
                 match reason.as_str() {
                     "target_reached" => {
                         ensure!(target, "{}: target_reached with {completed:?} completed", at())
