@@ -79,6 +79,8 @@ pub struct CellP {
     pub extra: Vec<(u8, u8, u8, u8, u8)>,
     /// Per link: robot mask and duration choice.
     pub link_bits: Vec<(u8, u8, u16)>,
+    /// Time limit (s) and decision limit: mostly generous, sometimes tight.
+    pub limits: (u32, u32),
 }
 
 fn dist_p() -> impl Strategy<Value = DistP> {
@@ -130,6 +132,7 @@ pub fn cell_p() -> impl Strategy<Value = CellP> {
         vec(dist_p(), 8),
         vec(any::<(u8, u8, u8, u8, u8)>(), 0..=4),
         vec(any::<(u8, u8, u16)>(), 16),
+        (prop_oneof![3 => Just(20_000u32), 1 => 1u32..300], prop_oneof![3 => Just(1500u32), 1 => 1u32..100]),
     )
         .prop_map(
             |(
@@ -141,6 +144,7 @@ pub fn cell_p() -> impl Strategy<Value = CellP> {
                 dists,
                 extra,
                 link_bits,
+                limits,
             )| {
                 CellP {
                     sources,
@@ -155,6 +159,7 @@ pub fn cell_p() -> impl Strategy<Value = CellP> {
                     dists,
                     extra,
                     link_bits,
+                    limits,
                 }
             },
         )
@@ -405,7 +410,8 @@ impl CellP {
             }
             o.push_str("),\n");
         }
-        o.push_str("    ],\n    limits: (time: 20000.0, decisions: 1500),\n)\n");
+        let _ =
+            write!(o, "    ],\n    limits: (time: {}.0, decisions: {}),\n)\n", self.limits.0, self.limits.1);
         o
     }
 }

@@ -259,8 +259,21 @@ impl Sim {
                 if !any {
                     bad(format!("robot {} is asked with no feasible move", sc.robot(r).name));
                 }
-                if !dp.wait_allowed && !self.queue.is_empty() {
-                    bad("wait refused although an event is pending".into());
+                let later = self
+                    .round
+                    .get(self.round_pos + 1..)
+                    .unwrap_or(&[])
+                    .iter()
+                    .any(|&o| self.robots[o.index()].task.is_none() && self.any_feasible(o));
+                if dp.wait_allowed != (!self.queue.is_empty() || later) {
+                    bad(format!(
+                        "wait_allowed is {} with {} events pending and a later robot able to move: {later}",
+                        dp.wait_allowed,
+                        self.queue.len()
+                    ));
+                }
+                if self.round.get(self.round_pos) != Some(&r) {
+                    bad(format!("robot {} is asked out of its round", sc.robot(r).name));
                 }
             }
             (Some(reason), _) => {
