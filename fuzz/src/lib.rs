@@ -8,7 +8,11 @@
 use std::sync::Arc;
 
 use rmc_engine::policy::Baseline;
-use rmc_engine::{Action, Scenario, Sim, SimConfig, Status};
+use rmc_engine::{trace, Action, Scenario, Sim, SimConfig, Status};
+
+/// The test suite's trace checker: every fuzzed episode's trace must obey the cell model.
+#[path = "../../tests/it/physics.rs"]
+pub mod physics;
 
 /// The file name errors are reported under.
 pub const FILE: &str = "fuzz.ron";
@@ -35,12 +39,15 @@ pub fn check_scenario(src: &str) -> Option<Scenario> {
 }
 
 /// Runs one episode of `sc` under `policy` with at most `decisions` decisions and `secs`
-/// simulated seconds, checking the engine's invariants after every step.
+/// simulated seconds, checking the engine's invariants after every step and, when the cell is
+/// small enough to trace, the trace.
 pub fn simulate_capped(sc: &Scenario, policy: Baseline, seed: u64, decisions: u64, secs: u64) {
     let mut sc = sc.clone();
     sc.limits.decisions = sc.limits.decisions.min(decisions);
     sc.limits.time = sc.limits.time.min(secs * 1000);
-    let mut sim = Sim::new(Arc::new(sc), SimConfig::default());
+    let traced = sc.total_quantity() <= 10_000;
+    let sc = Arc::new(sc);
+    let mut sim = Sim::new(Arc::clone(&sc), SimConfig { trace: traced, reward: None });
     let mut ctl = policy.controller();
     ctl.begin(&sim, seed);
     let mut step = sim.reset(seed);
@@ -49,7 +56,15 @@ pub fn simulate_capped(sc: &Scenario, policy: Baseline, seed: u64, decisions: u6
             panic!("invariant broken: {e}");
         }
         match step.status {
-            Status::Done(_) => return,
+            Status::Done(_) => {
+                if traced {
+                    let jsonl = trace::to_jsonl(&sc, seed, sim.trace());
+                    if let Err(e) = physics::check_trace(&sc, &jsonl) {
+                        panic!("trace broke the cell model: {e:#}");
+                    }
+                }
+                return;
+            }
             Status::Decide(dp) => {
                 let a = ctl.decide(&sim, &dp);
                 step = match sim.step(a) {

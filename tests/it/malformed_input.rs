@@ -18,8 +18,10 @@ use crate::physics::check_trace;
 use crate::random_cells::{checked_episode, Checked};
 use crate::{rel, root};
 
-/// The fuzz crate's shared checks, compiled here so that they keep up with the engine.
+/// The fuzz crate's shared checks, compiled here so that they keep up with the engine. (It
+/// brings its own copy of the trace checker, whose report this binary reads elsewhere.)
 #[path = "../../fuzz/src/lib.rs"]
+#[allow(dead_code)]
 mod fuzz_lib;
 
 const NAME: &str = "mutant.ron";
