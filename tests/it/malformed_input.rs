@@ -91,6 +91,8 @@ enum Mutation {
     Insert(usize, usize),
     DeleteSpan(usize, u8),
     Deep(usize, u16),
+    DeleteField(usize),
+    DuplicateField(usize),
 }
 
 fn mutation() -> impl Strategy<Value = Mutation> {
@@ -104,6 +106,8 @@ fn mutation() -> impl Strategy<Value = Mutation> {
         1 => (any::<usize>(), 0..JUNK.len()).prop_map(|(i, k)| Mutation::Insert(i, k)),
         1 => (any::<usize>(), any::<u8>()).prop_map(|(i, n)| Mutation::DeleteSpan(i, n)),
         1 => (any::<usize>(), 1u16..2000).prop_map(|(i, d)| Mutation::Deep(i, d)),
+        2 => any::<usize>().prop_map(Mutation::DeleteField),
+        2 => any::<usize>().prop_map(Mutation::DuplicateField),
     ]
 }
 
@@ -136,6 +140,51 @@ fn numbers(s: &str) -> Vec<(usize, usize)> {
         } else {
             i += 1;
         }
+    }
+    out
+}
+
+/// Byte ranges of the `name: value` fields in `s`, each with its trailing comma if any.
+fn fields(s: &str) -> Vec<(usize, usize)> {
+    let b = s.as_bytes();
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < b.len() {
+        let starts =
+            (b[i].is_ascii_lowercase() || b[i] == b'_') && (i == 0 || !b[i - 1].is_ascii_alphanumeric());
+        if !starts {
+            i += 1;
+            continue;
+        }
+        let start = i;
+        while i < b.len() && (b[i].is_ascii_alphanumeric() || b[i] == b'_') {
+            i += 1;
+        }
+        if b.get(i) != Some(&b':') {
+            continue;
+        }
+        // The value: up to a comma or a closing bracket at depth 0, skipping strings.
+        let (mut depth, mut j, mut in_str) = (0i32, i + 1, false);
+        while j < b.len() {
+            match b[j] {
+                b'\\' if in_str => j += 1,
+                b'"' => in_str = !in_str,
+                b'(' | b'[' | b'{' if !in_str => depth += 1,
+                b')' | b']' | b'}' if !in_str => {
+                    if depth == 0 {
+                        break;
+                    }
+                    depth -= 1;
+                }
+                b',' if !in_str && depth == 0 => {
+                    j += 1;
+                    break;
+                }
+                _ => {}
+            }
+            j += 1;
+        }
+        out.push((start, boundary(s, j.min(b.len()))));
     }
     out
 }
@@ -190,6 +239,18 @@ fn apply(src: &str, m: &Mutation) -> String {
             let a = boundary(src, i % (src.len() + 1));
             let b = boundary(src, a + n as usize);
             format!("{}{}", &src[..a], &src[b..])
+        }
+        Mutation::DeleteField(i) | Mutation::DuplicateField(i) => {
+            let fs = fields(src);
+            if fs.is_empty() {
+                return src.to_owned();
+            }
+            let (a, b) = fs[i % fs.len()];
+            if matches!(m, Mutation::DeleteField(_)) {
+                format!("{}{}", &src[..a], &src[b..])
+            } else {
+                format!("{} {}{}", &src[..b], &src[a..b], &src[b..])
+            }
         }
         Mutation::Deep(i, depth) => {
             let at = boundary(src, i % (src.len() + 1));
@@ -325,4 +386,16 @@ fn fuzz_helpers_accept_the_seed_corpus() {
             assert!(name.starts_with("tests/data/invalid/"), "{name} did not validate");
         }
     }
+}
+
+#[test]
+fn field_mutations_find_fields() {
+    let src = r#"(name: "a, b", pos: (1.0, 2.0), kind: Buffer(capacity: 2))"#;
+    let f: Vec<&str> = fields(src).into_iter().map(|(a, b)| &src[a..b]).collect();
+    assert_eq!(f, ["name: \"a, b\",", "pos: (1.0, 2.0),", "kind: Buffer(capacity: 2)", "capacity: 2"]);
+    assert_eq!(apply(src, &Mutation::DeleteField(1)), r#"(name: "a, b",  kind: Buffer(capacity: 2))"#);
+    assert_eq!(
+        apply(src, &Mutation::DuplicateField(0)),
+        r#"(name: "a, b", name: "a, b", pos: (1.0, 2.0), kind: Buffer(capacity: 2))"#
+    );
 }
