@@ -839,8 +839,7 @@ impl Sim {
 
     /// Every workpiece in the cell (not at its source, not bound for the sink), where it is or
     /// is going, the route step it needs next once there, and since when it is (or from when it
-    /// will be) there. Workpieces of one type at one buffer come oldest first, the order in
-    /// which they can leave it.
+    /// will be) there, which orders a buffer's workpieces of one type (FIFO).
     pub fn cell_workpieces(&self) -> Vec<CellWp> {
         let mut out = Vec::new();
         for m in self.sc.cell.station_ids() {
@@ -861,20 +860,18 @@ impl Sim {
                 }
             }
         }
-        // Workpieces on their way arrive in the order their robots place them.
-        let mut tasks: Vec<_> = self.robots.iter().filter_map(|r| r.task).collect();
-        tasks.sort_by_key(|t| t.end);
-        for t in tasks {
-            let b = self.sc.link(t.link).to;
-            let wp = &self.wps[t.wp as usize];
-            match self.sc.station(b).kind {
-                StationKind::Machine => {
-                    out.push(CellWp { ty: wp.ty, at: b, next_step: wp.step + 1, since: t.end })
+        for r in &self.robots {
+            if let Some(t) = r.task {
+                let b = self.sc.link(t.link).to;
+                let wp = &self.wps[t.wp as usize];
+                let since = t.end;
+                match self.sc.station(b).kind {
+                    StationKind::Machine => {
+                        out.push(CellWp { ty: wp.ty, at: b, next_step: wp.step + 1, since })
+                    }
+                    StationKind::Buffer => out.push(CellWp { ty: wp.ty, at: b, next_step: wp.step, since }),
+                    _ => {}
                 }
-                StationKind::Buffer => {
-                    out.push(CellWp { ty: wp.ty, at: b, next_step: wp.step, since: t.end })
-                }
-                _ => {}
             }
         }
         out
