@@ -241,3 +241,57 @@ fn trace_and_gantt_are_written() {
     assert!(svg.starts_with("<svg") && !svg.contains("MB1") && svg.contains("cobra"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_killed_run_leaves_the_old_trace_or_the_complete_new_one() {
+    let d = scratch("kill");
+    // The gRMC without its limits, a target large enough that writing the trace takes a while.
+    let src = std::fs::read_to_string(root().join("scenarios/grmc.ron")).unwrap();
+    let src = src
+        .replace("limits: (time: 14400.0, decisions: 200000)", "limits: (time: 1e9, decisions: 100000000)");
+    assert!(src.contains("time: 1e9"), "grmc.ron's limits changed");
+    let sc = d.join("big.ron");
+    std::fs::write(&sc, src).unwrap();
+    let (t, reference) = (d.join("t.jsonl"), d.join("reference.jsonl"));
+    let args = |out: &std::path::Path| {
+        vec![
+            "simulate".to_owned(),
+            sc.display().to_string(),
+            "--target".into(),
+            "1500".into(),
+            "--trace".into(),
+            out.display().to_string(),
+        ]
+    };
+
+    let start = std::time::Instant::now();
+    let o = Command::new(env!("CARGO_BIN_EXE_rmc")).args(args(&reference)).output().unwrap();
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let full = start.elapsed();
+    let new = std::fs::read(&reference).unwrap();
+
+    let old = b"the previous good trace\n".to_vec();
+    for k in 1..=6u32 {
+        std::fs::write(&t, &old).unwrap();
+        let mut child = Command::new(env!("CARGO_BIN_EXE_rmc"))
+            .args(args(&t))
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(full * k / 6);
+        let _ = child.kill(); // SIGKILL
+        let _ = child.wait();
+        let got = std::fs::read(&t).unwrap();
+        assert!(
+            got == old || got == new,
+            "kill {k}/6: a {}-byte trace that is neither the old nor the new",
+            got.len()
+        );
+        // A kill can leave the temporary file (never the trace) half-written; clear it.
+        for e in entries(&d).iter().filter(|e| e.starts_with(".t.jsonl.tmp")) {
+            std::fs::remove_file(d.join(e)).unwrap();
+        }
+    }
+    std::fs::remove_dir_all(&d).unwrap();
+}
