@@ -21,7 +21,7 @@ use crate::{rel, root};
 /// The fuzz crate's shared checks, compiled here so that they keep up with the engine. (It
 /// brings its own copy of the trace checker, whose report this binary reads elsewhere.)
 #[path = "../../fuzz/src/lib.rs"]
-#[allow(dead_code)]
+#[allow(dead_code, clippy::duplicate_mod)]
 mod fuzz_lib;
 
 const NAME: &str = "mutant.ron";
