@@ -186,8 +186,13 @@ fn traces_go_into_pipes_and_devices_in_place() {
         std::thread::spawn(move || std::fs::read_to_string(fifo).unwrap())
     };
     let o = rmc(&["simulate", "scenarios/srmc.ron", "--trace", fifo.to_str().unwrap()]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    if o.status.code() != Some(0) {
+        // Unblock the reader if rmc never opened the pipe (O_NONBLOCK: no wait for a reader).
+        use std::os::unix::fs::OpenOptionsExt;
+        let _ = std::fs::OpenOptions::new().write(true).custom_flags(0o4000).open(&fifo);
+    }
     let trace = reader.join().unwrap();
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     assert!(trace.starts_with(r#"{"ev":"header""#) && trace.contains("episode_end"));
     use std::os::unix::fs::FileTypeExt;
     assert!(std::fs::metadata(&fifo).unwrap().file_type().is_fifo(), "the pipe was replaced by a file");

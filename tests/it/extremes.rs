@@ -48,8 +48,10 @@ fn a_trillion_workpieces_cost_no_memory() {
         assert_eq!(m.types[0].target, 1_000_000_000_000);
     }
     // A workpiece object exists only once a robot takes it: the runs above hold a handful.
+    // (Other tests share the process, so the bound is loose; a workpiece object per part
+    // would need terabytes.)
     let grown = peak_rss_kb().saturating_sub(before);
-    assert!(grown < 200_000, "peak memory grew by {grown} kB");
+    assert!(grown < 1_000_000, "peak memory grew by {grown} kB");
 }
 
 #[test]
