@@ -108,7 +108,7 @@ fn type_p() -> impl Strategy<Value = TypeP> {
         any::<u8>(),
         1u8..=5,
         prop::option::weighted(0.3, 1u32..40_000),
-        vec(vec(any::<u8>(), 1..=2), 1..=3),
+        vec(vec(any::<u8>(), 1..=3), 1..=5),
         vec(any::<u8>(), 8),
     )
         .prop_map(|(source, sink, quantity, interval, route, hops)| TypeP {
@@ -124,13 +124,13 @@ fn type_p() -> impl Strategy<Value = TypeP> {
 /// Random cell parameters.
 pub fn cell_p() -> impl Strategy<Value = CellP> {
     (
-        (1u8..=2, 1u8..=5, 0u8..=2, 1u8..=2, any::<u8>()),
+        (1u8..=3, 1u8..=9, 0u8..=4, 1u8..=2, any::<u8>()),
         vec(1u8..=3, 2),
-        vec((0u16..1500, 0u16..1000), 11),
-        vec(robot_p(), 1..=3),
-        vec(type_p(), 1..=3),
+        vec((0u16..1500, 0u16..1000), 19),
+        vec(robot_p(), 1..=5),
+        vec(type_p(), 1..=5),
         vec(dist_p(), 8),
-        vec(any::<(u8, u8, u8, u8, u8)>(), 0..=4),
+        vec(any::<(u8, u8, u8, u8, u8)>(), 0..=10),
         vec(any::<(u8, u8, u16)>(), 16),
         (prop_oneof![3 => Just(20_000u32), 1 => 1u32..300], prop_oneof![3 => Just(1500u32), 1 => 1u32..100]),
     )
