@@ -1,13 +1,16 @@
 //! Random valid cells under random policies: after every step the engine's own invariants
-//! hold, the clock never goes back, every episode ends with a reason, its trace passes the
-//! physics checker, and the same seed gives the same trace.
+//! hold, every observation feature lies in [0, 1], and the clock never goes back; every
+//! episode ends with a reason, its trace passes the physics checker, and the same seed gives
+//! the same trace.
 
 use std::sync::Arc;
 
 use proptest::prelude::*;
 use rmc_engine::policy::{run, Baseline, Controller};
 use rmc_engine::rng::{self, below};
-use rmc_engine::{trace, Action, DecisionPoint, EndReason, Scenario, Sim, SimConfig, Status};
+use rmc_engine::{
+    trace, Action, DecisionPoint, EndReason, GraphObs, ObsLayout, Scenario, Sim, SimConfig, Status,
+};
 
 use crate::cellgen::{cell_p, config};
 use crate::physics::check_trace;
@@ -44,6 +47,7 @@ pub fn checked_episode(
 ) -> Result<(String, Sim), TestCaseError> {
     let mut sim = Sim::new(Arc::clone(sc), SimConfig { trace: trace_on, reward: None });
     let mut policy = RandomWithWait::new(seed, wait);
+    let layout = ObsLayout::new(sc);
     let mut step = sim.reset(seed);
     let mut clock = 0;
     let mut steps = 0u64;
@@ -52,6 +56,14 @@ pub fn checked_episode(
             return Err(TestCaseError::fail(format!("after {steps} steps: {e}")));
         }
         prop_assert!(sim.now() >= clock, "the clock went back from {clock} to {}", sim.now());
+        // Observations: every feature in [0, 1], as documented, and the graph form too.
+        let obs = layout.observe(&sim);
+        if let Some((i, v)) = obs.iter().enumerate().find(|(_, v)| !(0.0..=1.0).contains(*v)) {
+            return Err(TestCaseError::fail(format!("feature {} is {v}", layout.names()[i])));
+        }
+        let g = GraphObs::new(&sim);
+        prop_assert!(g.nodes.iter().all(|v| (0.0..=1.0).contains(v)), "a graph node feature out of [0, 1]");
+        prop_assert_eq!(g.nodes.len(), sc.cell.station_count() * g.node_width);
         clock = sim.now();
         match step.status {
             Status::Done(reason) => {
