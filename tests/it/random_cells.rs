@@ -45,6 +45,19 @@ pub fn checked_episode(
     wait: u64,
     trace_on: bool,
 ) -> Result<(String, Sim), TestCaseError> {
+    episode(sc, seed, wait, trace_on, false)
+}
+
+/// [`checked_episode`], optionally first offering every refused action at each decision
+/// (out of range, infeasible, a wait that is not allowed): each must be refused and change
+/// nothing.
+fn episode(
+    sc: &Arc<Scenario>,
+    seed: u64,
+    wait: u64,
+    trace_on: bool,
+    mischief: bool,
+) -> Result<(String, Sim), TestCaseError> {
     let mut sim = Sim::new(Arc::clone(sc), SimConfig { trace: trace_on, reward: None });
     let mut policy = RandomWithWait::new(seed, wait);
     let layout = ObsLayout::new(sc);
@@ -74,6 +87,21 @@ pub fn checked_episode(
             Status::Decide(dp) => {
                 prop_assert_eq!(sim.decision(), Some(dp));
                 prop_assert!(steps <= sc.limits.decisions, "more decisions than the limit");
+                if mischief {
+                    let n = sc.robot(dp.robot).actions.len();
+                    let mut refused = vec![Action::Move(n), Action::Move(usize::MAX)];
+                    refused.extend(sim.mask().iter().position(|&f| !f).map(Action::Move));
+                    if !dp.wait_allowed {
+                        refused.push(Action::Wait);
+                    }
+                    for a in refused {
+                        let before = (sim.now(), sim.decisions(), sim.mask().to_vec(), sim.trace().len());
+                        prop_assert!(sim.step(a).is_err(), "{a:?} was accepted");
+                        let after = (sim.now(), sim.decisions(), sim.mask().to_vec(), sim.trace().len());
+                        prop_assert_eq!(before, after, "a refused {:?} changed the state", a);
+                        prop_assert_eq!(sim.decision(), Some(dp));
+                    }
+                }
                 let a = policy.choose(&sim, &dp);
                 step = sim.step(a).map_err(|e| TestCaseError::fail(format!("{a:?} refused: {e}")))?;
                 steps += 1;
@@ -112,8 +140,9 @@ pub fn check_cell(ron: &str, seed: u64, wait: u64) -> Result<(), TestCaseError> 
     prop_assert_eq!(&replay.completed[..], sim.completed());
     prop_assert_eq!(replay.decisions, sim.decisions());
 
-    // Same seed, same trace; recording it changes nothing.
-    let (again, _) = checked_episode(&sc, seed, wait, true)?;
+    // Same seed, same trace, even with refused actions offered in between; recording it
+    // changes nothing.
+    let (again, _) = episode(&sc, seed, wait, true, true)?;
     prop_assert!(jsonl == again, "the same seed gave another trace");
     let (_, quiet) = checked_episode(&sc, seed, wait, false)?;
     prop_assert_eq!(quiet.metrics(), sim.metrics());
