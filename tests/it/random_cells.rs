@@ -139,6 +139,15 @@ pub fn check_cell(ron: &str, seed: u64, wait: u64) -> Result<(), TestCaseError> 
     prop_assert_eq!(replay.makespan, sim.metrics().makespan);
     prop_assert_eq!(&replay.completed[..], sim.completed());
     prop_assert_eq!(replay.decisions, sim.decisions());
+    // Every tick of every machine and robot is accounted for exactly once.
+    let m = sim.metrics();
+    for mm in &m.machines {
+        prop_assert_eq!(mm.busy + mm.blocked + mm.starved, m.makespan, "machine {}", &mm.name);
+    }
+    for r in &m.robots {
+        prop_assert_eq!(r.loaded + r.empty + r.idle, m.makespan, "robot {}", &r.name);
+    }
+    prop_assert_eq!(m.parts_out(), sim.completed().iter().sum::<u64>());
 
     // Same seed, same trace, even with refused actions offered in between; recording it
     // changes nothing.
