@@ -22,6 +22,8 @@ use crate::scenario::Scenario;
 use crate::time::Tick;
 use crate::trace::{TraceEvent, TraceKind, WpRef};
 
+mod invariants;
+
 /// Why an episode ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -200,6 +202,8 @@ pub struct CellWp {
     pub ty: WpType,
     pub at: StationId,
     pub next_step: u32,
+    /// When it arrived, or will arrive, at `at`: a buffer's FIFO order.
+    pub since: Tick,
 }
 
 /// One simulation of a scenario.
@@ -230,6 +234,8 @@ pub struct Sim {
     dirty_list: Vec<RobotId>,
     round: Vec<RobotId>,
     round_pos: usize,
+    /// Robots to ask again at this instant: a reservation at a buffer exposed its next workpiece.
+    exposed: Vec<RobotId>,
     current: Option<DecisionPoint>,
     mask: Vec<bool>,
 
@@ -291,6 +297,7 @@ impl Sim {
             dirty_list: Vec::with_capacity(n_robots),
             round: Vec::with_capacity(n_robots),
             round_pos: 0,
+            exposed: Vec::with_capacity(n_robots),
             current: None,
             mask: vec![false; max_actions],
             decisions: 0,
@@ -342,6 +349,7 @@ impl Sim {
         self.dirty_list.clear();
         self.round.clear();
         self.round_pos = 0;
+        self.exposed.clear();
         self.current = None;
         self.decisions = 0;
         self.events = 0;
@@ -446,6 +454,18 @@ impl Sim {
                     return Step { status: Status::Decide(dp), reward: self.take_reward() };
                 }
                 self.round_pos += 1;
+            }
+            // Robots that a decision of this round gave a feasible move are asked now, not
+            // after some later event; robots that waited are asked after the next event.
+            if !self.exposed.is_empty() {
+                std::mem::swap(&mut self.round, &mut self.exposed);
+                self.exposed.clear();
+                self.round.sort_unstable();
+                self.round.dedup();
+                let (dirty, robots) = (&self.dirty, &self.robots);
+                self.round.retain(|&o| !dirty[o.index()] && robots[o.index()].task.is_none());
+                self.round_pos = 0;
+                continue;
             }
             let Some(t) = self.queue.peek_time() else {
                 return self.finish(EndReason::Deadlock);
@@ -754,6 +774,11 @@ impl Sim {
             }
         };
         self.wps[w as usize].reserved = true;
+        // Reserving the oldest workpiece of a type in a buffer exposes the next one, which
+        // may need another move: the only way a decision adds a feasible move.
+        if sc.station(a).kind == StationKind::Buffer {
+            self.exposed.extend(sc.robots_at(a).iter().copied().filter(|&o| o != r));
+        }
         if sc.station(b).is_bounded() {
             self.reserved_in[b.index()] += 1;
         }
@@ -813,7 +838,8 @@ impl Sim {
     }
 
     /// Every workpiece in the cell (not at its source, not bound for the sink), where it is or
-    /// is going, and the route step it needs next once there.
+    /// is going, the route step it needs next once there, and since when it is (or from when it
+    /// will be) there, which orders a buffer's workpieces of one type (FIFO).
     pub fn cell_workpieces(&self) -> Vec<CellWp> {
         let mut out = Vec::new();
         for m in self.sc.cell.station_ids() {
@@ -822,7 +848,7 @@ impl Sim {
             let wp = &self.wps[w as usize];
             if !wp.reserved {
                 let next = if st.phase == MachinePhase::Busy { wp.step + 1 } else { wp.step };
-                out.push(CellWp { ty: wp.ty, at: m, next_step: next });
+                out.push(CellWp { ty: wp.ty, at: m, next_step: next, since: st.started });
             }
         }
         for (i, q) in self.items.iter().enumerate() {
@@ -830,7 +856,7 @@ impl Sim {
             for &w in q {
                 let wp = &self.wps[w as usize];
                 if !wp.reserved {
-                    out.push(CellWp { ty: wp.ty, at: s, next_step: wp.step });
+                    out.push(CellWp { ty: wp.ty, at: s, next_step: wp.step, since: wp.ready });
                 }
             }
         }
@@ -838,9 +864,12 @@ impl Sim {
             if let Some(t) = r.task {
                 let b = self.sc.link(t.link).to;
                 let wp = &self.wps[t.wp as usize];
+                let since = t.end;
                 match self.sc.station(b).kind {
-                    StationKind::Machine => out.push(CellWp { ty: wp.ty, at: b, next_step: wp.step + 1 }),
-                    StationKind::Buffer => out.push(CellWp { ty: wp.ty, at: b, next_step: wp.step }),
+                    StationKind::Machine => {
+                        out.push(CellWp { ty: wp.ty, at: b, next_step: wp.step + 1, since })
+                    }
+                    StationKind::Buffer => out.push(CellWp { ty: wp.ty, at: b, next_step: wp.step, since }),
                     _ => {}
                 }
             }

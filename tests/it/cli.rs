@@ -59,21 +59,151 @@ fn invalid_files_exit_2_with_positions() {
     assert!(stdout(&o).contains("ok: scenarios/srmc.ron"));
 }
 
+/// A fresh directory for one test, under the system's temporary directory.
+fn scratch(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("rmc-cli-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn entries(d: &std::path::Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(d)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
+
+/// Usage errors exit 2 with an `error:` line first; our own errors are that one line only.
+fn assert_misuse(args: &[&str], says: &str) {
+    let o = rmc(args);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "rmc {args:?}: {err}");
+    assert!(err.starts_with("error: "), "rmc {args:?}: {err}");
+    assert!(err.contains(says), "rmc {args:?}: expected {says:?} in {err}");
+    let ours = !err.contains("For more information, try") && !err.contains("Usage:");
+    if ours {
+        assert_eq!(err.trim_end().lines().count(), 1, "rmc {args:?}: more than one line: {err}");
+    }
+    assert!(stdout(&o).is_empty() || args.first() == Some(&"validate"), "rmc {args:?} printed a result");
+}
+
 #[test]
 fn misuse_exits_2() {
-    for args in [
-        vec!["simulate", "scenarios/srmc.ron", "--policy", "best"],
-        vec!["simulate", "does-not-exist.ron"],
-        vec!["simulate", "scenarios"],
-        vec!["simulate", "scenarios/srmc.ron", "--trace", "no-such-dir/t.jsonl"],
-        vec!["simulate", "scenarios/srmc.ron", "--episodes", "0"],
-        vec!["frobnicate"],
-        vec![],
-    ] {
-        let o = rmc(&args);
-        assert_eq!(o.status.code(), Some(2), "rmc {args:?}: {}", stderr(&o));
-        assert!(!stderr(&o).is_empty());
+    let d = scratch("misuse");
+    let t = d.join("t.jsonl");
+    let t = t.to_str().unwrap();
+    std::fs::create_dir(d.join("out")).unwrap();
+    let out_dir = d.join("out");
+    let out_dir = out_dir.to_str().unwrap();
+    let slash = format!("{}/", d.join("new").display());
+    let bad_utf8 = d.join("latin1.ron");
+    std::fs::write(&bad_utf8, b"Scenario(name: \"caf\xe9\")").unwrap();
+    let srmc = "scenarios/srmc.ron";
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (vec!["simulate", srmc, "--policy", "best"], "unknown policy \"best\""),
+        (vec!["simulate", "does-not-exist.ron"], "cannot read does-not-exist.ron"),
+        (vec!["validate", "does-not-exist.ron"], "cannot read does-not-exist.ron"),
+        (vec!["inspect", "does-not-exist.ron"], "cannot read does-not-exist.ron"),
+        (vec!["simulate", "scenarios"], "scenarios is a directory"),
+        (vec!["inspect", "scenarios/"], "is a directory"),
+        (vec!["validate", bad_utf8.to_str().unwrap()], "not UTF-8"),
+        (vec!["validate", "/dev/zero"], "larger than 64 MiB"),
+        (vec!["simulate", srmc, "--trace", "no-such-dir/t.jsonl"], "directory no-such-dir does not exist"),
+        (vec!["simulate", srmc, "--trace", out_dir], "is a directory, expected a file path"),
+        (vec!["simulate", srmc, "--gantt", out_dir], "is a directory, expected a file path"),
+        (vec!["simulate", srmc, "--trace", &slash], "is a directory, expected a file path"),
+        (vec!["simulate", srmc, "--trace", "/proc/rmc-trace.jsonl"], "cannot write /proc/rmc-trace.jsonl"),
+        (vec!["simulate", srmc, "--trace", srmc], "is the scenario file"),
+        (vec!["simulate", srmc, "--gantt", "./scenarios/../scenarios/srmc.ron"], "is the scenario file"),
+        (vec!["simulate", srmc, "--trace", t, "--gantt", t], "both name"),
+        (vec!["simulate", srmc, "--target", "100000000", "--trace", t], "at most 10000000 can be traced"),
+        (vec!["simulate", srmc, "--episodes", "0"], "--episodes"),
+        (vec!["simulate", srmc, "--episodes", "99999999999"], "--episodes"),
+        (vec!["simulate", srmc, "--episodes", "-1"], "-1"),
+        (vec!["simulate", srmc, "--target", "0"], "--target"),
+        (vec!["simulate", srmc, "--target", "1000000000000001"], "--target"),
+        (vec!["simulate", srmc, "--seed", "18446744073709551616"], "--seed"),
+        (vec!["simulate", srmc, "--trace"], "--trace"),
+        (vec!["simulate"], "required"),
+        (vec!["validate"], "required"),
+        (vec!["frobnicate"], "frobnicate"),
+    ];
+    for (args, says) in &cases {
+        assert_misuse(args, says);
     }
+    // No verb at all: the help, on stderr, as a usage error.
+    let o = rmc(&[]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("Usage: rmc <COMMAND>"));
+    // Nothing was created, and the scenario is intact.
+    assert_eq!(entries(&d), ["latin1.ron", "out"]);
+    assert!(std::fs::read_to_string(root().join(srmc)).unwrap().starts_with("// sRMC"));
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+#[test]
+fn existing_outputs_are_replaced_whole() {
+    let d = scratch("replace");
+    let (t, g) = (d.join("t.jsonl"), d.join("g.svg"));
+    let junk = "junk\n".repeat(100_000);
+    std::fs::write(&t, &junk).unwrap();
+    std::fs::write(&g, &junk).unwrap();
+    let args =
+        ["simulate", "scenarios/srmc.ron", "--trace", t.to_str().unwrap(), "--gantt", g.to_str().unwrap()];
+    let o = rmc(&args);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let trace = std::fs::read_to_string(&t).unwrap();
+    assert!(trace.starts_with(r#"{"ev":"header","version":1,"scenario":"srmc","seed":1,"tick_ms":1}"#));
+    assert!(trace.trim_end().lines().last().unwrap().contains(r#""ev":"episode_end""#));
+    assert!(trace.ends_with('\n') && !trace.contains("junk"));
+    let sc = crate::scenario("scenarios/srmc.ron");
+    crate::physics::check_trace(&sc, &trace).unwrap();
+    let svg = std::fs::read_to_string(&g).unwrap();
+    assert!(svg.starts_with("<svg") && svg.ends_with("</svg>\n") && !svg.contains("junk"));
+    assert_eq!(entries(&d), ["g.svg", "t.jsonl"], "temporary files left behind");
+
+    // A run refused before it starts leaves both files as they were.
+    let again = rmc(&["simulate", "scenarios/srmc.ron", "--policy", "best", "--trace", t.to_str().unwrap()]);
+    assert_eq!(again.status.code(), Some(2));
+    assert_eq!(std::fs::read_to_string(&t).unwrap(), trace);
+    assert_eq!(entries(&d), ["g.svg", "t.jsonl"]);
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+#[test]
+fn traces_go_into_pipes_and_devices_in_place() {
+    let d = scratch("fifo");
+    let fifo = d.join("trace.fifo");
+    let made = Command::new("mkfifo").arg(&fifo).status();
+    if !made.is_ok_and(|s| s.success()) {
+        return; // no mkfifo on this system: nothing to test
+    }
+    let reader = {
+        let fifo = fifo.clone();
+        std::thread::spawn(move || std::fs::read_to_string(fifo).unwrap())
+    };
+    let o = rmc(&["simulate", "scenarios/srmc.ron", "--trace", fifo.to_str().unwrap()]);
+    if o.status.code() != Some(0) {
+        // Unblock the reader if rmc never opened the pipe (O_NONBLOCK: no wait for a reader).
+        use std::os::unix::fs::OpenOptionsExt;
+        let _ = std::fs::OpenOptions::new().write(true).custom_flags(0o4000).open(&fifo);
+    }
+    let trace = reader.join().unwrap();
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(trace.starts_with(r#"{"ev":"header""#) && trace.contains("episode_end"));
+    use std::os::unix::fs::FileTypeExt;
+    assert!(std::fs::metadata(&fifo).unwrap().file_type().is_fifo(), "the pipe was replaced by a file");
+    assert_eq!(entries(&d), ["trace.fifo"]);
+
+    // /dev/stdout: the trace and the summary share the output.
+    let o = rmc(&["simulate", "scenarios/srmc.ron", "--trace", "/dev/stdout"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let out = stdout(&o);
+    assert!(out.starts_with(r#"{"ev":"header""#) && out.contains("outcome   target_reached"), "{out}");
+    std::fs::remove_dir_all(&d).unwrap();
 }
 
 #[test]
@@ -115,4 +245,58 @@ fn trace_and_gantt_are_written() {
     let svg = std::fs::read_to_string(&g).unwrap();
     assert!(svg.starts_with("<svg") && !svg.contains("MB1") && svg.contains("cobra"));
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_killed_run_leaves_the_old_trace_or_the_complete_new_one() {
+    let d = scratch("kill");
+    // The gRMC without its limits, a target large enough that writing the trace takes a while.
+    let src = std::fs::read_to_string(root().join("scenarios/grmc.ron")).unwrap();
+    let src = src
+        .replace("limits: (time: 14400.0, decisions: 200000)", "limits: (time: 1e9, decisions: 100000000)");
+    assert!(src.contains("time: 1e9"), "grmc.ron's limits changed");
+    let sc = d.join("big.ron");
+    std::fs::write(&sc, src).unwrap();
+    let (t, reference) = (d.join("t.jsonl"), d.join("reference.jsonl"));
+    let args = |out: &std::path::Path| {
+        vec![
+            "simulate".to_owned(),
+            sc.display().to_string(),
+            "--target".into(),
+            "1500".into(),
+            "--trace".into(),
+            out.display().to_string(),
+        ]
+    };
+
+    let start = std::time::Instant::now();
+    let o = Command::new(env!("CARGO_BIN_EXE_rmc")).args(args(&reference)).output().unwrap();
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let full = start.elapsed();
+    let new = std::fs::read(&reference).unwrap();
+
+    let old = b"the previous good trace\n".to_vec();
+    for k in 1..=6u32 {
+        std::fs::write(&t, &old).unwrap();
+        let mut child = Command::new(env!("CARGO_BIN_EXE_rmc"))
+            .args(args(&t))
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(full * k / 6);
+        let _ = child.kill(); // SIGKILL
+        let _ = child.wait();
+        let got = std::fs::read(&t).unwrap();
+        assert!(
+            got == old || got == new,
+            "kill {k}/6: a {}-byte trace that is neither the old nor the new",
+            got.len()
+        );
+        // A kill can leave the temporary file (never the trace) half-written; clear it.
+        for e in entries(&d).iter().filter(|e| e.starts_with(".t.jsonl.tmp")) {
+            std::fs::remove_file(d.join(e)).unwrap();
+        }
+    }
+    std::fs::remove_dir_all(&d).unwrap();
 }

@@ -1,11 +1,15 @@
 //! The integration tests, one binary: data-driven snapshots through `check`, and tests named by
 //! the behaviour they pin down.
 
+mod cellgen;
 mod cli;
 mod deadlock;
 mod determinism;
+mod extremes;
 mod learning;
+mod malformed_input;
 mod physics;
+mod random_cells;
 mod snapshots;
 mod training_cli;
 
