@@ -38,6 +38,25 @@ pub fn check_scenario(src: &str) -> Option<Scenario> {
     }
 }
 
+/// Training-config parsing and validation: `Ok`, or errors that each name the file and,
+/// where the text gives one, a position; never a panic.
+pub fn check_train_config(src: &str) -> Option<rmc_learners::TrainConfig> {
+    match rmc_learners::TrainConfig::from_ron(src, FILE) {
+        Ok(cfg) => {
+            assert!(cfg.problems().is_empty(), "a config with problems validated");
+            Some(cfg)
+        }
+        Err(errs) => {
+            assert!(!errs.0.is_empty(), "an error result without errors");
+            for e in &errs.0 {
+                assert_eq!(e.file, FILE);
+                assert!(!e.to_string().is_empty());
+            }
+            None
+        }
+    }
+}
+
 /// Runs one episode of `sc` under `policy` with at most `decisions` decisions and `secs`
 /// simulated seconds, checking the engine's invariants after every step and, when the cell is
 /// small enough to trace, the trace.

@@ -376,6 +376,23 @@ fn fuzzer_findings_fail_cleanly() {
 }
 
 #[test]
+fn fuzz_helpers_accept_the_training_configs() {
+    for dir in ["scenarios/train", "tests/data/train"] {
+        for e in std::fs::read_dir(root().join(dir)).unwrap() {
+            let p = e.unwrap().path();
+            if p.extension().is_some_and(|x| x == "ron") {
+                let src = std::fs::read_to_string(&p).unwrap();
+                assert!(fuzz_lib::check_train_config(&src).is_some(), "{}", p.display());
+            }
+        }
+    }
+    for e in std::fs::read_dir(root().join("tests/data/invalid-train")).unwrap() {
+        let src = std::fs::read_to_string(e.unwrap().path()).unwrap();
+        assert!(fuzz_lib::check_train_config(&src).is_none());
+    }
+}
+
+#[test]
 fn fuzz_helpers_accept_the_seed_corpus() {
     for (name, src) in seeds() {
         if let Some(sc) = fuzz_lib::check_scenario(&fuzz_lib::text(src.as_bytes())) {
