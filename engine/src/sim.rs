@@ -220,10 +220,15 @@ pub struct Sim {
     machines: Vec<MachineState>,
     sources: Vec<SourceState>,
     rngs: Vec<Option<ChaCha8Rng>>,
+    /// The stream name of each machine with a random processing time (built once, so that
+    /// `reset` does not allocate).
+    rng_names: Vec<Option<String>>,
     wps: Vec<Wp>,
     free_wps: Vec<u32>,
     robots: Vec<RobotState>,
     completed: Vec<u64>,
+    /// Types whose target is not complete yet (the episode ends when it reaches 0).
+    types_short: usize,
     flow_sum: Vec<u128>,
 
     dirty: Vec<bool>,
@@ -272,6 +277,18 @@ impl Sim {
                 .collect(),
             sources: vec![SourceState::default(); n_types],
             rngs: vec![None; n_st],
+            rng_names: scenario
+                .cell
+                .station_ids()
+                .map(|id| {
+                    let st = scenario.station(id);
+                    (st.kind == StationKind::Machine
+                        && scenario
+                            .type_ids()
+                            .any(|t| scenario.process_time(id, t).is_some_and(|d| d.is_random())))
+                    .then(|| format!("process/{}", st.name))
+                })
+                .collect(),
             wps: Vec::new(),
             free_wps: Vec::new(),
             robots: scenario
@@ -286,6 +303,7 @@ impl Sim {
                 })
                 .collect(),
             completed: vec![0; n_types],
+            types_short: n_types,
             flow_sum: vec![0; n_types],
             dirty: vec![false; n_robots],
             dirty_list: Vec::with_capacity(n_robots),
@@ -315,7 +333,7 @@ impl Sim {
         for q in &mut self.items {
             q.clear();
         }
-        for (i, m) in self.machines.iter_mut().enumerate() {
+        for m in &mut self.machines {
             *m = MachineState {
                 wp: None,
                 started: 0,
@@ -324,11 +342,9 @@ impl Sim {
                 since: 0,
                 totals: [0; 3],
             };
-            let id = StationId(i as u32);
-            let st = sc.station(id);
-            self.rngs[i] = (st.kind == StationKind::Machine
-                && sc.type_ids().any(|t| sc.process_time(id, t).is_some_and(|d| d.is_random())))
-            .then(|| rng::stream(seed, &format!("process/{}", st.name)));
+        }
+        for (rng, name) in self.rngs.iter_mut().zip(&self.rng_names) {
+            *rng = name.as_ref().map(|n| rng::stream(seed, n));
         }
         self.sources.fill(SourceState::default());
         self.wps.clear();
@@ -337,6 +353,7 @@ impl Sim {
             *r = RobotState { pos: def.home, task: None, phase: RobotPhase::Idle, since: 0, totals: [0; 3] };
         }
         self.completed.fill(0);
+        self.types_short = self.n_types;
         self.flow_sum.fill(0);
         self.dirty.fill(false);
         self.dirty_list.clear();
@@ -359,7 +376,7 @@ impl Sim {
         for r in sc.robot_ids() {
             self.mark_dirty(r);
         }
-        self.advance()
+        self.advance(&sc)
     }
 
     /// Applies the pending decision and runs to the next decision point or the episode end.
@@ -370,7 +387,9 @@ impl Sim {
             (Some(dp), None) => dp,
         };
         let r = dp.robot;
-        let robot_name = || self.sc.robot(r).name.clone();
+        // One reference count for the whole step instead of one per event.
+        let sc = Arc::clone(&self.sc);
+        let robot_name = || sc.robot(r).name.clone();
         match action {
             Action::Wait => {
                 if !dp.wait_allowed {
@@ -381,20 +400,20 @@ impl Sim {
                 self.mark_dirty(r);
             }
             Action::Move(i) => {
-                let len = self.sc.robot(r).actions.len();
+                let len = sc.robot(r).actions.len();
                 if i >= len {
                     return Err(ActionError::OutOfRange { robot: robot_name(), index: i, len });
                 }
                 if !self.mask[i] {
                     return Err(ActionError::Infeasible { robot: robot_name(), index: i });
                 }
-                self.start_move(r, self.sc.robot(r).actions[i]);
+                self.start_move(&sc, r, sc.robot(r).actions[i]);
             }
         }
         self.decisions += 1;
         self.current = None;
         self.round_pos += 1;
-        Ok(self.advance())
+        Ok(self.advance(&sc))
     }
 
     fn take_reward(&mut self) -> f64 {
@@ -420,21 +439,26 @@ impl Sim {
         }
     }
 
+    #[inline]
     fn mark_station(&mut self, s: StationId) {
-        let sc = Arc::clone(&self.sc);
-        for &r in sc.robots_at(s) {
-            self.mark_dirty(r);
+        // Field by field, so that the scenario and the dirty set borrow apart.
+        let (dirty, list) = (&mut self.dirty, &mut self.dirty_list);
+        for &r in self.sc.robots_at(s) {
+            if !dirty[r.index()] {
+                dirty[r.index()] = true;
+                list.push(r);
+            }
         }
     }
 
     /// The event loop: finish the current decision round, then process instants until a robot
     /// must decide or the episode ends.
-    fn advance(&mut self) -> Step {
+    fn advance(&mut self, sc: &Scenario) -> Step {
         loop {
             while self.round_pos < self.round.len() {
                 let r = self.round[self.round_pos];
-                if self.robots[r.index()].task.is_none() && self.fill_mask(r) {
-                    if self.decisions >= self.sc.limits.decisions {
+                if self.robots[r.index()].task.is_none() && self.fill_mask(sc, r) {
+                    if self.decisions >= sc.limits.decisions {
                         return self.finish(EndReason::DecisionLimit);
                     }
                     let wait_allowed = !self.queue.is_empty()
@@ -450,18 +474,16 @@ impl Sim {
             let Some(t) = self.queue.peek_time() else {
                 return self.finish(EndReason::Deadlock);
             };
-            if t > self.sc.limits.time {
-                self.accrue_time(self.sc.limits.time);
+            if t > sc.limits.time {
+                self.accrue_time(sc.limits.time);
                 return self.finish(EndReason::TimeLimit);
             }
             self.accrue_time(t);
-            while self.queue.peek_time() == Some(t) {
-                if let Some((_, ev)) = self.queue.pop() {
-                    self.events += 1;
-                    self.apply(ev);
-                }
+            while let Some(ev) = self.queue.pop_at(t) {
+                self.events += 1;
+                self.apply(sc, ev);
             }
-            if self.target_reached() {
+            if self.types_short == 0 {
                 return self.finish(EndReason::TargetReached);
             }
             std::mem::swap(&mut self.round, &mut self.dirty_list);
@@ -479,10 +501,6 @@ impl Sim {
             self.pay(self.reward_spec.per_second * (t - self.now) as f64 / 1000.0);
         }
         self.now = t;
-    }
-
-    fn target_reached(&self) -> bool {
-        self.sc.types.iter().zip(&self.completed).all(|(t, &c)| c >= t.quantity)
     }
 
     fn finish(&mut self, reason: EndReason) -> Step {
@@ -528,8 +546,7 @@ impl Sim {
         st.since = now;
     }
 
-    fn apply(&mut self, ev: Event) {
-        let sc = Arc::clone(&self.sc);
+    fn apply(&mut self, sc: &Scenario, ev: Event) {
         match ev {
             Event::Release(ty) => {
                 let def = sc.wp_type(ty);
@@ -628,6 +645,9 @@ impl Sim {
                     StationKind::Sink => {
                         let wp = self.wps[w as usize];
                         self.completed[wp.ty.index()] += 1;
+                        if self.completed[wp.ty.index()] == sc.wp_type(wp.ty).quantity {
+                            self.types_short -= 1;
+                        }
                         self.flow_sum[wp.ty.index()] += u128::from(self.now - wp.released);
                         self.free_wps.push(w);
                         self.record(TraceKind::Complete { wp: wref });
@@ -698,7 +718,7 @@ impl Sim {
         let def = self.sc.wp_type(m.ty);
         let step = found.1 as usize;
         let ok = match bst.kind {
-            StationKind::Machine => def.route.get(step).is_some_and(|alts| alts.contains(&b)),
+            StationKind::Machine => self.sc.is_route_step(b, m.ty, step),
             StationKind::Buffer => true,
             StationKind::Sink => step >= def.route.len() && b == def.sink,
             StationKind::Source => false,
@@ -706,8 +726,7 @@ impl Sim {
         ok.then_some(found)
     }
 
-    fn fill_mask(&mut self, r: RobotId) -> bool {
-        let sc = Arc::clone(&self.sc);
+    fn fill_mask(&mut self, sc: &Scenario, r: RobotId) -> bool {
         let actions = &sc.robot(r).actions;
         let mut any = false;
         for (i, &m) in actions.iter().enumerate() {
@@ -725,8 +744,7 @@ impl Sim {
         self.sc.robot(r).actions.iter().any(|&m| self.check_move(m).is_some())
     }
 
-    fn start_move(&mut self, r: RobotId, m: Move) {
-        let sc = Arc::clone(&self.sc);
+    fn start_move(&mut self, sc: &Scenario, r: RobotId, m: Move) {
         let link = sc.link(m.link);
         let (a, b) = (link.from, link.to);
         let Some((slot, _, _)) = self.available(a, m.ty) else {
@@ -912,6 +930,11 @@ impl Sim {
                 (at, carried, Some(rem))
             }
         }
+    }
+
+    /// Events scheduled and not yet processed.
+    pub fn pending(&self) -> usize {
+        self.queue.len()
     }
 
     /// Decisions taken so far.

@@ -1,6 +1,7 @@
 //! The integration tests, one binary: data-driven snapshots through `check`, and tests named by
 //! the behaviour they pin down.
 
+mod alloc;
 mod cli;
 mod deadlock;
 mod determinism;

@@ -44,6 +44,10 @@ pub struct Scenario {
     station_robots: Vec<Vec<RobotId>>,
     /// For each link, `(robot, loaded travel ticks)` for every robot that serves it.
     link_ticks: Vec<Vec<(RobotId, Tick)>>,
+    /// For each (machine, type), `route_steps[machine * types + type]`: the route steps of the
+    /// type that list the machine, ascending. A feasibility check asks this instead of scanning
+    /// a step's alternatives, which grow with the cell in a flexible job shop.
+    route_steps: Vec<Vec<u32>>,
 }
 
 impl Scenario {
@@ -93,6 +97,29 @@ impl Scenario {
     /// The processing time of `ty` on `machine`, if the scenario gives one.
     pub fn process_time(&self, machine: StationId, ty: WpType) -> Option<&Dist> {
         self.process[machine.index() * self.types.len() + ty.index()].as_ref()
+    }
+
+    /// Whether `machine` is one of the alternatives of route step `step` of `ty`.
+    #[inline]
+    pub fn is_route_step(&self, machine: StationId, ty: WpType, step: usize) -> bool {
+        self.route_steps[machine.index() * self.types.len() + ty.index()].iter().any(|&s| s as usize == step)
+    }
+
+    /// Fills the index behind [`Scenario::is_route_step`] from the types' routes.
+    fn index_routes(&mut self) {
+        let n_types = self.types.len();
+        let mut steps = vec![Vec::new(); self.cell.station_count() * n_types];
+        for (t, def) in self.types.iter().enumerate() {
+            for (j, alts) in def.route.iter().enumerate() {
+                for m in alts {
+                    let v: &mut Vec<u32> = &mut steps[m.index() * n_types + t];
+                    if v.last() != Some(&(j as u32)) {
+                        v.push(j as u32);
+                    }
+                }
+            }
+        }
+        self.route_steps = steps;
     }
 
     /// Robots that serve a link from or to `station`, ascending.

@@ -732,7 +732,9 @@ fn build(ck: &mut Check, spec: &ScenarioSpec) -> Option<Scenario> {
         process,
         station_robots,
         link_ticks: Vec::new(),
+        route_steps: Vec::new(),
     };
+    scenario.index_routes();
     for lid in scenario.cell.link_ids() {
         let l = scenario.link(lid);
         let ticks: Vec<(RobotId, Tick)> = l
