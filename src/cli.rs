@@ -70,6 +70,9 @@ pub struct SimulateArgs {
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Also report the wall-clock time spent in the episodes and events per second.
+    #[arg(long)]
+    pub timing: bool,
 }
 
 pub fn run(cli: Cli) -> Result<()> {
@@ -148,10 +151,20 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
     }
     let wants_trace = args.trace.is_some() || args.gantt.is_some();
     let mut runs = Vec::new();
+    // One simulation serves every episode (`reset` starts each afresh); only the first episode
+    // records a trace, and only when one is wanted.
+    let mut traced = wants_trace.then(|| Sim::new(Arc::clone(&sc), SimConfig { trace: true, reward: None }));
+    let mut plain = Sim::new(Arc::clone(&sc), SimConfig::default());
+    let mut elapsed = std::time::Duration::ZERO;
     for i in 0..args.episodes {
         let seed = args.seed.wrapping_add(i);
-        let mut sim = Sim::new(Arc::clone(&sc), SimConfig { trace: wants_trace && i == 0, reward: None });
-        run_episode(&mut sim, seed, ctl.as_mut())?;
+        let sim = match traced.as_mut() {
+            Some(t) if i == 0 => t,
+            _ => &mut plain,
+        };
+        let start = std::time::Instant::now();
+        run_episode(sim, seed, ctl.as_mut())?;
+        elapsed += start.elapsed();
         if i == 0 {
             if let Some(p) = &args.trace {
                 write_atomic(p, trace::to_jsonl(&sc, seed, sim.trace()).as_bytes())?;
@@ -166,12 +179,22 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
         }
         runs.push((seed, sim.metrics()));
     }
+    let timing = args.timing.then(|| report::Timing::new(elapsed, &runs));
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report::runs_json(&sc, &args.policy, &runs))?);
-    } else if runs.len() == 1 {
-        print!("{}", report::summary(&sc, &args.policy, runs[0].0, &runs[0].1));
+        let mut v = report::runs_json(&sc, &args.policy, &runs);
+        if let (Some(t), Some(obj)) = (&timing, v.as_object_mut()) {
+            obj.insert("timing".to_owned(), serde_json::to_value(t)?);
+        }
+        println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
-        print!("{}", report::statistics(&sc, &args.policy, &runs));
+        if runs.len() == 1 {
+            print!("{}", report::summary(&sc, &args.policy, runs[0].0, &runs[0].1));
+        } else {
+            print!("{}", report::statistics(&sc, &args.policy, &runs));
+        }
+        if let Some(t) = &timing {
+            println!("{t}");
+        }
     }
     Ok(())
 }

@@ -289,3 +289,35 @@ pub fn runs_json(sc: &Scenario, policy: &str, runs: &[(u64, EpisodeMetrics)]) ->
         "outcomes": outcome_counts(runs).into_iter().map(|(r, n)| (r.as_str().to_owned(), json!(n))).collect::<serde_json::Map<_, _>>(),
     })
 }
+
+/// Wall-clock time spent inside the episodes of one `simulate --timing` run (each episode's
+/// `reset` and steps; not loading, reporting or writing files).
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Timing {
+    pub seconds: f64,
+    /// Events popped from the queue, all episodes together.
+    pub events: u64,
+    pub decisions: u64,
+    pub events_per_s: f64,
+    pub decisions_per_s: f64,
+}
+
+impl Timing {
+    pub fn new(elapsed: std::time::Duration, runs: &[(u64, EpisodeMetrics)]) -> Timing {
+        let seconds = elapsed.as_secs_f64();
+        let events = runs.iter().map(|(_, m)| m.events).sum();
+        let decisions = runs.iter().map(|(_, m)| m.decisions).sum();
+        let rate = |n: u64| if seconds > 0.0 { n as f64 / seconds } else { 0.0 };
+        Timing { seconds, events, decisions, events_per_s: rate(events), decisions_per_s: rate(decisions) }
+    }
+}
+
+impl std::fmt::Display for Timing {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "timing: {} events and {} decisions in {:.6} s: {:.0} events/s, {:.0} decisions/s",
+            self.events, self.decisions, self.seconds, self.events_per_s, self.decisions_per_s
+        )
+    }
+}

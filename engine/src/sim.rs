@@ -13,7 +13,7 @@ use std::sync::Arc;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use crate::cell::{LinkId, Move, RobotId, StationId, StationKind, WpType};
+use crate::cell::{Move, RobotId, StationId, StationKind, WpType};
 use crate::metrics::{EpisodeMetrics, MachineMetrics, RobotMetrics, TypeMetrics};
 use crate::queue::EventQueue;
 use crate::reward::RewardSpec;
@@ -133,10 +133,157 @@ struct Wp {
 #[derive(Clone, Copy, Debug)]
 struct Task {
     wp: u32,
-    link: LinkId,
+    /// The move, as an index into `Hot::acts`.
+    act: u32,
     start: Tick,
     end: Tick,
     picked: bool,
+}
+
+/// What a feasible move would take: the workpiece's slot (`None` for one still counted at its
+/// source), its route step and since when it has waited.
+type Found = (Option<u32>, u32, Tick);
+
+/// Where a move into a machine fits the type's route.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum RouteStep {
+    /// The machine is in no step of the route: the move is never feasible.
+    Never,
+    /// The machine is in exactly this step.
+    One(u32),
+    /// The machine is in several steps: ask the scenario.
+    Several,
+}
+
+/// One entry of a robot's action list, with what the feasibility check reads.
+#[derive(Clone, Copy, Debug)]
+struct Act {
+    mv: Move,
+    from: StationId,
+    to: StationId,
+    /// Loaded travel ticks of this robot along the link.
+    loaded: Tick,
+    /// For a machine `to`: where it fits the route of `mv.ty`.
+    step: RouteStep,
+    /// `from` is a source. Such a move is checked afresh each time (an O(1) check): a source
+    /// feeds every line of a large cell, so invalidating all its moves on each take would cost
+    /// as much as the cell is wide.
+    from_source: bool,
+}
+
+/// The scenario's data that the event loop reads on every event and decision, flattened into
+/// a few small arrays. The petgraph nodes and edges hold names and lists and lie scattered;
+/// in a cell of thousands of stations each touch of one is a cache miss.
+#[derive(Debug)]
+struct Hot {
+    kind: Vec<StationKind>,
+    /// `u32::MAX` for sources and sinks.
+    cap: Vec<u32>,
+    pos: Vec<(f64, f64)>,
+    /// Every robot's action list, concatenated: robot `r`'s is `acts[act_at[r]..act_at[r + 1]]`.
+    acts: Vec<Act>,
+    act_at: Vec<u32>,
+    /// The robots serving a link at station `s`: `st_robots[st_at[s]..st_at[s + 1]]`, ascending.
+    st_robots: Vec<RobotId>,
+    st_at: Vec<u32>,
+    /// The actions from or to station `s`: `st_acts[st_act_at[s]..st_act_at[s + 1]]`.
+    st_acts: Vec<u32>,
+    st_act_at: Vec<u32>,
+    speed: Vec<f64>,
+    pick: Vec<Tick>,
+    place: Vec<Tick>,
+}
+
+impl Hot {
+    fn new(sc: &Scenario) -> Hot {
+        let stations = || sc.cell.station_ids().map(|s| sc.station(s));
+        let mut acts = Vec::new();
+        let mut act_at = vec![0];
+        for r in sc.robot_ids() {
+            for &mv in &sc.robot(r).actions {
+                let link = sc.link(mv.link);
+                let steps: Vec<usize> = (0..sc.wp_type(mv.ty).route.len())
+                    .filter(|&j| sc.is_route_step(link.to, mv.ty, j))
+                    .collect();
+                let step = match steps.as_slice() {
+                    [] => RouteStep::Never,
+                    [j] => RouteStep::One(*j as u32),
+                    _ => RouteStep::Several,
+                };
+                acts.push(Act {
+                    mv,
+                    from: link.from,
+                    to: link.to,
+                    loaded: sc.link_travel(r, mv.link),
+                    step,
+                    from_source: sc.station(link.from).kind == StationKind::Source,
+                });
+            }
+            act_at.push(acts.len() as u32);
+        }
+        let mut by_station = vec![Vec::new(); sc.cell.station_count()];
+        for (i, a) in acts.iter().enumerate() {
+            by_station[a.from.index()].push(i as u32);
+            if a.to != a.from {
+                by_station[a.to.index()].push(i as u32);
+            }
+        }
+        let mut st_robots = Vec::new();
+        let mut st_at = vec![0];
+        let mut st_acts = Vec::new();
+        let mut st_act_at = vec![0];
+        for (s, v) in sc.cell.station_ids().zip(&by_station) {
+            st_robots.extend_from_slice(sc.robots_at(s));
+            st_at.push(st_robots.len() as u32);
+            st_acts.extend_from_slice(v);
+            st_act_at.push(st_acts.len() as u32);
+        }
+        Hot {
+            kind: stations().map(|st| st.kind).collect(),
+            cap: stations().map(|st| if st.is_bounded() { st.capacity } else { u32::MAX }).collect(),
+            pos: stations().map(|st| st.pos).collect(),
+            acts,
+            act_at,
+            st_robots,
+            st_at,
+            st_acts,
+            st_act_at,
+            speed: sc.robots.iter().map(|r| r.speed).collect(),
+            pick: sc.robots.iter().map(|r| r.pick).collect(),
+            place: sc.robots.iter().map(|r| r.place).collect(),
+        }
+    }
+
+    /// Robot `r`'s actions as a range of `acts`.
+    #[inline]
+    fn range(&self, r: RobotId) -> std::ops::Range<usize> {
+        self.act_at[r.index()] as usize..self.act_at[r.index() + 1] as usize
+    }
+
+    /// Whether the station limits its contents (a machine or a buffer).
+    #[inline]
+    fn bounded(&self, s: StationId) -> bool {
+        matches!(self.kind[s.index()], StationKind::Machine | StationKind::Buffer)
+    }
+
+    #[inline]
+    fn acts_at(&self, s: StationId) -> &[u32] {
+        &self.st_acts[self.st_act_at[s.index()] as usize..self.st_act_at[s.index() + 1] as usize]
+    }
+
+    #[inline]
+    fn robots_at(&self, s: StationId) -> &[RobotId] {
+        &self.st_robots[self.st_at[s.index()] as usize..self.st_at[s.index() + 1] as usize]
+    }
+
+    /// Empty travel ticks, exactly as [`Scenario::travel`].
+    #[inline]
+    fn travel(&self, r: RobotId, a: StationId, b: StationId) -> Tick {
+        if a == b {
+            return 0;
+        }
+        crate::scenario::travel_ticks(self.pos[a.index()], self.pos[b.index()], self.speed[r.index()])
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -206,6 +353,7 @@ pub struct CellWp {
 #[derive(Debug)]
 pub struct Sim {
     sc: Arc<Scenario>,
+    hot: Hot,
     reward_spec: RewardSpec,
     trace_on: bool,
     seed: u64,
@@ -236,7 +384,12 @@ pub struct Sim {
     round: Vec<RobotId>,
     round_pos: usize,
     current: Option<DecisionPoint>,
-    mask: Vec<bool>,
+    /// Feasibility of every action of every robot (`Hot::acts` order), valid where not `stale`.
+    feasible: Vec<bool>,
+    /// What each feasible action would take: `(slot, step, ready)` as [`Sim::available`] says.
+    found: Vec<Found>,
+    /// Actions whose `from` or `to` changed since they were last checked.
+    stale: Vec<bool>,
 
     decisions: u64,
     events: u64,
@@ -254,8 +407,10 @@ impl Sim {
         let n_types = scenario.types.len();
         let n_robots = scenario.robots.len();
         let reward_spec = config.reward.unwrap_or_else(|| scenario.reward.clone());
-        let max_actions = scenario.max_actions();
+        let hot = Hot::new(&scenario);
+        let n_acts = hot.acts.len();
         Sim {
+            hot,
             reward_spec,
             trace_on: config.trace,
             seed: 0,
@@ -310,7 +465,9 @@ impl Sim {
             round: Vec::with_capacity(n_robots),
             round_pos: 0,
             current: None,
-            mask: vec![false; max_actions],
+            feasible: vec![false; n_acts],
+            found: vec![(None, 0, 0); n_acts],
+            stale: vec![true; n_acts],
             decisions: 0,
             events: 0,
             reward_acc: 0.0,
@@ -357,6 +514,8 @@ impl Sim {
         self.flow_sum.fill(0);
         self.dirty.fill(false);
         self.dirty_list.clear();
+        self.feasible.fill(false);
+        self.stale.fill(true);
         self.round.clear();
         self.round_pos = 0;
         self.current = None;
@@ -400,14 +559,14 @@ impl Sim {
                 self.mark_dirty(r);
             }
             Action::Move(i) => {
-                let len = sc.robot(r).actions.len();
+                let len = self.hot.range(r).len();
                 if i >= len {
                     return Err(ActionError::OutOfRange { robot: robot_name(), index: i, len });
                 }
-                if !self.mask[i] {
+                if !self.feasible[self.hot.range(r).start + i] {
                     return Err(ActionError::Infeasible { robot: robot_name(), index: i });
                 }
-                self.start_move(&sc, r, sc.robot(r).actions[i]);
+                self.start_move(&sc, r, self.hot.range(r).start + i);
             }
         }
         self.decisions += 1;
@@ -443,7 +602,7 @@ impl Sim {
     fn mark_station(&mut self, s: StationId) {
         // Field by field, so that the scenario and the dirty set borrow apart.
         let (dirty, list) = (&mut self.dirty, &mut self.dirty_list);
-        for &r in self.sc.robots_at(s) {
+        for &r in self.hot.robots_at(s) {
             if !dirty[r.index()] {
                 dirty[r.index()] = true;
                 list.push(r);
@@ -457,14 +616,18 @@ impl Sim {
         loop {
             while self.round_pos < self.round.len() {
                 let r = self.round[self.round_pos];
-                if self.robots[r.index()].task.is_none() && self.fill_mask(sc, r) {
+                if self.robots[r.index()].task.is_none() && self.refresh(r) {
                     if self.decisions >= sc.limits.decisions {
                         return self.finish(EndReason::DecisionLimit);
                     }
-                    let wait_allowed = !self.queue.is_empty()
-                        || self.round[self.round_pos + 1..]
-                            .iter()
-                            .any(|&o| self.robots[o.index()].task.is_none() && self.any_feasible(o));
+                    let mut wait_allowed = !self.queue.is_empty();
+                    for j in self.round_pos + 1..self.round.len() {
+                        if wait_allowed {
+                            break;
+                        }
+                        let o = self.round[j];
+                        wait_allowed = self.robots[o.index()].task.is_none() && self.refresh(o);
+                    }
                     let dp = DecisionPoint { time: self.now, robot: r, wait_allowed };
                     self.current = Some(dp);
                     return Step { status: Status::Decide(dp), reward: self.take_reward() };
@@ -565,6 +728,7 @@ impl Sim {
                         self.record(TraceKind::Release { wp: WpRef { ty, k }, station: def.source });
                     }
                 }
+                self.touch(def.source);
                 self.mark_station(def.source);
             }
             Event::Pick(r) => {
@@ -573,9 +737,9 @@ impl Sim {
                 };
                 task.picked = true;
                 let task = *task;
-                let link = sc.link(task.link);
-                let a = link.from;
-                match sc.station(a).kind {
+                let act = self.hot.acts[task.act as usize];
+                let a = act.from;
+                match self.hot.kind[a.index()] {
                     StationKind::Machine => {
                         self.machines[a.index()].wp = None;
                         self.occ[a.index()] -= 1;
@@ -593,11 +757,11 @@ impl Sim {
                 }
                 self.robots[r.index()].pos = a;
                 self.set_robot_phase(r, RobotPhase::Loaded);
-                let end =
-                    self.now.saturating_add(sc.link_travel(r, task.link)).saturating_add(sc.robot(r).place);
+                let end = self.now.saturating_add(act.loaded).saturating_add(self.hot.place[r.index()]);
                 self.queue.push(end, Event::Place(r));
                 self.record(TraceKind::Pick { robot: r, wp: self.wp_ref(task.wp), station: a });
-                if sc.station(a).is_bounded() {
+                self.touch(a);
+                if self.hot.bounded(a) {
                     self.mark_station(a);
                 }
             }
@@ -605,14 +769,14 @@ impl Sim {
                 let Some(task) = self.robots[r.index()].task.take() else {
                     return;
                 };
-                let b = sc.link(task.link).to;
+                let b = self.hot.acts[task.act as usize].to;
                 let w = task.wp;
                 self.robots[r.index()].pos = b;
                 self.set_robot_phase(r, RobotPhase::Idle);
                 self.mark_dirty(r);
                 let wref = self.wp_ref(w);
                 self.record(TraceKind::Place { robot: r, wp: wref, station: b });
-                match sc.station(b).kind {
+                match self.hot.kind[b.index()] {
                     StationKind::Machine => {
                         self.reserved_in[b.index()] -= 1;
                         self.occ[b.index()] += 1;
@@ -655,7 +819,8 @@ impl Sim {
                     }
                     StationKind::Source => {}
                 }
-                if sc.station(b).kind != StationKind::Sink {
+                self.touch(b);
+                if self.hot.kind[b.index()] != StationKind::Sink {
                     self.mark_station(b);
                 }
             }
@@ -668,6 +833,7 @@ impl Sim {
                 wp.ready = self.now;
                 self.set_machine_phase(s, MachinePhase::Blocked);
                 self.record(TraceKind::ProcessEnd { station: s, wp: self.wp_ref(w) });
+                self.touch(s);
                 self.mark_station(s);
             }
         }
@@ -677,7 +843,7 @@ impl Sim {
     /// workpiece not yet created, step, ready)`.
     #[inline]
     fn available(&self, a: StationId, ty: WpType) -> Option<(Option<u32>, u32, Tick)> {
-        match self.sc.station(a).kind {
+        match self.hot.kind[a.index()] {
             StationKind::Source => {
                 let def = self.sc.wp_type(ty);
                 let src = &self.sources[ty.index()];
@@ -705,51 +871,74 @@ impl Sim {
         }
     }
 
-    /// Whether move `m` is feasible for an idle robot now; returns the workpiece's step and ready time.
+    /// Whether move `act` is feasible for an idle robot now; returns the workpiece's step and
+    /// ready time.
     #[inline]
-    fn check_move(&self, m: Move) -> Option<(Option<u32>, u32, Tick)> {
-        let link = self.sc.link(m.link);
-        let b = link.to;
-        let bst = self.sc.station(b);
-        if bst.is_bounded() && self.occ[b.index()] + self.reserved_in[b.index()] >= bst.capacity {
+    fn check_move(&self, act: &Act) -> Option<(Option<u32>, u32, Tick)> {
+        let b = act.to.index();
+        if self.occ[b] + self.reserved_in[b] >= self.hot.cap[b] {
             return None;
         }
-        let found = self.available(link.from, m.ty)?;
-        let def = self.sc.wp_type(m.ty);
-        let step = found.1 as usize;
-        let ok = match bst.kind {
-            StationKind::Machine => self.sc.is_route_step(b, m.ty, step),
+        let found = self.available(act.from, act.mv.ty)?;
+        let step = found.1;
+        let ok = match self.hot.kind[b] {
+            StationKind::Machine => match act.step {
+                RouteStep::One(j) => j == step,
+                RouteStep::Several => self.sc.is_route_step(act.to, act.mv.ty, step as usize),
+                RouteStep::Never => false,
+            },
             StationKind::Buffer => true,
-            StationKind::Sink => step >= def.route.len() && b == def.sink,
+            StationKind::Sink => {
+                let def = self.sc.wp_type(act.mv.ty);
+                step as usize >= def.route.len() && act.to == def.sink
+            }
             StationKind::Source => false,
         };
         ok.then_some(found)
     }
 
-    fn fill_mask(&mut self, sc: &Scenario, r: RobotId) -> bool {
-        let actions = &sc.robot(r).actions;
+    /// Brings robot `r`'s feasibility up to date, re-checking only its stale actions, and
+    /// returns whether any of its moves is feasible.
+    fn refresh(&mut self, r: RobotId) -> bool {
         let mut any = false;
-        for (i, &m) in actions.iter().enumerate() {
-            let f = self.check_move(m).is_some();
-            self.mask[i] = f;
-            any |= f;
+        for i in self.hot.range(r) {
+            if self.stale[i] || self.hot.acts[i].from_source {
+                self.stale[i] = false;
+                let f = self.check_move(&self.hot.acts[i]);
+                self.feasible[i] = f.is_some();
+                if let Some(f) = f {
+                    self.found[i] = f;
+                }
+            }
+            any |= self.feasible[i];
         }
-        for v in &mut self.mask[actions.len()..] {
-            *v = false;
+        #[cfg(debug_assertions)]
+        for i in self.hot.range(r) {
+            let fresh = self.check_move(&self.hot.acts[i]);
+            debug_assert_eq!(self.feasible[i], fresh.is_some(), "stale feasibility of action {i}");
+            debug_assert!(fresh.is_none_or(|f| f == self.found[i]), "stale workpiece of action {i}");
         }
         any
     }
 
-    fn any_feasible(&self, r: RobotId) -> bool {
-        self.sc.robot(r).actions.iter().any(|&m| self.check_move(m).is_some())
+    /// Station `s` changed: every action from or to it must be checked again. Moves from a
+    /// source are checked every time anyway, and nothing feasible depends on a sink's state
+    /// (unbounded, and no link leaves it), so those two are skipped.
+    #[inline]
+    fn touch(&mut self, s: StationId) {
+        if !self.hot.bounded(s) {
+            return;
+        }
+        for &i in self.hot.acts_at(s) {
+            self.stale[i as usize] = true;
+        }
     }
 
-    fn start_move(&mut self, sc: &Scenario, r: RobotId, m: Move) {
-        let link = sc.link(m.link);
-        let (a, b) = (link.from, link.to);
-        let Some((slot, _, _)) = self.available(a, m.ty) else {
-            return;
-        };
+    fn start_move(&mut self, sc: &Scenario, r: RobotId, act_index: usize) {
+        let act = self.hot.acts[act_index];
+        let (m, a, b) = (act.mv, act.from, act.to);
+        // Feasible (the caller checked), so `found` is current.
+        let (slot, _, _) = self.found[act_index];
         let w = match slot {
             Some(w) => w,
             None => {
@@ -772,14 +961,17 @@ impl Sim {
             }
         };
         self.wps[w as usize].reserved = true;
-        if sc.station(b).is_bounded() {
+        if self.hot.bounded(b) {
             self.reserved_in[b.index()] += 1;
         }
+        self.touch(a);
+        self.touch(b);
         let pos = self.robots[r.index()].pos;
-        let robot = sc.robot(r);
-        let pick_at = self.now.saturating_add(sc.travel(r, pos, a)).saturating_add(robot.pick);
-        let end = pick_at.saturating_add(sc.link_travel(r, m.link)).saturating_add(robot.place);
-        self.robots[r.index()].task = Some(Task { wp: w, link: m.link, start: self.now, end, picked: false });
+        let pick_at =
+            self.now.saturating_add(self.hot.travel(r, pos, a)).saturating_add(self.hot.pick[r.index()]);
+        let end = pick_at.saturating_add(act.loaded).saturating_add(self.hot.place[r.index()]);
+        self.robots[r.index()].task =
+            Some(Task { wp: w, act: act_index as u32, start: self.now, end, picked: false });
         self.set_robot_phase(r, RobotPhase::Empty);
         self.queue.push(pick_at, Event::Pick(r));
         let wref = self.wp_ref(w);
@@ -808,26 +1000,28 @@ impl Sim {
 
     /// The feasibility of each action of the deciding robot (its action list's length).
     pub fn mask(&self) -> &[bool] {
-        let n = self.current.map_or(0, |dp| self.sc.robot(dp.robot).actions.len());
-        &self.mask[..n]
+        let n = self.current.map_or(0, |dp| self.hot.range(dp.robot).len());
+        let start = self.current.map_or(0, |dp| self.hot.range(dp.robot).start);
+        &self.feasible[start..start + n]
     }
 
     /// The feasible moves of the deciding robot, with what a policy needs to rank them.
     pub fn candidates(&self) -> impl Iterator<Item = Candidate> + '_ {
-        let dp = self.current;
-        let robot = dp.map(|dp| dp.robot);
-        let actions = robot.map(|r| self.sc.robot(r).actions.as_slice()).unwrap_or(&[]);
-        actions.iter().enumerate().filter(|(i, _)| self.mask[*i]).filter_map(move |(i, &m)| {
-            let r = robot?;
-            let (_, step, ready) = self.check_move(m)?;
-            let link = self.sc.link(m.link);
-            let pos = self.robots[r.index()].pos;
-            let duration = self.sc.travel(r, pos, link.from)
-                + self.sc.robot(r).pick
-                + self.sc.link_travel(r, m.link)
-                + self.sc.robot(r).place;
-            Some(Candidate { action: i, mv: m, from: link.from, to: link.to, ready, step, duration })
-        })
+        let robot = self.current.map(|dp| dp.robot);
+        let range = robot.map_or(0..0, |r| self.hot.range(r));
+        let start = range.start;
+        self.hot.acts[range].iter().enumerate().filter(move |(i, _)| self.feasible[start + i]).filter_map(
+            move |(i, act)| {
+                let r = robot?;
+                let (_, step, ready) = self.found[start + i];
+                let pos = self.robots[r.index()].pos;
+                let duration = self.hot.travel(r, pos, act.from)
+                    + self.hot.pick[r.index()]
+                    + act.loaded
+                    + self.hot.place[r.index()];
+                Some(Candidate { action: i, mv: act.mv, from: act.from, to: act.to, ready, step, duration })
+            },
+        )
     }
 
     /// Every workpiece in the cell (not at its source, not bound for the sink), where it is or
@@ -854,7 +1048,7 @@ impl Sim {
         }
         for r in &self.robots {
             if let Some(t) = r.task {
-                let b = self.sc.link(t.link).to;
+                let b = self.hot.acts[t.act as usize].to;
                 let wp = &self.wps[t.wp as usize];
                 match self.sc.station(b).kind {
                     StationKind::Machine => out.push(CellWp { ty: wp.ty, at: b, next_step: wp.step + 1 }),
@@ -919,8 +1113,8 @@ impl Sim {
         match st.task {
             None => (st.pos, None, None),
             Some(t) => {
-                let link = self.sc.link(t.link);
-                let at = if t.picked { link.to } else { link.from };
+                let act = &self.hot.acts[t.act as usize];
+                let at = if t.picked { act.to } else { act.from };
                 let carried = t.picked.then(|| self.wps[t.wp as usize].ty);
                 let rem = if t.end > t.start {
                     t.end.saturating_sub(self.now) as f32 / (t.end - t.start) as f32

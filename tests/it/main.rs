@@ -5,6 +5,7 @@ mod alloc;
 mod cli;
 mod deadlock;
 mod determinism;
+mod generated;
 mod physics;
 mod snapshots;
 

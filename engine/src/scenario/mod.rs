@@ -21,6 +21,23 @@ pub const DEFAULT_TIME_LIMIT: Tick = 24 * 3600 * 1000;
 /// Default truncation: one million decisions.
 pub const DEFAULT_DECISION_LIMIT: u64 = 1_000_000;
 
+/// Ticks to travel from `pa` to `pb` (millimetres) at `speed` (mm/s): `ceil(euclid / speed)`.
+/// The one place this is computed, so that every caller gets the same float operations.
+#[inline]
+pub(crate) fn travel_ticks(pa: (f64, f64), pb: (f64, f64), speed: f64) -> Tick {
+    let (dx, dy) = (pb.0 - pa.0, pb.1 - pa.1);
+    let dist = (dx * dx + dy * dy).sqrt();
+    let x = dist * 1000.0 / speed;
+    // `x.ceil() as Tick` without the call to `ceil` that baseline x86-64 (no SSE4.1) makes:
+    // for every non-negative x (and NaN, and infinity) both give the same tick.
+    let t = x as Tick;
+    if (t as f64) < x {
+        t.saturating_add(1)
+    } else {
+        t
+    }
+}
+
 /// When an episode is truncated.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Limits {
@@ -133,10 +150,7 @@ impl Scenario {
         if a == b {
             return 0;
         }
-        let (pa, pb) = (self.station(a).pos, self.station(b).pos);
-        let (dx, dy) = (pb.0 - pa.0, pb.1 - pa.1);
-        let dist = (dx * dx + dy * dy).sqrt();
-        (dist * 1000.0 / self.robot(r).speed).ceil() as Tick
+        travel_ticks(self.station(a).pos, self.station(b).pos, self.robot(r).speed)
     }
 
     /// Loaded travel ticks for robot `r` along `link`: its override if any, else by positions.
