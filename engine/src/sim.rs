@@ -7,7 +7,6 @@
 //! stations it touched as *dirty*, and only dirty robots are checked at the next decision round,
 //! so a decision never scans the whole cell.
 
-use std::collections::VecDeque;
 use std::sync::Arc;
 
 use rand_chacha::ChaCha8Rng;
@@ -363,8 +362,9 @@ pub struct Sim {
     queue: EventQueue<Event>,
     occ: Vec<u32>,
     reserved_in: Vec<u32>,
-    /// Buffer contents per (station, type), oldest first.
-    items: Vec<VecDeque<u32>>,
+    /// Buffer contents per station with each workpiece's type, in arrival order: FIFO per type
+    /// is this order filtered by type. One small list per buffer keeps a large cell compact.
+    items: Vec<Vec<(u32, WpType)>>,
     machines: Vec<MachineState>,
     sources: Vec<SourceState>,
     rngs: Vec<Option<ChaCha8Rng>>,
@@ -419,7 +419,7 @@ impl Sim {
             queue: EventQueue::default(),
             occ: vec![0; n_st],
             reserved_in: vec![0; n_st],
-            items: vec![VecDeque::new(); n_st * n_types],
+            items: vec![Vec::new(); n_st],
             machines: (0..n_st)
                 .map(|_| MachineState {
                     wp: None,
@@ -746,9 +746,8 @@ impl Sim {
                         self.set_machine_phase(a, MachinePhase::Starved);
                     }
                     StationKind::Buffer => {
-                        let ty = self.wps[task.wp as usize].ty;
-                        let q = &mut self.items[a.index() * self.n_types + ty.index()];
-                        if let Some(i) = q.iter().position(|&w| w == task.wp) {
+                        let q = &mut self.items[a.index()];
+                        if let Some(i) = q.iter().position(|&(w, _)| w == task.wp) {
                             q.remove(i);
                         }
                         self.occ[a.index()] -= 1;
@@ -759,7 +758,10 @@ impl Sim {
                 self.set_robot_phase(r, RobotPhase::Loaded);
                 let end = self.now.saturating_add(act.loaded).saturating_add(self.hot.place[r.index()]);
                 self.queue.push(end, Event::Place(r));
-                self.record(TraceKind::Pick { robot: r, wp: self.wp_ref(task.wp), station: a });
+                if self.trace.is_some() {
+                    // Only when recording: the workpiece is not otherwise read here.
+                    self.record(TraceKind::Pick { robot: r, wp: self.wp_ref(task.wp), station: a });
+                }
                 self.touch(a);
                 if self.hot.bounded(a) {
                     self.mark_station(a);
@@ -804,7 +806,7 @@ impl Sim {
                         wp.reserved = false;
                         wp.ready = self.now;
                         let ty = wp.ty;
-                        self.items[b.index() * self.n_types + ty.index()].push_back(w);
+                        self.items[b.index()].push((w, ty));
                     }
                     StationKind::Sink => {
                         let wp = self.wps[w as usize];
@@ -862,9 +864,10 @@ impl Sim {
                     wp.ready,
                 ))
             }
-            StationKind::Buffer => self.items[a.index() * self.n_types + ty.index()]
+            StationKind::Buffer => self.items[a.index()]
                 .iter()
-                .map(|&w| (w, &self.wps[w as usize]))
+                .filter(|&&(_, t)| t == ty)
+                .map(|&(w, _)| (w, &self.wps[w as usize]))
                 .find(|(_, wp)| !wp.reserved)
                 .map(|(w, wp)| (Some(w), wp.step, wp.ready)),
             StationKind::Sink => None,
@@ -902,8 +905,9 @@ impl Sim {
     fn refresh(&mut self, r: RobotId) -> bool {
         let mut any = false;
         for i in self.hot.range(r) {
-            if self.stale[i] || self.hot.acts[i].from_source {
-                self.stale[i] = false;
+            if self.stale[i] {
+                // Moves from a source never leave the stale set (see `Act::from_source`).
+                self.stale[i] = self.hot.acts[i].from_source;
                 let f = self.check_move(&self.hot.acts[i]);
                 self.feasible[i] = f.is_some();
                 if let Some(f) = f {
@@ -1038,8 +1042,8 @@ impl Sim {
             }
         }
         for (i, q) in self.items.iter().enumerate() {
-            let s = StationId((i / self.n_types.max(1)) as u32);
-            for &w in q {
+            let s = StationId(i as u32);
+            for &(w, _) in q {
                 let wp = &self.wps[w as usize];
                 if !wp.reserved {
                     out.push(CellWp { ty: wp.ty, at: s, next_step: wp.step });
@@ -1103,7 +1107,7 @@ impl Sim {
 
     /// Workpieces of `ty` in a buffer.
     pub fn buffer_count(&self, s: StationId, ty: WpType) -> usize {
-        self.items[s.index() * self.n_types + ty.index()].len()
+        self.items[s.index()].iter().filter(|&&(_, t)| t == ty).count()
     }
 
     /// A robot's state: `(station it is at or heading to, carried type, remaining fraction of its
