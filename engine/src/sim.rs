@@ -7,13 +7,12 @@
 //! stations it touched as *dirty*, and only dirty robots are checked at the next decision round,
 //! so a decision never scans the whole cell.
 
-use std::collections::VecDeque;
 use std::sync::Arc;
 
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use crate::cell::{LinkId, Move, RobotId, StationId, StationKind, WpType};
+use crate::cell::{Move, RobotId, StationId, StationKind, WpType};
 use crate::metrics::{EpisodeMetrics, MachineMetrics, RobotMetrics, TypeMetrics};
 use crate::queue::EventQueue;
 use crate::reward::RewardSpec;
@@ -135,10 +134,157 @@ struct Wp {
 #[derive(Clone, Copy, Debug)]
 struct Task {
     wp: u32,
-    link: LinkId,
+    /// The move, as an index into `Hot::acts`.
+    act: u32,
     start: Tick,
     end: Tick,
     picked: bool,
+}
+
+/// What a feasible move would take: the workpiece's slot (`None` for one still counted at its
+/// source), its route step and since when it has waited.
+type Found = (Option<u32>, u32, Tick);
+
+/// Where a move into a machine fits the type's route.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum RouteStep {
+    /// The machine is in no step of the route: the move is never feasible.
+    Never,
+    /// The machine is in exactly this step.
+    One(u32),
+    /// The machine is in several steps: ask the scenario.
+    Several,
+}
+
+/// One entry of a robot's action list, with what the feasibility check reads.
+#[derive(Clone, Copy, Debug)]
+struct Act {
+    mv: Move,
+    from: StationId,
+    to: StationId,
+    /// Loaded travel ticks of this robot along the link.
+    loaded: Tick,
+    /// For a machine `to`: where it fits the route of `mv.ty`.
+    step: RouteStep,
+    /// `from` is a source. Such a move is checked afresh each time (an O(1) check): a source
+    /// feeds every line of a large cell, so invalidating all its moves on each take would cost
+    /// as much as the cell is wide.
+    from_source: bool,
+}
+
+/// The scenario's data that the event loop reads on every event and decision, flattened into
+/// a few small arrays. The petgraph nodes and edges hold names and lists and lie scattered;
+/// in a cell of thousands of stations each touch of one is a cache miss.
+#[derive(Debug)]
+struct Hot {
+    kind: Vec<StationKind>,
+    /// `u32::MAX` for sources and sinks.
+    cap: Vec<u32>,
+    pos: Vec<(f64, f64)>,
+    /// Every robot's action list, concatenated: robot `r`'s is `acts[act_at[r]..act_at[r + 1]]`.
+    acts: Vec<Act>,
+    act_at: Vec<u32>,
+    /// The robots serving a link at station `s`: `st_robots[st_at[s]..st_at[s + 1]]`, ascending.
+    st_robots: Vec<RobotId>,
+    st_at: Vec<u32>,
+    /// The actions from or to station `s`: `st_acts[st_act_at[s]..st_act_at[s + 1]]`.
+    st_acts: Vec<u32>,
+    st_act_at: Vec<u32>,
+    speed: Vec<f64>,
+    pick: Vec<Tick>,
+    place: Vec<Tick>,
+}
+
+impl Hot {
+    fn new(sc: &Scenario) -> Hot {
+        let stations = || sc.cell.station_ids().map(|s| sc.station(s));
+        let mut acts = Vec::new();
+        let mut act_at = vec![0];
+        for r in sc.robot_ids() {
+            for &mv in &sc.robot(r).actions {
+                let link = sc.link(mv.link);
+                let steps: Vec<usize> = (0..sc.wp_type(mv.ty).route.len())
+                    .filter(|&j| sc.is_route_step(link.to, mv.ty, j))
+                    .collect();
+                let step = match steps.as_slice() {
+                    [] => RouteStep::Never,
+                    [j] => RouteStep::One(*j as u32),
+                    _ => RouteStep::Several,
+                };
+                acts.push(Act {
+                    mv,
+                    from: link.from,
+                    to: link.to,
+                    loaded: sc.link_travel(r, mv.link),
+                    step,
+                    from_source: sc.station(link.from).kind == StationKind::Source,
+                });
+            }
+            act_at.push(acts.len() as u32);
+        }
+        let mut by_station = vec![Vec::new(); sc.cell.station_count()];
+        for (i, a) in acts.iter().enumerate() {
+            by_station[a.from.index()].push(i as u32);
+            if a.to != a.from {
+                by_station[a.to.index()].push(i as u32);
+            }
+        }
+        let mut st_robots = Vec::new();
+        let mut st_at = vec![0];
+        let mut st_acts = Vec::new();
+        let mut st_act_at = vec![0];
+        for (s, v) in sc.cell.station_ids().zip(&by_station) {
+            st_robots.extend_from_slice(sc.robots_at(s));
+            st_at.push(st_robots.len() as u32);
+            st_acts.extend_from_slice(v);
+            st_act_at.push(st_acts.len() as u32);
+        }
+        Hot {
+            kind: stations().map(|st| st.kind).collect(),
+            cap: stations().map(|st| if st.is_bounded() { st.capacity } else { u32::MAX }).collect(),
+            pos: stations().map(|st| st.pos).collect(),
+            acts,
+            act_at,
+            st_robots,
+            st_at,
+            st_acts,
+            st_act_at,
+            speed: sc.robots.iter().map(|r| r.speed).collect(),
+            pick: sc.robots.iter().map(|r| r.pick).collect(),
+            place: sc.robots.iter().map(|r| r.place).collect(),
+        }
+    }
+
+    /// Robot `r`'s actions as a range of `acts`.
+    #[inline]
+    fn range(&self, r: RobotId) -> std::ops::Range<usize> {
+        self.act_at[r.index()] as usize..self.act_at[r.index() + 1] as usize
+    }
+
+    /// Whether the station limits its contents (a machine or a buffer).
+    #[inline]
+    fn bounded(&self, s: StationId) -> bool {
+        matches!(self.kind[s.index()], StationKind::Machine | StationKind::Buffer)
+    }
+
+    #[inline]
+    fn acts_at(&self, s: StationId) -> &[u32] {
+        &self.st_acts[self.st_act_at[s.index()] as usize..self.st_act_at[s.index() + 1] as usize]
+    }
+
+    #[inline]
+    fn robots_at(&self, s: StationId) -> &[RobotId] {
+        &self.st_robots[self.st_at[s.index()] as usize..self.st_at[s.index() + 1] as usize]
+    }
+
+    /// Empty travel ticks, exactly as [`Scenario::travel`].
+    #[inline]
+    fn travel(&self, r: RobotId, a: StationId, b: StationId) -> Tick {
+        if a == b {
+            return 0;
+        }
+        crate::scenario::travel_ticks(self.pos[a.index()], self.pos[b.index()], self.speed[r.index()])
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -210,6 +356,7 @@ pub struct CellWp {
 #[derive(Debug)]
 pub struct Sim {
     sc: Arc<Scenario>,
+    hot: Hot,
     reward_spec: RewardSpec,
     trace_on: bool,
     seed: u64,
@@ -219,15 +366,21 @@ pub struct Sim {
     queue: EventQueue<Event>,
     occ: Vec<u32>,
     reserved_in: Vec<u32>,
-    /// Buffer contents per (station, type), oldest first.
-    items: Vec<VecDeque<u32>>,
+    /// Buffer contents per station with each workpiece's type, in arrival order: FIFO per type
+    /// is this order filtered by type. One small list per buffer keeps a large cell compact.
+    items: Vec<Vec<(u32, WpType)>>,
     machines: Vec<MachineState>,
     sources: Vec<SourceState>,
     rngs: Vec<Option<ChaCha8Rng>>,
+    /// The stream name of each machine with a random processing time (built once, so that
+    /// `reset` does not allocate).
+    rng_names: Vec<Option<String>>,
     wps: Vec<Wp>,
     free_wps: Vec<u32>,
     robots: Vec<RobotState>,
     completed: Vec<u64>,
+    /// Types whose target is not complete yet (the episode ends when it reaches 0).
+    types_short: usize,
     flow_sum: Vec<u128>,
 
     dirty: Vec<bool>,
@@ -237,7 +390,12 @@ pub struct Sim {
     /// Robots to ask again at this instant: a reservation at a buffer exposed its next workpiece.
     exposed: Vec<RobotId>,
     current: Option<DecisionPoint>,
-    mask: Vec<bool>,
+    /// Feasibility of every action of every robot (`Hot::acts` order), valid where not `stale`.
+    feasible: Vec<bool>,
+    /// What each feasible action would take: `(slot, step, ready)` as [`Sim::available`] says.
+    found: Vec<Found>,
+    /// Actions whose `from` or `to` changed since they were last checked.
+    stale: Vec<bool>,
 
     decisions: u64,
     events: u64,
@@ -255,8 +413,10 @@ impl Sim {
         let n_types = scenario.types.len();
         let n_robots = scenario.robots.len();
         let reward_spec = config.reward.unwrap_or_else(|| scenario.reward.clone());
-        let max_actions = scenario.max_actions();
+        let hot = Hot::new(&scenario);
+        let n_acts = hot.acts.len();
         Sim {
+            hot,
             reward_spec,
             trace_on: config.trace,
             seed: 0,
@@ -265,7 +425,7 @@ impl Sim {
             queue: EventQueue::default(),
             occ: vec![0; n_st],
             reserved_in: vec![0; n_st],
-            items: vec![VecDeque::new(); n_st * n_types],
+            items: vec![Vec::new(); n_st],
             machines: (0..n_st)
                 .map(|_| MachineState {
                     wp: None,
@@ -278,6 +438,18 @@ impl Sim {
                 .collect(),
             sources: vec![SourceState::default(); n_types],
             rngs: vec![None; n_st],
+            rng_names: scenario
+                .cell
+                .station_ids()
+                .map(|id| {
+                    let st = scenario.station(id);
+                    (st.kind == StationKind::Machine
+                        && scenario
+                            .type_ids()
+                            .any(|t| scenario.process_time(id, t).is_some_and(|d| d.is_random())))
+                    .then(|| format!("process/{}", st.name))
+                })
+                .collect(),
             wps: Vec::new(),
             free_wps: Vec::new(),
             robots: scenario
@@ -292,6 +464,7 @@ impl Sim {
                 })
                 .collect(),
             completed: vec![0; n_types],
+            types_short: n_types,
             flow_sum: vec![0; n_types],
             dirty: vec![false; n_robots],
             dirty_list: Vec::with_capacity(n_robots),
@@ -299,7 +472,9 @@ impl Sim {
             round_pos: 0,
             exposed: Vec::with_capacity(n_robots),
             current: None,
-            mask: vec![false; max_actions],
+            feasible: vec![false; n_acts],
+            found: vec![(None, 0, 0); n_acts],
+            stale: vec![true; n_acts],
             decisions: 0,
             events: 0,
             reward_acc: 0.0,
@@ -322,7 +497,7 @@ impl Sim {
         for q in &mut self.items {
             q.clear();
         }
-        for (i, m) in self.machines.iter_mut().enumerate() {
+        for m in &mut self.machines {
             *m = MachineState {
                 wp: None,
                 started: 0,
@@ -331,11 +506,9 @@ impl Sim {
                 since: 0,
                 totals: [0; 3],
             };
-            let id = StationId(i as u32);
-            let st = sc.station(id);
-            self.rngs[i] = (st.kind == StationKind::Machine
-                && sc.type_ids().any(|t| sc.process_time(id, t).is_some_and(|d| d.is_random())))
-            .then(|| rng::stream(seed, &format!("process/{}", st.name)));
+        }
+        for (rng, name) in self.rngs.iter_mut().zip(&self.rng_names) {
+            *rng = name.as_ref().map(|n| rng::stream(seed, n));
         }
         self.sources.fill(SourceState::default());
         self.wps.clear();
@@ -344,9 +517,12 @@ impl Sim {
             *r = RobotState { pos: def.home, task: None, phase: RobotPhase::Idle, since: 0, totals: [0; 3] };
         }
         self.completed.fill(0);
+        self.types_short = self.n_types;
         self.flow_sum.fill(0);
         self.dirty.fill(false);
         self.dirty_list.clear();
+        self.feasible.fill(false);
+        self.stale.fill(true);
         self.round.clear();
         self.round_pos = 0;
         self.exposed.clear();
@@ -367,7 +543,7 @@ impl Sim {
         for r in sc.robot_ids() {
             self.mark_dirty(r);
         }
-        self.advance()
+        self.advance(&sc)
     }
 
     /// Applies the pending decision and runs to the next decision point or the episode end.
@@ -378,7 +554,9 @@ impl Sim {
             (Some(dp), None) => dp,
         };
         let r = dp.robot;
-        let robot_name = || self.sc.robot(r).name.clone();
+        // One reference count for the whole step instead of one per event.
+        let sc = Arc::clone(&self.sc);
+        let robot_name = || sc.robot(r).name.clone();
         match action {
             Action::Wait => {
                 if !dp.wait_allowed {
@@ -389,20 +567,20 @@ impl Sim {
                 self.mark_dirty(r);
             }
             Action::Move(i) => {
-                let len = self.sc.robot(r).actions.len();
+                let len = self.hot.range(r).len();
                 if i >= len {
                     return Err(ActionError::OutOfRange { robot: robot_name(), index: i, len });
                 }
-                if !self.mask[i] {
+                if !self.feasible[self.hot.range(r).start + i] {
                     return Err(ActionError::Infeasible { robot: robot_name(), index: i });
                 }
-                self.start_move(r, self.sc.robot(r).actions[i]);
+                self.start_move(&sc, r, self.hot.range(r).start + i);
             }
         }
         self.decisions += 1;
         self.current = None;
         self.round_pos += 1;
-        Ok(self.advance())
+        Ok(self.advance(&sc))
     }
 
     fn take_reward(&mut self) -> f64 {
@@ -428,27 +606,36 @@ impl Sim {
         }
     }
 
+    #[inline]
     fn mark_station(&mut self, s: StationId) {
-        let sc = Arc::clone(&self.sc);
-        for &r in sc.robots_at(s) {
-            self.mark_dirty(r);
+        // Field by field, so that the scenario and the dirty set borrow apart.
+        let (dirty, list) = (&mut self.dirty, &mut self.dirty_list);
+        for &r in self.hot.robots_at(s) {
+            if !dirty[r.index()] {
+                dirty[r.index()] = true;
+                list.push(r);
+            }
         }
     }
 
     /// The event loop: finish the current decision round, then process instants until a robot
     /// must decide or the episode ends.
-    fn advance(&mut self) -> Step {
+    fn advance(&mut self, sc: &Scenario) -> Step {
         loop {
             while self.round_pos < self.round.len() {
                 let r = self.round[self.round_pos];
-                if self.robots[r.index()].task.is_none() && self.fill_mask(r) {
-                    if self.decisions >= self.sc.limits.decisions {
+                if self.robots[r.index()].task.is_none() && self.refresh(r) {
+                    if self.decisions >= sc.limits.decisions {
                         return self.finish(EndReason::DecisionLimit);
                     }
-                    let wait_allowed = !self.queue.is_empty()
-                        || self.round[self.round_pos + 1..]
-                            .iter()
-                            .any(|&o| self.robots[o.index()].task.is_none() && self.any_feasible(o));
+                    let mut wait_allowed = !self.queue.is_empty();
+                    for j in self.round_pos + 1..self.round.len() {
+                        if wait_allowed {
+                            break;
+                        }
+                        let o = self.round[j];
+                        wait_allowed = self.robots[o.index()].task.is_none() && self.refresh(o);
+                    }
                     let dp = DecisionPoint { time: self.now, robot: r, wait_allowed };
                     self.current = Some(dp);
                     return Step { status: Status::Decide(dp), reward: self.take_reward() };
@@ -470,18 +657,16 @@ impl Sim {
             let Some(t) = self.queue.peek_time() else {
                 return self.finish(EndReason::Deadlock);
             };
-            if t > self.sc.limits.time {
-                self.accrue_time(self.sc.limits.time);
+            if t > sc.limits.time {
+                self.accrue_time(sc.limits.time);
                 return self.finish(EndReason::TimeLimit);
             }
             self.accrue_time(t);
-            while self.queue.peek_time() == Some(t) {
-                if let Some((_, ev)) = self.queue.pop() {
-                    self.events += 1;
-                    self.apply(ev);
-                }
+            while let Some(ev) = self.queue.pop_at(t) {
+                self.events += 1;
+                self.apply(sc, ev);
             }
-            if self.target_reached() {
+            if self.types_short == 0 {
                 return self.finish(EndReason::TargetReached);
             }
             std::mem::swap(&mut self.round, &mut self.dirty_list);
@@ -499,10 +684,6 @@ impl Sim {
             self.pay(self.reward_spec.per_second * (t - self.now) as f64 / 1000.0);
         }
         self.now = t;
-    }
-
-    fn target_reached(&self) -> bool {
-        self.sc.types.iter().zip(&self.completed).all(|(t, &c)| c >= t.quantity)
     }
 
     fn finish(&mut self, reason: EndReason) -> Step {
@@ -548,8 +729,7 @@ impl Sim {
         st.since = now;
     }
 
-    fn apply(&mut self, ev: Event) {
-        let sc = Arc::clone(&self.sc);
+    fn apply(&mut self, sc: &Scenario, ev: Event) {
         match ev {
             Event::Release(ty) => {
                 let def = sc.wp_type(ty);
@@ -568,6 +748,7 @@ impl Sim {
                         self.record(TraceKind::Release { wp: WpRef { ty, k }, station: def.source });
                     }
                 }
+                self.touch(def.source);
                 self.mark_station(def.source);
             }
             Event::Pick(r) => {
@@ -576,18 +757,17 @@ impl Sim {
                 };
                 task.picked = true;
                 let task = *task;
-                let link = sc.link(task.link);
-                let a = link.from;
-                match sc.station(a).kind {
+                let act = self.hot.acts[task.act as usize];
+                let a = act.from;
+                match self.hot.kind[a.index()] {
                     StationKind::Machine => {
                         self.machines[a.index()].wp = None;
                         self.occ[a.index()] -= 1;
                         self.set_machine_phase(a, MachinePhase::Starved);
                     }
                     StationKind::Buffer => {
-                        let ty = self.wps[task.wp as usize].ty;
-                        let q = &mut self.items[a.index() * self.n_types + ty.index()];
-                        if let Some(i) = q.iter().position(|&w| w == task.wp) {
+                        let q = &mut self.items[a.index()];
+                        if let Some(i) = q.iter().position(|&(w, _)| w == task.wp) {
                             q.remove(i);
                         }
                         self.occ[a.index()] -= 1;
@@ -596,11 +776,14 @@ impl Sim {
                 }
                 self.robots[r.index()].pos = a;
                 self.set_robot_phase(r, RobotPhase::Loaded);
-                let end =
-                    self.now.saturating_add(sc.link_travel(r, task.link)).saturating_add(sc.robot(r).place);
+                let end = self.now.saturating_add(act.loaded).saturating_add(self.hot.place[r.index()]);
                 self.queue.push(end, Event::Place(r));
-                self.record(TraceKind::Pick { robot: r, wp: self.wp_ref(task.wp), station: a });
-                if sc.station(a).is_bounded() {
+                if self.trace.is_some() {
+                    // Only when recording: the workpiece is not otherwise read here.
+                    self.record(TraceKind::Pick { robot: r, wp: self.wp_ref(task.wp), station: a });
+                }
+                self.touch(a);
+                if self.hot.bounded(a) {
                     self.mark_station(a);
                 }
             }
@@ -608,14 +791,14 @@ impl Sim {
                 let Some(task) = self.robots[r.index()].task.take() else {
                     return;
                 };
-                let b = sc.link(task.link).to;
+                let b = self.hot.acts[task.act as usize].to;
                 let w = task.wp;
                 self.robots[r.index()].pos = b;
                 self.set_robot_phase(r, RobotPhase::Idle);
                 self.mark_dirty(r);
                 let wref = self.wp_ref(w);
                 self.record(TraceKind::Place { robot: r, wp: wref, station: b });
-                match sc.station(b).kind {
+                match self.hot.kind[b.index()] {
                     StationKind::Machine => {
                         self.reserved_in[b.index()] -= 1;
                         self.occ[b.index()] += 1;
@@ -643,11 +826,14 @@ impl Sim {
                         wp.reserved = false;
                         wp.ready = self.now;
                         let ty = wp.ty;
-                        self.items[b.index() * self.n_types + ty.index()].push_back(w);
+                        self.items[b.index()].push((w, ty));
                     }
                     StationKind::Sink => {
                         let wp = self.wps[w as usize];
                         self.completed[wp.ty.index()] += 1;
+                        if self.completed[wp.ty.index()] == sc.wp_type(wp.ty).quantity {
+                            self.types_short -= 1;
+                        }
                         self.flow_sum[wp.ty.index()] += u128::from(self.now - wp.released);
                         self.free_wps.push(w);
                         self.record(TraceKind::Complete { wp: wref });
@@ -655,7 +841,8 @@ impl Sim {
                     }
                     StationKind::Source => {}
                 }
-                if sc.station(b).kind != StationKind::Sink {
+                self.touch(b);
+                if self.hot.kind[b.index()] != StationKind::Sink {
                     self.mark_station(b);
                 }
             }
@@ -668,6 +855,7 @@ impl Sim {
                 wp.ready = self.now;
                 self.set_machine_phase(s, MachinePhase::Blocked);
                 self.record(TraceKind::ProcessEnd { station: s, wp: self.wp_ref(w) });
+                self.touch(s);
                 self.mark_station(s);
             }
         }
@@ -677,7 +865,7 @@ impl Sim {
     /// workpiece not yet created, step, ready)`.
     #[inline]
     fn available(&self, a: StationId, ty: WpType) -> Option<(Option<u32>, u32, Tick)> {
-        match self.sc.station(a).kind {
+        match self.hot.kind[a.index()] {
             StationKind::Source => {
                 let def = self.sc.wp_type(ty);
                 let src = &self.sources[ty.index()];
@@ -696,62 +884,85 @@ impl Sim {
                     wp.ready,
                 ))
             }
-            StationKind::Buffer => self.items[a.index() * self.n_types + ty.index()]
+            StationKind::Buffer => self.items[a.index()]
                 .iter()
-                .map(|&w| (w, &self.wps[w as usize]))
+                .filter(|&&(_, t)| t == ty)
+                .map(|&(w, _)| (w, &self.wps[w as usize]))
                 .find(|(_, wp)| !wp.reserved)
                 .map(|(w, wp)| (Some(w), wp.step, wp.ready)),
             StationKind::Sink => None,
         }
     }
 
-    /// Whether move `m` is feasible for an idle robot now; returns the workpiece's step and ready time.
+    /// Whether move `act` is feasible for an idle robot now; returns the workpiece's step and
+    /// ready time.
     #[inline]
-    fn check_move(&self, m: Move) -> Option<(Option<u32>, u32, Tick)> {
-        let link = self.sc.link(m.link);
-        let b = link.to;
-        let bst = self.sc.station(b);
-        if bst.is_bounded() && self.occ[b.index()] + self.reserved_in[b.index()] >= bst.capacity {
+    fn check_move(&self, act: &Act) -> Option<(Option<u32>, u32, Tick)> {
+        let b = act.to.index();
+        if self.occ[b] + self.reserved_in[b] >= self.hot.cap[b] {
             return None;
         }
-        let found = self.available(link.from, m.ty)?;
-        let def = self.sc.wp_type(m.ty);
-        let step = found.1 as usize;
-        let ok = match bst.kind {
-            StationKind::Machine => def.route.get(step).is_some_and(|alts| alts.contains(&b)),
+        let found = self.available(act.from, act.mv.ty)?;
+        let step = found.1;
+        let ok = match self.hot.kind[b] {
+            StationKind::Machine => match act.step {
+                RouteStep::One(j) => j == step,
+                RouteStep::Several => self.sc.is_route_step(act.to, act.mv.ty, step as usize),
+                RouteStep::Never => false,
+            },
             StationKind::Buffer => true,
-            StationKind::Sink => step >= def.route.len() && b == def.sink,
+            StationKind::Sink => {
+                let def = self.sc.wp_type(act.mv.ty);
+                step as usize >= def.route.len() && act.to == def.sink
+            }
             StationKind::Source => false,
         };
         ok.then_some(found)
     }
 
-    fn fill_mask(&mut self, r: RobotId) -> bool {
-        let sc = Arc::clone(&self.sc);
-        let actions = &sc.robot(r).actions;
+    /// Brings robot `r`'s feasibility up to date, re-checking only its stale actions, and
+    /// returns whether any of its moves is feasible.
+    fn refresh(&mut self, r: RobotId) -> bool {
         let mut any = false;
-        for (i, &m) in actions.iter().enumerate() {
-            let f = self.check_move(m).is_some();
-            self.mask[i] = f;
-            any |= f;
+        for i in self.hot.range(r) {
+            if self.stale[i] {
+                // Moves from a source never leave the stale set (see `Act::from_source`).
+                self.stale[i] = self.hot.acts[i].from_source;
+                let f = self.check_move(&self.hot.acts[i]);
+                self.feasible[i] = f.is_some();
+                if let Some(f) = f {
+                    self.found[i] = f;
+                }
+            }
+            any |= self.feasible[i];
         }
-        for v in &mut self.mask[actions.len()..] {
-            *v = false;
+        #[cfg(debug_assertions)]
+        for i in self.hot.range(r) {
+            let fresh = self.check_move(&self.hot.acts[i]);
+            debug_assert_eq!(self.feasible[i], fresh.is_some(), "stale feasibility of action {i}");
+            debug_assert!(fresh.is_none_or(|f| f == self.found[i]), "stale workpiece of action {i}");
         }
         any
     }
 
-    fn any_feasible(&self, r: RobotId) -> bool {
-        self.sc.robot(r).actions.iter().any(|&m| self.check_move(m).is_some())
+    /// Station `s` changed: every action from or to it must be checked again. Moves from a
+    /// source are checked every time anyway, and nothing feasible depends on a sink's state
+    /// (unbounded, and no link leaves it), so those two are skipped.
+    #[inline]
+    fn touch(&mut self, s: StationId) {
+        if !self.hot.bounded(s) {
+            return;
+        }
+        for &i in self.hot.acts_at(s) {
+            self.stale[i as usize] = true;
+        }
     }
 
-    fn start_move(&mut self, r: RobotId, m: Move) {
-        let sc = Arc::clone(&self.sc);
-        let link = sc.link(m.link);
-        let (a, b) = (link.from, link.to);
-        let Some((slot, _, _)) = self.available(a, m.ty) else {
-            return;
-        };
+    fn start_move(&mut self, sc: &Scenario, r: RobotId, act_index: usize) {
+        let act = self.hot.acts[act_index];
+        let (m, a, b) = (act.mv, act.from, act.to);
+        // Feasible (the caller checked), so `found` is current.
+        let (slot, _, _) = self.found[act_index];
         let w = match slot {
             Some(w) => w,
             None => {
@@ -779,14 +990,17 @@ impl Sim {
         if sc.station(a).kind == StationKind::Buffer {
             self.exposed.extend(sc.robots_at(a).iter().copied().filter(|&o| o != r));
         }
-        if sc.station(b).is_bounded() {
+        if self.hot.bounded(b) {
             self.reserved_in[b.index()] += 1;
         }
+        self.touch(a);
+        self.touch(b);
         let pos = self.robots[r.index()].pos;
-        let robot = sc.robot(r);
-        let pick_at = self.now.saturating_add(sc.travel(r, pos, a)).saturating_add(robot.pick);
-        let end = pick_at.saturating_add(sc.link_travel(r, m.link)).saturating_add(robot.place);
-        self.robots[r.index()].task = Some(Task { wp: w, link: m.link, start: self.now, end, picked: false });
+        let pick_at =
+            self.now.saturating_add(self.hot.travel(r, pos, a)).saturating_add(self.hot.pick[r.index()]);
+        let end = pick_at.saturating_add(act.loaded).saturating_add(self.hot.place[r.index()]);
+        self.robots[r.index()].task =
+            Some(Task { wp: w, act: act_index as u32, start: self.now, end, picked: false });
         self.set_robot_phase(r, RobotPhase::Empty);
         self.queue.push(pick_at, Event::Pick(r));
         let wref = self.wp_ref(w);
@@ -815,26 +1029,28 @@ impl Sim {
 
     /// The feasibility of each action of the deciding robot (its action list's length).
     pub fn mask(&self) -> &[bool] {
-        let n = self.current.map_or(0, |dp| self.sc.robot(dp.robot).actions.len());
-        &self.mask[..n]
+        let n = self.current.map_or(0, |dp| self.hot.range(dp.robot).len());
+        let start = self.current.map_or(0, |dp| self.hot.range(dp.robot).start);
+        &self.feasible[start..start + n]
     }
 
     /// The feasible moves of the deciding robot, with what a policy needs to rank them.
     pub fn candidates(&self) -> impl Iterator<Item = Candidate> + '_ {
-        let dp = self.current;
-        let robot = dp.map(|dp| dp.robot);
-        let actions = robot.map(|r| self.sc.robot(r).actions.as_slice()).unwrap_or(&[]);
-        actions.iter().enumerate().filter(|(i, _)| self.mask[*i]).filter_map(move |(i, &m)| {
-            let r = robot?;
-            let (_, step, ready) = self.check_move(m)?;
-            let link = self.sc.link(m.link);
-            let pos = self.robots[r.index()].pos;
-            let duration = self.sc.travel(r, pos, link.from)
-                + self.sc.robot(r).pick
-                + self.sc.link_travel(r, m.link)
-                + self.sc.robot(r).place;
-            Some(Candidate { action: i, mv: m, from: link.from, to: link.to, ready, step, duration })
-        })
+        let robot = self.current.map(|dp| dp.robot);
+        let range = robot.map_or(0..0, |r| self.hot.range(r));
+        let start = range.start;
+        self.hot.acts[range].iter().enumerate().filter(move |(i, _)| self.feasible[start + i]).filter_map(
+            move |(i, act)| {
+                let r = robot?;
+                let (_, step, ready) = self.found[start + i];
+                let pos = self.robots[r.index()].pos;
+                let duration = self.hot.travel(r, pos, act.from)
+                    + self.hot.pick[r.index()]
+                    + act.loaded
+                    + self.hot.place[r.index()];
+                Some(Candidate { action: i, mv: act.mv, from: act.from, to: act.to, ready, step, duration })
+            },
+        )
     }
 
     /// Every workpiece in the cell (not at its source, not bound for the sink), where it is or
@@ -852,8 +1068,8 @@ impl Sim {
             }
         }
         for (i, q) in self.items.iter().enumerate() {
-            let s = StationId((i / self.n_types.max(1)) as u32);
-            for &w in q {
+            let s = StationId(i as u32);
+            for &(w, _) in q {
                 let wp = &self.wps[w as usize];
                 if !wp.reserved {
                     out.push(CellWp { ty: wp.ty, at: s, next_step: wp.step, since: wp.ready });
@@ -862,7 +1078,7 @@ impl Sim {
         }
         for r in &self.robots {
             if let Some(t) = r.task {
-                let b = self.sc.link(t.link).to;
+                let b = self.hot.acts[t.act as usize].to;
                 let wp = &self.wps[t.wp as usize];
                 let since = t.end;
                 match self.sc.station(b).kind {
@@ -920,7 +1136,7 @@ impl Sim {
 
     /// Workpieces of `ty` in a buffer.
     pub fn buffer_count(&self, s: StationId, ty: WpType) -> usize {
-        self.items[s.index() * self.n_types + ty.index()].len()
+        self.items[s.index()].iter().filter(|&&(_, t)| t == ty).count()
     }
 
     /// A robot's state: `(station it is at or heading to, carried type, remaining fraction of its
@@ -930,8 +1146,8 @@ impl Sim {
         match st.task {
             None => (st.pos, None, None),
             Some(t) => {
-                let link = self.sc.link(t.link);
-                let at = if t.picked { link.to } else { link.from };
+                let act = &self.hot.acts[t.act as usize];
+                let at = if t.picked { act.to } else { act.from };
                 let carried = t.picked.then(|| self.wps[t.wp as usize].ty);
                 let rem = if t.end > t.start {
                     t.end.saturating_sub(self.now) as f32 / (t.end - t.start) as f32
@@ -941,6 +1157,11 @@ impl Sim {
                 (at, carried, Some(rem))
             }
         }
+    }
+
+    /// Events scheduled and not yet processed.
+    pub fn pending(&self) -> usize {
+        self.queue.len()
     }
 
     /// Decisions taken so far.

@@ -27,6 +27,23 @@ pub const DEFAULT_DECISION_LIMIT: u64 = 1_000_000;
 /// memory.
 pub const MAX_QUANTITY: u64 = 1_000_000_000_000_000;
 
+/// Ticks to travel from `pa` to `pb` (millimetres) at `speed` (mm/s): `ceil(euclid / speed)`.
+/// The one place this is computed, so that every caller gets the same float operations.
+#[inline]
+pub(crate) fn travel_ticks(pa: (f64, f64), pb: (f64, f64), speed: f64) -> Tick {
+    let (dx, dy) = (pb.0 - pa.0, pb.1 - pa.1);
+    let dist = (dx * dx + dy * dy).sqrt();
+    let x = dist * 1000.0 / speed;
+    // `x.ceil() as Tick` without the call to `ceil` that baseline x86-64 (no SSE4.1) makes:
+    // for every non-negative x (and NaN, and infinity) both give the same tick.
+    let t = x as Tick;
+    if (t as f64) < x {
+        t.saturating_add(1)
+    } else {
+        t
+    }
+}
+
 /// When an episode is truncated.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Limits {
@@ -50,6 +67,10 @@ pub struct Scenario {
     station_robots: Vec<Vec<RobotId>>,
     /// For each link, `(robot, loaded travel ticks)` for every robot that serves it.
     link_ticks: Vec<Vec<(RobotId, Tick)>>,
+    /// For each (machine, type), `route_steps[machine * types + type]`: the route steps of the
+    /// type that list the machine, ascending. A feasibility check asks this instead of scanning
+    /// a step's alternatives, which grow with the cell in a flexible job shop.
+    route_steps: Vec<Vec<u32>>,
 }
 
 impl Scenario {
@@ -102,6 +123,29 @@ impl Scenario {
         self.process[machine.index() * self.types.len() + ty.index()].as_ref()
     }
 
+    /// Whether `machine` is one of the alternatives of route step `step` of `ty`.
+    #[inline]
+    pub fn is_route_step(&self, machine: StationId, ty: WpType, step: usize) -> bool {
+        self.route_steps[machine.index() * self.types.len() + ty.index()].iter().any(|&s| s as usize == step)
+    }
+
+    /// Fills the index behind [`Scenario::is_route_step`] from the types' routes.
+    fn index_routes(&mut self) {
+        let n_types = self.types.len();
+        let mut steps = vec![Vec::new(); self.cell.station_count() * n_types];
+        for (t, def) in self.types.iter().enumerate() {
+            for (j, alts) in def.route.iter().enumerate() {
+                for m in alts {
+                    let v: &mut Vec<u32> = &mut steps[m.index() * n_types + t];
+                    if v.last() != Some(&(j as u32)) {
+                        v.push(j as u32);
+                    }
+                }
+            }
+        }
+        self.route_steps = steps;
+    }
+
     /// Robots that serve a link from or to `station`, ascending.
     pub fn robots_at(&self, station: StationId) -> &[RobotId] {
         &self.station_robots[station.index()]
@@ -113,10 +157,7 @@ impl Scenario {
         if a == b {
             return 0;
         }
-        let (pa, pb) = (self.station(a).pos, self.station(b).pos);
-        let (dx, dy) = (pb.0 - pa.0, pb.1 - pa.1);
-        let dist = (dx * dx + dy * dy).sqrt();
-        (dist * 1000.0 / self.robot(r).speed).ceil() as Tick
+        travel_ticks(self.station(a).pos, self.station(b).pos, self.robot(r).speed)
     }
 
     /// Loaded travel ticks for robot `r` along `link`: its override if any, else by positions.

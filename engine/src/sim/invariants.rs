@@ -52,13 +52,11 @@ impl Sim {
                 }
                 StationKind::Buffer => {
                     let mut k = 0u32;
-                    for ty in sc.type_ids() {
-                        for &w in &self.items[s.index() * self.n_types + ty.index()] {
-                            places[w as usize] += 1;
-                            k += 1;
-                            if self.wps[w as usize].ty != ty {
-                                bad(format!("buffer {} keeps a workpiece under another type", name(s)));
-                            }
+                    for &(w, ty) in &self.items[s.index()] {
+                        places[w as usize] += 1;
+                        k += 1;
+                        if self.wps[w as usize].ty != ty {
+                            bad(format!("buffer {} keeps a workpiece under another type", name(s)));
                         }
                     }
                     k
@@ -124,7 +122,7 @@ impl Sim {
                         continue;
                     };
                     refs[t.wp as usize] += 1;
-                    let link = sc.link(t.link);
+                    let link = sc.link(self.hot.acts[t.act as usize].mv.link);
                     if !link.robots.contains(&r) || !link.types.contains(&wp.ty) {
                         bad(format!("robot {rn} performs a link it does not serve for this type"));
                     }
@@ -243,17 +241,14 @@ impl Sim {
                 if self.robots[r.index()].task.is_some() {
                     bad(format!("busy robot {} is asked to decide", sc.robot(r).name));
                 }
-                let actions = &sc.robot(r).actions;
+                let range = self.hot.range(r);
+                let mask = self.mask();
                 let mut any = false;
-                for (i, &m) in actions.iter().enumerate() {
-                    let f = self.check_move(m).is_some();
+                for (i, k) in range.enumerate() {
+                    let f = self.check_move(&self.hot.acts[k]).is_some();
                     any |= f;
-                    if self.mask[i] != f {
-                        bad(format!(
-                            "robot {}: mask[{i}] is {} but feasibility {f}",
-                            sc.robot(r).name,
-                            self.mask[i]
-                        ));
+                    if mask.get(i) != Some(&f) {
+                        bad(format!("robot {}: mask[{i}] is {:?} but feasibility {f}", sc.robot(r).name, mask.get(i)));
                     }
                 }
                 if !any {
@@ -264,7 +259,10 @@ impl Sim {
                     .get(self.round_pos + 1..)
                     .unwrap_or(&[])
                     .iter()
-                    .any(|&o| self.robots[o.index()].task.is_none() && self.any_feasible(o));
+                    .any(|&o| {
+                        self.robots[o.index()].task.is_none()
+                            && self.hot.range(o).any(|k| self.check_move(&self.hot.acts[k]).is_some())
+                    });
                 if dp.wait_allowed != (!self.queue.is_empty() || later) {
                     bad(format!(
                         "wait_allowed is {} with {} events pending and a later robot able to move: {later}",
@@ -277,20 +275,20 @@ impl Sim {
                 }
             }
             (Some(reason), _) => {
-                if reason == EndReason::TargetReached && !self.target_reached() {
+                if reason == EndReason::TargetReached && !self.recount_target_reached() {
                     bad("target_reached before the target".into());
                 }
                 if reason == EndReason::Deadlock {
                     if !self.queue.is_empty() {
                         bad("deadlock with events pending".into());
                     }
-                    if self.target_reached() {
+                    if self.recount_target_reached() {
                         bad("deadlock although the target is reached".into());
                     }
                     for r in sc.robot_ids() {
                         if self.robots[r.index()].task.is_some() {
                             bad(format!("deadlock while robot {} is busy", sc.robot(r).name));
-                        } else if self.any_feasible(r) {
+                        } else if self.recheck_feasible(r) {
                             bad(format!("deadlock while robot {} has a feasible move", sc.robot(r).name));
                         }
                     }
@@ -303,5 +301,17 @@ impl Sim {
         } else {
             Err(errs.trim_end().to_owned())
         }
+    }
+}
+
+impl Sim {
+    /// Whether every type's target is complete, counted afresh.
+    fn recount_target_reached(&self) -> bool {
+        self.sc.types.iter().zip(&self.completed).all(|(t, &c)| c >= t.quantity)
+    }
+
+    /// Whether robot `r` has a feasible move, checked afresh for every action.
+    fn recheck_feasible(&self, r: crate::RobotId) -> bool {
+        self.hot.range(r).any(|k| self.check_move(&self.hot.acts[k]).is_some())
     }
 }
