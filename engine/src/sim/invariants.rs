@@ -248,21 +248,20 @@ impl Sim {
                     let f = self.check_move(&self.hot.acts[k]).is_some();
                     any |= f;
                     if mask.get(i) != Some(&f) {
-                        bad(format!("robot {}: mask[{i}] is {:?} but feasibility {f}", sc.robot(r).name, mask.get(i)));
+                        bad(format!(
+                            "robot {}: mask[{i}] is {:?} but feasibility {f}",
+                            sc.robot(r).name,
+                            mask.get(i)
+                        ));
                     }
                 }
                 if !any {
                     bad(format!("robot {} is asked with no feasible move", sc.robot(r).name));
                 }
-                let later = self
-                    .round
-                    .get(self.round_pos + 1..)
-                    .unwrap_or(&[])
-                    .iter()
-                    .any(|&o| {
-                        self.robots[o.index()].task.is_none()
-                            && self.hot.range(o).any(|k| self.check_move(&self.hot.acts[k]).is_some())
-                    });
+                let later = self.round.get(self.round_pos + 1..).unwrap_or(&[]).iter().any(|&o| {
+                    self.robots[o.index()].task.is_none()
+                        && self.hot.range(o).any(|k| self.check_move(&self.hot.acts[k]).is_some())
+                });
                 if dp.wait_allowed != (!self.queue.is_empty() || later) {
                     bad(format!(
                         "wait_allowed is {} with {} events pending and a later robot able to move: {later}",
