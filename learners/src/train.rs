@@ -63,6 +63,31 @@ struct Pending {
     at: u64,
 }
 
+impl Pending {
+    /// The transition this decision makes, ending at `next_obs` at time `now` (ticks).
+    fn finish(
+        self,
+        next_obs: Vec<f32>,
+        next_value: f32,
+        done: bool,
+        now: u64,
+        episode: (usize, u64),
+    ) -> Transition {
+        Transition {
+            obs: self.obs,
+            mask_add: self.mask_add,
+            action: self.action,
+            value: self.value,
+            ext_reward: self.reward,
+            next_obs,
+            next_value,
+            done,
+            dt: now.saturating_sub(self.at) as f32 / 1000.0,
+            episode,
+        }
+    }
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 struct EnvState {
     stage: usize,
@@ -451,18 +476,7 @@ impl Trainer {
                 let action = sample(row, &mut env.st.rng);
                 // The previous decision of this agent in this env ends here.
                 if let Some(p) = env.st.pending[a].take() {
-                    let t = Transition {
-                        obs: p.obs,
-                        mask_add: p.mask_add,
-                        action: p.action,
-                        value: p.value,
-                        ext_reward: p.reward,
-                        next_obs: env.obs.clone(),
-                        next_value: values[k],
-                        done: false,
-                        dt: (env.sim.now() - p.at) as f32 / 1000.0,
-                        episode: (i, env.st.episode),
-                    };
+                    let t = p.finish(env.obs.clone(), values[k], false, env.sim.now(), (i, env.st.episode));
                     self.logs.entry((i, env.st.episode)).or_default().pending += 1;
                     self.buffers[a][i].push(t);
                 }
@@ -541,18 +555,7 @@ impl Trainer {
         let key = (i, env.st.episode);
         for a in 0..n_agents {
             if let Some(p) = env.st.pending[a].take() {
-                let t = Transition {
-                    obs: p.obs,
-                    mask_add: p.mask_add,
-                    action: p.action,
-                    value: p.value,
-                    ext_reward: p.reward,
-                    next_obs: final_obs.clone(),
-                    next_value: 0.0,
-                    done: true,
-                    dt: (env.sim.now() - p.at) as f32 / 1000.0,
-                    episode: key,
-                };
+                let t = p.finish(final_obs.clone(), 0.0, true, env.sim.now(), key);
                 self.logs.entry(key).or_default().pending += 1;
                 self.buffers[a][i].push(t);
             }
@@ -654,13 +657,9 @@ impl Trainer {
         // Episodes whose every transition is scored are final.
         let done: Vec<(usize, u64)> =
             self.logs.iter().filter(|(_, l)| l.pending == 0 && l.record.is_some()).map(|(k, _)| *k).collect();
-        let (ext_coef, int_coef) =
-            self.cfg.icm.as_ref().map_or((1.0, 0.0), |c| (f64::from(c.ext_coef), f64::from(c.int_coef)));
         for k in done {
             if let Some(log) = self.logs.remove(&k) {
-                if let Some(mut r) = log.record {
-                    r.int_return = log.int_return;
-                    r.combined_return = ext_coef * r.ext_return + int_coef * r.int_return;
+                if let Some(r) = self.complete(log) {
                     self.returns.push_back(r.combined_return);
                     while self.returns.len() > 20 {
                         self.returns.pop_front();
@@ -670,6 +669,16 @@ impl Trainer {
             }
         }
         Ok(())
+    }
+
+    /// An ended episode's record with its intrinsic and combined returns filled in.
+    fn complete(&self, log: EpisodeLog) -> Option<EpisodeRecord> {
+        let (ext_coef, int_coef) =
+            self.cfg.icm.as_ref().map_or((1.0, 0.0), |c| (f64::from(c.ext_coef), f64::from(c.int_coef)));
+        let mut r = log.record?;
+        r.int_return = log.int_return;
+        r.combined_return = ext_coef * r.ext_return + int_coef * r.int_return;
+        Some(r)
     }
 
     /// Writes finished episodes in episode order.
@@ -684,12 +693,8 @@ impl Trainer {
     /// At the end of a run: logs every ended episode still waiting for its last intrinsic
     /// rewards (those transitions were never scored), in order.
     pub fn flush(&mut self, rec: &mut dyn Recorder) -> Result<()> {
-        let (ext_coef, int_coef) =
-            self.cfg.icm.as_ref().map_or((1.0, 0.0), |c| (f64::from(c.ext_coef), f64::from(c.int_coef)));
         for (_, log) in std::mem::take(&mut self.logs) {
-            if let Some(mut r) = log.record {
-                r.int_return = log.int_return;
-                r.combined_return = ext_coef * r.ext_return + int_coef * r.int_return;
+            if let Some(r) = self.complete(log) {
                 self.ready.insert(r.episode, r);
             }
         }
