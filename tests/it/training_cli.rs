@@ -145,3 +145,21 @@ fn a_corrupt_checkpoint_is_refused_and_kept() {
     assert_eq!(read(&ck), text[..text.len() / 2], "the checkpoint was changed");
     std::fs::remove_dir_all(&out).unwrap();
 }
+
+#[test]
+fn train_misuse_exits_2() {
+    for args in [
+        vec!["train", CONFIG, "--resume", "runs/x"],
+        vec!["train", CONFIG, "--episodes", "0"],
+        vec!["train", CONFIG, "--threads", "0"],
+        vec!["train", "does-not-exist.ron"],
+        vec!["train", "scenarios/srmc.ron"],
+        vec!["train", "--resume", "no-such-run"],
+        vec!["eval", "no-such-run"],
+        vec!["train", "tests/data/invalid-train/bad-gamma.ron"],
+    ] {
+        let o = rmc(&args);
+        assert_eq!(o.status.code(), Some(2), "rmc {args:?}: {}", String::from_utf8_lossy(&o.stderr));
+        assert!(String::from_utf8_lossy(&o.stderr).starts_with("error"), "rmc {args:?}");
+    }
+}
