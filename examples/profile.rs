@@ -1,0 +1,49 @@
+//! Runs episodes of a shipped scenario or a generated scaling cell under `fifo` outside
+//! criterion, for profilers: `profile grmc 2000` (2,000 episodes of scenarios/grmc.ron),
+//! `profile 10000 1` (one episode of the 10,000-station cell), and a trailing `heap` for the
+//! bare-heap hold loop of the same pending count and events instead.
+
+#[path = "../benches/common/mod.rs"]
+mod common;
+
+use rmc_engine::policy::Baseline;
+use rmc_engine::Sim;
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let (Some(cell), Some(episodes)) = (args.first(), args.get(1).and_then(|n| n.parse::<u64>().ok())) else {
+        eprintln!("usage: profile <scenario name | stations> <episodes> [heap]");
+        std::process::exit(2);
+    };
+    let sc = match cell.parse::<usize>() {
+        Ok(stations) => common::line_cell(stations),
+        Err(_) => match common::shipped().into_iter().find(|(n, _)| n == cell) {
+            Some((_, sc)) => sc,
+            None => {
+                eprintln!("no scenario {cell:?} in scenarios/");
+                std::process::exit(2);
+            }
+        },
+    };
+    let p = common::profile(&sc, Baseline::Fifo.controller().as_mut(), common::SEED);
+    let start = std::time::Instant::now();
+    if args.get(2).is_some_and(|a| a == "heap") {
+        let mut hold = common::Hold::new(common::SEED);
+        let mut sum = 0u64;
+        for _ in 0..episodes {
+            sum = sum.wrapping_add(std::hint::black_box(hold.run(p.pending, p.events)));
+        }
+        std::hint::black_box(sum);
+    } else {
+        let mut sim = Sim::new(sc, Default::default());
+        let mut ctl = Baseline::Fifo.controller();
+        for _ in 0..episodes {
+            common::episode(&mut sim, ctl.as_mut(), common::SEED);
+        }
+    }
+    let ns = start.elapsed().as_secs_f64() * 1e9 / (p.events * episodes) as f64;
+    println!(
+        "{} events, {} decisions, {} pending per episode; {ns:.0} ns per event",
+        p.events, p.decisions, p.pending
+    );
+}
