@@ -139,31 +139,34 @@ struct Task {
     picked: bool,
 }
 
+/// A station's contents and reservations against its capacity (`u32::MAX` for sources and
+/// sinks).
+#[derive(Clone, Copy, Debug)]
+struct Fill {
+    occ: u32,
+    reserved: u32,
+    cap: u32,
+}
+
 /// What a feasible move would take: the workpiece's slot (`None` for one still counted at its
 /// source), its route step and since when it has waited.
 type Found = (Option<u32>, u32, Tick);
 
-/// Where a move into a machine fits the type's route.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum RouteStep {
-    /// The machine is in no step of the route: the move is never feasible.
-    Never,
-    /// The machine is in exactly this step.
-    One(u32),
-    /// The machine is in several steps: ask the scenario.
-    Several,
-}
+/// `Act::step` when the machine `to` is in no step of the route: never feasible.
+const STEP_NEVER: u32 = u32::MAX;
+/// `Act::step` when the machine `to` is in several steps of the route: ask the scenario.
+const STEP_SEVERAL: u32 = u32::MAX - 1;
 
-/// One entry of a robot's action list, with what the feasibility check reads.
+/// One entry of a robot's action list, with what the feasibility check reads (24 bytes: a
+/// robot's actions share few cache lines).
 #[derive(Clone, Copy, Debug)]
 struct Act {
     mv: Move,
     from: StationId,
     to: StationId,
-    /// Loaded travel ticks of this robot along the link.
-    loaded: Tick,
-    /// For a machine `to`: where it fits the route of `mv.ty`.
-    step: RouteStep,
+    /// For a machine `to`: the one route step of `mv.ty` it is in, or `STEP_NEVER` or
+    /// `STEP_SEVERAL`.
+    step: u32,
     /// `from` is a source. Such a move is checked afresh each time (an O(1) check): a source
     /// feeds every line of a large cell, so invalidating all its moves on each take would cost
     /// as much as the cell is wide.
@@ -176,11 +179,11 @@ struct Act {
 #[derive(Debug)]
 struct Hot {
     kind: Vec<StationKind>,
-    /// `u32::MAX` for sources and sinks.
-    cap: Vec<u32>,
     pos: Vec<(f64, f64)>,
     /// Every robot's action list, concatenated: robot `r`'s is `acts[act_at[r]..act_at[r + 1]]`.
     acts: Vec<Act>,
+    /// Loaded travel ticks of each action's robot along its link (read when a move starts).
+    loaded: Vec<Tick>,
     act_at: Vec<u32>,
     /// The robots serving a link at station `s`: `st_robots[st_at[s]..st_at[s + 1]]`, ascending.
     st_robots: Vec<RobotId>,
@@ -197,6 +200,7 @@ impl Hot {
     fn new(sc: &Scenario) -> Hot {
         let stations = || sc.cell.station_ids().map(|s| sc.station(s));
         let mut acts = Vec::new();
+        let mut loaded = Vec::new();
         let mut act_at = vec![0];
         for r in sc.robot_ids() {
             for &mv in &sc.robot(r).actions {
@@ -205,18 +209,18 @@ impl Hot {
                     .filter(|&j| sc.is_route_step(link.to, mv.ty, j))
                     .collect();
                 let step = match steps.as_slice() {
-                    [] => RouteStep::Never,
-                    [j] => RouteStep::One(*j as u32),
-                    _ => RouteStep::Several,
+                    [] => STEP_NEVER,
+                    [j] => *j as u32,
+                    _ => STEP_SEVERAL,
                 };
                 acts.push(Act {
                     mv,
                     from: link.from,
                     to: link.to,
-                    loaded: sc.link_travel(r, mv.link),
                     step,
                     from_source: sc.station(link.from).kind == StationKind::Source,
                 });
+                loaded.push(sc.link_travel(r, mv.link));
             }
             act_at.push(acts.len() as u32);
         }
@@ -239,9 +243,9 @@ impl Hot {
         }
         Hot {
             kind: stations().map(|st| st.kind).collect(),
-            cap: stations().map(|st| if st.is_bounded() { st.capacity } else { u32::MAX }).collect(),
             pos: stations().map(|st| st.pos).collect(),
             acts,
+            loaded,
             act_at,
             st_robots,
             st_at,
@@ -360,8 +364,9 @@ pub struct Sim {
 
     now: Tick,
     queue: EventQueue<Event>,
-    occ: Vec<u32>,
-    reserved_in: Vec<u32>,
+    /// Per station: contents, reserved incoming capacity and capacity, side by side for the
+    /// capacity check.
+    fill: Vec<Fill>,
     /// Buffer contents per station with each workpiece's type, in arrival order: FIFO per type
     /// is this order filtered by type. One small list per buffer keeps a large cell compact.
     items: Vec<Vec<(u32, WpType)>>,
@@ -417,8 +422,15 @@ impl Sim {
             n_types,
             now: 0,
             queue: EventQueue::default(),
-            occ: vec![0; n_st],
-            reserved_in: vec![0; n_st],
+            fill: scenario
+                .cell
+                .stations()
+                .map(|st| Fill {
+                    occ: 0,
+                    reserved: 0,
+                    cap: if st.is_bounded() { st.capacity } else { u32::MAX },
+                })
+                .collect(),
             items: vec![Vec::new(); n_st],
             machines: (0..n_st)
                 .map(|_| MachineState {
@@ -485,8 +497,9 @@ impl Sim {
         self.seed = seed;
         self.now = 0;
         self.queue.clear();
-        self.occ.fill(0);
-        self.reserved_in.fill(0);
+        for f in &mut self.fill {
+            (f.occ, f.reserved) = (0, 0);
+        }
         for q in &mut self.items {
             q.clear();
         }
@@ -742,7 +755,7 @@ impl Sim {
                 match self.hot.kind[a.index()] {
                     StationKind::Machine => {
                         self.machines[a.index()].wp = None;
-                        self.occ[a.index()] -= 1;
+                        self.fill[a.index()].occ -= 1;
                         self.set_machine_phase(a, MachinePhase::Starved);
                     }
                     StationKind::Buffer => {
@@ -750,13 +763,16 @@ impl Sim {
                         if let Some(i) = q.iter().position(|&(w, _)| w == task.wp) {
                             q.remove(i);
                         }
-                        self.occ[a.index()] -= 1;
+                        self.fill[a.index()].occ -= 1;
                     }
                     StationKind::Source | StationKind::Sink => {}
                 }
                 self.robots[r.index()].pos = a;
                 self.set_robot_phase(r, RobotPhase::Loaded);
-                let end = self.now.saturating_add(act.loaded).saturating_add(self.hot.place[r.index()]);
+                let end = self
+                    .now
+                    .saturating_add(self.hot.loaded[task.act as usize])
+                    .saturating_add(self.hot.place[r.index()]);
                 self.queue.push(end, Event::Place(r));
                 if self.trace.is_some() {
                     // Only when recording: the workpiece is not otherwise read here.
@@ -780,8 +796,8 @@ impl Sim {
                 self.record(TraceKind::Place { robot: r, wp: wref, station: b });
                 match self.hot.kind[b.index()] {
                     StationKind::Machine => {
-                        self.reserved_in[b.index()] -= 1;
-                        self.occ[b.index()] += 1;
+                        self.fill[b.index()].reserved -= 1;
+                        self.fill[b.index()].occ += 1;
                         let wp = &mut self.wps[w as usize];
                         wp.reserved = false;
                         let d = match (sc.process_time(b, wp.ty), self.rngs[b.index()].as_mut()) {
@@ -800,8 +816,8 @@ impl Sim {
                         self.pay(self.reward_spec.per_step);
                     }
                     StationKind::Buffer => {
-                        self.reserved_in[b.index()] -= 1;
-                        self.occ[b.index()] += 1;
+                        self.fill[b.index()].reserved -= 1;
+                        self.fill[b.index()].occ += 1;
                         let wp = &mut self.wps[w as usize];
                         wp.reserved = false;
                         wp.ready = self.now;
@@ -879,16 +895,17 @@ impl Sim {
     #[inline]
     fn check_move(&self, act: &Act) -> Option<(Option<u32>, u32, Tick)> {
         let b = act.to.index();
-        if self.occ[b] + self.reserved_in[b] >= self.hot.cap[b] {
+        let f = &self.fill[b];
+        if f.occ + f.reserved >= f.cap {
             return None;
         }
         let found = self.available(act.from, act.mv.ty)?;
         let step = found.1;
         let ok = match self.hot.kind[b] {
             StationKind::Machine => match act.step {
-                RouteStep::One(j) => j == step,
-                RouteStep::Several => self.sc.is_route_step(act.to, act.mv.ty, step as usize),
-                RouteStep::Never => false,
+                STEP_NEVER => false,
+                STEP_SEVERAL => self.sc.is_route_step(act.to, act.mv.ty, step as usize),
+                j => j == step,
             },
             StationKind::Buffer => true,
             StationKind::Sink => {
@@ -966,14 +983,15 @@ impl Sim {
         };
         self.wps[w as usize].reserved = true;
         if self.hot.bounded(b) {
-            self.reserved_in[b.index()] += 1;
+            self.fill[b.index()].reserved += 1;
         }
         self.touch(a);
         self.touch(b);
         let pos = self.robots[r.index()].pos;
         let pick_at =
             self.now.saturating_add(self.hot.travel(r, pos, a)).saturating_add(self.hot.pick[r.index()]);
-        let end = pick_at.saturating_add(act.loaded).saturating_add(self.hot.place[r.index()]);
+        let end =
+            pick_at.saturating_add(self.hot.loaded[act_index]).saturating_add(self.hot.place[r.index()]);
         self.robots[r.index()].task =
             Some(Task { wp: w, act: act_index as u32, start: self.now, end, picked: false });
         self.set_robot_phase(r, RobotPhase::Empty);
@@ -1021,7 +1039,7 @@ impl Sim {
                 let pos = self.robots[r.index()].pos;
                 let duration = self.hot.travel(r, pos, act.from)
                     + self.hot.pick[r.index()]
-                    + act.loaded
+                    + self.hot.loaded[start + i]
                     + self.hot.place[r.index()];
                 Some(Candidate { action: i, mv: act.mv, from: act.from, to: act.to, ready, step, duration })
             },
@@ -1066,12 +1084,12 @@ impl Sim {
 
     /// Workpieces physically at a station (machines and buffers).
     pub fn occupancy(&self, s: StationId) -> u32 {
-        self.occ[s.index()]
+        self.fill[s.index()].occ
     }
 
     /// Capacity reserved by robots on their way to a station.
     pub fn reserved_in(&self, s: StationId) -> u32 {
-        self.reserved_in[s.index()]
+        self.fill[s.index()].reserved
     }
 
     /// Completed workpieces per type.
