@@ -30,7 +30,7 @@ pub struct TrainArgs {
     /// Override the config's seed.
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Run folder (default: runs/<config>-seed<N>).
+    /// Run folder (default: runs/CONFIG-seedN, CONFIG being the config file's name).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// Override the episode budget.

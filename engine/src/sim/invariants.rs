@@ -62,23 +62,23 @@ impl Sim {
                     k
                 }
                 _ => {
-                    if self.occ[s.index()] != 0 || self.reserved_in[s.index()] != 0 {
+                    if self.fill[s.index()].occ != 0 || self.fill[s.index()].reserved != 0 {
                         bad(format!("unbounded station {} counts occupancy or reservations", name(s)));
                     }
                     continue;
                 }
             };
-            if held != self.occ[s.index()] {
-                bad(format!("{} holds {held} workpieces but counts {}", name(s), self.occ[s.index()]));
+            if held != self.fill[s.index()].occ {
+                bad(format!("{} holds {held} workpieces but counts {}", name(s), self.fill[s.index()].occ));
             }
-            if u64::from(self.occ[s.index()]) + u64::from(self.reserved_in[s.index()])
+            if u64::from(self.fill[s.index()].occ) + u64::from(self.fill[s.index()].reserved)
                 > u64::from(st.capacity)
             {
                 bad(format!(
                     "{} over capacity: {} held + {} reserved > {}",
                     name(s),
-                    self.occ[s.index()],
-                    self.reserved_in[s.index()],
+                    self.fill[s.index()].occ,
+                    self.fill[s.index()].reserved,
                     st.capacity
                 ));
             }
@@ -159,11 +159,11 @@ impl Sim {
             }
         }
         for s in sc.cell.station_ids() {
-            if sc.station(s).is_bounded() && reserved_in[s.index()] != self.reserved_in[s.index()] {
+            if sc.station(s).is_bounded() && reserved_in[s.index()] != self.fill[s.index()].reserved {
                 bad(format!(
                     "{} counts {} reservations, robots hold {}",
                     name(s),
-                    self.reserved_in[s.index()],
+                    self.fill[s.index()].reserved,
                     reserved_in[s.index()]
                 ));
             }
