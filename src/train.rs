@@ -336,9 +336,13 @@ pub fn train(args: &TrainArgs) -> Result<()> {
         Some(e) => {
             println!("target      {} of each type first reached in episode {e}", trainer.stage_target())
         }
-        None => println!(
-            "target      not reached at the final stage (stage {} of the curriculum, target {})",
+        None if trainer.cfg.curriculum.is_some() => println!(
+            "target      final target not reached (curriculum stage {}, target {} of each type)",
             trainer.stage(),
+            trainer.stage_target()
+        ),
+        None => println!(
+            "target      {} of each type not reached yet; try more --episodes",
             trainer.stage_target()
         ),
     }
