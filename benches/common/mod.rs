@@ -15,6 +15,15 @@ use rmc_engine::{Action, EndReason, ObsLayout, Scenario, Sim, SimConfig, Status}
 /// The seed of every measured episode: every iteration does the same work.
 pub const SEED: u64 = 1;
 
+/// The criterion settings of the `engine` and `step` benches: 30 samples of 2 s each.
+#[allow(dead_code)] // not every bench that includes this module uses it
+pub fn quick() -> criterion::Criterion {
+    criterion::Criterion::default()
+        .sample_size(30)
+        .warm_up_time(std::time::Duration::from_millis(500))
+        .measurement_time(std::time::Duration::from_secs(2))
+}
+
 /// Every scenario in `scenarios/`, by file stem, in file-name order.
 pub fn shipped() -> Vec<(String, Arc<Scenario>)> {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenarios");
