@@ -360,6 +360,9 @@ fn save_checkpoint(t: &Trainer, rec: &CsvRecorder, dir: &Path) -> Result<()> {
 
 /// Reads a policy from a run folder, a checkpoint or a policy file.
 pub fn load_policy(path: &Path) -> Result<(PolicyFile, Option<PathBuf>)> {
+    // `runs/x/checkpoint` and `runs/x/policy` name the files without their extension.
+    let with_ext = path.with_extension("json");
+    let path = if !path.exists() && with_ext.is_file() { with_ext.as_path() } else { path };
     let (file, run_dir) = if path.is_dir() {
         (path.join("policy.json"), Some(path.to_path_buf()))
     } else {

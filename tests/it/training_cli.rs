@@ -55,6 +55,9 @@ fn train_writes_a_run_folder_that_eval_and_simulate_use() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--force"));
 
+    let ck = out.join("checkpoint");
+    let o = rmc(&["eval", ck.to_str().unwrap(), "--episodes", "1"]);
+    assert_eq!(o.status.code(), Some(0), "eval RUN/checkpoint: {}", String::from_utf8_lossy(&o.stderr));
     let o = rmc(&["eval", out.to_str().unwrap(), "--episodes", "2"]);
     assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
     let table = String::from_utf8_lossy(&o.stdout).into_owned();
