@@ -30,7 +30,8 @@ pub struct TrainArgs {
     /// Override the config's seed.
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Run folder (default: runs/CONFIG-seedN, CONFIG being the config file's name).
+    /// Run folder (default: runs/CONFIG-seedN, CONFIG being the config file's name, or the first
+    /// free runs/CONFIG-seedN-K if that exists).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// Override the episode budget.
@@ -229,8 +230,25 @@ pub fn train(args: &TrainArgs) -> Result<()> {
             let sc = Scenario::from_ron(&scenario_text.0, &scenario_text.1)
                 .map(Arc::new)
                 .map_err(|e| InvalidInput(e.to_string()))?;
-            let dir =
-                args.out.clone().unwrap_or_else(|| PathBuf::from(format!("runs/{stem}-seed{}", cfg.seed)));
+            // Without --out, a fresh folder: runs/NAME-seedN, then runs/NAME-seedN-2, … (never an
+            // existing one, so rerunning a command loses nothing).
+            let dir = match &args.out {
+                Some(d) => d.clone(),
+                None => {
+                    let base = format!("runs/{stem}-seed{}", cfg.seed);
+                    let fresh = |k: u32| {
+                        if k == 1 {
+                            PathBuf::from(&base)
+                        } else {
+                            PathBuf::from(format!("{base}-{k}"))
+                        }
+                    };
+                    (1..)
+                        .map(fresh)
+                        .find(|d| !d.exists() || args.force)
+                        .unwrap_or_else(|| PathBuf::from(&base))
+                }
+            };
             if dir.exists() {
                 if !args.force {
                     return Err(InvalidInput(format!(
