@@ -166,3 +166,21 @@ fn train_misuse_exits_2() {
         assert!(String::from_utf8_lossy(&o.stderr).starts_with("error"), "rmc {args:?}");
     }
 }
+
+#[test]
+fn reruns_without_out_get_fresh_folders() {
+    let cwd = tmp("cwd");
+    std::fs::create_dir_all(&cwd).unwrap();
+    let config = root().join(CONFIG);
+    for _ in 0..2 {
+        let o = Command::new(env!("CARGO_BIN_EXE_rmc"))
+            .args(["train", config.to_str().unwrap(), "--episodes", "2", "--no-plots"])
+            .current_dir(&cwd)
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    assert!(cwd.join("runs/small-seed5/checkpoint.json").is_file());
+    assert!(cwd.join("runs/small-seed5-2/checkpoint.json").is_file());
+    std::fs::remove_dir_all(&cwd).unwrap();
+}
