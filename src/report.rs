@@ -12,7 +12,7 @@ pub fn count(n: usize, what: &str) -> String {
 }
 
 fn secs(t: Tick) -> String {
-    format!("{:.3}", t as f64 / 1000.0)
+    format!("{:.3}", rmc_engine::time::ticks_to_seconds(t))
 }
 
 fn share(part: Tick, whole: Tick) -> String {
@@ -266,7 +266,7 @@ pub fn statistics(sc: &Scenario, policy: &str, runs: &[(u64, EpisodeMetrics)]) -
         outcome_counts(runs).iter().map(|(r, n)| format!("{} {n}", r.as_str())).collect();
     let _ = writeln!(out, "outcomes  {}\n", counts.join("  "));
     let mut rows = vec![vec!["".into(), "mean".into(), "min".into(), "max".into()]];
-    let (mean, min, max) = stats(runs.iter().map(|(_, m)| m.makespan as f64 / 1000.0));
+    let (mean, min, max) = stats(runs.iter().map(|(_, m)| rmc_engine::time::ticks_to_seconds(m.makespan)));
     rows.push(vec!["makespan (s)".into(), format!("{mean:.3}"), format!("{min:.3}"), format!("{max:.3}")]);
     for (i, t) in sc.types.iter().enumerate() {
         let (mean, min, max) = stats(runs.iter().map(|(_, m)| m.types[i].parts_out as f64));
@@ -280,7 +280,7 @@ pub fn statistics(sc: &Scenario, policy: &str, runs: &[(u64, EpisodeMetrics)]) -
 
 pub fn runs_json(sc: &Scenario, policy: &str, runs: &[(u64, EpisodeMetrics)]) -> Value {
     let episodes: Vec<Value> = runs.iter().map(|(seed, m)| json!({"seed": seed, "metrics": m})).collect();
-    let (mean, min, max) = stats(runs.iter().map(|(_, m)| m.makespan as f64 / 1000.0));
+    let (mean, min, max) = stats(runs.iter().map(|(_, m)| rmc_engine::time::ticks_to_seconds(m.makespan)));
     json!({
         "scenario": sc.name,
         "policy": policy,

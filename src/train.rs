@@ -432,7 +432,7 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
             let m = sim.metrics();
             if m.outcome == rmc_engine::EndReason::TargetReached {
                 reached += 1;
-                makespans.push(m.makespan as f64 / 1000.0);
+                makespans.push(rmc_engine::time::ticks_to_seconds(m.makespan));
             }
             parts += m.parts_out() as f64;
         }

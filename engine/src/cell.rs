@@ -184,17 +184,6 @@ impl Cell {
         self.graph.edge_weights()
     }
 
-    /// Links leaving `station`, in scenario order.
-    pub fn links_from(&self, station: StationId) -> impl Iterator<Item = LinkId> + '_ {
-        let mut ids: Vec<LinkId> = self
-            .graph
-            .edges(NodeIndex::new(station.index()))
-            .map(|e| LinkId(petgraph::visit::EdgeRef::id(&e).index() as u32))
-            .collect();
-        ids.sort_unstable();
-        ids.into_iter()
-    }
-
     pub fn station_by_name(&self, name: &str) -> Option<StationId> {
         self.graph.node_indices().find(|&n| self.graph[n].name == name).map(|n| StationId(n.index() as u32))
     }
