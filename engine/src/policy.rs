@@ -9,7 +9,6 @@ use crate::cell::{StationId, StationKind};
 use crate::rng;
 use crate::scenario::Scenario;
 use crate::sim::{Action, ActionError, Candidate, CellWp, DecisionPoint, EndReason, Sim, Status};
-use crate::time::Tick;
 
 /// Decides for a robot at a decision point. It reads the simulation and returns an action as
 /// data; it cannot change the simulation.
@@ -118,9 +117,9 @@ impl Controller for GreedyPolicy {
         let sc = sim.scenario();
         let base = sim.cell_workpieces();
         let mut cands: Vec<Candidate> = sim.candidates().collect();
-        cands.sort_by_key(|c| greedy_key(sc, c));
+        cands.sort_by_key(|c| greedy_key(sim, c));
         for c in &cands {
-            if self.check.is_safe(sc, &after_move(sc, &base, c, sim.now())) {
+            if self.check.is_safe(sc, &after_move(sim, &base, c)) {
                 return Action::Move(c.action);
             }
         }
@@ -133,7 +132,8 @@ impl Controller for GreedyPolicy {
     }
 }
 
-fn greedy_key(sc: &Scenario, c: &Candidate) -> (u8, usize, u8, u64, u64, usize) {
+fn greedy_key(sim: &Sim, c: &Candidate) -> (u8, usize, u8, u64, u64, usize) {
+    let sc = sim.scenario();
     let from_kind = match sc.station(c.from).kind {
         StationKind::Machine => 0,
         StationKind::Buffer => 1,
@@ -147,13 +147,14 @@ fn greedy_key(sc: &Scenario, c: &Candidate) -> (u8, usize, u8, u64, u64, usize) 
     };
     // A buffer-to-buffer move makes no progress: last resort.
     let class = if from_kind == 1 && to_kind == StationKind::Buffer { 3 } else { from_kind };
-    (class, steps_left, into, c.ready, c.duration, c.action)
+    (class, steps_left, into, c.ready, sim.duration(c), c.action)
 }
 
-/// The cell's workpieces as they will be once move `c`, decided at `now`, is made.
-fn after_move(sc: &Scenario, base: &[CellWp], c: &Candidate, now: Tick) -> Vec<CellWp> {
+/// The cell's workpieces as they will be once move `c`, decided now, is made.
+fn after_move(sim: &Sim, base: &[CellWp], c: &Candidate) -> Vec<CellWp> {
+    let sc = sim.scenario();
     let mut wps = base.to_vec();
-    let since = now.saturating_add(c.duration);
+    let since = sim.now().saturating_add(sim.duration(c));
     if sc.station(c.from).is_bounded() {
         if let Some(i) = wps.iter().position(|w| w.ty == c.mv.ty && w.at == c.from && w.next_step == c.step) {
             // `remove`, not `swap_remove`: the order is the FIFO order of buffers.

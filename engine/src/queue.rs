@@ -1,18 +1,34 @@
-//! The event queue: the `priority-queue` crate ordered by `(time, seq)`, `seq` being the global
-//! insertion counter, so events at the same tick run in the order they were scheduled.
+//! The event queue: events popped in ascending `(time, seq)`, `seq` being the global insertion
+//! counter, so events at the same tick run in the order they were scheduled.
 //!
 //! Keys are unique (no two events share a `seq`), so the order is total and the queue's
-//! internal layout can never leak into the event order. Items are keyed by `seq` with a
-//! one-multiply hash: the keys are consecutive integers, so SipHash would only cost time.
+//! internal layout can never leak into the event order.
+//!
+//! Two levels, so that the cost of an event does not grow with the number pending:
+//!
+//! - Time is cut into *epochs* of [`EPOCH_TICKS`] ticks. The `priority-queue` crate orders the
+//!   epochs that hold pending events (a few dozen in a large cell: the horizon of the pending
+//!   events over the epoch length), keyed by epoch number with a one-multiply hash. Each holds
+//!   its events unordered in a list, so scheduling into a future epoch is one lookup and one push.
+//! - The *current* epoch's events sit in a binary heap on `(time, seq)`, which stays small and
+//!   in cache. When it runs empty, the next epoch's list is moved into it.
+//!
+//! Every event in the heap belongs to an epoch at or before the current one, and every listed
+//! event to a later one, so popping the heap's minimum pops the queue's. Lists keep their
+//! allocations between epochs and episodes: a steady-state step allocates nothing.
 
-use std::cmp::Reverse;
+use std::cmp::{Ordering, Reverse};
+use std::collections::BinaryHeap;
 use std::hash::{BuildHasherDefault, Hash, Hasher};
 
 use priority_queue::PriorityQueue;
 
 use crate::time::Tick;
 
-/// A multiplicative hash of the sequence number.
+/// Ticks per epoch: 2^11, about two seconds (a power of two, so the division is a shift).
+const EPOCH_TICKS: Tick = 1 << 11;
+
+/// A multiplicative hash of an epoch number.
 #[derive(Default, Clone, Copy, Debug)]
 pub struct SeqHasher(u64);
 
@@ -33,8 +49,10 @@ impl Hasher for SeqHasher {
     }
 }
 
+/// A scheduled event, ordered by `(t, seq)` alone.
 #[derive(Clone, Copy, Debug)]
 struct Entry<E> {
+    t: Tick,
     seq: u64,
     ev: E,
 }
@@ -42,27 +60,78 @@ struct Entry<E> {
 impl<E> PartialEq for Entry<E> {
     #[inline]
     fn eq(&self, other: &Self) -> bool {
-        self.seq == other.seq
+        (self.t, self.seq) == (other.t, other.seq)
     }
 }
 impl<E> Eq for Entry<E> {}
-impl<E> Hash for Entry<E> {
+impl<E> PartialOrd for Entry<E> {
+    #[inline]
+    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
+        Some(self.cmp(other))
+    }
+}
+impl<E> Ord for Entry<E> {
+    #[inline]
+    fn cmp(&self, other: &Self) -> Ordering {
+        (self.t, self.seq).cmp(&(other.t, other.seq))
+    }
+}
+
+/// A future epoch with pending events: its number, and the list that holds them.
+#[derive(Clone, Copy, Debug)]
+struct Epoch {
+    n: u64,
+    list: u32,
+}
+
+impl PartialEq for Epoch {
+    #[inline]
+    fn eq(&self, other: &Self) -> bool {
+        self.n == other.n
+    }
+}
+impl Eq for Epoch {}
+impl Hash for Epoch {
     #[inline]
     fn hash<H: Hasher>(&self, h: &mut H) {
-        h.write_u64(self.seq);
+        // As `u64::hash`, so that an epoch is found by its number (`Borrow<u64>`).
+        self.n.hash(h);
+    }
+}
+impl std::borrow::Borrow<u64> for Epoch {
+    #[inline]
+    fn borrow(&self) -> &u64 {
+        &self.n
     }
 }
 
 /// Pending events, popped in ascending `(time, seq)`.
 #[derive(Debug)]
 pub struct EventQueue<E> {
-    pq: PriorityQueue<Entry<E>, Reverse<(Tick, u64)>, BuildHasherDefault<SeqHasher>>,
+    /// The current epoch's events (and any scheduled before it).
+    heap: BinaryHeap<Reverse<Entry<E>>>,
+    /// The current epoch: every event in `heap` is in it or earlier.
+    current: u64,
+    /// Later epochs with events, earliest first.
+    epochs: PriorityQueue<Epoch, Reverse<u64>, BuildHasherDefault<SeqHasher>>,
+    /// The event lists of `epochs`, and lists not in use (`free`).
+    lists: Vec<Vec<Entry<E>>>,
+    free: Vec<u32>,
+    len: usize,
     seq: u64,
 }
 
 impl<E> Default for EventQueue<E> {
     fn default() -> Self {
-        EventQueue { pq: PriorityQueue::with_default_hasher(), seq: 0 }
+        EventQueue {
+            heap: BinaryHeap::new(),
+            current: 0,
+            epochs: PriorityQueue::with_default_hasher(),
+            lists: Vec::new(),
+            free: Vec::new(),
+            len: 0,
+            seq: 0,
+        }
     }
 }
 
@@ -70,21 +139,57 @@ impl<E: Copy> EventQueue<E> {
     /// Schedules `ev` at time `t`.
     #[inline]
     pub fn push(&mut self, t: Tick, ev: E) {
-        let seq = self.seq;
+        let entry = Entry { t, seq: self.seq, ev };
         self.seq += 1;
-        self.pq.push(Entry { seq, ev }, Reverse((t, seq)));
+        let n = t / EPOCH_TICKS;
+        if self.len == 0 {
+            self.current = n;
+        }
+        self.len += 1;
+        if n <= self.current {
+            self.heap.push(Reverse(entry));
+            return;
+        }
+        let list = match self.epochs.get(&n) {
+            Some((e, _)) => e.list,
+            None => {
+                let list = self.free.pop().unwrap_or_else(|| {
+                    self.lists.push(Vec::new());
+                    (self.lists.len() - 1) as u32
+                });
+                self.epochs.push(Epoch { n, list }, Reverse(n));
+                list
+            }
+        };
+        self.lists[list as usize].push(entry);
     }
 
     /// The time of the next event.
     #[inline]
     pub fn peek_time(&self) -> Option<Tick> {
-        self.pq.peek().map(|(_, p)| p.0 .0)
+        self.heap.peek().map(|e| e.0.t)
     }
 
     /// Removes and returns the next event.
     #[inline]
     pub fn pop(&mut self) -> Option<(Tick, E)> {
-        self.pq.pop().map(|(e, p)| (p.0 .0, e.ev))
+        let Reverse(e) = self.heap.pop()?;
+        self.len -= 1;
+        if self.heap.is_empty() {
+            self.promote();
+        }
+        Some((e.t, e.ev))
+    }
+
+    /// Makes the earliest listed epoch the current one (the heap is empty).
+    fn promote(&mut self) {
+        let Some((epoch, _)) = self.epochs.pop() else {
+            return;
+        };
+        self.current = epoch.n;
+        let list = &mut self.lists[epoch.list as usize];
+        self.heap.extend(list.drain(..).map(Reverse));
+        self.free.push(epoch.list);
     }
 
     /// Removes and returns the next event if it is at time `t`.
@@ -98,16 +203,24 @@ impl<E: Copy> EventQueue<E> {
     }
 
     pub fn len(&self) -> usize {
-        self.pq.len()
+        self.len
     }
 
     pub fn is_empty(&self) -> bool {
-        self.pq.is_empty()
+        self.len == 0
     }
 
-    /// Empties the queue and restarts the sequence counter; keeps the allocation.
+    /// Empties the queue and restarts the sequence counter; keeps the allocations.
     pub fn clear(&mut self) {
-        self.pq.clear();
+        self.heap.clear();
+        self.epochs.clear();
+        for list in &mut self.lists {
+            list.clear();
+        }
+        self.free.clear();
+        self.free.extend((0..self.lists.len() as u32).rev());
+        self.current = 0;
+        self.len = 0;
         self.seq = 0;
     }
 }
@@ -127,5 +240,62 @@ mod tests {
         assert_eq!(q.pop_at(1), None);
         let order: Vec<_> = std::iter::from_fn(|| q.pop()).collect();
         assert_eq!(order, vec![(0, 'e'), (3, 'b'), (3, 'd'), (5, 'a'), (5, 'c')]);
+    }
+
+    #[test]
+    fn orders_across_epochs_and_after_clear() {
+        let mut q = EventQueue::default();
+        for round in 0..2 {
+            let e = EPOCH_TICKS;
+            // Pushed out of order over four epochs, with ties inside and across the boundary.
+            for (t, v) in [(3 * e, 0), (e - 1, 1), (3 * e, 2), (e, 3), (2 * e + 7, 4), (e - 1, 5), (0, 6)] {
+                q.push(t, v);
+            }
+            assert_eq!(q.len(), 7);
+            let order: Vec<_> = std::iter::from_fn(|| q.pop()).collect();
+            assert_eq!(
+                order,
+                [(0, 6), (e - 1, 1), (e - 1, 5), (e, 3), (2 * e + 7, 4), (3 * e, 0), (3 * e, 2)]
+            );
+            assert!(q.is_empty(), "round {round}");
+            q.push(9 * e, 0);
+            q.clear();
+            assert_eq!((q.len(), q.peek_time()), (0, None));
+        }
+    }
+
+    /// Against a reference heap on `(time, seq)`, in the engine's pattern: pop the earliest,
+    /// schedule at or after it (same tick, same epoch, or up to a few epochs later).
+    #[test]
+    fn matches_a_plain_heap_in_a_hold_pattern() {
+        let mut q = EventQueue::default();
+        let mut reference = BinaryHeap::new();
+        let mut seq = 0u64;
+        let mut x = 0x2545_F491_4F6C_DD1Du64;
+        let mut next = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        let mut now = 0;
+        for i in 0..20_000u32 {
+            let pushes = if reference.len() < 50 { 2 } else { (next() % 2) as u32 };
+            for _ in 0..pushes {
+                let dt = match next() % 4 {
+                    0 => 0,
+                    1 => next() % EPOCH_TICKS,
+                    _ => next() % (6 * EPOCH_TICKS),
+                };
+                q.push(now + dt, i);
+                reference.push(Reverse((now + dt, seq, i)));
+                seq += 1;
+            }
+            let Reverse((t, _, v)) = reference.pop().unwrap();
+            assert_eq!(q.peek_time(), Some(t));
+            assert_eq!(q.pop(), Some((t, v)));
+            assert_eq!(q.len(), reference.len());
+            now = t;
+        }
     }
 }

@@ -25,6 +25,71 @@ pub fn stream(seed: u64, name: &str) -> ChaCha8Rng {
 }
 
 /// A uniform draw in `[0, 1)` with 53 random bits.
+/// Draws of one stream taken [`Draws::LEN`] at a time into one cache line.
+///
+/// The samplers consume a stream only through `next_u64`, so serving those from a buffer
+/// filled in order from the stream gives exactly the numbers the stream itself would. In a
+/// cell of thousands of machines, a sample then reads this line instead of the generator's
+/// state and buffer, which lie on several.
+#[derive(Clone, Copy, Debug)]
+#[repr(align(64))]
+pub struct Draws {
+    buf: [u64; Draws::LEN],
+    /// The next unread entry of `buf` (`LEN` when empty).
+    pos: usize,
+}
+
+impl Default for Draws {
+    fn default() -> Self {
+        Draws { buf: [0; Draws::LEN], pos: Draws::LEN }
+    }
+}
+
+impl Draws {
+    pub const LEN: usize = 7;
+
+    /// The draws as a generator that refills from `rng`.
+    #[inline]
+    pub fn with<'a>(&'a mut self, rng: &'a mut ChaCha8Rng) -> Buffered<'a> {
+        Buffered { draws: self, rng }
+    }
+}
+
+/// [`Draws`] and the stream that fills them; only `next_u64` may be used (debug-checked).
+#[derive(Debug)]
+pub struct Buffered<'a> {
+    draws: &'a mut Draws,
+    rng: &'a mut ChaCha8Rng,
+}
+
+impl RngCore for Buffered<'_> {
+    #[inline]
+    fn next_u64(&mut self) -> u64 {
+        let d = &mut *self.draws;
+        if d.pos == Draws::LEN {
+            for x in &mut d.buf {
+                *x = self.rng.next_u64();
+            }
+            d.pos = 0;
+        }
+        d.pos += 1;
+        d.buf[d.pos - 1]
+    }
+
+    fn next_u32(&mut self) -> u32 {
+        debug_assert!(false, "the samplers draw u64s only");
+        self.next_u64() as u32
+    }
+
+    fn fill_bytes(&mut self, dst: &mut [u8]) {
+        debug_assert!(false, "the samplers draw u64s only");
+        for chunk in dst.chunks_mut(8) {
+            let x = self.next_u64().to_le_bytes();
+            chunk.copy_from_slice(&x[..chunk.len()]);
+        }
+    }
+}
+
 #[inline]
 pub fn unit_f64(rng: &mut impl RngCore) -> f64 {
     (rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
@@ -100,6 +165,18 @@ mod tests {
         assert!(a.windows(2).all(|w| w[0] == w[1]));
         assert_ne!(stream(7, "a").next_u64(), stream(7, "b").next_u64());
         assert_ne!(stream(7, "a").next_u64(), stream(8, "a").next_u64());
+    }
+
+    #[test]
+    fn buffered_draws_are_the_stream_itself() {
+        let mut plain = stream(3, "process/M1");
+        let (mut rng, mut draws) = (stream(3, "process/M1"), Draws::default());
+        for d in [Dist::Uniform(1.0, 9.0), Dist::Normal(5.0, 4.0), Dist::Exponential(2.0)] {
+            for _ in 0..50 {
+                assert_eq!(d.sample(&mut draws.with(&mut rng)), d.sample(&mut plain));
+            }
+        }
+        assert_eq!(draws.with(&mut rng).next_u64(), plain.next_u64());
     }
 
     #[test]

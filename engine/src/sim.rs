@@ -154,14 +154,19 @@ struct Fill {
 /// source), its route step and since when it has waited.
 type Found = (Option<u32>, u32, Tick);
 
+/// `Act::slot` for a workpiece still counted at its source.
+const SLOT_SOURCE: u32 = u32::MAX;
+
 /// `Act::step` when the machine `to` is in no step of the route: never feasible.
 const STEP_NEVER: u32 = u32::MAX;
 /// `Act::step` when the machine `to` is in several steps of the route: ask the scenario.
 const STEP_SEVERAL: u32 = u32::MAX - 1;
 
-/// One entry of a robot's action list, with what the feasibility check reads (24 bytes: a
-/// robot's actions share few cache lines).
+/// One entry of a robot's action list: what the feasibility check reads, and the workpiece it
+/// last found, in one 32-byte record (two to a cache line), so that re-checking a robot's
+/// moves reads one short run of memory.
 #[derive(Clone, Copy, Debug)]
+#[repr(align(32))]
 struct Act {
     mv: Move,
     from: StationId,
@@ -173,7 +178,13 @@ struct Act {
     /// feeds every line of a large cell, so invalidating all its moves on each take would cost
     /// as much as the cell is wide.
     from_source: bool,
+    /// Where the move is feasible (`Sim::feasible`), the workpiece it would take, as
+    /// [`Sim::available`] says (`SLOT_SOURCE` for one not yet created); its step and ready
+    /// time are read from it when needed ([`Sim::found`]).
+    slot: u32,
 }
+
+const _: () = assert!(std::mem::size_of::<Act>() == 32);
 
 /// The scenario's data that the event loop reads on every event and decision, flattened into
 /// a few small arrays. The petgraph nodes and edges hold names and lists and lie scattered;
@@ -182,11 +193,11 @@ struct Act {
 struct Hot {
     kind: Vec<StationKind>,
     pos: Vec<(f64, f64)>,
-    /// Every robot's action list, concatenated: robot `r`'s is `acts[act_at[r]..act_at[r + 1]]`.
-    acts: Vec<Act>,
-    /// Loaded travel ticks of each action's robot along its link (read when a move starts).
-    loaded: Vec<Tick>,
+    /// Where each robot's actions lie in `Sim::acts`: robot `r`'s are `act_at[r]..act_at[r + 1]`.
     act_at: Vec<u32>,
+    /// Loaded travel ticks of each action's robot along its link (`Sim::acts` order; read when
+    /// a move starts).
+    loaded: Vec<Tick>,
     /// The robots serving a link at station `s`: `st_robots[st_at[s]..st_at[s + 1]]`, ascending.
     st_robots: Vec<RobotId>,
     st_at: Vec<u32>,
@@ -199,7 +210,8 @@ struct Hot {
 }
 
 impl Hot {
-    fn new(sc: &Scenario) -> Hot {
+    /// The flat data, and every robot's action list, concatenated in robot order.
+    fn new(sc: &Scenario) -> (Hot, Vec<Act>) {
         let stations = || sc.cell.station_ids().map(|s| sc.station(s));
         let mut acts = Vec::new();
         let mut loaded = Vec::new();
@@ -221,6 +233,7 @@ impl Hot {
                     to: link.to,
                     step,
                     from_source: sc.station(link.from).kind == StationKind::Source,
+                    slot: SLOT_SOURCE,
                 });
                 loaded.push(sc.link_travel(r, mv.link));
             }
@@ -243,12 +256,11 @@ impl Hot {
             st_acts.extend_from_slice(v);
             st_act_at.push(st_acts.len() as u32);
         }
-        Hot {
+        let hot = Hot {
             kind: stations().map(|st| st.kind).collect(),
             pos: stations().map(|st| st.pos).collect(),
-            acts,
-            loaded,
             act_at,
+            loaded,
             st_robots,
             st_at,
             st_acts,
@@ -256,7 +268,8 @@ impl Hot {
             speed: sc.robots.iter().map(|r| r.speed).collect(),
             pick: sc.robots.iter().map(|r| r.pick).collect(),
             place: sc.robots.iter().map(|r| r.place).collect(),
-        }
+        };
+        (hot, acts)
     }
 
     /// Robot `r`'s actions as a range of `acts`.
@@ -322,6 +335,26 @@ struct MachineState {
     phase: MachinePhase,
     since: Tick,
     totals: [Tick; 3],
+    /// The machine's random stream in `Sim::rngs` (`NO_RNG` when its times are fixed): read
+    /// with the state it is read with, and the streams packed, in a large cell.
+    rng: u32,
+}
+
+/// `MachineState::rng` of a station without a random stream.
+const NO_RNG: u32 = u32::MAX;
+
+impl MachineState {
+    fn new(rng: u32) -> MachineState {
+        MachineState {
+            wp: None,
+            started: 0,
+            until: 0,
+            phase: MachinePhase::Starved,
+            since: 0,
+            totals: [0; 3],
+            rng,
+        }
+    }
 }
 
 #[derive(Clone, Copy, Debug, Default)]
@@ -341,8 +374,6 @@ pub struct Candidate {
     pub ready: Tick,
     /// The workpiece's next route step before the move.
     pub step: u32,
-    /// Ticks from now until the workpiece is placed.
-    pub duration: Tick,
 }
 
 /// A workpiece in the cell as the deadlock check sees it: where it is or is going, and the
@@ -376,10 +407,12 @@ pub struct Sim {
     items: Vec<Vec<(u32, WpType)>>,
     machines: Vec<MachineState>,
     sources: Vec<SourceState>,
-    rngs: Vec<Option<ChaCha8Rng>>,
-    /// The stream name of each machine with a random processing time (built once, so that
-    /// `reset` does not allocate).
-    rng_names: Vec<Option<String>>,
+    /// The stream of each machine with a random processing time, and its name (built once, so
+    /// that `reset` does not allocate).
+    rngs: Vec<ChaCha8Rng>,
+    /// The next draws of each of `rngs`: the one line a sample reads.
+    draws: Vec<rng::Draws>,
+    rng_names: Vec<String>,
     wps: Vec<Wp>,
     free_wps: Vec<u32>,
     robots: Vec<RobotState>,
@@ -395,11 +428,13 @@ pub struct Sim {
     /// Robots to ask again at this instant: a reservation at a buffer exposed its next workpiece.
     exposed: Vec<RobotId>,
     current: Option<DecisionPoint>,
-    /// Feasibility of every action of every robot (`Hot::acts` order), valid where not `stale`.
+    /// Every robot's action list (see `Hot::act_at`), with what was last found feasible.
+    acts: Vec<Act>,
+    /// Feasibility of every action (`acts` order), valid where the action is not stale; the
+    /// deciding robot's run of it is the mask.
     feasible: Vec<bool>,
-    /// What each feasible action would take: `(slot, step, ready)` as [`Sim::available`] says.
-    found: Vec<Found>,
-    /// Actions whose `from` or `to` changed since they were last checked.
+    /// Actions whose `from` or `to` changed since they were last checked (apart from `acts`:
+    /// an event marks a few actions of a robot, which share one line here).
     stale: Vec<bool>,
 
     decisions: u64,
@@ -418,8 +453,25 @@ impl Sim {
         let n_types = scenario.types.len();
         let n_robots = scenario.robots.len();
         let reward_spec = config.reward.unwrap_or_else(|| scenario.reward.clone());
-        let hot = Hot::new(&scenario);
-        let n_acts = hot.acts.len();
+        let (hot, acts) = Hot::new(&scenario);
+        let mut rng_names = Vec::new();
+        let rng_of: Vec<u32> = scenario
+            .cell
+            .station_ids()
+            .map(|id| {
+                let st = scenario.station(id);
+                let random = st.kind == StationKind::Machine
+                    && scenario
+                        .type_ids()
+                        .any(|t| scenario.process_time(id, t).is_some_and(|d| d.is_random()));
+                if !random {
+                    return NO_RNG;
+                }
+                rng_names.push(format!("process/{}", st.name));
+                (rng_names.len() - 1) as u32
+            })
+            .collect();
+        let n_acts = acts.len();
         Sim {
             hot,
             reward_spec,
@@ -438,30 +490,11 @@ impl Sim {
                 })
                 .collect(),
             items: vec![Vec::new(); n_st],
-            machines: (0..n_st)
-                .map(|_| MachineState {
-                    wp: None,
-                    started: 0,
-                    until: 0,
-                    phase: MachinePhase::Starved,
-                    since: 0,
-                    totals: [0; 3],
-                })
-                .collect(),
+            machines: rng_of.into_iter().map(MachineState::new).collect(),
             sources: vec![SourceState::default(); n_types],
-            rngs: vec![None; n_st],
-            rng_names: scenario
-                .cell
-                .station_ids()
-                .map(|id| {
-                    let st = scenario.station(id);
-                    (st.kind == StationKind::Machine
-                        && scenario
-                            .type_ids()
-                            .any(|t| scenario.process_time(id, t).is_some_and(|d| d.is_random())))
-                    .then(|| format!("process/{}", st.name))
-                })
-                .collect(),
+            rngs: rng_names.iter().map(|n| rng::stream(0, n)).collect(),
+            draws: vec![rng::Draws::default(); rng_names.len()],
+            rng_names,
             wps: Vec::new(),
             free_wps: Vec::new(),
             robots: scenario
@@ -484,8 +517,8 @@ impl Sim {
             round_pos: 0,
             exposed: Vec::with_capacity(n_robots),
             current: None,
+            acts,
             feasible: vec![false; n_acts],
-            found: vec![(None, 0, 0); n_acts],
             stale: vec![true; n_acts],
             decisions: 0,
             events: 0,
@@ -511,18 +544,12 @@ impl Sim {
             q.clear();
         }
         for m in &mut self.machines {
-            *m = MachineState {
-                wp: None,
-                started: 0,
-                until: 0,
-                phase: MachinePhase::Starved,
-                since: 0,
-                totals: [0; 3],
-            };
+            *m = MachineState::new(m.rng);
         }
         for (rng, name) in self.rngs.iter_mut().zip(&self.rng_names) {
-            *rng = name.as_ref().map(|n| rng::stream(seed, n));
+            *rng = rng::stream(seed, name);
         }
+        self.draws.fill(rng::Draws::default());
         self.sources.fill(SourceState::default());
         self.wps.clear();
         self.free_wps.clear();
@@ -770,7 +797,7 @@ impl Sim {
                 };
                 task.picked = true;
                 let task = *task;
-                let act = self.hot.acts[task.act as usize];
+                let act = self.acts[task.act as usize];
                 let a = act.from;
                 match self.hot.kind[a.index()] {
                     StationKind::Machine => {
@@ -789,11 +816,8 @@ impl Sim {
                 }
                 self.robots[r.index()].pos = a;
                 self.set_robot_phase(r, RobotPhase::Loaded);
-                let end = self
-                    .now
-                    .saturating_add(self.hot.loaded[task.act as usize])
-                    .saturating_add(self.hot.place[r.index()]);
-                self.queue.push(end, Event::Place(r));
+                // Picked when planned, so placed when planned.
+                self.queue.push(task.end, Event::Place(r));
                 if self.trace.is_some() {
                     // Only when recording: the workpiece is not otherwise read here.
                     self.record(TraceKind::Pick { robot: r, wp: self.wp_ref(task.wp), station: a });
@@ -807,7 +831,7 @@ impl Sim {
                 let Some(task) = self.robots[r.index()].task.take() else {
                     return;
                 };
-                let b = self.hot.acts[task.act as usize].to;
+                let b = self.acts[task.act as usize].to;
                 let w = task.wp;
                 self.robots[r.index()].pos = b;
                 self.set_robot_phase(r, RobotPhase::Idle);
@@ -820,9 +844,10 @@ impl Sim {
                         self.fill[b.index()].occ += 1;
                         let wp = &mut self.wps[w as usize];
                         wp.reserved = false;
-                        let d = match (sc.process_time(b, wp.ty), self.rngs[b.index()].as_mut()) {
+                        let stream = self.machines[b.index()].rng as usize;
+                        let d = match (sc.process_time(b, wp.ty), self.rngs.get_mut(stream)) {
                             (Some(Dist::Fixed(t)), _) => *t,
-                            (Some(dist), Some(rng)) => dist.sample(rng),
+                            (Some(dist), Some(rng)) => dist.sample(&mut self.draws[stream].with(rng)),
                             _ => 0,
                         };
                         let until = self.now.saturating_add(d);
@@ -910,6 +935,19 @@ impl Sim {
         }
     }
 
+    /// What feasible move `act` would take (as `check_move` found it): the workpiece's slot,
+    /// step and ready time.
+    #[inline]
+    fn found(&self, act: &Act) -> Found {
+        if act.slot == SLOT_SOURCE {
+            let def = self.sc.wp_type(act.mv.ty);
+            let k = self.sources[act.mv.ty.index()].reserved;
+            return (None, 0, def.interval.map_or(0, |dt| dt.saturating_mul(k)));
+        }
+        let wp = &self.wps[act.slot as usize];
+        (Some(act.slot), wp.step, wp.ready)
+    }
+
     /// Whether move `act` is feasible for an idle robot now; returns the workpiece's step and
     /// ready time.
     #[inline]
@@ -943,21 +981,25 @@ impl Sim {
         let mut any = false;
         for i in self.hot.range(r) {
             if self.stale[i] {
+                let act = &self.acts[i];
+                let f = self.check_move(act);
                 // Moves from a source never leave the stale set (see `Act::from_source`).
-                self.stale[i] = self.hot.acts[i].from_source;
-                let f = self.check_move(&self.hot.acts[i]);
-                self.feasible[i] = f.is_some();
-                if let Some(f) = f {
-                    self.found[i] = f;
+                self.stale[i] = act.from_source;
+                if let Some((slot, _, _)) = f {
+                    self.acts[i].slot = slot.unwrap_or(SLOT_SOURCE);
                 }
+                self.feasible[i] = f.is_some();
             }
             any |= self.feasible[i];
         }
         #[cfg(debug_assertions)]
         for i in self.hot.range(r) {
-            let fresh = self.check_move(&self.hot.acts[i]);
+            let fresh = self.check_move(&self.acts[i]);
             debug_assert_eq!(self.feasible[i], fresh.is_some(), "stale feasibility of action {i}");
-            debug_assert!(fresh.is_none_or(|f| f == self.found[i]), "stale workpiece of action {i}");
+            debug_assert!(
+                fresh.is_none_or(|f| f == self.found(&self.acts[i])),
+                "stale workpiece of action {i}"
+            );
         }
         any
     }
@@ -976,10 +1018,10 @@ impl Sim {
     }
 
     fn start_move(&mut self, sc: &Scenario, r: RobotId, act_index: usize) {
-        let act = self.hot.acts[act_index];
+        let act = self.acts[act_index];
         let (m, a, b) = (act.mv, act.from, act.to);
         // Feasible (the caller checked), so `found` is current.
-        let (slot, _, _) = self.found[act_index];
+        let slot = (act.slot != SLOT_SOURCE).then_some(act.slot);
         let w = match slot {
             Some(w) => w,
             None => {
@@ -1004,8 +1046,8 @@ impl Sim {
         self.wps[w as usize].reserved = true;
         // Reserving the oldest workpiece of a type in a buffer exposes the next one, which
         // may need another move: the only way a decision adds a feasible move.
-        if sc.station(a).kind == StationKind::Buffer {
-            self.exposed.extend(sc.robots_at(a).iter().copied().filter(|&o| o != r));
+        if self.hot.kind[a.index()] == StationKind::Buffer {
+            self.exposed.extend(self.hot.robots_at(a).iter().copied().filter(|&o| o != r));
         }
         if self.hot.bounded(b) {
             self.fill[b.index()].reserved += 1;
@@ -1054,21 +1096,24 @@ impl Sim {
 
     /// The feasible moves of the deciding robot, with what a policy needs to rank them.
     pub fn candidates(&self) -> impl Iterator<Item = Candidate> + '_ {
-        let robot = self.current.map(|dp| dp.robot);
-        let range = robot.map_or(0..0, |r| self.hot.range(r));
+        let range = self.current.map_or(0..0, |dp| self.hot.range(dp.robot));
         let start = range.start;
-        self.hot.acts[range].iter().enumerate().filter(move |(i, _)| self.feasible[start + i]).filter_map(
-            move |(i, act)| {
-                let r = robot?;
-                let (_, step, ready) = self.found[start + i];
-                let pos = self.robots[r.index()].pos;
-                let duration = self.hot.travel(r, pos, act.from)
-                    + self.hot.pick[r.index()]
-                    + self.hot.loaded[start + i]
-                    + self.hot.place[r.index()];
-                Some(Candidate { action: i, mv: act.mv, from: act.from, to: act.to, ready, step, duration })
-            },
-        )
+        self.acts[range].iter().enumerate().filter(move |(i, _)| self.feasible[start + i]).map(|(i, act)| {
+            let (_, step, ready) = self.found(act);
+            Candidate { action: i, mv: act.mv, from: act.from, to: act.to, ready, step }
+        })
+    }
+
+    /// Ticks from now until the deciding robot, making move `c`, would place the workpiece
+    /// (empty travel, pick, loaded travel, place); 0 when no decision is pending.
+    pub fn duration(&self, c: &Candidate) -> Tick {
+        let Some(dp) = self.current else { return 0 };
+        let r = dp.robot;
+        let pos = self.robots[r.index()].pos;
+        self.hot.travel(r, pos, c.from)
+            + self.hot.pick[r.index()]
+            + self.hot.loaded[self.hot.range(r).start + c.action]
+            + self.hot.place[r.index()]
     }
 
     /// Every workpiece in the cell (not at its source, not bound for the sink), where it is or
@@ -1096,7 +1141,7 @@ impl Sim {
         }
         for r in &self.robots {
             if let Some(t) = r.task {
-                let b = self.hot.acts[t.act as usize].to;
+                let b = self.acts[t.act as usize].to;
                 let wp = &self.wps[t.wp as usize];
                 let since = t.end;
                 match self.sc.station(b).kind {
@@ -1164,7 +1209,7 @@ impl Sim {
         match st.task {
             None => (st.pos, None, None),
             Some(t) => {
-                let act = &self.hot.acts[t.act as usize];
+                let act = &self.acts[t.act as usize];
                 let at = if t.picked { act.to } else { act.from };
                 let carried = t.picked.then(|| self.wps[t.wp as usize].ty);
                 let rem = if t.end > t.start {

@@ -122,7 +122,7 @@ impl Sim {
                         continue;
                     };
                     refs[t.wp as usize] += 1;
-                    let link = sc.link(self.hot.acts[t.act as usize].mv.link);
+                    let link = sc.link(self.acts[t.act as usize].mv.link);
                     if !link.robots.contains(&r) || !link.types.contains(&wp.ty) {
                         bad(format!("robot {rn} performs a link it does not serve for this type"));
                     }
@@ -245,7 +245,7 @@ impl Sim {
                 let mask = self.mask();
                 let mut any = false;
                 for (i, k) in range.enumerate() {
-                    let f = self.check_move(&self.hot.acts[k]).is_some();
+                    let f = self.check_move(&self.acts[k]).is_some();
                     any |= f;
                     if mask.get(i) != Some(&f) {
                         bad(format!(
@@ -260,7 +260,7 @@ impl Sim {
                 }
                 let later = self.round.get(self.round_pos + 1..).unwrap_or(&[]).iter().any(|&o| {
                     self.robots[o.index()].task.is_none()
-                        && self.hot.range(o).any(|k| self.check_move(&self.hot.acts[k]).is_some())
+                        && self.hot.range(o).any(|k| self.check_move(&self.acts[k]).is_some())
                 });
                 if dp.wait_allowed != (!self.queue.is_empty() || later) {
                     bad(format!(
@@ -311,6 +311,6 @@ impl Sim {
 
     /// Whether robot `r` has a feasible move, checked afresh for every action.
     fn recheck_feasible(&self, r: crate::RobotId) -> bool {
-        self.hot.range(r).any(|k| self.check_move(&self.hot.acts[k]).is_some())
+        self.hot.range(r).any(|k| self.check_move(&self.acts[k]).is_some())
     }
 }
