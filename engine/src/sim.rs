@@ -186,6 +186,15 @@ struct Act {
 
 const _: () = assert!(std::mem::size_of::<Act>() == 32);
 
+/// A station's runs of `Hot::st_robots` and `Hot::st_acts`.
+#[derive(Clone, Copy, Debug)]
+struct StRanges {
+    robots: u32,
+    robots_end: u32,
+    acts: u32,
+    acts_end: u32,
+}
+
 /// The scenario's data that the event loop reads on every event and decision, flattened into
 /// a few small arrays. The petgraph nodes and edges hold names and lists and lie scattered;
 /// in a cell of thousands of stations each touch of one is a cache miss.
@@ -198,12 +207,13 @@ struct Hot {
     /// Loaded travel ticks of each action's robot along its link (`Sim::acts` order; read when
     /// a move starts).
     loaded: Vec<Tick>,
-    /// The robots serving a link at station `s`: `st_robots[st_at[s]..st_at[s + 1]]`, ascending.
+    /// Where station `s`'s robots and actions lie in `st_robots` and `st_acts` (both ranges in
+    /// one record: an event reads them together).
+    st_at: Vec<StRanges>,
+    /// The robots serving a link at each station, ascending.
     st_robots: Vec<RobotId>,
-    st_at: Vec<u32>,
-    /// The actions from or to station `s`: `st_acts[st_act_at[s]..st_act_at[s + 1]]`.
+    /// The actions from or to each station.
     st_acts: Vec<u32>,
-    st_act_at: Vec<u32>,
     speed: Vec<f64>,
     pick: Vec<Tick>,
     place: Vec<Tick>,
@@ -247,24 +257,27 @@ impl Hot {
             }
         }
         let mut st_robots = Vec::new();
-        let mut st_at = vec![0];
         let mut st_acts = Vec::new();
-        let mut st_act_at = vec![0];
+        let mut st_at = Vec::new();
         for (s, v) in sc.cell.station_ids().zip(&by_station) {
+            let (robots, acts) = (st_robots.len() as u32, st_acts.len() as u32);
             st_robots.extend_from_slice(sc.robots_at(s));
-            st_at.push(st_robots.len() as u32);
             st_acts.extend_from_slice(v);
-            st_act_at.push(st_acts.len() as u32);
+            st_at.push(StRanges {
+                robots,
+                robots_end: st_robots.len() as u32,
+                acts,
+                acts_end: st_acts.len() as u32,
+            });
         }
         let hot = Hot {
             kind: stations().map(|st| st.kind).collect(),
             pos: stations().map(|st| st.pos).collect(),
             act_at,
             loaded,
-            st_robots,
             st_at,
+            st_robots,
             st_acts,
-            st_act_at,
             speed: sc.robots.iter().map(|r| r.speed).collect(),
             pick: sc.robots.iter().map(|r| r.pick).collect(),
             place: sc.robots.iter().map(|r| r.place).collect(),
@@ -286,12 +299,14 @@ impl Hot {
 
     #[inline]
     fn acts_at(&self, s: StationId) -> &[u32] {
-        &self.st_acts[self.st_act_at[s.index()] as usize..self.st_act_at[s.index() + 1] as usize]
+        let r = &self.st_at[s.index()];
+        &self.st_acts[r.acts as usize..r.acts_end as usize]
     }
 
     #[inline]
     fn robots_at(&self, s: StationId) -> &[RobotId] {
-        &self.st_robots[self.st_at[s.index()] as usize..self.st_at[s.index() + 1] as usize]
+        let r = &self.st_at[s.index()];
+        &self.st_robots[r.robots as usize..r.robots_end as usize]
     }
 
     /// Empty travel ticks, exactly as [`Scenario::travel`].
