@@ -11,7 +11,9 @@
 //!   events over the epoch length), keyed by epoch number with a one-multiply hash. Each holds
 //!   its events unordered in a list, so scheduling into a future epoch is one lookup and one push.
 //! - The *current* epoch's events sit in a binary heap on `(time, seq)`, which stays small and
-//!   in cache. When it runs empty, the next epoch's list is moved into it.
+//!   in cache. When it runs empty, the next epoch's list is moved into it. While it holds fewer
+//!   than `SMALL_HEAP` events, it takes later events directly and the current epoch moves up
+//!   to theirs (when no listed epoch lies before), so a small cell never touches the index.
 //!
 //! Every event in the heap belongs to an epoch at or before the current one, and every listed
 //! event to a later one, so popping the heap's minimum pops the queue's. Lists keep their
@@ -27,6 +29,9 @@ use crate::time::Tick;
 
 /// Ticks per epoch: 2^11, about two seconds (a power of two, so the division is a shift).
 const EPOCH_TICKS: Tick = 1 << 11;
+
+/// Up to this many events, the heap takes events of any epoch before the first listed one.
+const SMALL_HEAP: usize = 64;
 
 /// A multiplicative hash of an epoch number.
 #[derive(Default, Clone, Copy, Debug)]
@@ -147,6 +152,13 @@ impl<E: Copy> EventQueue<E> {
         }
         self.len += 1;
         if n <= self.current {
+            self.heap.push(Reverse(entry));
+            return;
+        }
+        // A small heap takes later events too, as long as no listed epoch comes first: a cell
+        // with few events pending never touches the epoch index.
+        if self.heap.len() < SMALL_HEAP && self.epochs.peek().is_none_or(|(e, _)| e.n > n) {
+            self.current = n;
             self.heap.push(Reverse(entry));
             return;
         }
@@ -279,8 +291,10 @@ mod tests {
             x
         };
         let mut now = 0;
-        for i in 0..20_000u32 {
-            let pushes = if reference.len() < 50 { 2 } else { (next() % 2) as u32 };
+        for i in 0..40_000u32 {
+            // Alternately few and many pending: the small-heap path and the epoch lists.
+            let target = if (i / 5_000) % 2 == 0 { 20 } else { 600 };
+            let pushes = if reference.len() < target { 2 } else { (next() % 2) as u32 };
             for _ in 0..pushes {
                 let dt = match next() % 4 {
                     0 => 0,
