@@ -326,13 +326,60 @@ enum RobotPhase {
     Idle,
 }
 
+/// A robot's state, its task flattened in (an `Option<Task>` would keep its padding), so that
+/// it fits one cache line.
 #[derive(Clone, Debug)]
+#[repr(align(64))]
 struct RobotState {
     pos: StationId,
-    task: Option<Task>,
     phase: RobotPhase,
+    busy: bool,
+    /// The task's fields, meaningful while `busy`.
+    picked: bool,
+    wp: u32,
+    act: u32,
+    start: Tick,
+    end: Tick,
     since: Tick,
     totals: [Tick; 3],
+}
+
+const _: () = assert!(std::mem::size_of::<RobotState>() == 64);
+
+impl RobotState {
+    fn new(home: StationId) -> RobotState {
+        RobotState {
+            pos: home,
+            phase: RobotPhase::Idle,
+            busy: false,
+            picked: false,
+            wp: 0,
+            act: 0,
+            start: 0,
+            end: 0,
+            since: 0,
+            totals: [0; 3],
+        }
+    }
+
+    #[inline]
+    fn task(&self) -> Option<Task> {
+        self.busy.then_some(Task {
+            wp: self.wp,
+            act: self.act,
+            start: self.start,
+            end: self.end,
+            picked: self.picked,
+        })
+    }
+
+    #[inline]
+    fn set_task(&mut self, task: Option<Task>) {
+        self.busy = task.is_some();
+        if let Some(t) = task {
+            (self.wp, self.act, self.start, self.end, self.picked) = (t.wp, t.act, t.start, t.end, t.picked);
+        }
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -342,7 +389,9 @@ enum MachinePhase {
     Blocked,
 }
 
+/// 64 bytes, aligned to a cache line: one line per machine.
 #[derive(Clone, Debug)]
+#[repr(align(64))]
 struct MachineState {
     wp: Option<u32>,
     started: Tick,
@@ -354,6 +403,8 @@ struct MachineState {
     /// with the state it is read with, and the streams packed, in a large cell.
     rng: u32,
 }
+
+const _: () = assert!(std::mem::size_of::<MachineState>() == 64);
 
 /// `MachineState::rng` of a station without a random stream.
 const NO_RNG: u32 = u32::MAX;
@@ -512,17 +563,7 @@ impl Sim {
             rng_names,
             wps: Vec::new(),
             free_wps: Vec::new(),
-            robots: scenario
-                .robots
-                .iter()
-                .map(|r| RobotState {
-                    pos: r.home,
-                    task: None,
-                    phase: RobotPhase::Idle,
-                    since: 0,
-                    totals: [0; 3],
-                })
-                .collect(),
+            robots: scenario.robots.iter().map(|r| RobotState::new(r.home)).collect(),
             completed: vec![0; n_types],
             types_short: n_types,
             flow_sum: vec![0; n_types],
@@ -569,7 +610,7 @@ impl Sim {
         self.wps.clear();
         self.free_wps.clear();
         for (r, def) in self.robots.iter_mut().zip(&sc.robots) {
-            *r = RobotState { pos: def.home, task: None, phase: RobotPhase::Idle, since: 0, totals: [0; 3] };
+            *r = RobotState::new(def.home);
         }
         self.completed.fill(0);
         self.types_short = self.n_types;
@@ -679,7 +720,7 @@ impl Sim {
         loop {
             while self.round_pos < self.round.len() {
                 let r = self.round[self.round_pos];
-                if self.robots[r.index()].task.is_none() && self.refresh(r) {
+                if self.robots[r.index()].task().is_none() && self.refresh(r) {
                     if self.decisions >= sc.limits.decisions {
                         return self.finish(EndReason::DecisionLimit);
                     }
@@ -689,7 +730,7 @@ impl Sim {
                             break;
                         }
                         let o = self.round[j];
-                        wait_allowed = self.robots[o.index()].task.is_none() && self.refresh(o);
+                        wait_allowed = self.robots[o.index()].task().is_none() && self.refresh(o);
                     }
                     let dp = DecisionPoint { time: self.now, robot: r, wait_allowed };
                     self.current = Some(dp);
@@ -705,7 +746,7 @@ impl Sim {
                 self.round.sort_unstable();
                 self.round.dedup();
                 let (dirty, robots) = (&self.dirty, &self.robots);
-                self.round.retain(|&o| !dirty[o.index()] && robots[o.index()].task.is_none());
+                self.round.retain(|&o| !dirty[o.index()] && robots[o.index()].task().is_none());
                 self.round_pos = 0;
                 continue;
             }
@@ -807,11 +848,11 @@ impl Sim {
                 self.mark_station(def.source);
             }
             Event::Pick(r) => {
-                let Some(task) = self.robots[r.index()].task.as_mut() else {
+                let st = &mut self.robots[r.index()];
+                let Some(task) = st.task() else {
                     return;
                 };
-                task.picked = true;
-                let task = *task;
+                st.picked = true;
                 let act = self.acts[task.act as usize];
                 let a = act.from;
                 match self.hot.kind[a.index()] {
@@ -843,9 +884,11 @@ impl Sim {
                 }
             }
             Event::Place(r) => {
-                let Some(task) = self.robots[r.index()].task.take() else {
+                let st = &mut self.robots[r.index()];
+                let Some(task) = st.task() else {
                     return;
                 };
+                st.set_task(None);
                 let b = self.acts[task.act as usize].to;
                 let w = task.wp;
                 self.robots[r.index()].pos = b;
@@ -1074,8 +1117,13 @@ impl Sim {
             self.now.saturating_add(self.hot.travel(r, pos, a)).saturating_add(self.hot.pick[r.index()]);
         let end =
             pick_at.saturating_add(self.hot.loaded[act_index]).saturating_add(self.hot.place[r.index()]);
-        self.robots[r.index()].task =
-            Some(Task { wp: w, act: act_index as u32, start: self.now, end, picked: false });
+        self.robots[r.index()].set_task(Some(Task {
+            wp: w,
+            act: act_index as u32,
+            start: self.now,
+            end,
+            picked: false,
+        }));
         self.set_robot_phase(r, RobotPhase::Empty);
         self.queue.push(pick_at, Event::Pick(r));
         let wref = self.wp_ref(w);
@@ -1155,7 +1203,7 @@ impl Sim {
             }
         }
         for r in &self.robots {
-            if let Some(t) = r.task {
+            if let Some(t) = r.task() {
                 let b = self.acts[t.act as usize].to;
                 let wp = &self.wps[t.wp as usize];
                 let since = t.end;
@@ -1221,7 +1269,7 @@ impl Sim {
     /// task)`; `None` for the last two when idle.
     pub fn robot_state(&self, r: RobotId) -> (StationId, Option<WpType>, Option<f32>) {
         let st = &self.robots[r.index()];
-        match st.task {
+        match st.task() {
             None => (st.pos, None, None),
             Some(t) => {
                 let act = &self.acts[t.act as usize];

@@ -110,7 +110,7 @@ impl Sim {
         for r in sc.robot_ids() {
             let st = &self.robots[r.index()];
             let rn = &sc.robot(r).name;
-            match (st.task, st.phase) {
+            match (st.task(), st.phase) {
                 (None, RobotPhase::Idle) => {}
                 (Some(t), phase) => {
                     let want = if t.picked { RobotPhase::Loaded } else { RobotPhase::Empty };
@@ -238,7 +238,7 @@ impl Sim {
             (None, None) => {}
             (None, Some(dp)) => {
                 let r = dp.robot;
-                if self.robots[r.index()].task.is_some() {
+                if self.robots[r.index()].task().is_some() {
                     bad(format!("busy robot {} is asked to decide", sc.robot(r).name));
                 }
                 let range = self.hot.range(r);
@@ -259,7 +259,7 @@ impl Sim {
                     bad(format!("robot {} is asked with no feasible move", sc.robot(r).name));
                 }
                 let later = self.round.get(self.round_pos + 1..).unwrap_or(&[]).iter().any(|&o| {
-                    self.robots[o.index()].task.is_none()
+                    self.robots[o.index()].task().is_none()
                         && self.hot.range(o).any(|k| self.check_move(&self.acts[k]).is_some())
                 });
                 if dp.wait_allowed != (!self.queue.is_empty() || later) {
@@ -285,7 +285,7 @@ impl Sim {
                         bad("deadlock although the target is reached".into());
                     }
                     for r in sc.robot_ids() {
-                        if self.robots[r.index()].task.is_some() {
+                        if self.robots[r.index()].task().is_some() {
                             bad(format!("deadlock while robot {} is busy", sc.robot(r).name));
                         } else if self.recheck_feasible(r) {
                             bad(format!("deadlock while robot {} has a feasible move", sc.robot(r).name));
