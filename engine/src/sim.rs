@@ -118,18 +118,22 @@ enum Event {
     ProcessEnd(StationId),
 }
 
-/// A workpiece in the cell (sources hold theirs as counts until a robot reserves one).
+/// A workpiece in the cell (sources hold theirs as counts until a robot reserves one); 32
+/// bytes, two to a cache line. Its release time follows from `ty` and `k`
+/// ([`Sim::release_time`]).
 #[derive(Clone, Copy, Debug)]
+#[repr(align(32))]
 struct Wp {
     ty: WpType,
     k: u64,
     /// Index of the next route step.
     step: u32,
-    released: Tick,
     /// Since when it has been waiting where it is (FIFO order).
     ready: Tick,
     reserved: bool,
 }
+
+const _: () = assert!(std::mem::size_of::<Wp>() == 32);
 
 #[derive(Clone, Copy, Debug)]
 struct Task {
@@ -670,7 +674,7 @@ impl Sim {
                 if !self.feasible[self.hot.range(r).start + i] {
                     return Err(ActionError::Infeasible { robot: robot_name(), index: i });
                 }
-                self.start_move(&sc, r, self.hot.range(r).start + i);
+                self.start_move(r, self.hot.range(r).start + i);
             }
         }
         self.decisions += 1;
@@ -933,7 +937,7 @@ impl Sim {
                         if self.completed[wp.ty.index()] == sc.wp_type(wp.ty).quantity {
                             self.types_short -= 1;
                         }
-                        self.flow_sum[wp.ty.index()] += u128::from(self.now - wp.released);
+                        self.flow_sum[wp.ty.index()] += u128::from(self.now - self.release_time(wp.ty, wp.k));
                         self.free_wps.push(w);
                         self.record(TraceKind::Complete { wp: wref });
                         self.pay(self.reward_spec.per_part);
@@ -960,6 +964,12 @@ impl Sim {
         }
     }
 
+    /// When workpiece `k` of type `ty` is released at its source.
+    #[inline]
+    fn release_time(&self, ty: WpType, k: u64) -> Tick {
+        self.sc.wp_type(ty).interval.map_or(0, |dt| dt.saturating_mul(k))
+    }
+
     /// The workpiece a move would take from `a` for type `ty`, as `(slot or None for a source
     /// workpiece not yet created, step, ready)`.
     #[inline]
@@ -968,10 +978,8 @@ impl Sim {
             StationKind::Source => {
                 let def = self.sc.wp_type(ty);
                 let src = &self.sources[ty.index()];
-                (def.source == a && src.released > src.reserved).then(|| {
-                    let released = def.interval.map_or(0, |dt| dt.saturating_mul(src.reserved));
-                    (None, 0, released)
-                })
+                (def.source == a && src.released > src.reserved)
+                    .then(|| (None, 0, self.release_time(ty, src.reserved)))
             }
             StationKind::Machine => {
                 let m = &self.machines[a.index()];
@@ -998,9 +1006,8 @@ impl Sim {
     #[inline]
     fn found(&self, act: &Act) -> Found {
         if act.slot == SLOT_SOURCE {
-            let def = self.sc.wp_type(act.mv.ty);
-            let k = self.sources[act.mv.ty.index()].reserved;
-            return (None, 0, def.interval.map_or(0, |dt| dt.saturating_mul(k)));
+            let ty = act.mv.ty;
+            return (None, 0, self.release_time(ty, self.sources[ty.index()].reserved));
         }
         let wp = &self.wps[act.slot as usize];
         (Some(act.slot), wp.step, wp.ready)
@@ -1075,7 +1082,7 @@ impl Sim {
         }
     }
 
-    fn start_move(&mut self, sc: &Scenario, r: RobotId, act_index: usize) {
+    fn start_move(&mut self, r: RobotId, act_index: usize) {
         let act = self.acts[act_index];
         let (m, a, b) = (act.mv, act.from, act.to);
         // Feasible (the caller checked), so `found` is current.
@@ -1083,12 +1090,11 @@ impl Sim {
         let w = match slot {
             Some(w) => w,
             None => {
-                let def = sc.wp_type(m.ty);
                 let src = &mut self.sources[m.ty.index()];
                 let k = src.reserved;
                 src.reserved += 1;
-                let released = def.interval.map_or(0, |dt| dt.saturating_mul(k));
-                let wp = Wp { ty: m.ty, k, step: 0, released, ready: released, reserved: false };
+                let ready = self.release_time(m.ty, k);
+                let wp = Wp { ty: m.ty, k, step: 0, ready, reserved: false };
                 match self.free_wps.pop() {
                     Some(w) => {
                         self.wps[w as usize] = wp;
