@@ -190,6 +190,14 @@ struct Act {
 
 const _: () = assert!(std::mem::size_of::<Act>() == 32);
 
+impl Act {
+    /// The workpiece slot its last check found; `None` for one still counted at the source.
+    #[inline]
+    fn slot(&self) -> Option<u32> {
+        (self.slot != SLOT_SOURCE).then_some(self.slot)
+    }
+}
+
 /// A station's runs of `Hot::st_robots` and `Hot::st_acts`.
 #[derive(Clone, Copy, Debug)]
 struct StRanges {
@@ -1005,12 +1013,12 @@ impl Sim {
     /// step and ready time.
     #[inline]
     fn found(&self, act: &Act) -> Found {
-        if act.slot == SLOT_SOURCE {
+        let Some(w) = act.slot() else {
             let ty = act.mv.ty;
             return (None, 0, self.release_time(ty, self.sources[ty.index()].reserved));
-        }
-        let wp = &self.wps[act.slot as usize];
-        (Some(act.slot), wp.step, wp.ready)
+        };
+        let wp = &self.wps[w as usize];
+        (Some(w), wp.step, wp.ready)
     }
 
     /// Whether move `act` is feasible for an idle robot now; returns the workpiece's step and
@@ -1085,9 +1093,8 @@ impl Sim {
     fn start_move(&mut self, r: RobotId, act_index: usize) {
         let act = self.acts[act_index];
         let (m, a, b) = (act.mv, act.from, act.to);
-        // Feasible (the caller checked), so `found` is current.
-        let slot = (act.slot != SLOT_SOURCE).then_some(act.slot);
-        let w = match slot {
+        // Feasible (the caller checked), so the slot its check found is current.
+        let w = match act.slot() {
             Some(w) => w,
             None => {
                 let src = &mut self.sources[m.ty.index()];
@@ -1118,11 +1125,7 @@ impl Sim {
         }
         self.touch(a);
         self.touch(b);
-        let pos = self.robots[r.index()].pos;
-        let pick_at =
-            self.now.saturating_add(self.hot.travel(r, pos, a)).saturating_add(self.hot.pick[r.index()]);
-        let end =
-            pick_at.saturating_add(self.hot.loaded[act_index]).saturating_add(self.hot.place[r.index()]);
+        let (pick_at, end) = self.plan(r, act_index);
         self.robots[r.index()].set_task(Some(Task {
             wp: w,
             act: act_index as u32,
@@ -1177,12 +1180,20 @@ impl Sim {
     /// (empty travel, pick, loaded travel, place); 0 when no decision is pending.
     pub fn duration(&self, c: &Candidate) -> Tick {
         let Some(dp) = self.current else { return 0 };
-        let r = dp.robot;
-        let pos = self.robots[r.index()].pos;
-        self.hot.travel(r, pos, c.from)
-            + self.hot.pick[r.index()]
-            + self.hot.loaded[self.hot.range(r).start + c.action]
-            + self.hot.place[r.index()]
+        let (_, end) = self.plan(dp.robot, self.hot.range(dp.robot).start + c.action);
+        end - self.now
+    }
+
+    /// When idle robot `r`, starting action `act_index` now, would pick and place: empty
+    /// travel and pick, then loaded travel and place.
+    #[inline]
+    fn plan(&self, r: RobotId, act_index: usize) -> (Tick, Tick) {
+        let (from, pos) = (self.acts[act_index].from, self.robots[r.index()].pos);
+        let pick_at =
+            self.now.saturating_add(self.hot.travel(r, pos, from)).saturating_add(self.hot.pick[r.index()]);
+        let end =
+            pick_at.saturating_add(self.hot.loaded[act_index]).saturating_add(self.hot.place[r.index()]);
+        (pick_at, end)
     }
 
     /// Every workpiece in the cell (not at its source, not bound for the sink), where it is or
