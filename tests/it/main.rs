@@ -13,6 +13,7 @@ mod physics;
 mod random_cells;
 mod snapshots;
 mod training_cli;
+mod travel;
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;

@@ -122,6 +122,51 @@ impl State<'_> {
 }
 
 /// Releases due by time `t`: everything at 0, or one every `interval` from 0.
+/// A length or speed as a whole number of thousandths (micrometres, µm/s), when it is one.
+fn thousandths(v: f64) -> Option<i128> {
+    let k = (v * 1000.0).round();
+    (k.abs() < 1e15 && (v * 1000.0 - k).abs() < 1e-6).then_some(k as i128)
+}
+
+/// Empty travel ticks, computed apart from the engine: the least `t` with
+/// `t * speed >= euclid(a, b)` (CELL-MODEL.md §2, exact at whole ticks by §9), in integers
+/// for positions and speeds given to three decimals (every shipped and generated cell);
+/// otherwise the engine's own answer, which cannot be checked independently.
+pub fn travel(sc: &Scenario, r: RobotId, a: StationId, b: StationId) -> Tick {
+    if a == b {
+        return 0;
+    }
+    let (pa, pb, speed) = (sc.station(a).pos, sc.station(b).pos, sc.robot(r).speed);
+    let (Some(ax), Some(ay), Some(bx), Some(by), Some(v)) =
+        (thousandths(pa.0), thousandths(pa.1), thousandths(pb.0), thousandths(pb.1), thousandths(speed))
+    else {
+        return sc.travel(r, a, b);
+    };
+    // t ms at v µm/s cover t * v / 1000 µm: t * v >= 1000 * euclid, squared.
+    let need = ((bx - ax).pow(2) + (by - ay).pow(2)) as u128 * 1_000_000;
+    let v = v as u128;
+    let mut t = ((need as f64).sqrt() / v as f64) as u128;
+    while (t * v).pow(2) < need {
+        t += 1;
+    }
+    while t > 0 && ((t - 1) * v).pow(2) >= need {
+        t -= 1;
+    }
+    t as Tick
+}
+
+/// Loaded travel ticks of the link `from -> to` for `r`: the robot's override, else the
+/// link's, else positions.
+fn loaded_travel(sc: &Scenario, r: RobotId, link: rmc_engine::LinkId) -> Tick {
+    let l = sc.link(link);
+    l.robot_durations
+        .iter()
+        .find(|(rr, _)| *rr == r)
+        .map(|&(_, t)| t)
+        .or(l.duration)
+        .unwrap_or_else(|| travel(sc, r, l.from, l.to))
+}
+
 fn due(def: &rmc_engine::WpTypeDef, t: Tick) -> u64 {
     match def.interval {
         None => def.quantity,
@@ -339,7 +384,7 @@ pub fn check_trace(sc: &Scenario, jsonl: &str) -> Result<Replay> {
                     "{}: pick does not match its move",
                     at()
                 );
-                let expect_t = tr.start + sc.travel(r, rs.pos, s_at) + sc.robot(r).pick;
+                let expect_t = tr.start + travel(sc, r, rs.pos, s_at) + sc.robot(r).pick;
                 ensure!(t == expect_t, "{}: pick at {t}, travel and pick time say {expect_t}", at());
                 tr.picked_at = Some(t);
                 let wp = s.wps.get_mut(name).context("unknown workpiece")?;
@@ -360,7 +405,7 @@ pub fn check_trace(sc: &Scenario, jsonl: &str) -> Result<Replay> {
                 let picked = tr.picked_at.with_context(|| format!("{}: place before pick", at()))?;
                 ensure!(tr.wp == name && tr.to == s_at, "{}: place does not match its move", at());
                 let mv = s.find_move(r, tr.from, s_at, tr.ty).context("no link for this transfer")?;
-                let expect_t = picked + sc.link_travel(r, mv.link) + sc.robot(r).place;
+                let expect_t = picked + loaded_travel(sc, r, mv.link) + sc.robot(r).place;
                 ensure!(t == expect_t, "{}: place at {t}, travel and place time say {expect_t}", at());
                 s.robots[r.index()].pos = s_at;
                 let wp = s.wps.get_mut(&name).context("unknown workpiece")?;

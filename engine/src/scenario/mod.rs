@@ -27,17 +27,31 @@ pub const DEFAULT_DECISION_LIMIT: u64 = 1_000_000;
 /// memory.
 pub const MAX_QUANTITY: u64 = 1_000_000_000_000_000;
 
-/// Ticks to travel from `pa` to `pb` (millimetres) at `speed` (mm/s): `ceil(euclid / speed)`.
+/// Ticks to travel from `pa` to `pb` (millimetres) at `speed` (mm/s): `ceil(euclid / speed)`,
+/// exact where the quotient is a whole number of ticks (CELL-MODEL.md §9).
 /// The one place this is computed, so that every caller gets the same float operations.
+///
+/// The float quotient carries the rounding of the inputs themselves (a decimal such as 250.7
+/// has no exact binary form, so 650.7 − 250.7 is 400.00000000000006) and of the subtraction,
+/// square root, product and division: a few units in the last place of the largest
+/// coordinate, scaled to ticks, plus a few of the quotient. A quotient within eight times that
+/// bound above a whole tick is taken as that tick; anything further above rounds up. The
+/// tolerance is far below any distance a file can mean (at most 2e-3 ticks at the ±1e9 mm
+/// bound and 1 mm/s, about 2e-12 ticks on a 1 m platform), so a true near-miss still takes the
+/// extra tick. Integer micrometres would be exact too, but would round positions and speeds a
+/// file may give more finely.
 #[inline]
 pub(crate) fn travel_ticks(pa: (f64, f64), pb: (f64, f64), speed: f64) -> Tick {
     let (dx, dy) = (pb.0 - pa.0, pb.1 - pa.1);
     let dist = (dx * dx + dy * dy).sqrt();
     let x = dist * 1000.0 / speed;
+    let scale = pa.0.abs().max(pa.1.abs()).max(pb.0.abs()).max(pb.1.abs());
+    let tol = 8.0 * f64::EPSILON * (x + scale * 1000.0 / speed);
     // `x.ceil() as Tick` without the call to `ceil` that baseline x86-64 (no SSE4.1) makes:
-    // for every non-negative x (and NaN, and infinity) both give the same tick.
+    // for every non-negative x (and NaN, and infinity) both give the same tick, except that a
+    // fraction within `tol` of the tick below is dropped.
     let t = x as Tick;
-    if (t as f64) < x {
+    if x - t as f64 > tol {
         t.saturating_add(1)
     } else {
         t
@@ -196,5 +210,74 @@ impl Scenario {
     /// Whether any processing time is random.
     pub fn is_stochastic(&self) -> bool {
         self.process.iter().flatten().any(Dist::is_random)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The exact tick count for whole-micrometre positions and a whole mm/s speed: the least
+    /// `t` with `t * speed >= euclid` in micrometres, in integers.
+    fn exact(pa: (i64, i64), pb: (i64, i64), speed: u64) -> Tick {
+        let (dx, dy) = ((pb.0 - pa.0) as i128, (pb.1 - pa.1) as i128);
+        let d2 = (dx * dx + dy * dy) as u128;
+        let v = speed as u128;
+        let mut t = ((d2 as f64).sqrt() / speed as f64) as u128;
+        while (t * v) * (t * v) < d2 {
+            t += 1;
+        }
+        while t > 0 && ((t - 1) * v) * ((t - 1) * v) >= d2 {
+            t -= 1;
+        }
+        t as Tick
+    }
+
+    fn mm(p: (i64, i64)) -> (f64, f64) {
+        (p.0 as f64 / 1000.0, p.1 as f64 / 1000.0)
+    }
+
+    #[test]
+    fn whole_ticks_are_exact() {
+        // The case of issue 9: 400.0 mm at 1000 mm/s between decimals with no binary form.
+        assert_eq!(travel_ticks((250.7, 0.0), (650.7, 0.0), 1000.0), 400);
+        assert_eq!(travel_ticks((650.7, 0.0), (250.7, 0.0), 1000.0), 400);
+        // A 3-4-5 triangle off the grid: 500 mm at 500 mm/s.
+        assert_eq!(travel_ticks((0.1, 0.2), (300.1, 400.2), 500.0), 1000);
+        // A speed with no binary form over its own distance: one second.
+        assert_eq!(travel_ticks((0.0, 0.3), (333.3, 0.3), 333.3), 1000);
+        assert_eq!(travel_ticks((1.5, 2.5), (1.5, 2.5), 700.0), 0);
+    }
+
+    #[test]
+    fn near_misses_still_round_up() {
+        assert_eq!(travel_ticks((250.7, 0.0), (650.701, 0.0), 1000.0), 401);
+        assert_eq!(travel_ticks((250.7, 0.0), (650.700001, 0.0), 1000.0), 401);
+        assert_eq!(travel_ticks((250.7, 0.0), (650.7000001, 0.0), 1000.0), 401);
+        assert_eq!(travel_ticks((250.7, 0.0), (650.699, 0.0), 1000.0), 400);
+        // Far from the origin the inputs are coarser, but a micrometre is still seen.
+        assert_eq!(travel_ticks((1e8, 0.0), (1e8 + 400.001, 0.0), 1000.0), 401);
+        assert_eq!(travel_ticks((1e8 + 0.7, 0.0), (1e8 + 400.7, 0.0), 1000.0), 400);
+    }
+
+    #[test]
+    fn agrees_with_integer_micrometres() {
+        // Positions on a 0.1 mm grid (decimals with no binary form), integer speeds: every
+        // pair of a small grid against the exact integer answer.
+        let coords: Vec<i64> = (0..40).map(|k| 250_700 + k * 100_100).collect();
+        for &speed in &[1u64, 7, 100, 333, 500, 1000, 1234] {
+            for (i, &x0) in coords.iter().enumerate() {
+                for &x1 in &coords[i..] {
+                    for &y in &[0i64, 300_300, 400_400] {
+                        let (a, b) = ((x0, 100), (x1, 100 + y));
+                        assert_eq!(
+                            travel_ticks(mm(a), mm(b), speed as f64),
+                            exact(a, b, speed),
+                            "{a:?} -> {b:?} at {speed} mm/s"
+                        );
+                    }
+                }
+            }
+        }
     }
 }
