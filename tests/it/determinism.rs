@@ -32,12 +32,20 @@ fn seeds_change_stochastic_cells_only() {
     let (b, _) = traced(&srmc, Baseline::Greedy, 2);
     assert_eq!(a.lines().skip(1).collect::<Vec<_>>(), b.lines().skip(1).collect::<Vec<_>>());
 
-    // The random policy draws from the seed.
-    let (a, _) = traced(&srmc, Baseline::Random, 1);
-    let (b, _) = traced(&srmc, Baseline::Random, 3);
-    let (c, _) = traced(&srmc, Baseline::Random, 1);
-    assert_eq!(a, c);
-    let _ = b;
+    // The random policy draws from the seed. (Not on the sRMC: each of its robots has one
+    // feasible move at every decision, so every seed gives the same trace there.) The shared
+    // sRMC is deterministic too, so only the policy's draws can tell seeds 1 and 3 apart.
+    let shared = scenario("scenarios/srmc-shared.ron");
+    assert!(!shared.is_stochastic());
+    let (a, _) = traced(&shared, Baseline::Random, 1);
+    let (b, _) = traced(&shared, Baseline::Random, 3);
+    let (c, _) = traced(&shared, Baseline::Random, 1);
+    assert_eq!(a, c, "the random policy is not reproducible from its seed");
+    assert_ne!(
+        a.lines().skip(1).collect::<Vec<_>>(),
+        b.lines().skip(1).collect::<Vec<_>>(),
+        "seeds 1 and 3 gave the random policy the same decisions"
+    );
 }
 
 #[test]

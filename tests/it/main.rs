@@ -7,6 +7,7 @@ mod cli;
 mod deadlock;
 mod determinism;
 mod extremes;
+mod generated;
 mod learning;
 mod malformed_input;
 mod physics;
@@ -43,4 +44,25 @@ pub fn traced(sc: &Arc<Scenario>, policy: Baseline, seed: u64) -> (String, Sim) 
 /// The path of `file` relative to the root, with forward slashes (stable snapshot names).
 pub fn rel(file: &Path) -> String {
     file.strip_prefix(root()).unwrap_or(file).to_string_lossy().replace('\\', "/")
+}
+
+/// Every file of `tests/it/` is a module of this binary: a file left out of the list above
+/// would never compile, and its tests would never run.
+#[test]
+fn every_test_file_is_compiled() {
+    let main = include_str!("main.rs");
+    let declared: Vec<&str> =
+        main.lines().filter_map(|l| l.strip_prefix("mod ")?.strip_suffix(';')).collect();
+    let mut files: Vec<String> = std::fs::read_dir(root().join("tests/it"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "rs"))
+        .filter_map(|p| p.file_stem().map(|s| s.to_string_lossy().into_owned()))
+        .filter(|s| s != "main")
+        .collect();
+    files.sort();
+    assert!(files.len() > 10, "{files:?}");
+    for f in &files {
+        assert!(declared.contains(&f.as_str()), "tests/it/{f}.rs is not declared in tests/it/main.rs");
+    }
 }

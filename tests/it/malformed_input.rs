@@ -364,14 +364,18 @@ fn every_single_extreme_number_fails_cleanly_or_runs() {
 
 #[test]
 fn fuzzer_findings_fail_cleanly() {
-    // A plain directory walk: the directory may be empty (no finding yet).
     let dir = root().join("tests/data/fuzz");
-    for e in std::fs::read_dir(&dir).into_iter().flatten() {
-        let file = e.unwrap().path();
-        if file.extension().is_some_and(|x| x == "ron") {
-            let src = String::from_utf8_lossy(&std::fs::read(&file).unwrap()).into_owned();
-            check_text_in_time(src).unwrap_or_else(|e| panic!("{}: {e}", rel(&file)));
-        }
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "ron"))
+        .collect();
+    files.sort();
+    // The folder keeps the inputs named in its README; a walk over nothing tests nothing.
+    assert!(files.len() >= 5, "only {} inputs in {}", files.len(), rel(&dir));
+    for file in &files {
+        let src = String::from_utf8_lossy(&std::fs::read(file).unwrap()).into_owned();
+        check_text_in_time(src).unwrap_or_else(|e| panic!("{}: {e}", rel(file)));
     }
 }
 
