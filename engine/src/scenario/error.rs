@@ -82,6 +82,8 @@ pub enum ErrorKind {
     BadLink { from: String, to: String, reason: String },
     #[error("link {from} -> {to} for type \"{ty}\" and robot \"{robot}\" is given twice")]
     DuplicateLink { from: String, to: String, ty: String, robot: String },
+    #[error("link {from} -> {to} lists {what} \"{name}\" twice")]
+    DuplicateOnLink { from: String, to: String, what: &'static str, name: String },
     #[error("link {from} -> {to} gives a duration for robot \"{robot}\", which does not serve it")]
     DurationForNonServingRobot { from: String, to: String, robot: String },
     #[error("type \"{ty}\", route step {step}: no path of links allowed for \"{ty}\" leads from \"{from}\" to {to}")]

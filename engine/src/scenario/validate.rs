@@ -512,7 +512,17 @@ fn build(ck: &mut Check, spec: &ScenarioSpec) -> Option<Scenario> {
         let mut ltypes = Vec::new();
         for (k, tn) in l.types.iter().enumerate() {
             if let Some(t) = types.get(ck, tn, lp(&[F("types"), I(k)])) {
-                if !ltypes.contains(&WpType(t)) {
+                if ltypes.contains(&WpType(t)) {
+                    ck.err(
+                        lp(&[F("types"), I(k)]),
+                        ErrorKind::DuplicateOnLink {
+                            from: l.from.clone(),
+                            to: l.to.clone(),
+                            what: "type",
+                            name: tn.clone(),
+                        },
+                    );
+                } else {
                     ltypes.push(WpType(t));
                 }
             }
@@ -523,7 +533,17 @@ fn build(ck: &mut Check, spec: &ScenarioSpec) -> Option<Scenario> {
         let mut lrobots = Vec::new();
         for (k, rn) in l.robots.iter().enumerate() {
             if let Some(r) = robots.get(ck, rn, lp(&[F("robots"), I(k)])) {
-                if !lrobots.contains(&RobotId(r)) {
+                if lrobots.contains(&RobotId(r)) {
+                    ck.err(
+                        lp(&[F("robots"), I(k)]),
+                        ErrorKind::DuplicateOnLink {
+                            from: l.from.clone(),
+                            to: l.to.clone(),
+                            what: "robot",
+                            name: rn.clone(),
+                        },
+                    );
+                } else {
                     lrobots.push(RobotId(r));
                 }
             }
