@@ -26,8 +26,24 @@ struct Bar {
     style: Style,
 }
 
+/// `s` as XML text or attribute content. Validation refuses unprintable names, but a title
+/// or a name may come from elsewhere: control characters (which XML 1.0 does not allow even
+/// as references) and invisible formatting ones are shown as `\u{..}`.
 fn esc(s: &str) -> String {
-    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
+    let mut out = String::with_capacity(s.len());
+    for c in rmc_engine::scenario::text::escaped(s).chars() {
+        match c {
+            '&' => out.push_str("&amp;"),
+            '<' => out.push_str("&lt;"),
+            '>' => out.push_str("&gt;"),
+            '"' => out.push_str("&quot;"),
+            '\'' => out.push_str("&apos;"),
+            // Not unprintable, but not XML either: lone surrogates cannot occur in a `str`.
+            '\u{FFFE}' | '\u{FFFF}' => out.push('\u{FFFD}'),
+            c => out.push(c),
+        }
+    }
+    out
 }
 
 /// The chart of `events` (a trace of one episode) as an SVG document.
@@ -157,4 +173,16 @@ pub fn svg(sc: &Scenario, events: &[TraceEvent], title: &str) -> String {
     );
     o.push_str("</svg>\n");
     o
+}
+
+#[cfg(test)]
+mod tests {
+    use super::esc;
+
+    #[test]
+    fn esc_leaves_no_markup_and_no_control_characters() {
+        assert_eq!(esc(r#"a<b>&"c"'d'"#), "a&lt;b&gt;&amp;&quot;c&quot;&apos;d&apos;");
+        assert_eq!(esc("M\u{0}1\u{7}\u{202E}"), "M\\u{0}1\\u{7}\\u{202E}");
+        assert_eq!(esc("\u{FFFF}"), "\u{FFFD}");
+    }
 }

@@ -300,3 +300,138 @@ fn a_killed_run_leaves_the_old_trace_or_the_complete_new_one() {
     }
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+/// A small XML well-formedness check: allowed characters only, tags nested and closed,
+/// attribute values quoted, every `&` an entity or character reference.
+fn check_xml(doc: &str) -> Result<(), String> {
+    let allowed = |c: char| matches!(c, '\t' | '\n' | '\r' | '\u{20}'..='\u{D7FF}' | '\u{E000}'..='\u{FFFD}' | '\u{10000}'..);
+    if let Some(c) = doc.chars().find(|&c| !allowed(c)) {
+        return Err(format!("character U+{:04X} is not allowed in XML", c as u32));
+    }
+    let entity = |rest: &str| {
+        let end = rest.find(';').unwrap_or(rest.len());
+        let name = &rest[1..end.max(1)];
+        end < rest.len()
+            && (["amp", "lt", "gt", "quot", "apos"].contains(&name)
+                || name
+                    .strip_prefix('#')
+                    .is_some_and(|n| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit())))
+    };
+    let mut stack: Vec<&str> = Vec::new();
+    let mut i = 0;
+    while i < doc.len() {
+        let rest = &doc[i..];
+        if rest.starts_with('&') {
+            if !entity(rest) {
+                return Err(format!("bare & at byte {i}"));
+            }
+            i += 1;
+        } else if let Some(tag) = rest.strip_prefix('<') {
+            let end = tag.find('>').ok_or(format!("unclosed tag at byte {i}"))?;
+            let body = &tag[..end];
+            if let Some(name) = body.strip_prefix('/') {
+                if stack.pop() != Some(name.trim()) {
+                    return Err(format!("</{name}> closes nothing open at byte {i}"));
+                }
+            } else {
+                let self_closing = body.ends_with('/');
+                let body = body.trim_end_matches('/');
+                let name = body.split_whitespace().next().ok_or(format!("empty tag at byte {i}"))?;
+                // Attributes: name="value", values without < and with entities only.
+                let mut attrs = body[name.len()..].trim();
+                while !attrs.is_empty() {
+                    let eq =
+                        attrs.find("=\"").ok_or(format!("unquoted attribute in <{name}> at byte {i}"))?;
+                    let val_end =
+                        attrs[eq + 2..].find('"').ok_or(format!("unterminated attribute at byte {i}"))?;
+                    let val = &attrs[eq + 2..eq + 2 + val_end];
+                    if val.contains('<') || val.match_indices('&').any(|(k, _)| !entity(&val[k..])) {
+                        return Err(format!("bad attribute value {val:?} at byte {i}"));
+                    }
+                    attrs = attrs[eq + 3 + val_end..].trim_start();
+                }
+                if !self_closing {
+                    stack.push(name);
+                }
+            }
+            i += 1 + end + 1;
+        } else {
+            if rest.starts_with('>') {
+                return Err(format!("bare > at byte {i}"));
+            }
+            i += rest.chars().next().map_or(1, char::len_utf8);
+        }
+    }
+    if stack.is_empty() {
+        Ok(())
+    } else {
+        Err(format!("unclosed elements {stack:?}"))
+    }
+}
+
+#[test]
+fn the_xml_check_catches_what_it_should() {
+    assert!(check_xml(r#"<svg a="1"><text>a &amp; &lt;b&gt; &#39;</text><rect/></svg>"#).is_ok());
+    for bad in [
+        "<svg><text>a & b</text></svg>",
+        "<svg><text>a</svg>",
+        "<svg a=\"<\"/>",
+        "<svg>\u{0}</svg>",
+        "<svg a=1/>",
+    ] {
+        assert!(check_xml(bad).is_err(), "{bad}");
+    }
+}
+
+#[test]
+fn gantt_of_names_with_markup_is_well_formed_xml() {
+    let d = scratch("markup");
+    let cell = r#"Scenario(
+        name: "a<b>&\"c\"",
+        stations: [
+            (name: "in'1", kind: Source, pos: (0.0, 0.0)),
+            (name: "M<1>&amp;", kind: Machine, pos: (300.0, 0.0), process: {"A\"&'<": Fixed(2.0)}),
+            (name: "out]]>", kind: Sink, pos: (600.0, 0.0)),
+        ],
+        robots: [(name: "r\"1\" & <r2>", home: "in'1", speed: 500.0, pick: 0.5, place: 0.5)],
+        types: [(name: "A\"&'<", source: "in'1", quantity: 2, route: ["M<1>&amp;"], sink: "out]]>")],
+        links: [
+            (from: "in'1", to: "M<1>&amp;", types: ["A\"&'<"], robots: ["r\"1\" & <r2>"]),
+            (from: "M<1>&amp;", to: "out]]>", types: ["A\"&'<"], robots: ["r\"1\" & <r2>"]),
+        ],
+    )"#;
+    let (file, g) = (d.join("markup.ron"), d.join("g.svg"));
+    std::fs::write(&file, cell).unwrap();
+    let o = rmc(&["simulate", file.to_str().unwrap(), "--gantt", g.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let svg = std::fs::read_to_string(&g).unwrap();
+    check_xml(&svg).unwrap_or_else(|e| panic!("{e}\n{svg}"));
+    for shown in ["M&lt;1&gt;&amp;amp;", "r&quot;1&quot; &amp; &lt;r2&gt;", "A&quot;&amp;&apos;&lt;"] {
+        assert!(svg.contains(shown), "{shown} not in\n{svg}");
+    }
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+#[test]
+fn control_characters_in_names_are_refused_with_their_position() {
+    let d = scratch("controls");
+    let file = d.join("controls.ron");
+    let src = std::fs::read_to_string(root().join("scenarios/srmc.ron"))
+        .unwrap()
+        .replacen("(name: \"M1\"", "(name: \"M\u{0}1\"", 1)
+        .replacen("(name: \"cobra\"", "(name: \"co\u{7}bra\"", 1);
+    std::fs::write(&file, &src).unwrap();
+    let o = rmc(&["validate", file.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = stderr(&o);
+    assert!(!err.contains('\u{0}') && !err.contains('\u{7}'), "raw control bytes in {err:?}");
+    let f = file.to_str().unwrap();
+    assert!(
+        err.contains(&format!(
+            "{f}:16:16: station name \"M\\u{{0}}1\" contains U+0000, a control character; names must be printable text"
+        )),
+        "{err}"
+    );
+    assert!(err.contains(&format!("{f}:23:16: robot name \"co\\u{{7}}bra\" contains U+0007")), "{err}");
+    std::fs::remove_dir_all(&d).unwrap();
+}

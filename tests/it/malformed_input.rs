@@ -292,6 +292,9 @@ fn check_text(src: &str) -> Result<(), String> {
                 if !msg.starts_with(&format!("{NAME}:{}:{}: ", p.line, p.col)) || msg.contains('\n') {
                     return Err(format!("not one line naming file:line:col: {msg:?}"));
                 }
+                if let Some(c) = msg.chars().find(|&c| rmc_engine::scenario::text::is_unprintable(c)) {
+                    return Err(format!("raw U+{:04X} in the message: {msg:?}", c as u32));
+                }
                 let kind = e.kind.to_string();
                 if kind.chars().next().is_some_and(char::is_uppercase) || kind.ends_with('.') {
                     return Err(format!("not lowercase without a trailing period: {kind:?}"));

@@ -3,6 +3,7 @@
 use std::fmt;
 
 use super::span::Pos;
+use super::text::escaped;
 
 /// One problem found in a scenario file.
 #[derive(Clone, Debug, PartialEq)]
@@ -15,8 +16,10 @@ pub struct ScenarioError {
 impl fmt::Display for ScenarioError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self.pos {
-            Some(p) => write!(f, "{}:{}:{}: {}", self.file, p.line, p.col, self.kind),
-            None => write!(f, "{}: {}", self.file, self.kind),
+            Some(p) => {
+                write!(f, "{}:{}:{}: {}", escaped(&self.file), p.line, p.col, escaped(&self.kind.to_string()))
+            }
+            None => write!(f, "{}: {}", escaped(&self.file), escaped(&self.kind.to_string())),
         }
     }
 }
@@ -48,6 +51,8 @@ pub enum ErrorKind {
     Syntax(String),
     #[error("unknown {what} \"{name}\"{}", suggest(.suggestion))]
     UnknownName { what: &'static str, name: String, suggestion: Option<String> },
+    #[error("{what} \"{name}\" contains U+{code:04X}, {}; names must be printable text", super::text::kind_of(char::from_u32(*.code).unwrap_or('\0')))]
+    Unprintable { what: String, name: String, code: u32 },
     #[error("duplicate {what} name \"{name}\"")]
     DuplicateName { what: &'static str, name: String },
     #[error("{what} must not be empty")]

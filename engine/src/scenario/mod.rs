@@ -4,6 +4,7 @@
 mod error;
 pub mod span;
 pub mod spec;
+pub mod text;
 mod validate;
 
 use std::collections::HashMap;

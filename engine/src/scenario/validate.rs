@@ -8,6 +8,7 @@ use ron::Options;
 use super::error::{ErrorKind, ScenarioError, ScenarioErrors};
 use super::span::{Locator, Path, Pos, Seg};
 use super::spec::{DistSpec, ScenarioSpec, StationKindSpec};
+use super::text::is_unprintable;
 use super::{Limits, Scenario, DEFAULT_DECISION_LIMIT, DEFAULT_TIME_LIMIT, MAX_QUANTITY};
 use crate::cell::{Cell, Link, Move, Robot, RobotId, Station, StationId, StationKind, WpType, WpTypeDef};
 use crate::rng::Dist;
@@ -100,6 +101,17 @@ impl<'a> Names<'a> {
         let mut ids = HashMap::new();
         let mut order = Vec::new();
         for (i, n) in names.enumerate() {
+            if let Some(c) = n.chars().find(|&c| is_unprintable(c)) {
+                // Still registered, so that its uses do not each report an unknown name.
+                ck.err(
+                    path(i),
+                    ErrorKind::Unprintable {
+                        what: format!("{what} name"),
+                        name: n.to_owned(),
+                        code: c as u32,
+                    },
+                );
+            }
             if n.trim().is_empty() {
                 ck.err(path(i), ErrorKind::Empty { what: format!("{what} name") });
             } else if ids.contains_key(n) {
@@ -228,6 +240,24 @@ fn build(ck: &mut Check, spec: &ScenarioSpec) -> Option<Scenario> {
 
     if spec.name.trim().is_empty() {
         ck.err(p(&[F("name")]), ErrorKind::Empty { what: "scenario name".into() });
+    }
+    if let Some(c) = spec.name.chars().find(|&c| is_unprintable(c)) {
+        ck.err(
+            p(&[F("name")]),
+            ErrorKind::Unprintable { what: "scenario name".into(), name: spec.name.clone(), code: c as u32 },
+        );
+    }
+    // A description may run over several lines; nothing else unprintable.
+    if let Some(c) = spec.description.iter().flat_map(|d| d.chars()).find(|&c| c != '\n' && is_unprintable(c))
+    {
+        ck.err(
+            p(&[F("description")]),
+            ErrorKind::Unprintable {
+                what: "the description".into(),
+                name: spec.description.clone().unwrap_or_default(),
+                code: c as u32,
+            },
+        );
     }
     for (what, empty, field) in [
         ("stations", spec.stations.is_empty(), "stations"),
