@@ -5,7 +5,7 @@ use std::collections::VecDeque;
 
 use rand_chacha::ChaCha8Rng;
 
-use crate::cell::{StationId, StationKind};
+use crate::cell::{StationId, StationKind, WpType};
 use crate::rng;
 use crate::scenario::Scenario;
 use crate::sim::{Action, ActionError, Candidate, CellWp, DecisionPoint, EndReason, Sim, Status};
@@ -90,46 +90,168 @@ impl Controller for RandomPolicy {
 
 /// The workpiece that has waited longest goes first; ties by the robot's action order (link
 /// order, then type order). Robots are asked in index order, which breaks ties between robots.
+///
+/// A naive baseline: it checks nothing ahead and may deadlock. What it does guarantee: while
+/// it may wait, it does not move a workpiece from a buffer into another buffer at the instant
+/// the workpiece arrived there (it takes another move, or waits, so that the robot that takes
+/// the workpiece onward is asked). So a workpiece does not bounce between two linked buffers
+/// at one instant unless the cell offers nothing else at all (nothing pending, no other robot
+/// able to move). It can still cycle between them over time, if no robot takes it onward
+/// between two of its hops.
 #[derive(Debug, Default, Clone, Copy)]
 pub struct FifoPolicy;
 
 impl Controller for FifoPolicy {
-    fn decide(&mut self, sim: &Sim, _point: &DecisionPoint) -> Action {
-        sim.candidates().min_by_key(|c| (c.ready, c.action)).map_or(Action::Wait, |c| Action::Move(c.action))
+    fn decide(&mut self, sim: &Sim, point: &DecisionPoint) -> Action {
+        let sc = sim.scenario();
+        let now = sim.now();
+        let just_arrived = |c: &Candidate| c.ready == now && is_buffer_hop(sc, c);
+        let best = sim.candidates().filter(|c| !just_arrived(c)).min_by_key(|c| (c.ready, c.action));
+        match best {
+            Some(c) => Action::Move(c.action),
+            None if point.wait_allowed => Action::Wait,
+            None => sim
+                .candidates()
+                .min_by_key(|c| (c.ready, c.action))
+                .map_or(Action::Wait, |c| Action::Move(c.action)),
+        }
     }
+}
+
+/// Whether `c` moves a workpiece from one buffer into another.
+fn is_buffer_hop(sc: &Scenario, c: &Candidate) -> bool {
+    sc.station(c.from).kind == StationKind::Buffer && sc.station(c.to).kind == StationKind::Buffer
 }
 
 /// A deadlock-avoiding heuristic.
 ///
 /// Safety is checked with a banker's-algorithm test: a state is *safe* when the workpieces in
 /// the cell can be finished one at a time, each moving alone along its remaining route through
-/// free capacity while the others stay put. Such an order always exists from a safe state, so
-/// the target is always reached. Among safe moves it prefers unblocking finished machines,
-/// then the workpiece closest to completion, direct moves into machines over buffer moves, the
-/// longest-waiting workpiece, and the shortest transfer.
+/// free capacity while the others stay put. Among safe moves it prefers unblocking finished
+/// machines, then the workpiece closest to completion, direct moves into machines over buffer
+/// moves, the longest-waiting workpiece, and the shortest transfer.
+///
+/// **Progress.** A move from one buffer into another is taken only when it strictly shortens
+/// the workpiece's link distance (links allowed for its type, through buffers) to a machine of
+/// its next route step, or to its sink when the route is done. Every other move enters the
+/// cell from a source, leaves a machine, or enters a machine or the sink. So between two route
+/// steps a workpiece makes one move out of a machine and then fewer buffer hops than there are
+/// buffers, and the number of moves of a run is bounded: two buffers linked both ways cannot
+/// pass a workpiece back and forth.
+///
+/// **Fallback.** When no safe move passes that rule, the robot waits if it may and the cell is
+/// safe as it is. Only when it may not wait (nothing is pending and no later robot of the
+/// round can move) does it take a safe buffer hop that does not shorten the distance, and when
+/// there is none, the best move even though it is unsafe.
+///
+/// **When the target is reached.** If the fallback is never needed, every move keeps the cell
+/// safe and the moves are bounded, so the episode ends with the target reached (within the
+/// time and decision limits). A detour keeps the cell safe but escapes the bound (a later hop
+/// may take the workpiece back); an unsafe move can deadlock. Both happen only at a quiescent
+/// instant (every robot idle, nothing pending) where the deciding robot has no safe move that
+/// makes progress: a detour when a buffer on the shortest path is full, an unsafe move only
+/// where robots serve different links and the robot with the cell's one safe move waited
+/// earlier in the same round. With one robot serving every link no unsafe move is ever taken:
+/// from a safe, quiescent cell the first move of the banker's order is one of its candidates.
+/// The property tests run random cells (some with buffers linked both ways) and check that
+/// greedy never deadlocks and, with generous limits, reaches the target.
 #[derive(Debug, Default)]
 pub struct GreedyPolicy {
     check: SafetyCheck,
+    dist: Distances,
 }
 
 impl Controller for GreedyPolicy {
+    fn begin(&mut self, sim: &Sim, _seed: u64) {
+        self.dist.reset(sim.scenario());
+    }
+
     fn decide(&mut self, sim: &Sim, point: &DecisionPoint) -> Action {
         let sc = sim.scenario();
+        self.dist.reset(sc);
         let base = sim.cell_workpieces();
         let mut cands: Vec<Candidate> = sim.candidates().collect();
         cands.sort_by_key(|c| greedy_key(sim, c));
+        let mut detours = Vec::new();
         for c in &cands {
+            if is_buffer_hop(sc, c) && !self.dist.shortens(sc, c) {
+                detours.push(*c);
+            } else if self.check.is_safe(sc, &after_move(sim, &base, c)) {
+                return Action::Move(c.action);
+            }
+        }
+        // No safe move makes progress. If the cell is safe as it is, waiting keeps it so;
+        // otherwise (or when waiting is not allowed) a safe detour, else the best move anyway.
+        if point.wait_allowed && self.check.is_safe(sc, &base) {
+            return Action::Wait;
+        }
+        for c in &detours {
             if self.check.is_safe(sc, &after_move(sim, &base, c)) {
                 return Action::Move(c.action);
             }
         }
-        // No safe move. If the cell is safe as it is, waiting keeps it so; otherwise (or when
-        // waiting is not allowed) take the best move anyway.
-        if point.wait_allowed && self.check.is_safe(sc, &base) {
-            return Action::Wait;
-        }
         cands.first().map_or(Action::Wait, |c| Action::Move(c.action))
     }
+}
+
+/// Link distances to route steps, per (type, step), computed when first needed.
+///
+/// `hops[s]` is the number of links (allowed for the type and served by a robot) from station
+/// `s` to a machine of the step, or to the type's sink for the step after the last, moving
+/// through buffers only; `u32::MAX` where none leads there.
+#[derive(Debug, Default)]
+struct Distances {
+    /// The scenario the table belongs to, by address: a policy may be handed another one.
+    of: usize,
+    table: std::collections::HashMap<(WpType, u32), Vec<u32>>,
+}
+
+impl Distances {
+    fn reset(&mut self, sc: &Scenario) {
+        let of = sc as *const Scenario as usize;
+        if self.of != of {
+            self.of = of;
+            self.table.clear();
+        }
+    }
+
+    /// Whether move `c` (a buffer hop) brings its workpiece strictly closer to its next step.
+    fn shortens(&mut self, sc: &Scenario, c: &Candidate) -> bool {
+        let hops = self.table.entry((c.mv.ty, c.step)).or_insert_with(|| hops_to(sc, c.mv.ty, c.step));
+        hops[c.to.index()] < hops[c.from.index()]
+    }
+}
+
+/// Breadth-first search backwards from the targets of route step `step` of `ty`.
+fn hops_to(sc: &Scenario, ty: WpType, step: u32) -> Vec<u32> {
+    use petgraph::graph::NodeIndex;
+    use petgraph::Direction;
+    let def = sc.wp_type(ty);
+    let mut hops = vec![u32::MAX; sc.cell.station_count()];
+    let mut queue = VecDeque::new();
+    match def.route.get(step as usize) {
+        Some(alts) => alts.iter().for_each(|m| queue.push_back(*m)),
+        None => queue.push_back(def.sink),
+    }
+    for s in &queue {
+        hops[s.index()] = 0;
+    }
+    let graph = sc.cell.graph();
+    while let Some(s) = queue.pop_front() {
+        for e in graph.edges_directed(NodeIndex::new(s.index()), Direction::Incoming) {
+            let link = e.weight();
+            let a = link.from;
+            if !link.types.contains(&ty) || link.robots.is_empty() || hops[a.index()] != u32::MAX {
+                continue;
+            }
+            hops[a.index()] = hops[s.index()] + 1;
+            // Only buffers are passed through on the way to a step.
+            if sc.station(a).kind == StationKind::Buffer {
+                queue.push_back(a);
+            }
+        }
+    }
+    hops
 }
 
 fn greedy_key(sim: &Sim, c: &Candidate) -> (u8, usize, u8, u64, u64, usize) {

@@ -5,7 +5,8 @@
 //! independent and shrink well: fewer stations, robots, types and steps, shorter times. The
 //! construction guarantees what validation demands (a path of links for every route step and
 //! to the sink, a processing time wherever a type is routed, no duplicate moves) and adds
-//! random extra links, so cells can deadlock, wait on each other and take detours.
+//! random extra links, so cells can deadlock, wait on each other and take detours, and buffers
+//! linked to each other both ways, where a policy could pass a workpiece back and forth.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write as _;
@@ -77,6 +78,9 @@ pub struct CellP {
     pub dists: Vec<DistP>,
     /// (from, to, type mask, robot mask, duration choice).
     pub extra: Vec<(u8, u8, u8, u8, u8)>,
+    /// Pairs of buffers linked both ways for every type, and the robots that serve both links
+    /// (a mask): the cells where a policy could pass a workpiece back and forth.
+    pub swaps: Vec<(u8, u8, u8)>,
     /// Per link: robot mask and duration choice.
     pub link_bits: Vec<(u8, u8, u16)>,
     /// Time limit (s) and decision limit: mostly generous, sometimes tight.
@@ -131,6 +135,7 @@ pub fn cell_p() -> impl Strategy<Value = CellP> {
         vec(type_p(), 1..=5),
         vec(dist_p(), 8),
         vec(any::<(u8, u8, u8, u8, u8)>(), 0..=10),
+        vec(any::<(u8, u8, u8)>(), 0..=2),
         vec(any::<(u8, u8, u16)>(), 16),
         (prop_oneof![3 => Just(20_000u32), 1 => 1u32..300], prop_oneof![3 => Just(1500u32), 1 => 1u32..100]),
     )
@@ -143,6 +148,7 @@ pub fn cell_p() -> impl Strategy<Value = CellP> {
                 types,
                 dists,
                 extra,
+                swaps,
                 link_bits,
                 limits,
             )| {
@@ -158,6 +164,7 @@ pub fn cell_p() -> impl Strategy<Value = CellP> {
                     types,
                     dists,
                     extra,
+                    swaps,
                     link_bits,
                     limits,
                 }
@@ -309,6 +316,37 @@ impl CellP {
                 duration: (d % 3 == 0).then_some(u32::from(d) * 40),
                 durations: vec![],
             });
+        }
+
+        // Buffers linked to each other both ways, for every type the pair does not carry yet.
+        for &(a, b, rmask) in &self.swaps {
+            if bufs.len() < 2 {
+                break;
+            }
+            let (a, b) = (bufs[a as usize % bufs.len()], bufs[b as usize % bufs.len()]);
+            if a == b {
+                continue;
+            }
+            let robots: BTreeSet<usize> =
+                (0..nr).filter(|r| (rmask as usize % ((1 << nr) - 1) + 1) & (1 << r) != 0).collect();
+            for (from, to) in [(a, b), (b, a)] {
+                let taken: BTreeSet<usize> = links
+                    .iter()
+                    .filter(|l| l.from == from && l.to == to)
+                    .flat_map(|l| l.types.clone())
+                    .collect();
+                let types: BTreeSet<usize> = (0..nt).filter(|t| !taken.contains(t)).collect();
+                if !types.is_empty() {
+                    links.push(LinkAcc {
+                        from,
+                        to,
+                        types,
+                        robots: robots.clone(),
+                        duration: None,
+                        durations: vec![],
+                    });
+                }
+            }
         }
 
         // Processing times wherever a type is routed.

@@ -9,6 +9,7 @@ mod determinism;
 mod extremes;
 mod generated;
 mod learning;
+mod livelock;
 mod malformed_input;
 mod physics;
 mod random_cells;

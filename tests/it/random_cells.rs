@@ -132,6 +132,8 @@ pub fn check_cell(ron: &str, seed: u64, wait: u64) -> Result<(), TestCaseError> 
     let sc =
         Arc::new(Scenario::from_ron(ron, "generated.ron").map_err(|e| TestCaseError::fail(e.to_string()))?);
 
+    // Generous limits: the generator's (20,000 s, 1,500 decisions), or a file's of an hour or more.
+    let generous = sc.limits.time >= 3_600_000 && sc.limits.decisions >= 1500;
     let (jsonl, sim) = checked_episode(&sc, seed, wait, true)?;
     let replay = check_trace(&sc, &jsonl).map_err(|e| TestCaseError::fail(format!("{e:#}")))?;
     let outcome = sim.outcome().unwrap();
@@ -167,6 +169,11 @@ pub fn check_cell(ron: &str, seed: u64, wait: u64) -> Result<(), TestCaseError> 
             .map_err(|e| TestCaseError::fail(format!("{}: {e:#}", policy.name())))?;
         if policy == Baseline::Greedy {
             prop_assert!(end != EndReason::Deadlock, "greedy deadlocked");
+            // With the generous limits, the target (greedy makes progress: no livelock
+            // between buffers linked both ways, issue 9).
+            if generous {
+                prop_assert_eq!(end, EndReason::TargetReached, "greedy did not reach the target");
+            }
         }
     }
     Ok(())
