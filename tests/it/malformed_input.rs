@@ -295,6 +295,16 @@ fn check_text(src: &str) -> Result<(), String> {
                 if let Some(c) = msg.chars().find(|&c| rmc_engine::scenario::text::is_unprintable(c)) {
                     return Err(format!("raw U+{:04X} in the message: {msg:?}", c as u32));
                 }
+                // The schema's words, never a Rust type name or `ron`'s advice on identifiers.
+                let leak = rmc_engine::scenario::syntax::SCENARIO_WORDS
+                    .iter()
+                    .map(|(rust, _)| *rust)
+                    .filter(|r| r.ends_with("Spec") || *r == "OrderedMap")
+                    .chain(["raw identifier", "std identifier"])
+                    .find(|r| msg.contains(r));
+                if let Some(r) = leak {
+                    return Err(format!("the message names {r:?}: {msg:?}"));
+                }
                 let kind = e.kind.to_string();
                 if kind.chars().next().is_some_and(char::is_uppercase) || kind.ends_with('.') {
                     return Err(format!("not lowercase without a trailing period: {kind:?}"));

@@ -4,6 +4,7 @@
 mod error;
 pub mod span;
 pub mod spec;
+pub mod syntax;
 pub mod text;
 mod validate;
 

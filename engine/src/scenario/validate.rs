@@ -24,7 +24,7 @@ pub(super) fn from_ron(src: &str, file: &str) -> Result<Scenario, ScenarioErrors
         ScenarioErrors(vec![ScenarioError {
             file: file.to_owned(),
             pos: Some(Pos { line: e.span.start.line, col: e.span.start.col }),
-            kind: ErrorKind::Syntax(e.code.to_string()),
+            kind: ErrorKind::Syntax(super::syntax::describe(&e, src, super::syntax::SCENARIO_WORDS)),
         }])
     })?;
     from_spec(&spec, file, Some(&Locator::new(src)))
@@ -75,7 +75,7 @@ fn levenshtein(a: &str, b: &str) -> usize {
 }
 
 /// The closest known name, if it is close enough to be a typo.
-fn did_you_mean<'a>(name: &str, known: impl Iterator<Item = &'a str>) -> Option<String> {
+pub(super) fn did_you_mean<'a>(name: &str, known: impl Iterator<Item = &'a str>) -> Option<String> {
     let limit = (name.chars().count().div_ceil(3)).clamp(1, 3);
     known
         .map(|k| (levenshtein(name, k), k))
@@ -446,7 +446,12 @@ fn build(ck: &mut Check, spec: &ScenarioSpec) -> Option<Scenario> {
                     ErrorKind::BadNumber {
                         what: format!("type \"{}\" release interval", t.name),
                         value: s,
-                        reason: "an interval must be > 0 (leave it out to release everything at t = 0)",
+                        reason: if s > 0.0 {
+                            "it rounds to 0 ticks (time has a resolution of 1 ms); give at least 0.0005 s, \
+                             or leave it out to release everything at t = 0"
+                        } else {
+                            "an interval must be > 0 (leave it out to release everything at t = 0)"
+                        },
                     },
                 );
             }
@@ -730,13 +735,17 @@ fn build(ck: &mut Check, spec: &ScenarioSpec) -> Option<Scenario> {
         }
         None => DEFAULT_TIME_LIMIT,
     };
-    if spec.limits.time.is_some_and(|s| s <= 0.0) {
+    if let Some(s) = spec.limits.time.filter(|&s| s <= 0.0 || (s > 0.0 && time == 0)) {
         ck.err(
             p(&[F("limits"), F("time")]),
             ErrorKind::BadNumber {
                 what: "time limit".into(),
-                value: spec.limits.time.unwrap_or(0.0),
-                reason: "the time limit must be > 0",
+                value: s,
+                reason: if s > 0.0 {
+                    "it rounds to 0 ticks (time has a resolution of 1 ms); give at least 0.0005 s"
+                } else {
+                    "the time limit must be > 0"
+                },
             },
         );
     }
