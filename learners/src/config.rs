@@ -4,6 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use rmc_engine::scenario::span::{Locator, Seg};
+use rmc_engine::scenario::{syntax, text};
 use rmc_engine::RewardSpec;
 
 use crate::gm::GmConfig;
@@ -159,6 +160,21 @@ fn default_checkpoint_every() -> u64 {
     100
 }
 
+/// The config's types as its messages name them (see `rmc_engine::scenario::syntax`).
+const CONFIG_WORDS: &syntax::Words = &[
+    ("Train", "the training config"),
+    ("TrainConfig", "the training config"),
+    ("A2cConfig", "`a2c`"),
+    ("IcmConfig", "`icm`"),
+    ("GmConfig", "`gm`"),
+    ("CurriculumConfig", "`curriculum`"),
+    ("AgentsMode", "agents mode"),
+    ("OptimizerSpec", "optimizer"),
+    ("GmVariant", "gm variant"),
+    ("GmDecision", "gm decision"),
+    ("GmStart", "gm start"),
+];
+
 /// One problem in a config file.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 #[error("{file}{}: {message}", .pos.map(|(l, c)| format!(":{l}:{c}")).unwrap_or_default())]
@@ -200,7 +216,7 @@ impl TrainConfig {
             ConfigErrors(vec![ConfigError {
                 file: file.into(),
                 pos: Some((e.span.start.line, e.span.start.col)),
-                message: format!("syntax error: {}", e.code),
+                message: format!("syntax error: {}", syntax::describe(&e, src, CONFIG_WORDS)),
             }])
         })?;
         let loc = Locator::new(src);
@@ -232,6 +248,18 @@ impl TrainConfig {
         let pos = |x: f32| x.is_finite() && x > 0.0;
         let unit = |x: f32| x.is_finite() && (0.0..=1.0).contains(&x);
         need(!self.scenario.trim().is_empty(), vec![F("scenario")], "scenario must name a file".into());
+        if let Some(c) = self.scenario.chars().find(|&c| text::is_unprintable(c)) {
+            need(
+                false,
+                vec![F("scenario")],
+                format!(
+                    "the scenario path \"{}\" contains U+{:04X}, {}; a path must be printable text",
+                    text::escaped(&self.scenario),
+                    c as u32,
+                    text::kind_of(c)
+                ),
+            );
+        }
         need(self.episodes > 0, vec![F("episodes")], "episodes must be > 0".into());
         need(
             (1..=4096).contains(&self.n_envs),

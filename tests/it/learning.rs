@@ -125,7 +125,22 @@ fn invalid_training_configs() {
         let text = std::fs::read_to_string(file).unwrap();
         let errors = TrainConfig::from_ron(&text, &rel(file)).expect_err("an invalid config validated");
         assert!(errors.0.iter().all(|e| e.pos.is_some()), "{errors}");
-        insta::assert_snapshot!("errors", errors.to_string());
+        // The config's own words: no Rust type name, no raw control character.
+        let shown = errors.to_string();
+        for rust in [
+            "Config`",
+            "Config ",
+            "AgentsMode",
+            "OptimizerSpec",
+            "GmVariant",
+            "GmDecision",
+            "GmStart",
+            "identifier",
+        ] {
+            assert!(!shown.contains(rust), "{rust} in {shown}");
+        }
+        assert!(!shown.chars().any(rmc_engine::scenario::text::is_unprintable), "{shown:?}");
+        insta::assert_snapshot!("errors", shown);
     });
 }
 
