@@ -465,6 +465,11 @@ pub struct CellWp {
     pub since: Tick,
 }
 
+/// Whether `Sim` re-checks its incremental feasibility against a full check at every decision
+/// (and panics on a difference): in debug builds and with the `recheck` feature, which the
+/// test suite turns on so that `cargo test --release` keeps the check.
+pub const RECHECK: bool = cfg!(any(debug_assertions, feature = "recheck"));
+
 /// One simulation of a scenario.
 #[derive(Debug)]
 pub struct Sim {
@@ -1065,14 +1070,13 @@ impl Sim {
             }
             any |= self.feasible[i];
         }
-        #[cfg(debug_assertions)]
+        // The full re-check of the incremental feasibility: in debug builds, and in the optimised
+        // test build through the `recheck` feature (see `RECHECK`).
+        #[cfg(any(debug_assertions, feature = "recheck"))]
         for i in self.hot.range(r) {
             let fresh = self.check_move(&self.acts[i]);
-            debug_assert_eq!(self.feasible[i], fresh.is_some(), "stale feasibility of action {i}");
-            debug_assert!(
-                fresh.is_none_or(|f| f == self.found(&self.acts[i])),
-                "stale workpiece of action {i}"
-            );
+            assert_eq!(self.feasible[i], fresh.is_some(), "stale feasibility of action {i}");
+            assert!(fresh.is_none_or(|f| f == self.found(&self.acts[i])), "stale workpiece of action {i}");
         }
         any
     }

@@ -20,6 +20,13 @@ use std::sync::Arc;
 use rmc_engine::policy::{run, Baseline};
 use rmc_engine::{trace, Scenario, Sim, SimConfig};
 
+/// The suite runs optimised (`cargo test --workspace --release`) and still re-checks the engine's
+/// incremental feasibility at every decision: the dev-dependency turns on the `recheck` feature.
+#[test]
+fn the_suite_rechecks_feasibility() {
+    assert!(rmc_engine::sim::RECHECK);
+}
+
 /// The repository root.
 pub fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
