@@ -25,9 +25,9 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
-    /// Check scenario files; print every error with its line and column.
+    /// Check scenario files and training configs; print every error with its line and column.
     Validate {
-        /// Scenario files (.ron).
+        /// Scenario files or training configs (.ron).
         #[arg(required = true)]
         files: Vec<PathBuf>,
     },
@@ -61,7 +61,7 @@ pub struct SimulateArgs {
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Number of episodes (seeds seed, seed+1, …); prints statistics over them.
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+    #[arg(long, default_value_t = 1, value_parser = episodes_in(MAX_EPISODES))]
     pub episodes: u64,
     /// Override every type's target (source quantity), 1 to 10^15.
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=MAX_QUANTITY))]
@@ -91,11 +91,43 @@ pub fn run(cli: Cli) -> Result<()> {
     }
 }
 
+/// The most episodes one `simulate` runs.
+pub const MAX_EPISODES: u64 = 1_000_000;
+
+/// A parser for an episode count in `1..=max` that says "at least 1" rather than the range.
+pub fn episodes_in(max: u64) -> impl Fn(&str) -> std::result::Result<u64, String> + Clone {
+    move |s: &str| {
+        let n: u64 = s.parse().map_err(|e| format!("{e}"))?;
+        match n {
+            0 => Err("must be at least 1".into()),
+            n if n > max => Err(format!("must be at most {max}")),
+            n => Ok(n),
+        }
+    }
+}
+
 fn validate(files: &[PathBuf]) -> Result<()> {
     let mut failed = Vec::new();
     for f in files {
+        // A training config names its cell: check both.
+        let is_config =
+            crate::output::read_text(f).is_ok_and(|src| crate::train::leading_word(&src) == "Train");
+        if is_config {
+            match crate::train::load_config(f) {
+                Ok(c) => outln!(
+                    "ok: {} (training config: cell {} from {}, {} episodes, seed {})",
+                    f.display(),
+                    c.cell.name,
+                    c.scenario_path.display(),
+                    c.cfg.episodes,
+                    c.cfg.seed
+                ),
+                Err(e) => failed.push(e.to_string()),
+            }
+            continue;
+        }
         match load_scenario(f) {
-            Ok(sc) => println!(
+            Ok(sc) => outln!(
                 "ok: {} ({}: {}, {}, {}, {})",
                 f.display(),
                 sc.name,
@@ -119,19 +151,19 @@ fn inspect(file: &std::path::Path, json: bool, obs: bool) -> Result<()> {
     if obs {
         let layout = ObsLayout::new(&sc);
         if json {
-            println!("{}", serde_json::to_string_pretty(layout.names())?);
+            outln!("{}", serde_json::to_string_pretty(layout.names())?);
         } else {
-            println!("{} observation features (all in [0, 1]):", layout.len());
+            outln!("{} observation features (all in [0, 1]):", layout.len());
             for (i, n) in layout.names().iter().enumerate() {
-                println!("{i:>5}  {n}");
+                outln!("{i:>5}  {n}");
             }
         }
         return Ok(());
     }
     if json {
-        println!("{}", serde_json::to_string_pretty(&report::scenario_json(&sc))?);
+        outln!("{}", serde_json::to_string_pretty(&report::scenario_json(&sc))?);
     } else {
-        print!("{}", report::scenario_tables(&sc));
+        out!("{}", report::scenario_tables(&sc));
     }
     Ok(())
 }
@@ -190,6 +222,18 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
         ))
         .into());
     }
+    // Consecutive seeds must not wrap past the largest seed.
+    let last_seed = args.seed.checked_add(args.episodes - 1).ok_or_else(|| {
+        InvalidInput(format!(
+            "--seed {} with --episodes {} runs past the largest seed {}; use --seed at most {}",
+            args.seed,
+            args.episodes,
+            u64::MAX,
+            u64::MAX - (args.episodes - 1)
+        ))
+    })?;
+    // A trace written to stdout keeps stdout for itself: the report goes to stderr.
+    let trace_on_stdout = args.trace.as_deref().is_some_and(is_stdout);
     let mut runs = Vec::new();
     // One simulation serves every episode (`reset` starts each afresh); only the first episode
     // records a trace, and only when one is wanted.
@@ -197,7 +241,7 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
     let mut plain = Sim::new(Arc::clone(&sc), SimConfig::default());
     let mut elapsed = std::time::Duration::ZERO;
     for i in 0..args.episodes {
-        let seed = args.seed.wrapping_add(i);
+        let seed = args.seed + i;
         let sim = match traced.as_mut() {
             Some(t) if i == 0 => t,
             _ => &mut plain,
@@ -222,22 +266,48 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
         }
         runs.push((seed, sim.metrics()));
     }
+    debug_assert_eq!(runs.last().map(|r| r.0), Some(last_seed));
     let timing = args.timing.then(|| report::Timing::new(elapsed, &runs));
+    let mut text = String::new();
     if args.json {
         let mut v = report::runs_json(&sc, &args.policy, &runs);
         if let (Some(t), Some(obj)) = (&timing, v.as_object_mut()) {
             obj.insert("timing".to_owned(), serde_json::to_value(t)?);
         }
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        text = serde_json::to_string_pretty(&v)? + "\n";
     } else {
         if runs.len() == 1 {
-            print!("{}", report::summary(&sc, &args.policy, runs[0].0, &runs[0].1));
+            text.push_str(&report::summary(&sc, &args.policy, runs[0].0, &runs[0].1));
         } else {
-            print!("{}", report::statistics(&sc, &args.policy, &runs));
+            text.push_str(&report::statistics(&sc, &args.policy, &runs));
         }
         if let Some(t) = &timing {
-            println!("{t}");
+            text.push_str(&format!("{t}\n"));
         }
     }
+    if trace_on_stdout {
+        use std::io::Write as _;
+        std::io::stderr().lock().write_all(text.as_bytes())?;
+    } else {
+        out!("{text}");
+    }
     Ok(())
+}
+
+/// Whether `path` is this process's standard output (`/dev/stdout`, `/dev/fd/1`,
+/// `/proc/self/fd/1`, or the file stdout is redirected to).
+fn is_stdout(path: &std::path::Path) -> bool {
+    use std::os::unix::fs::MetadataExt;
+    let by_name =
+        ["/dev/stdout", "/dev/fd/1", "/proc/self/fd/1"].iter().any(|n| path == std::path::Path::new(n));
+    use std::os::unix::fs::FileTypeExt;
+    // A shared device such as /dev/null is not "the same output".
+    let same = |a: &std::fs::Metadata, b: &std::fs::Metadata| {
+        a.dev() == b.dev() && a.ino() == b.ino() && !a.file_type().is_char_device()
+    };
+    by_name
+        || std::fs::metadata(path)
+            .ok()
+            .zip(std::fs::metadata("/proc/self/fd/1").ok())
+            .is_some_and(|(a, b)| same(&a, &b))
 }

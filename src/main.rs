@@ -2,6 +2,23 @@
 //!
 //! Exit codes: 0 success, 1 runtime failure, 2 invalid input or usage.
 
+/// `println!` that returns an error instead of panicking when stdout is closed (a pipe whose
+/// reader has gone: `rmc … | head -1`); `main` ends such a run quietly.
+macro_rules! outln {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        writeln!(std::io::stdout().lock(), $($arg)*)?
+    }};
+}
+
+/// `print!` that returns an error instead of panicking (see `outln!`).
+macro_rules! out {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        write!(std::io::stdout().lock(), $($arg)*)?
+    }};
+}
+
 mod cli;
 mod gantt;
 mod output;
@@ -26,6 +43,12 @@ impl std::fmt::Display for InvalidInput {
 impl std::error::Error for InvalidInput {}
 
 fn main() -> ExitCode {
+    // candle reads RAYON_NUM_THREADS on every matrix product (see rmc_learners::nn): one thread
+    // each, since environments are what run in parallel. Set first, while this is the only
+    // thread and nothing else can be reading the environment.
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        std::env::set_var("RAYON_NUM_THREADS", "1");
+    }
     let args = match cli::Cli::try_parse() {
         Ok(a) => a,
         Err(e) => {
@@ -36,6 +59,8 @@ fn main() -> ExitCode {
     };
     match cli::run(args) {
         Ok(()) => ExitCode::SUCCESS,
+        // The reader of our output went away (`rmc … | head`): a normal end, as for coreutils.
+        Err(e) if is_broken_pipe(&e) => ExitCode::SUCCESS,
         Err(e) => {
             if let Some(inv) = e.downcast_ref::<InvalidInput>() {
                 // Scenario errors come pre-formatted, one "error: …" per line.
@@ -52,4 +77,11 @@ fn main() -> ExitCode {
             }
         }
     }
+}
+
+/// Whether `e` comes from writing into a pipe whose reader has closed it.
+fn is_broken_pipe(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<std::io::Error>().is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+    })
 }

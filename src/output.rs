@@ -2,6 +2,9 @@
 //! flush, fsync, rename), so a kill or a failed write leaves either the old file or the
 //! complete new one, and never a temporary file.
 //!
+//! Temporary files are created exclusively under unpredictable names (the `tempfile` crate),
+//! so another user of the directory can neither guess nor pre-create them.
+//!
 //! An existing output file is replaced, as most command-line tools do; writing goes through a
 //! symbolic link to its target, and into a device or pipe (`/dev/stdout`, a FIFO) directly,
 //! since those cannot be replaced. An output path that is a directory, the same file as an
@@ -61,9 +64,36 @@ fn is_special(path: &Path) -> bool {
     fs::metadata(path).is_ok_and(|m| !m.is_file() && !m.is_dir())
 }
 
-fn temp_path(path: &Path) -> PathBuf {
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "out".into());
-    path.with_file_name(format!(".{name}.tmp{}", std::process::id()))
+/// A new temporary file beside `target`, created exclusively under an unpredictable name
+/// (`.NAME.tmpXXXXXX` + `suffix`), with `target`'s permissions if it exists (the umask's
+/// default otherwise). Dropped without `persist`, it is removed.
+pub fn temp_beside(target: &Path, suffix: &str) -> io::Result<tempfile::NamedTempFile> {
+    use std::os::unix::fs::PermissionsExt;
+    let name = target.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "out".into());
+    let dir = target.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let old = fs::metadata(target).ok().filter(fs::Metadata::is_file).map(|m| m.permissions());
+    let prefix = format!(".{name}.tmp");
+    let tmp = tempfile::Builder::new()
+        .prefix(&prefix)
+        .suffix(suffix)
+        .permissions(old.clone().unwrap_or_else(|| fs::Permissions::from_mode(0o666)))
+        .tempfile_in(dir)?;
+    if let Some(p) = old {
+        // Created under the umask: give it the old file's mode exactly.
+        tmp.as_file().set_permissions(p)?;
+    }
+    Ok(tmp)
+}
+
+/// Renames `tmp` over `target`, then syncs the directory so the rename survives a crash.
+pub fn persist(tmp: tempfile::NamedTempFile, target: &Path) -> io::Result<()> {
+    tmp.persist(target).map_err(|e| e.error)?;
+    if let Some(dir) = target.parent().filter(|d| !d.as_os_str().is_empty()) {
+        if let Ok(d) = fs::File::open(dir) {
+            let _ = d.sync_all();
+        }
+    }
+    Ok(())
 }
 
 /// Writes what `fill` writes to `path` atomically: into a temporary file beside it, flushed
@@ -82,28 +112,16 @@ pub fn write_atomic_with(path: &Path, fill: impl FnOnce(&mut dyn Write) -> io::R
         })();
         return result.with_context(|| format!("cannot write {}", path.display()));
     }
-    let tmp = temp_path(&target);
+    // On any error the temporary file is dropped, and so removed.
     let result = (|| -> io::Result<()> {
-        let f = fs::File::create(&tmp)?;
-        if let Ok(old) = fs::metadata(&target) {
-            f.set_permissions(old.permissions())?;
-        }
-        let mut w = BufWriter::new(f);
+        let mut tmp = temp_beside(&target, "")?;
+        let mut w = BufWriter::new(tmp.as_file_mut());
         fill(&mut w)?;
-        let f = w.into_inner().map_err(|e| e.into_error())?;
-        f.sync_all()?;
-        drop(f);
-        fs::rename(&tmp, &target)?;
-        if let Some(dir) = target.parent().filter(|d| !d.as_os_str().is_empty()) {
-            if let Ok(d) = fs::File::open(dir) {
-                let _ = d.sync_all();
-            }
-        }
-        Ok(())
+        w.flush()?;
+        drop(w);
+        tmp.as_file().sync_all()?;
+        persist(tmp, &target)
     })();
-    if result.is_err() {
-        let _ = fs::remove_file(&tmp);
-    }
     result.with_context(|| format!("cannot write {}", path.display()))
 }
 
@@ -131,12 +149,9 @@ pub fn check_writable(path: &Path) -> Result<()> {
         ))
         .into());
     }
-    let probe = temp_path(&target);
-    match fs::File::create(&probe) {
-        Ok(_) => {
-            let _ = fs::remove_file(&probe);
-            Ok(())
-        }
+    // A probe file, removed when dropped.
+    match temp_beside(&target, "") {
+        Ok(_) => Ok(()),
         Err(e) => Err(InvalidInput(format!("cannot write {shown}: {e}")).into()),
     }
 }
@@ -213,6 +228,35 @@ mod tests {
         assert!(fs::symlink_metadata(&link).unwrap().file_type().is_symlink());
         assert_eq!(fs::read_to_string(&real).unwrap(), "new");
         assert_eq!(entries(&d), ["link.jsonl", "real.jsonl"]);
+        fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn a_file_planted_at_a_guessable_temporary_name_is_left_alone() {
+        let d = dir("planted");
+        let (victim, p) = (d.join("victim"), d.join("t.jsonl"));
+        fs::write(&victim, "precious").unwrap();
+        // The name the writer once used: a link there must not be followed.
+        let guess = d.join(format!(".t.jsonl.tmp{}", std::process::id()));
+        std::os::unix::fs::symlink(&victim, &guess).unwrap();
+        write_atomic(&p, b"new").unwrap();
+        check_writable(&p).unwrap();
+        assert_eq!(fs::read_to_string(&victim).unwrap(), "precious");
+        assert_eq!(fs::read_to_string(&p).unwrap(), "new");
+        let planted = guess.file_name().unwrap().to_string_lossy().into_owned();
+        assert_eq!(entries(&d), [planted.as_str(), "t.jsonl", "victim"]);
+        fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn a_new_file_gets_the_default_mode_not_the_temporary_ones() {
+        use std::os::unix::fs::PermissionsExt;
+        let d = dir("mode");
+        let (a, b) = (d.join("plain"), d.join("atomic"));
+        fs::write(&a, "x").unwrap();
+        write_atomic(&b, b"x").unwrap();
+        let mode = |p: &Path| fs::metadata(p).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode(&b), mode(&a));
         fs::remove_dir_all(&d).unwrap();
     }
 

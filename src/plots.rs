@@ -1,34 +1,23 @@
 //! The paper's figures for a run, as PNG: parts output per type, combined / intrinsic /
-//! extrinsic return, gradient-monitoring utilization, and the curriculum stage, each against
-//! episodes (or updates).
+//! extrinsic return, gradient-monitoring utilization, and (with a curriculum) the stage
+//! targets, each against episodes (or updates), with the legend beside the chart.
 
 use std::path::Path;
 use std::sync::OnceLock;
 
 use anyhow::{anyhow, Context, Result};
+
 use plotters::prelude::*;
 
-const FONTS: [&str; 3] = [
-    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
-    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
-    "/usr/share/fonts/TTF/DejaVuSans.ttf",
-];
+/// DejaVu Sans, embedded so that plots have text on any system (its licence, the Bitstream
+/// Vera licence, is `src/assets/DejaVuSans-LICENSE.txt` beside it).
+const FONT: &[u8] = include_bytes!("assets/DejaVuSans.ttf");
 
-/// Registers a system sans-serif font once; `false` if none was found (plots are then drawn
-/// without text).
+/// Registers the embedded font once; `false` only if it could not be read as a font (plots are
+/// then drawn without text).
 fn font_ready() -> bool {
     static READY: OnceLock<bool> = OnceLock::new();
-    *READY.get_or_init(|| {
-        for f in FONTS {
-            if let Ok(bytes) = std::fs::read(f) {
-                let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-                if plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).is_ok() {
-                    return true;
-                }
-            }
-        }
-        false
-    })
+    *READY.get_or_init(|| plotters::style::register_font("sans-serif", FontStyle::Normal, FONT).is_ok())
 }
 
 /// A CSV with a header: columns by name.
@@ -39,11 +28,14 @@ struct Table {
 
 impl Table {
     fn read(path: &Path) -> Result<Table> {
-        let text =
-            std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-        let mut lines = text.lines();
-        let header = lines.next().unwrap_or_default().split(',').map(str::to_owned).collect();
-        let rows = lines.map(|l| l.split(',').map(str::to_owned).collect()).collect();
+        let cannot = || format!("cannot read {}", path.display());
+        let mut r = csv::ReaderBuilder::new().flexible(true).from_path(path).with_context(cannot)?;
+        let header = r.headers().with_context(cannot)?.iter().map(str::to_owned).collect();
+        let rows = r
+            .records()
+            .map(|rec| rec.map(|rec| rec.iter().map(str::to_owned).collect()))
+            .collect::<std::result::Result<_, _>>()
+            .with_context(cannot)?;
         Ok(Table { header, rows })
     }
 
@@ -72,29 +64,33 @@ fn smooth(xs: &[f64], w: usize) -> Vec<f64> {
 }
 
 fn line_chart(path: &Path, title: &str, x_label: &str, series: &[(String, Vec<f64>)]) -> Result<()> {
-    // Drawn to a temporary file beside the target, then renamed: a kill leaves the old plot or
-    // the new one, never half of one. (The temporary name ends in .png: the encoder goes by it.)
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let tmp = path.with_file_name(format!(".tmp{}-{name}", std::process::id()));
-    let result = draw_chart(&tmp, title, x_label, series).and_then(|()| {
-        std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))
-    });
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
+    // Drawn to a temporary file beside the target (created exclusively, unpredictable name),
+    // then renamed: a kill leaves the old plot or the new one, never half of one. (The
+    // temporary name ends in .png: the encoder goes by it.)
+    let cannot = || format!("cannot write {}", path.display());
+    let tmp = crate::output::temp_beside(path, ".png").with_context(cannot)?;
+    draw_chart(tmp.path(), title, x_label, series)?;
+    crate::output::persist(tmp, path).with_context(cannot)
 }
+
+/// Width of the chart; the legend has its own column to the right of it, so it never covers
+/// a curve.
+const CHART_WIDTH: u32 = 900;
+const HEIGHT: u32 = 500;
 
 fn draw_chart(path: &Path, title: &str, x_label: &str, series: &[(String, Vec<f64>)]) -> Result<()> {
     let text = font_ready();
-    let root = BitMapBackend::new(path, (900, 500)).into_drawing_area();
+    let longest = series.iter().map(|(n, _)| n.chars().count()).max().unwrap_or(0) as u32;
+    let legend_width = if text { 50 + 8 * longest } else { 0 };
+    let root = BitMapBackend::new(path, (CHART_WIDTH + legend_width, HEIGHT)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
-    let n = series.iter().map(|(_, v)| v.len()).max().unwrap_or(0).max(2);
+    let (plot, legend) = root.split_horizontally(CHART_WIDTH);
+    let n = series.iter().map(|(_, v)| v.len()).max().unwrap_or(0).max(2) as u64;
     let finite = series.iter().flat_map(|(_, v)| v.iter().copied()).filter(|x| x.is_finite());
     let (lo, hi) = finite.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)));
     let (lo, hi) =
         if lo.is_finite() { (lo.min(0.0), if hi > lo { hi } else { lo + 1.0 }) } else { (0.0, 1.0) };
-    let mut builder = ChartBuilder::on(&root);
+    let mut builder = ChartBuilder::on(&plot);
     builder.margin(15).x_label_area_size(if text { 40 } else { 5 }).y_label_area_size(if text {
         60
     } else {
@@ -103,43 +99,47 @@ fn draw_chart(path: &Path, title: &str, x_label: &str, series: &[(String, Vec<f6
     if text {
         builder.caption(title, ("sans-serif", 20));
     }
-    let mut chart = builder.build_cartesian_2d(0f64..n as f64, lo..hi * 1.05).map_err(|e| anyhow!("{e}"))?;
+    // Episodes and updates are counted: whole numbers on the x axis.
+    let mut chart = builder.build_cartesian_2d(0u64..n, lo..hi * 1.05).map_err(|e| anyhow!("{e}"))?;
     if text {
-        chart.configure_mesh().x_desc(x_label).draw().map_err(|e| anyhow!("{e}"))?;
+        chart
+            .configure_mesh()
+            .x_desc(x_label)
+            .x_label_formatter(&|x| x.to_string())
+            .draw()
+            .map_err(|e| anyhow!("{e}"))?;
     }
     for (i, (name, ys)) in series.iter().enumerate() {
         let color = Palette99::pick(i).to_rgba();
-        let s = chart
+        chart
             .draw_series(LineSeries::new(
-                ys.iter().enumerate().filter(|(_, y)| y.is_finite()).map(|(x, &y)| (x as f64, y)),
+                ys.iter().enumerate().filter(|(_, y)| y.is_finite()).map(|(x, &y)| (x as u64, y)),
                 color.stroke_width(2),
             ))
             .map_err(|e| anyhow!("{e}"))?;
         if text {
-            s.label(name.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
+            let y = 60 + 24 * i as i32;
+            legend
+                .draw(&PathElement::new(vec![(10, y), (35, y)], color.stroke_width(2)))
+                .map_err(|e| anyhow!("{e}"))?;
+            legend
+                .draw(&Text::new(name.clone(), (42, y - 8), ("sans-serif", 15).into_font().color(&BLACK)))
+                .map_err(|e| anyhow!("{e}"))?;
         }
-    }
-    if text {
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(|e| anyhow!("{e}"))?;
     }
     root.present().map_err(|e| anyhow!("{e}"))?;
     Ok(())
 }
 
-/// Draws every figure of the run in `dir`.
-pub fn draw_run(dir: &Path) -> Result<()> {
+/// Draws every figure of the run in `dir`; the curriculum's stage plot only when the run has
+/// a curriculum.
+pub fn draw_run(dir: &Path, curriculum: bool) -> Result<()> {
     let ep = Table::read(&dir.join("episodes.csv"))?;
     let up = Table::read(&dir.join("updates.csv"))?;
     let w = (ep.rows.len() / 50).max(5);
-    let parts: Vec<(String, Vec<f64>)> = ep
-        .header
+    let types: Vec<&str> = ep.header.iter().filter_map(|h| h.strip_prefix("parts_")).collect();
+    let parts: Vec<(String, Vec<f64>)> = types
         .iter()
-        .filter_map(|h| h.strip_prefix("parts_"))
         .map(|t| (format!("{t} (moving mean of {w})"), smooth(&ep.col(&format!("parts_{t}")), w)))
         .collect();
     line_chart(&dir.join("parts.png"), "Parts output per type", "episode", &parts)?;
@@ -159,11 +159,34 @@ pub fn draw_run(dir: &Path) -> Result<()> {
         })
         .collect();
     line_chart(&dir.join("gm.png"), "Gradient-monitoring utilization", "update of the agent", &series)?;
-    line_chart(
-        &dir.join("stage.png"),
-        "Curriculum target",
-        "episode",
-        &[("target".to_string(), ep.col("target"))],
-    )?;
+    if curriculum {
+        let targets: Vec<(String, Vec<f64>)> =
+            types.iter().map(|t| (format!("{t} target"), ep.col(&format!("target_{t}")))).collect();
+        line_chart(&dir.join("stage.png"), "Curriculum target", "episode", &targets)?;
+    }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_embedded_font_registers() {
+        assert!(font_ready());
+    }
+
+    #[test]
+    fn a_type_name_with_a_comma_reads_back_as_one_column() {
+        let d = std::env::temp_dir().join(format!("rmc-plots-csv-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        let p = d.join("episodes.csv");
+        std::fs::write(&p, "episode,\"parts_A,1\",parts_B\n0,3,4\n1,5,6\n").unwrap();
+        let t = Table::read(&p).unwrap();
+        assert_eq!(t.header, ["episode", "parts_A,1", "parts_B"]);
+        assert_eq!(t.col("parts_A,1"), [3.0, 5.0]);
+        assert_eq!(t.col("parts_B"), [4.0, 6.0]);
+        std::fs::remove_dir_all(&d).unwrap();
+    }
 }

@@ -244,11 +244,20 @@ fn stats(xs: impl Iterator<Item = f64>) -> (f64, f64, f64) {
     (mean, min, max)
 }
 
+/// How many episodes ended each way, every outcome listed (zero counts too).
 fn outcome_counts(runs: &[(u64, EpisodeMetrics)]) -> Vec<(EndReason, usize)> {
     [EndReason::TargetReached, EndReason::Deadlock, EndReason::TimeLimit, EndReason::DecisionLimit]
         .into_iter()
         .map(|r| (r, runs.iter().filter(|(_, m)| m.outcome == r).count()))
-        .filter(|(_, n)| *n > 0)
+        .collect()
+}
+
+/// Makespans in seconds of the episodes that reached the target (a deadlock's or a limit's end
+/// time is no makespan).
+fn reached_makespans(runs: &[(u64, EpisodeMetrics)]) -> Vec<f64> {
+    runs.iter()
+        .filter(|(_, m)| m.outcome == EndReason::TargetReached)
+        .map(|(_, m)| rmc_engine::time::ticks_to_seconds(m.makespan))
         .collect()
 }
 
@@ -266,8 +275,14 @@ pub fn statistics(sc: &Scenario, policy: &str, runs: &[(u64, EpisodeMetrics)]) -
         outcome_counts(runs).iter().map(|(r, n)| format!("{} {n}", r.as_str())).collect();
     let _ = writeln!(out, "outcomes  {}\n", counts.join("  "));
     let mut rows = vec![vec!["".into(), "mean".into(), "min".into(), "max".into()]];
-    let (mean, min, max) = stats(runs.iter().map(|(_, m)| rmc_engine::time::ticks_to_seconds(m.makespan)));
-    rows.push(vec!["makespan (s)".into(), format!("{mean:.3}"), format!("{min:.3}"), format!("{max:.3}")]);
+    let reached = reached_makespans(runs);
+    let label = format!("makespan (s), {} reached", reached.len());
+    if reached.is_empty() {
+        rows.push(vec![label, "-".into(), "-".into(), "-".into()]);
+    } else {
+        let (mean, min, max) = stats(reached.into_iter());
+        rows.push(vec![label, format!("{mean:.3}"), format!("{min:.3}"), format!("{max:.3}")]);
+    }
     for (i, t) in sc.types.iter().enumerate() {
         let (mean, min, max) = stats(runs.iter().map(|(_, m)| m.types[i].parts_out as f64));
         rows.push(vec![format!("{} out", t.name), format!("{mean:.2}"), format!("{min}"), format!("{max}")]);
@@ -280,12 +295,20 @@ pub fn statistics(sc: &Scenario, policy: &str, runs: &[(u64, EpisodeMetrics)]) -
 
 pub fn runs_json(sc: &Scenario, policy: &str, runs: &[(u64, EpisodeMetrics)]) -> Value {
     let episodes: Vec<Value> = runs.iter().map(|(seed, m)| json!({"seed": seed, "metrics": m})).collect();
-    let (mean, min, max) = stats(runs.iter().map(|(_, m)| rmc_engine::time::ticks_to_seconds(m.makespan)));
+    let reached = reached_makespans(runs);
+    // Over the episodes that reached the target only; null when none did.
+    let makespan = if reached.is_empty() {
+        Value::Null
+    } else {
+        let n = reached.len();
+        let (mean, min, max) = stats(reached.into_iter());
+        json!({"mean": mean, "min": min, "max": max, "episodes": n})
+    };
     json!({
         "scenario": sc.name,
         "policy": policy,
         "episodes": episodes,
-        "makespan_s": {"mean": mean, "min": min, "max": max},
+        "makespan_s": makespan,
         "outcomes": outcome_counts(runs).into_iter().map(|(r, n)| (r.as_str().to_owned(), json!(n))).collect::<serde_json::Map<_, _>>(),
     })
 }

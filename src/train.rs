@@ -35,7 +35,7 @@ pub struct TrainArgs {
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// Override the episode budget.
-    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    #[arg(long, value_parser = crate::cli::episodes_in(u64::MAX))]
     pub episodes: Option<u64>,
     /// Threads stepping the environments (results do not depend on it).
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=256))]
@@ -59,13 +59,12 @@ pub struct EvalArgs {
     #[arg(long)]
     pub scenario: Option<PathBuf>,
     /// Episodes per policy (seeds 1..=K).
-    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    #[arg(long, default_value_t = 20, value_parser = crate::cli::episodes_in(100_000))]
     pub episodes: u64,
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
 }
-
 /// Appends records to CSV files, a whole line per write, and knows their lengths.
 struct CsvRecorder {
     episodes: File,
@@ -79,9 +78,20 @@ fn io_err(e: std::io::Error) -> LearnError {
     LearnError::Io(e.to_string())
 }
 
+/// One CSV record, quoted where a field needs it (a type name with a comma), with its newline.
+fn csv_line<I, F>(fields: I) -> std::io::Result<Vec<u8>>
+where
+    I: IntoIterator<Item = F>,
+    F: AsRef<[u8]>,
+{
+    let mut w = csv::WriterBuilder::new().terminator(csv::Terminator::Any(b'\n')).from_writer(Vec::new());
+    w.write_record(fields)?;
+    w.into_inner().map_err(|e| std::io::Error::other(e.to_string()))
+}
+
 impl CsvRecorder {
-    fn append(file: &mut File, len: &mut u64, line: &str) -> std::result::Result<(), LearnError> {
-        file.write_all(line.as_bytes()).map_err(io_err)?;
+    fn append(file: &mut File, len: &mut u64, line: &[u8]) -> std::result::Result<(), LearnError> {
+        file.write_all(line).map_err(io_err)?;
         file.flush().map_err(io_err)?;
         *len += line.len() as u64;
         Ok(())
@@ -90,21 +100,18 @@ impl CsvRecorder {
 
 impl Recorder for CsvRecorder {
     fn episode(&mut self, r: &EpisodeRecord) -> std::result::Result<(), LearnError> {
-        let parts: Vec<String> = r.parts.iter().map(u64::to_string).collect();
-        let line = format!(
-            "{},{},{},{},{},{},{:.3},{},{},{},{}\n",
-            r.episode,
-            r.env,
-            r.stage,
-            r.target,
-            r.outcome,
-            parts.join(","),
-            r.makespan_s,
-            r.ext_return,
-            r.int_return,
-            r.combined_return,
-            r.decisions
-        );
+        let mut fields = vec![r.episode.to_string(), r.env.to_string(), r.stage.to_string()];
+        fields.extend(r.targets.iter().map(u64::to_string));
+        fields.push(r.outcome.clone());
+        fields.extend(r.parts.iter().map(u64::to_string));
+        fields.extend([
+            format!("{:.3}", r.makespan_s),
+            r.ext_return.to_string(),
+            r.int_return.to_string(),
+            r.combined_return.to_string(),
+            r.decisions.to_string(),
+        ]);
+        let line = csv_line(&fields).map_err(io_err)?;
         let len = self.lengths.entry("episodes.csv".into()).or_default();
         Self::append(&mut self.episodes, len, &line)?;
         self.last = Some(r.clone());
@@ -113,43 +120,99 @@ impl Recorder for CsvRecorder {
 
     fn update(&mut self, r: &UpdateRecord) -> std::result::Result<(), LearnError> {
         let s = &r.stats;
-        let line = format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
-            r.update,
-            r.agent,
-            r.episodes,
-            s.transitions,
-            s.policy_loss,
-            s.value_loss,
-            s.entropy,
-            s.inverse_loss,
-            s.forward_loss,
-            s.int_reward_mean,
-            s.grad_norm,
-            s.utilization,
-            s.lf
-        );
+        let line = csv_line([
+            r.update.to_string(),
+            r.agent.to_string(),
+            r.episodes.to_string(),
+            s.transitions.to_string(),
+            s.policy_loss.to_string(),
+            s.value_loss.to_string(),
+            s.entropy.to_string(),
+            s.inverse_loss.to_string(),
+            s.forward_loss.to_string(),
+            s.int_reward_mean.to_string(),
+            s.grad_norm.to_string(),
+            s.utilization.to_string(),
+            s.lf.to_string(),
+        ])
+        .map_err(io_err)?;
         let len = self.lengths.entry("updates.csv".into()).or_default();
         Self::append(&mut self.updates, len, &line)
     }
 }
 
-fn episodes_header(type_names: &[String]) -> String {
-    let parts: Vec<String> = type_names.iter().map(|t| format!("parts_{t}")).collect();
-    format!(
-        "episode,env,stage,target,outcome,{},makespan_s,ext_return,int_return,combined_return,decisions\n",
-        parts.join(",")
-    )
+/// The header of `episodes.csv`: a target and a parts column per type.
+fn episodes_header(type_names: &[String]) -> std::io::Result<Vec<u8>> {
+    let mut cols: Vec<String> = ["episode", "env", "stage"].map(String::from).to_vec();
+    cols.extend(type_names.iter().map(|t| format!("target_{t}")));
+    cols.push("outcome".into());
+    cols.extend(type_names.iter().map(|t| format!("parts_{t}")));
+    cols.extend(["makespan_s", "ext_return", "int_return", "combined_return", "decisions"].map(String::from));
+    csv_line(&cols)
 }
 
 const UPDATES_HEADER: &str = "update,agent,episodes,transitions,policy_loss,value_loss,entropy,inverse_loss,forward_loss,int_reward_mean,grad_norm,utilization,lf\n";
 
-fn load_config(path: &Path) -> Result<(TrainConfig, PathBuf)> {
+/// How a config is written, for the message that a cell was given instead.
+const CONFIG_EXAMPLE: &str = "Train(scenario: \"../srmc.ron\", seed: 1, episodes: 1000, icm: (), gm: ())";
+
+/// The first word of RON text after comments and attributes: `Scenario` for a cell, `Train`
+/// for a training config.
+pub fn leading_word(src: &str) -> &str {
+    let mut rest = src;
+    loop {
+        rest = rest.trim_start();
+        if let Some(r) = rest.strip_prefix("//") {
+            rest = r.split_once('\n').map_or("", |(_, r)| r);
+        } else if let Some(r) = rest.strip_prefix("/*") {
+            rest = r.split_once("*/").map_or("", |(_, r)| r);
+        } else if let Some(r) = rest.strip_prefix("#![") {
+            rest = r.split_once(']').map_or("", |(_, r)| r);
+        } else {
+            break;
+        }
+    }
+    let end = rest.find(|c: char| !(c.is_alphanumeric() || c == '_')).unwrap_or(rest.len());
+    &rest[..end]
+}
+
+/// A training config, checked, with its cell: the scenario path is resolved against the
+/// config's folder, and the curriculum is checked against the cell's quantities.
+pub struct LoadedConfig {
+    pub cfg: TrainConfig,
+    pub scenario_path: PathBuf,
+    pub scenario_text: String,
+    pub cell: Arc<Scenario>,
+}
+
+pub fn load_config(path: &Path) -> Result<LoadedConfig> {
     let src = read_text(path)?;
-    let cfg =
-        TrainConfig::from_ron(&src, &path.display().to_string()).map_err(|e| InvalidInput(e.to_string()))?;
-    let scenario = path.parent().unwrap_or(Path::new(".")).join(&cfg.scenario);
-    Ok((cfg, scenario))
+    let shown = path.display().to_string();
+    if leading_word(&src) == "Scenario" {
+        return Err(InvalidInput(format!(
+            "{shown} is a cell (a Scenario), not a training config; rmc train takes a config \
+             that names its cell, such as {CONFIG_EXAMPLE} (see scenarios/train/README.md)"
+        ))
+        .into());
+    }
+    let cfg = TrainConfig::from_ron(&src, &shown).map_err(|e| InvalidInput(e.to_string()))?;
+    let scenario_path = path.parent().unwrap_or(Path::new(".")).join(&cfg.scenario);
+    let at = TrainConfig::position(&src, "scenario").map(|(l, c)| format!(":{l}:{c}")).unwrap_or_default();
+    let scenario_text = read_text(&scenario_path).map_err(|e| {
+        let resolved = std::path::absolute(&scenario_path).unwrap_or_else(|_| scenario_path.clone());
+        let cause = e.to_string();
+        let cause = cause.rsplit_once(": ").map_or(cause.as_str(), |(_, c)| c);
+        InvalidInput(format!(
+            "{shown}{at}: scenario \"{}\" resolves to {}, which cannot be read: {cause}",
+            cfg.scenario,
+            resolved.display()
+        ))
+    })?;
+    let cell = Scenario::from_ron(&scenario_text, &scenario_path.display().to_string())
+        .map(Arc::new)
+        .map_err(|e| InvalidInput(e.to_string()))?;
+    cfg.check_cell(&src, &shown, &cell).map_err(|e| InvalidInput(e.to_string()))?;
+    Ok(LoadedConfig { cfg, scenario_path, scenario_text, cell })
 }
 
 fn load_cell(path: &Path) -> Result<Arc<Scenario>> {
@@ -173,9 +236,56 @@ fn reopen(path: &Path, len: u64) -> Result<File> {
     Ok(f)
 }
 
+/// Whether `dir` may be replaced by `train --force`: an empty folder, or one holding an rmc
+/// run (its config, cell and checkpoint).
+fn is_run_folder(dir: &Path) -> bool {
+    let empty = fs::read_dir(dir).is_ok_and(|mut d| d.next().is_none());
+    empty || ["config.ron", "scenario.ron", "checkpoint.json"].iter().all(|f| dir.join(f).is_file())
+}
+
+/// Per-type targets in words: "20 of each type", or "WP1 6, WP2 5, WP3 4".
+fn targets_text(type_names: &[String], targets: &[u64]) -> String {
+    match targets {
+        [first, rest @ ..] if rest.iter().all(|t| t == first) => format!("{first} of each type"),
+        _ => type_names.iter().zip(targets).map(|(n, t)| format!("{n} {t}")).collect::<Vec<_>>().join(", "),
+    }
+}
+
+/// The progress bar's template: 42 columns before the message, which is cut to the terminal.
+const PROGRESS_TEMPLATE: &str = "{elapsed_precise} [{bar:20}] {pos}/{len} {wide_msg}";
+
+/// The progress bar's message for the last episode: parts out of targets per type, returns,
+/// and the curriculum stage when there is a curriculum.
+fn progress_message(r: &EpisodeRecord, type_names: &[String], curriculum: bool) -> String {
+    let mut msg = String::new();
+    if curriculum {
+        msg.push_str(&format!("stage {} | ", r.stage));
+    }
+    for (i, (t, p)) in type_names.iter().zip(&r.parts).enumerate() {
+        let target = r.targets.get(i).copied().unwrap_or(r.target);
+        msg.push_str(&format!("{t} {p}/{target} "));
+    }
+    msg.push_str(&format!("| ext {:.2} int {:.2}", r.ext_return, r.int_return));
+    msg
+}
+
+/// Wall-clock time of a run over all its segments: what earlier segments recorded in the
+/// checkpoint this one started from, plus this segment's time.
+struct Wall {
+    before: f64,
+    started: Instant,
+    to_first_success: Option<f64>,
+}
+
+impl Wall {
+    fn now(&self) -> f64 {
+        self.before + self.started.elapsed().as_secs_f64()
+    }
+}
+
 pub fn train(args: &TrainArgs) -> Result<()> {
     let started = Instant::now();
-    let (mut trainer, dir, mut rec) = match &args.resume {
+    let (mut trainer, dir, mut rec, mut wall, was_finished) = match &args.resume {
         Some(dir) => {
             let ck_path = dir.join("checkpoint.json");
             let text = read_text(&ck_path)?;
@@ -195,22 +305,40 @@ pub fn train(args: &TrainArgs) -> Result<()> {
             let sc = load_cell(&dir.join("scenario.ron"))?;
             let type_names = sc.types.iter().map(|t| t.name.clone()).collect();
             let lengths = ck.file_lengths.clone();
+            let wall =
+                Wall { before: ck.wall_seconds, started, to_first_success: ck.wall_seconds_to_first_success };
+            let trainer = Trainer::resume(ck, sc)
+                .map_err(|e| anyhow::anyhow!("cannot resume from {}: {e}", dir.display()))?;
+            let finished = trainer.finished();
+            if finished && dir.join("summary.json").is_file() {
+                // Nothing to do: every file stays as it is.
+                outln!(
+                    "run folder  {} is finished ({} episodes); nothing was changed",
+                    dir.display(),
+                    trainer.episodes_ended()
+                );
+                outln!(
+                    "next        rmc train --resume {} --episodes N, with N > {}, trains it further",
+                    dir.display(),
+                    trainer.episodes_ended()
+                );
+                return Ok(());
+            }
             let episodes =
                 reopen(&dir.join("episodes.csv"), lengths.get("episodes.csv").copied().unwrap_or(0))?;
             let updates = reopen(&dir.join("updates.csv"), lengths.get("updates.csv").copied().unwrap_or(0))?;
-            let trainer = Trainer::resume(ck, sc)
-                .map_err(|e| anyhow::anyhow!("cannot resume from {}: {e}", dir.display()))?;
-            (trainer, dir.clone(), CsvRecorder { episodes, updates, lengths, last: None, type_names })
+            let rec = CsvRecorder { episodes, updates, lengths, last: None, type_names };
+            (trainer, dir.clone(), rec, wall, finished)
         }
         None => {
             let (mut cfg, scenario_text, stem) = match &args.config {
                 Some(p) => {
-                    let (cfg, sp) = load_config(p)?;
+                    let loaded = load_config(p)?;
                     let stem = p
                         .file_stem()
                         .map(|s| s.to_string_lossy().into_owned())
                         .unwrap_or_else(|| "run".into());
-                    (cfg, (read_text(&sp)?, sp.display().to_string()), stem)
+                    (loaded.cfg, (loaded.scenario_text, loaded.scenario_path.display().to_string()), stem)
                 }
                 None => (
                     TrainConfig::default_srmc(),
@@ -260,6 +388,14 @@ pub fn train(args: &TrainArgs) -> Result<()> {
                 if !dir.is_dir() {
                     return Err(InvalidInput(format!("{} exists and is not a folder", dir.display())).into());
                 }
+                if !is_run_folder(&dir) {
+                    return Err(InvalidInput(format!(
+                        "{} is not an rmc run folder (no config.ron, scenario.ron and checkpoint.json); \
+                         --force replaces only a run, so choose another --out",
+                        dir.display()
+                    ))
+                    .into());
+                }
                 fs::remove_dir_all(&dir).with_context(|| format!("cannot replace {}", dir.display()))?;
             }
             fs::create_dir_all(&dir)
@@ -278,8 +414,8 @@ pub fn train(args: &TrainArgs) -> Result<()> {
                 .as_bytes(),
             )?;
             let type_names: Vec<String> = sc.types.iter().map(|t| t.name.clone()).collect();
-            let eh = episodes_header(&type_names);
-            write_atomic(&dir.join("episodes.csv"), eh.as_bytes())?;
+            let eh = episodes_header(&type_names)?;
+            write_atomic(&dir.join("episodes.csv"), &eh)?;
             write_atomic(&dir.join("updates.csv"), UPDATES_HEADER.as_bytes())?;
             let mut lengths = BTreeMap::new();
             lengths.insert("episodes.csv".to_string(), eh.len() as u64);
@@ -287,95 +423,92 @@ pub fn train(args: &TrainArgs) -> Result<()> {
             let episodes = OpenOptions::new().append(true).open(dir.join("episodes.csv"))?;
             let updates = OpenOptions::new().append(true).open(dir.join("updates.csv"))?;
             let trainer = Trainer::new(cfg, sc).map_err(|e| InvalidInput(e.to_string()))?;
-            (trainer, dir, CsvRecorder { episodes, updates, lengths, last: None, type_names })
+            let rec = CsvRecorder { episodes, updates, lengths, last: None, type_names };
+            (trainer, dir, rec, Wall { before: 0.0, started, to_first_success: None }, false)
         }
     };
 
     if args.resume.is_none() {
         // A first checkpoint at once, so a run killed at any moment can be resumed.
-        save_checkpoint(&trainer, &rec, &dir)?;
+        save_checkpoint(&trainer, &rec, &dir, &wall)?;
     }
+    let curriculum = trainer.cfg.curriculum.is_some();
     let budget = trainer.cfg.episodes;
     let bar = ProgressBar::new(budget);
     bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} episodes  {msg}")
+        ProgressStyle::with_template(PROGRESS_TEMPLATE)
             .unwrap_or_else(|_| ProgressStyle::default_bar())
             .progress_chars("=> "),
     );
     bar.set_position(trainer.episodes_ended());
     let every = trainer.cfg.checkpoint_every;
     let mut next_ck = trainer.episodes_ended().checked_div(every).map_or(u64::MAX, |k| (k + 1) * every);
-    let mut first_success_wall = None;
+    let mut first_success_known = trainer.first_success().is_some();
     while !trainer.finished() {
         trainer.tick(&mut rec).map_err(|e| anyhow::anyhow!("training failed: {e}"))?;
-        if first_success_wall.is_none() && trainer.first_success().is_some() {
-            first_success_wall = Some(started.elapsed().as_secs_f64());
+        if !first_success_known && trainer.first_success().is_some() {
+            first_success_known = true;
+            wall.to_first_success = Some(wall.now());
         }
         if trainer.episodes_ended() >= next_ck && !trainer.finished() {
-            save_checkpoint(&trainer, &rec, &dir)?;
+            save_checkpoint(&trainer, &rec, &dir, &wall)?;
             next_ck += every;
         }
         bar.set_position(trainer.episodes_ended().min(budget));
         if let Some(r) = &rec.last {
-            let parts: Vec<String> =
-                rec.type_names.iter().zip(&r.parts).map(|(t, p)| format!("{t} {p}/{}", r.target)).collect();
-            bar.set_message(format!(
-                "stage {} | {} | ext {:.2} int {:.2}",
-                trainer.stage(),
-                parts.join(" "),
-                r.ext_return,
-                r.int_return
-            ));
+            bar.set_message(progress_message(r, &rec.type_names, curriculum));
         }
     }
     // The last checkpoint is taken before the flush below, whose lines it does not count: a
     // run continued with `--resume DIR --episodes N` cuts them and goes on exactly as if it had
-    // never stopped.
-    save_checkpoint(&trainer, &rec, &dir)?;
+    // never stopped. A run that was already finished (killed after its last checkpoint) keeps
+    // that checkpoint as it is.
+    if !was_finished {
+        wall.before = wall.now();
+        wall.started = Instant::now();
+        save_checkpoint(&trainer, &rec, &dir, &wall)?;
+    }
+    let wall_total = wall.before;
     trainer.flush(&mut rec).map_err(|e| anyhow::anyhow!("{e}"))?;
     bar.finish_and_clear();
-    let wall = started.elapsed().as_secs_f64();
+    let targets = trainer.stage_targets();
     let summary = serde_json::json!({
         "episodes": trainer.episodes_ended(),
         "updates": trainer.updates(),
         "first_episode_at_final_target": trainer.first_success(),
         "final_stage": trainer.stage(),
         "final_stage_target": trainer.stage_target(),
-        "wall_seconds": wall,
-        "wall_seconds_to_first_success": first_success_wall,
+        "final_stage_targets": rec.type_names.iter().zip(&targets).map(|(n, t)| (n.clone(), serde_json::json!(t))).collect::<serde_json::Map<_, _>>(),
+        "wall_seconds": wall_total,
+        "wall_seconds_to_first_success": wall.to_first_success,
     });
     write_atomic(&dir.join("summary.json"), serde_json::to_string_pretty(&summary)?.as_bytes())?;
     if !args.no_plots {
-        plots::draw_run(&dir)?;
+        plots::draw_run(&dir, curriculum)?;
     }
-    println!("run folder  {}", dir.display());
-    println!("episodes    {} ({} updates) in {wall:.1} s", trainer.episodes_ended(), trainer.updates());
+    let targets = targets_text(&rec.type_names, &targets);
+    outln!("run folder  {}", dir.display());
+    outln!("episodes    {} ({} updates) in {wall_total:.1} s", trainer.episodes_ended(), trainer.updates());
     match trainer.first_success() {
-        Some(e) => {
-            println!("target      {} of each type first reached in episode {e}", trainer.stage_target())
+        Some(e) => outln!("target      {targets} first reached in episode {e}"),
+        None if curriculum => {
+            outln!("target      final target not reached (curriculum stage {}, {targets})", trainer.stage())
         }
-        None if trainer.cfg.curriculum.is_some() => println!(
-            "target      final target not reached (curriculum stage {}, target {} of each type)",
-            trainer.stage(),
-            trainer.stage_target()
-        ),
-        None => println!(
-            "target      {} of each type not reached yet; try more --episodes",
-            trainer.stage_target()
-        ),
+        None => outln!("target      {targets} not reached yet; try more --episodes"),
     }
-    println!("next        rmc eval {}", dir.display());
+    outln!("next        rmc eval {}", dir.display());
     Ok(())
 }
 
-fn save_checkpoint(t: &Trainer, rec: &CsvRecorder, dir: &Path) -> Result<()> {
-    let ck = t.checkpoint(rec.lengths.clone()).map_err(|e| anyhow::anyhow!("{e}"))?;
+fn save_checkpoint(t: &Trainer, rec: &CsvRecorder, dir: &Path, wall: &Wall) -> Result<()> {
+    let mut ck = t.checkpoint(rec.lengths.clone()).map_err(|e| anyhow::anyhow!("{e}"))?;
+    ck.wall_seconds = wall.now();
+    ck.wall_seconds_to_first_success = wall.to_first_success;
     write_atomic(&dir.join("checkpoint.json"), serde_json::to_string(&ck)?.as_bytes())?;
     let policy = t.policy().map_err(|e| anyhow::anyhow!("{e}"))?;
     write_atomic(&dir.join("policy.json"), serde_json::to_string(&policy)?.as_bytes())?;
     Ok(())
 }
-
 /// Reads a policy from a run folder, a checkpoint or a policy file.
 pub fn load_policy(path: &Path) -> Result<(PolicyFile, Option<PathBuf>)> {
     // `runs/x/checkpoint` and `runs/x/policy` name the files without their extension.
@@ -444,19 +577,19 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
             .iter()
             .map(|(n, r, p, m)| serde_json::json!({"policy": n, "target_reached": r, "episodes": args.episodes, "mean_parts_out": p, "mean_makespan_s": m}))
             .collect();
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&serde_json::json!({"scenario": sc.name, "results": v}))?
-        );
+        outln!("{}", serde_json::to_string_pretty(&serde_json::json!({"scenario": sc.name, "results": v}))?);
         return Ok(());
     }
-    println!("scenario {}  {} episodes per policy (seeds 1..={})\n", sc.name, args.episodes, args.episodes);
-    println!(
+    outln!("scenario {}  {} episodes per policy (seeds 1..={})\n", sc.name, args.episodes, args.episodes);
+    outln!(
         "{:<10} {:>15} {:>15} {:>24}",
-        "policy", "target reached", "mean parts out", "mean makespan (reached)"
+        "policy",
+        "target reached",
+        "mean parts out",
+        "mean makespan (reached)"
     );
     for (n, r, p, m) in rows {
-        println!(
+        outln!(
             "{:<10} {:>15} {:>15.1} {:>24}",
             n,
             format!("{r}/{}", args.episodes),

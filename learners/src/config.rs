@@ -220,6 +220,42 @@ impl TrainConfig {
         }
     }
 
+    /// Checks the config against its cell: no curriculum target may exceed a type's quantity
+    /// (a stage sets every type's target to its value). `src` and `file` are the config's text
+    /// and name, for positions.
+    pub fn check_cell(&self, src: &str, file: &str, cell: &rmc_engine::Scenario) -> Result<(), ConfigErrors> {
+        let Some(c) = &self.curriculum else { return Ok(()) };
+        let Some(smallest) = cell.types.iter().min_by_key(|t| t.quantity) else { return Ok(()) };
+        let loc = Locator::new(src);
+        let errs: Vec<ConfigError> = c
+            .targets
+            .iter()
+            .enumerate()
+            .filter(|(_, &t)| t > smallest.quantity)
+            .map(|(i, &t)| ConfigError {
+                file: file.into(),
+                pos: loc
+                    .locate(&[Seg::Field("curriculum"), Seg::Field("targets"), Seg::Index(i)])
+                    .map(|p| (p.line, p.col)),
+                message: format!(
+                    "curriculum target {t} exceeds the quantity of type {} ({}) in \"{}\"",
+                    smallest.name, smallest.quantity, cell.name
+                ),
+            })
+            .collect();
+        if errs.is_empty() {
+            Ok(())
+        } else {
+            Err(ConfigErrors(errs))
+        }
+    }
+
+    /// Where `field` (a top-level field, such as `scenario`) is written in `src`: line and
+    /// column of its value.
+    pub fn position(src: &str, field: &'static str) -> Option<(usize, usize)> {
+        Locator::new(src).locate(&[Seg::Field(field)]).map(|p| (p.line, p.col))
+    }
+
     /// Every out-of-range value, with its path.
     pub fn problems(&self) -> Vec<(Vec<Seg>, String)> {
         use Seg::Field as F;
@@ -343,6 +379,17 @@ impl TrainConfig {
                 vec![F("curriculum"), F("targets")],
                 "curriculum targets must be > 0".into(),
             );
+            if let Some(i) = (1..c.targets.len()).find(|&i| c.targets[i] < c.targets[i - 1]) {
+                need(
+                    false,
+                    vec![F("curriculum"), F("targets"), Seg::Index(i)],
+                    format!(
+                        "curriculum target {} comes after {}; the targets must not decrease",
+                        c.targets[i],
+                        c.targets[i - 1]
+                    ),
+                );
+            }
             need(c.window > 0, vec![F("curriculum"), F("window")], "curriculum.window must be > 0".into());
             need(
                 c.threshold.is_finite() && c.threshold > 0.0 && c.threshold <= 1.0,

@@ -1,6 +1,14 @@
 //! The one module that touches candle: tanh MLPs whose forward and backward run in candle, with
 //! parameters, gradients and optimizer state exchanged with the rest of the crate as plain
 //! `Vec<f32>` so that gradient monitoring, optimizers and checkpoints stay simple and exact.
+//!
+//! Threads: candle's CPU kernels read `RAYON_NUM_THREADS` on every matrix product and, without
+//! it, ask the OS for the core count each time, which is slow. This library does not touch the
+//! environment (setting it while other threads may read it is unsound); a program sets
+//! `RAYON_NUM_THREADS=1` itself at start, before it starts any thread — the `rmc` binary does,
+//! and `.cargo/config.toml` does for the tests and benches. Batches are small and the
+//! environments are what runs in parallel, so one thread per product is the fast choice;
+//! results do not depend on it.
 
 use candle_core::{DType, Device, Tensor, Var, D};
 use rand_core::RngCore;
@@ -13,15 +21,6 @@ pub type Result<T> = std::result::Result<T, LearnError>;
 impl From<candle_core::Error> for LearnError {
     fn from(e: candle_core::Error) -> Self {
         LearnError::Tensor(e.to_string())
-    }
-}
-
-/// Pins candle's CPU thread count (it reads `RAYON_NUM_THREADS` on every matmul and otherwise
-/// asks the OS each time, which is slow). One thread: batches are small, and environments are
-/// what runs in parallel.
-pub fn pin_threads() {
-    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
-        std::env::set_var("RAYON_NUM_THREADS", "1");
     }
 }
 

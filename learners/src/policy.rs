@@ -5,7 +5,7 @@ use rmc_engine::{Action, Controller, DecisionPoint, ObsLayout, Scenario, Sim};
 
 use crate::agent::Agent;
 use crate::config::AgentsMode;
-use crate::train::{observe, to_action, PolicyFile};
+use crate::train::{action_lists, action_mismatch, observe, to_action, PolicyFile, POLICY_VERSION};
 use crate::LearnError;
 
 /// Acts with the most probable feasible action of each robot's agent.
@@ -19,19 +19,36 @@ pub struct LearnedPolicy {
 }
 
 impl LearnedPolicy {
-    /// The policy of `file` for `scenario`; the observation features must match the ones it
-    /// was trained on.
+    /// The policy of `file` for `scenario`; the actions (per robot: link and type, in order)
+    /// and the observation features must be the ones it was trained on, or the error names
+    /// the first difference.
     pub fn new(file: &PolicyFile, scenario: &Scenario) -> Result<LearnedPolicy, LearnError> {
-        crate::nn::pin_threads();
+        let refuse = |why: String| {
+            LearnError::Checkpoint(format!(
+                "the policy was trained on \"{}\" and does not fit \"{}\": {why}",
+                file.scenario_name, scenario.name
+            ))
+        };
+        if file.version < POLICY_VERSION {
+            return Err(LearnError::Checkpoint(format!(
+                "the policy file has format {}, without the action lists that format {POLICY_VERSION} \
+                 checks against a cell; train the run again with this rmc",
+                file.version
+            )));
+        }
+        if let Some(why) = action_mismatch(&file.actions, &action_lists(scenario)) {
+            return Err(refuse(why));
+        }
         let layout = ObsLayout::new(scenario);
         if layout.names() != file.obs_features.as_slice() {
-            return Err(LearnError::Checkpoint(format!(
-                "the policy was trained on \"{}\" ({} observation features); \"{}\" has {} different ones",
-                file.scenario_name,
-                file.obs_features.len(),
-                scenario.name,
-                layout.len()
-            )));
+            let (ours, theirs) = (&file.obs_features, layout.names());
+            let why = match ours.iter().zip(theirs).position(|(a, b)| a != b) {
+                Some(i) => {
+                    format!("observation feature {i} is {} for it, {} in the cell", ours[i], theirs[i])
+                }
+                None => format!("it has {} observation features, the cell {}", ours.len(), theirs.len()),
+            };
+            return Err(refuse(why));
         }
         let agents = file.agents.iter().map(Agent::from_state).collect::<Result<Vec<_>, _>>()?;
         let expected = match file.mode {

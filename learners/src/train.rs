@@ -14,7 +14,7 @@ use rmc_engine::{Action, DecisionPoint, EndReason, ObsLayout, RobotId, Scenario,
 
 use crate::agent::{Agent, AgentState, Transition, UpdateStats, MASKED};
 use crate::config::{AgentsMode, TrainConfig};
-use crate::nn::{self, Result};
+use crate::nn::Result;
 use crate::LearnError;
 
 /// Format version of checkpoints.
@@ -26,7 +26,11 @@ pub struct EpisodeRecord {
     pub episode: u64,
     pub env: usize,
     pub stage: usize,
+    /// The largest of the per-type targets (all equal under a curriculum).
     pub target: u64,
+    /// Each type's target (its source quantity in the episode's stage), in the cell's order.
+    #[serde(default)]
+    pub targets: Vec<u64>,
     pub outcome: String,
     pub parts: Vec<u64>,
     pub makespan_s: f64,
@@ -138,16 +142,103 @@ pub struct Checkpoint {
     streak: u64,
     /// Byte lengths of the run's metric files when the checkpoint was taken.
     pub file_lengths: BTreeMap<String, u64>,
+    /// Wall-clock seconds spent training up to this checkpoint, over every segment of the run
+    /// (kept by the program that drives the trainer; 0 if it keeps none).
+    #[serde(default)]
+    pub wall_seconds: f64,
+    /// Wall-clock seconds from the run's start to its first episode at the final target.
+    #[serde(default)]
+    pub wall_seconds_to_first_success: Option<f64>,
 }
 
-/// A learned policy, for evaluation and simulation: the agents' networks only.
+/// Format version of policy files. Version 2 added the action lists; a version-1 file is
+/// refused (its actions cannot be checked against a cell).
+pub const POLICY_VERSION: u32 = 2;
+
+/// A learned policy, for evaluation and simulation: the agents' networks, and the observation
+/// features and actions their inputs and outputs mean.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PolicyFile {
     pub version: u32,
     pub mode: AgentsMode,
     pub scenario_name: String,
     pub obs_features: Vec<String>,
+    /// Per robot, in order, the moves its action indices stand for (Wait is the last index).
+    #[serde(default)]
+    pub actions: Vec<RobotActions>,
     pub agents: Vec<AgentState>,
+}
+
+/// One robot's actions, in the order of its action indices.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RobotActions {
+    pub robot: String,
+    pub moves: Vec<MoveName>,
+}
+
+/// A move by names: the link `from -> to` carrying a workpiece of type `ty`.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct MoveName {
+    pub from: String,
+    pub to: String,
+    #[serde(rename = "type")]
+    pub ty: String,
+}
+
+impl std::fmt::Display for MoveName {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} -> {} ({})", self.from, self.to, self.ty)
+    }
+}
+
+/// Every robot's action list in `sc`, by names.
+pub fn action_lists(sc: &Scenario) -> Vec<RobotActions> {
+    sc.robots
+        .iter()
+        .map(|r| RobotActions {
+            robot: r.name.clone(),
+            moves: r
+                .actions
+                .iter()
+                .map(|m| {
+                    let l = sc.link(m.link);
+                    MoveName {
+                        from: sc.station(l.from).name.clone(),
+                        to: sc.station(l.to).name.clone(),
+                        ty: sc.wp_type(m.ty).name.clone(),
+                    }
+                })
+                .collect(),
+        })
+        .collect()
+}
+
+/// The first difference between the action lists a policy was trained with and a cell's, in
+/// words; `None` if they are the same.
+pub fn action_mismatch(trained: &[RobotActions], cell: &[RobotActions]) -> Option<String> {
+    if trained.len() != cell.len() {
+        return Some(format!("it has {} robots, the cell {}", trained.len(), cell.len()));
+    }
+    for (t, c) in trained.iter().zip(cell) {
+        if t.robot != c.robot {
+            return Some(format!("its robot \"{}\" is \"{}\" in the cell", t.robot, c.robot));
+        }
+        for (i, (a, b)) in t.moves.iter().zip(&c.moves).enumerate() {
+            if a != b {
+                return Some(format!("action {i} of robot {} is {a} for it, {b} in the cell", t.robot));
+            }
+        }
+        if t.moves.len() != c.moves.len() {
+            let (n, m) = (t.moves.len(), c.moves.len());
+            let extra = if n < m {
+                format!("the cell adds {}", c.moves[n])
+            } else {
+                format!("the cell lacks {}", t.moves[m])
+            };
+            return Some(format!("robot {} has {n} actions for it, {m} in the cell ({extra})", t.robot));
+        }
+    }
+    None
 }
 
 /// Seed of episode `k` of environment `env`: splitmix64 of the run seed, env and episode.
@@ -254,6 +345,16 @@ pub fn to_action(a: u32, n_actions: usize) -> Action {
     }
 }
 
+/// The results of scoped worker threads, chunk after chunk in the order they were spawned. A
+/// worker that panicked panics the caller with the same payload: its chunk is never dropped,
+/// which would shift every later result onto the wrong environment.
+fn join_in_order<T>(handles: Vec<std::thread::ScopedJoinHandle<'_, Vec<T>>>) -> Vec<T> {
+    handles
+        .into_iter()
+        .flat_map(|h| h.join().unwrap_or_else(|payload| std::panic::resume_unwind(payload)))
+        .collect()
+}
+
 /// Samples an index from log-probabilities with one uniform draw.
 fn sample(logp: &[f32], rng: &mut ChaCha8Rng) -> u32 {
     let u = rmc_engine::rng::unit_f64(rng) as f32;
@@ -276,7 +377,6 @@ impl Trainer {
     /// A new run. `scenario` is the cell (its target is the final stage unless a curriculum
     /// gives one).
     pub fn new(cfg: TrainConfig, scenario: Arc<Scenario>) -> Result<Trainer> {
-        nn::pin_threads();
         let problems = cfg.problems();
         if let Some((_, msg)) = problems.first() {
             return Err(LearnError::Config(msg.clone()));
@@ -410,15 +510,18 @@ impl Trainer {
             first_success: self.first_success,
             streak: self.streak,
             file_lengths,
+            wall_seconds: 0.0,
+            wall_seconds_to_first_success: None,
         })
     }
 
     pub fn policy(&self) -> Result<PolicyFile> {
         Ok(PolicyFile {
-            version: CHECKPOINT_VERSION,
+            version: POLICY_VERSION,
             mode: self.cfg.agents,
             scenario_name: self.stages[0].name.clone(),
             obs_features: self.layout.names().to_vec(),
+            actions: action_lists(&self.stages[0]),
             agents: self.agents.iter().map(Agent::state).collect::<Result<Vec<_>>>()?,
         })
     }
@@ -429,6 +532,11 @@ impl Trainer {
 
     pub fn stage(&self) -> usize {
         self.stage
+    }
+
+    /// Each type's target in the current stage, in the cell's order.
+    pub fn stage_targets(&self) -> Vec<u64> {
+        self.stages[self.stage].types.iter().map(|t| t.quantity).collect()
     }
 
     pub fn stage_target(&self) -> u64 {
@@ -518,7 +626,7 @@ impl Trainer {
                         })
                     })
                     .collect();
-                handles.into_iter().flat_map(|h| h.join().unwrap_or_default()).collect()
+                join_in_order(handles)
             })
         };
         for (i, r) in results.into_iter().enumerate() {
@@ -562,7 +670,8 @@ impl Trainer {
         }
         let m = env.sim.metrics();
         let sc = env.sim.scenario();
-        let target = sc.types.iter().map(|t| t.quantity).max().unwrap_or(0);
+        let targets: Vec<u64> = sc.types.iter().map(|t| t.quantity).collect();
+        let target = targets.iter().copied().max().unwrap_or(0);
         let final_stage = self.stages.len() - 1;
         let success = reason == EndReason::TargetReached;
         let rec = EpisodeRecord {
@@ -570,6 +679,7 @@ impl Trainer {
             env: i,
             stage: env.st.stage,
             target,
+            targets,
             outcome: reason.as_str().into(),
             parts: m.types.iter().map(|t| t.parts_out).collect(),
             makespan_s: m.makespan as f64 / 1000.0,
@@ -705,5 +815,33 @@ impl Trainer {
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_panicking_worker_panics_the_tick_instead_of_losing_its_chunk() {
+        let run = |fail: bool| {
+            std::panic::catch_unwind(|| {
+                std::thread::scope(|s| {
+                    let handles: Vec<_> = (0..3)
+                        .map(|k| {
+                            s.spawn(move || {
+                                assert!(!(fail && k == 1), "worker {k} failed");
+                                vec![k * 10, k * 10 + 1]
+                            })
+                        })
+                        .collect();
+                    join_in_order(handles)
+                })
+            })
+        };
+        assert_eq!(run(false).unwrap(), [0, 1, 10, 11, 20, 21]);
+        let payload = run(true).unwrap_err();
+        let msg = payload.downcast_ref::<String>().cloned().unwrap_or_default();
+        assert_eq!(msg, "worker 1 failed");
     }
 }

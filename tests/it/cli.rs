@@ -300,3 +300,37 @@ fn a_killed_run_leaves_the_old_trace_or_the_complete_new_one() {
     }
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+/// Runs rmc with its stdout a pipe whose reading end is already closed (`rmc … | head` once
+/// `head` has gone): every write to stdout fails with a broken pipe.
+fn rmc_into_closed_pipe(args: &[&str]) -> Output {
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    Command::new(env!("CARGO_BIN_EXE_rmc")).args(args).current_dir(root()).stdout(writer).output().unwrap()
+}
+
+#[test]
+fn a_closed_stdout_ends_every_verb_quietly() {
+    let d = scratch("pipe");
+    let run = d.join("run");
+    let run_s = run.to_str().unwrap();
+    let train = ["train", "tests/data/train/small.ron", "--episodes", "2", "--no-plots", "--out", run_s];
+    let cases: Vec<Vec<&str>> = vec![
+        vec!["simulate", "scenarios/flex.ron", "--episodes", "100", "--json"],
+        vec!["simulate", "scenarios/srmc.ron"],
+        vec!["inspect", "scenarios/grmc.ron", "--obs"],
+        vec!["inspect", "scenarios/grmc.ron"],
+        vec!["validate", "scenarios/srmc.ron", "scenarios/grmc.ron"],
+        train.to_vec(),
+        vec!["eval", run_s, "--episodes", "1"],
+        vec!["simulate", "--help"],
+    ];
+    for args in &cases {
+        let o = rmc_into_closed_pipe(args);
+        assert_eq!(o.status.code(), Some(0), "rmc {args:?}: {}", stderr(&o));
+        assert_eq!(stderr(&o), "", "rmc {args:?} wrote to stderr");
+    }
+    // The run finished before its report hit the closed pipe.
+    assert!(run.join("summary.json").is_file());
+    std::fs::remove_dir_all(&d).unwrap();
+}

@@ -184,3 +184,54 @@ fn reruns_without_out_get_fresh_folders() {
     assert!(cwd.join("runs/small-seed5-2/checkpoint.json").is_file());
     std::fs::remove_dir_all(&cwd).unwrap();
 }
+
+#[test]
+fn a_policy_is_refused_on_a_cell_whose_actions_differ() {
+    let out = tmp("actions");
+    let o = rmc(&["train", CONFIG, "--episodes", "4", "--no-plots", "--out", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    let src = read(&root().join("scenarios/srmc.ron"));
+    let (a, b) = (
+        r#"(from: "IB1", to: "M1", types: ["WP1"], robots: ["cobra"]),"#,
+        r#"(from: "M1", to: "M2", types: ["WP1"], robots: ["cobra"]),"#,
+    );
+    assert!(src.contains(a) && src.contains(b), "srmc.ron's links changed");
+    let swapped = src.replace(a, "@").replace(b, a).replace('@', b);
+    let added = src.replace(
+        a,
+        &format!("{a}\n        (from: \"IB1\", to: \"M2\", types: [\"WP1\"], robots: [\"cobra\"]),"),
+    );
+    let cases = [
+        (
+            "swapped.ron",
+            swapped,
+            "action 0 of robot cobra is IB1 -> M1 (WP1) for it, M1 -> M2 (WP1) in the cell",
+        ),
+        ("added.ron", added, "action 1 of robot cobra is M1 -> M2 (WP1) for it, IB1 -> M2 (WP1) in the cell"),
+    ];
+    let policy = format!("checkpoint:{}", out.display());
+    for (name, text, says) in cases {
+        let cell = out.join(name);
+        std::fs::write(&cell, text).unwrap();
+        let cell = cell.to_str().unwrap();
+        for args in [
+            vec!["eval", out.to_str().unwrap(), "--scenario", cell, "--episodes", "1"],
+            vec!["simulate", cell, "--policy", &policy],
+        ] {
+            let o = rmc(&args);
+            let err = String::from_utf8_lossy(&o.stderr).into_owned();
+            assert_eq!(o.status.code(), Some(2), "rmc {args:?}: {err}");
+            assert!(err.contains("trained on \"srmc\"") && err.contains(says), "rmc {args:?}: {err}");
+            assert!(o.stdout.is_empty(), "rmc {args:?} printed a result");
+        }
+    }
+    // A policy file from before the action lists is refused with what to do.
+    let old = read(&out.join("policy.json")).replacen("\"version\":2", "\"version\":1", 1);
+    assert!(old.contains("\"version\":1"));
+    std::fs::write(out.join("old-policy.json"), old).unwrap();
+    let o = rmc(&["eval", out.join("old-policy.json").to_str().unwrap(), "--episodes", "1"]);
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("format 1") && err.contains("train the run again"), "{err}");
+    std::fs::remove_dir_all(&out).unwrap();
+}
