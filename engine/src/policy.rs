@@ -1,5 +1,6 @@
 //! Controllers: the decision-point callback, the loop that drives it, and the baseline policies
-//! (`random`, `fifo`, `greedy`) that learners must beat.
+//! (`random`, `fifo`, `greedy`, the dispatching rules of [`rules`] and the lookahead of
+//! [`rollout`]) that learners must beat.
 
 use std::collections::VecDeque;
 
@@ -9,6 +10,12 @@ use crate::cell::{StationId, StationKind};
 use crate::rng;
 use crate::scenario::Scenario;
 use crate::sim::{Action, ActionError, Candidate, CellWp, DecisionPoint, EndReason, Sim, Status};
+
+pub mod rollout;
+pub mod rules;
+
+pub use rollout::{RolloutConfig, RolloutPolicy};
+pub use rules::{Rule, RulePolicy};
 
 /// Decides for a robot at a decision point. It reads the simulation and returns an action as
 /// data; it cannot change the simulation.
@@ -40,16 +47,34 @@ pub enum Baseline {
     Random,
     Fifo,
     Greedy,
+    /// A dispatching rule on top of greedy's safety check.
+    Rule(Rule),
+    /// Greedy with a rollout of every option at each decision (it simulates the rest of the
+    /// episode per option: far slower than the others).
+    Rollout,
 }
 
 impl Baseline {
-    pub const ALL: [Baseline; 3] = [Baseline::Random, Baseline::Fifo, Baseline::Greedy];
+    pub const ALL: [Baseline; 10] = [
+        Baseline::Random,
+        Baseline::Fifo,
+        Baseline::Greedy,
+        Baseline::Rule(Rule::FifoSafe),
+        Baseline::Rule(Rule::Spt),
+        Baseline::Rule(Rule::Lpt),
+        Baseline::Rule(Rule::Mwkr),
+        Baseline::Rule(Rule::Lwkr),
+        Baseline::Rule(Rule::Stt),
+        Baseline::Rollout,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
             Baseline::Random => "random",
             Baseline::Fifo => "fifo",
             Baseline::Greedy => "greedy",
+            Baseline::Rule(rule) => rule.name(),
+            Baseline::Rollout => "rollout",
         }
     }
 
@@ -62,6 +87,8 @@ impl Baseline {
             Baseline::Random => Box::new(RandomPolicy::default()),
             Baseline::Fifo => Box::new(FifoPolicy),
             Baseline::Greedy => Box::new(GreedyPolicy::default()),
+            Baseline::Rule(rule) => Box::new(RulePolicy::new(rule)),
+            Baseline::Rollout => Box::new(RolloutPolicy::default()),
         }
     }
 }

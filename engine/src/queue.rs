@@ -111,7 +111,7 @@ impl std::borrow::Borrow<u64> for Epoch {
 }
 
 /// Pending events, popped in ascending `(time, seq)`.
-#[derive(Debug)]
+#[derive(Clone, Debug)]
 pub struct EventQueue<E> {
     /// The current epoch's events (and any scheduled before it).
     heap: BinaryHeap<Reverse<Entry<E>>>,

@@ -210,7 +210,7 @@ struct StRanges {
 /// The scenario's data that the event loop reads on every event and decision, flattened into
 /// a few small arrays. The petgraph nodes and edges hold names and lists and lie scattered;
 /// in a cell of thousands of stations each touch of one is a cache miss.
-#[derive(Debug)]
+#[derive(Clone, Debug)]
 struct Hot {
     kind: Vec<StationKind>,
     pos: Vec<(f64, f64)>,
@@ -466,12 +466,14 @@ pub struct CellWp {
 }
 
 /// One simulation of a scenario.
-#[derive(Debug)]
+///
+/// A clone is the same simulation at the same instant, to be run on apart (a lookahead policy
+/// simulates the rest of the episode on one); it records no trace, even after a reset.
+#[derive(Clone, Debug)]
 pub struct Sim {
     sc: Arc<Scenario>,
     hot: Hot,
     reward_spec: RewardSpec,
-    trace_on: bool,
     seed: u64,
     n_types: usize,
 
@@ -521,7 +523,20 @@ pub struct Sim {
     return_acc: f64,
     outcome: Option<EndReason>,
     makespan: Tick,
-    trace: Option<Vec<TraceEvent>>,
+    trace: Recording,
+}
+
+/// Whether a `Sim` records its trace, and what it recorded. A clone records nothing.
+#[derive(Debug, Default)]
+struct Recording {
+    on: bool,
+    events: Option<Vec<TraceEvent>>,
+}
+
+impl Clone for Recording {
+    fn clone(&self) -> Recording {
+        Recording::default()
+    }
 }
 
 impl Sim {
@@ -553,7 +568,6 @@ impl Sim {
         Sim {
             hot,
             reward_spec,
-            trace_on: config.trace,
             seed: 0,
             n_types,
             now: 0,
@@ -594,7 +608,7 @@ impl Sim {
             return_acc: 0.0,
             outcome: None,
             makespan: 0,
-            trace: None,
+            trace: Recording { on: config.trace, events: None },
             sc: scenario,
         }
     }
@@ -641,8 +655,9 @@ impl Sim {
         self.return_acc = 0.0;
         self.outcome = None;
         self.makespan = 0;
-        self.trace = if self.trace_on { Some(self.trace.take().unwrap_or_default()) } else { None };
-        if let Some(t) = &mut self.trace {
+        let t = &mut self.trace;
+        t.events = if t.on { Some(t.events.take().unwrap_or_default()) } else { None };
+        if let Some(t) = &mut t.events {
             t.clear();
         }
         for ty in sc.type_ids() {
@@ -701,7 +716,7 @@ impl Sim {
     }
 
     fn record(&mut self, kind: TraceKind) {
-        if let Some(t) = &mut self.trace {
+        if let Some(t) = &mut self.trace.events {
             t.push(TraceEvent { t: self.now, kind });
         }
     }
@@ -851,7 +866,7 @@ impl Sim {
                 if let (Some(dt), true) = (def.interval, last < def.quantity) {
                     self.queue.push(self.now.saturating_add(dt), Event::Release(ty));
                 }
-                if self.trace.is_some() {
+                if self.trace.events.is_some() {
                     for k in first..last {
                         self.record(TraceKind::Release { wp: WpRef { ty, k }, station: def.source });
                     }
@@ -886,7 +901,7 @@ impl Sim {
                 self.set_robot_phase(r, RobotPhase::Loaded);
                 // Picked when planned, so placed when planned.
                 self.queue.push(task.end, Event::Place(r));
-                if self.trace.is_some() {
+                if self.trace.events.is_some() {
                     // Only when recording: the workpiece is not otherwise read here.
                     self.record(TraceKind::Pick { robot: r, wp: self.wp_ref(task.wp), station: a });
                 }
@@ -1150,6 +1165,16 @@ impl Sim {
         self.seed
     }
 
+    /// Draws the processing times still to come from the streams `process/<machine>` of `seed`
+    /// instead of the episode's: a lookahead on a clone must not see the episode's own future
+    /// draws. The episode's seed (`Sim::seed`) is unchanged.
+    pub fn reseed_processing(&mut self, seed: u64) {
+        for (rng, name) in self.rngs.iter_mut().zip(&self.rng_names) {
+            *rng = rng::stream(seed, name);
+        }
+        self.draws.fill(rng::Draws::default());
+    }
+
     pub fn now(&self) -> Tick {
         self.now
     }
@@ -1324,7 +1349,7 @@ impl Sim {
 
     /// The recorded trace (empty when recording is off).
     pub fn trace(&self) -> &[TraceEvent] {
-        self.trace.as_deref().unwrap_or(&[])
+        self.trace.events.as_deref().unwrap_or(&[])
     }
 
     /// The episode's metrics so far (final once the episode is over).
