@@ -54,7 +54,8 @@ pub enum Command {
 pub struct SimulateArgs {
     /// Scenario file (.ron).
     pub file: PathBuf,
-    /// Policy: random, fifo, greedy, or checkpoint:PATH (a run folder or its policy.json).
+    /// Policy: random, fifo, greedy, a dispatching rule (fifo-safe, spt, lpt, mwkr, lwkr, stt),
+    /// rollout, or checkpoint:PATH (a run folder or its policy.json).
     #[arg(long, default_value = "greedy")]
     pub policy: String,
     /// Run seed (with --episodes, the first of consecutive seeds).

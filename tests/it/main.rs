@@ -2,6 +2,7 @@
 //! the behaviour they pin down.
 
 mod alloc;
+mod baselines;
 mod cellgen;
 mod cli;
 mod deadlock;

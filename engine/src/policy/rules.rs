@@ -136,3 +136,70 @@ fn served_work(sc: &Scenario, c: &Candidate) -> Tick {
         _ => 0,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Arc;
+
+    use super::*;
+    use crate::sim::{SimConfig, Status};
+
+    /// One robot choosing, at t = 0, between P (one 2 s step at a far machine) and Q (a 9 s
+    /// step at a near machine, then a 1 s step): the rules disagree as their names say.
+    const CELL: &str = r#"Scenario(
+        name: "choice",
+        stations: [
+            (name: "IA", kind: Source, pos: (0.0, 0.0)),
+            (name: "IB", kind: Source, pos: (0.0, 100.0)),
+            (name: "MA", kind: Machine, pos: (1000.0, 0.0), process: {"P": Fixed(2.0)}),
+            (name: "MB", kind: Machine, pos: (200.0, 100.0), process: {"Q": Fixed(9.0)}),
+            (name: "MC", kind: Machine, pos: (400.0, 100.0), process: {"Q": Fixed(1.0)}),
+            (name: "OUT", kind: Sink, pos: (1200.0, 0.0)),
+        ],
+        robots: [(name: "arm", home: "IA", speed: 1000.0, pick: 0.5, place: 0.5)],
+        types: [
+            (name: "P", source: "IA", quantity: 1, route: ["MA"], sink: "OUT"),
+            (name: "Q", source: "IB", quantity: 1, route: ["MB", "MC"], sink: "OUT"),
+        ],
+        links: [
+            (from: "IA", to: "MA", types: ["P"], robots: ["arm"]),
+            (from: "IB", to: "MB", types: ["Q"], robots: ["arm"]),
+            (from: "MB", to: "MC", types: ["Q"], robots: ["arm"]),
+            (from: "MA", to: "OUT", types: ["P"], robots: ["arm"]),
+            (from: "MC", to: "OUT", types: ["Q"], robots: ["arm"]),
+        ],
+    )"#;
+
+    #[test]
+    fn each_rule_takes_the_move_its_name_says() {
+        let sc = Arc::new(Scenario::from_ron(CELL, "choice.ron").unwrap());
+        let (p, q) = (Action::Move(0), Action::Move(1));
+        for (rule, want) in [
+            // Both waited since 0: the action order decides.
+            (Rule::FifoSafe, p),
+            (Rule::Spt, p),
+            (Rule::Lpt, q),
+            (Rule::Mwkr, q),
+            (Rule::Lwkr, p),
+            // P: pick 0.5 + 1 s loaded + place 0.5; Q: 0.1 s empty + 0.5 + 0.2 s + 0.5.
+            (Rule::Stt, q),
+        ] {
+            let mut sim = Sim::new(Arc::clone(&sc), SimConfig::default());
+            let Status::Decide(dp) = sim.reset(1).status else { panic!("no decision at t = 0") };
+            assert_eq!(sim.candidates().count(), 2);
+            assert_eq!(RulePolicy::new(rule).decide(&sim, &dp), want, "{}", rule.name());
+        }
+    }
+
+    #[test]
+    fn work_is_the_quickest_alternatives_mean() {
+        assert_eq!(mean(&Dist::Uniform(2000.0, 4000.0)), 3000);
+        assert_eq!(mean(&Dist::Triangular(1000.0, 2000.0, 6000.0)), 3000);
+        assert_eq!(mean(&Dist::Fixed(7)), 7);
+        let sc = Scenario::from_ron(CELL, "choice.ron").unwrap();
+        let q = WpType(1);
+        assert_eq!(work_from(&sc, q, 0), 10_000);
+        assert_eq!(work_from(&sc, q, 1), 1_000);
+        assert_eq!(work_from(&sc, q, 2), 0);
+    }
+}
