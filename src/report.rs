@@ -23,6 +23,17 @@ fn share(part: Tick, whole: Tick) -> String {
     }
 }
 
+/// A processing time as a tagged object in ticks: `{"Fixed": 12000}`, `{"Uniform": [a, b]}`, …
+fn dist_json(d: &Dist) -> Value {
+    match *d {
+        Dist::Fixed(t) => json!({"Fixed": t}),
+        Dist::Uniform(a, b) => json!({"Uniform": [a, b]}),
+        Dist::Triangular(a, m, b) => json!({"Triangular": [a, m, b]}),
+        Dist::Normal(m, s) => json!({"Normal": [m, s]}),
+        Dist::Exponential(m) => json!({"Exponential": m}),
+    }
+}
+
 fn dist_ticks(d: &Dist) -> String {
     match *d {
         Dist::Fixed(t) => format!("Fixed({t})"),
@@ -171,6 +182,7 @@ pub fn scenario_json(sc: &Scenario) -> Value {
                 "name": s.name, "kind": s.kind.as_str(), "pos": [s.pos.0, s.pos.1],
                 "capacity": if s.is_bounded() { json!(s.capacity) } else { Value::Null },
                 "process": sc.type_ids().filter_map(|t| sc.process_time(id, t).map(|d| (sc.wp_type(t).name.clone(), json!(dist_ticks(d))))).collect::<serde_json::Map<_, _>>(),
+                "process_ticks": sc.type_ids().filter_map(|t| sc.process_time(id, t).map(|d| (sc.wp_type(t).name.clone(), dist_json(d)))).collect::<serde_json::Map<_, _>>(),
             })
         }).collect::<Vec<_>>(),
         "links": sc.cell.link_ids().map(|lid| {
@@ -181,8 +193,12 @@ pub fn scenario_json(sc: &Scenario) -> Value {
                 "ticks": sc.link_ticks(lid).iter().map(|(r, t)| (sc.robot(*r).name.clone(), json!(t))).collect::<serde_json::Map<_, _>>(),
             })
         }).collect::<Vec<_>>(),
-        "robots": sc.robots.iter().map(|r| json!({
+        "stochastic": sc.is_stochastic(),
+        "robots": sc.robot_ids().map(|rid| (rid, sc.robot(rid))).map(|(rid, r)| json!({
             "name": r.name, "home": name(r.home), "speed": r.speed, "pick": r.pick, "place": r.place,
+            // Empty travel in ticks, `travel[a][b]` over every station in index order, so that
+            // a solver never recomputes a float.
+            "travel": sc.cell.station_ids().map(|a| sc.cell.station_ids().map(|b| sc.travel(rid, a, b)).collect::<Vec<_>>()).collect::<Vec<_>>(),
             "actions": r.actions.iter().map(|m| {
                 let l = sc.link(m.link);
                 json!({"link": [name(l.from), name(l.to)], "type": sc.wp_type(m.ty).name})

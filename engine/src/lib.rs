@@ -22,6 +22,7 @@
 pub mod cell;
 pub mod metrics;
 pub mod observe;
+pub mod plan;
 pub mod policy;
 mod queue;
 pub mod reward;
@@ -36,6 +37,7 @@ pub use cell::{
 };
 pub use metrics::EpisodeMetrics;
 pub use observe::{GraphObs, ObsLayout};
+pub use plan::{Plan, PlanError, PlanPolicy, Timing};
 pub use policy::{Baseline, Controller};
 pub use queue::EventQueue;
 pub use reward::RewardSpec;

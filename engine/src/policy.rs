@@ -17,6 +17,13 @@ pub trait Controller {
     fn begin(&mut self, _sim: &Sim, _seed: u64) {}
     /// The action for the robot at `point`. `sim.mask()` tells which moves are feasible.
     fn decide(&mut self, sim: &Sim, point: &DecisionPoint) -> Action;
+    /// Called when the episode is over.
+    fn end(&mut self, _sim: &Sim) {}
+    /// Why this controller cannot go on (a plan that cannot be followed), if it cannot;
+    /// [`run`] stops with it as [`ActionError::Controller`].
+    fn failure(&self) -> Option<String> {
+        None
+    }
 }
 
 /// Runs one episode of `sim` seeded with `seed` under `ctl`.
@@ -25,9 +32,15 @@ pub fn run(sim: &mut Sim, seed: u64, ctl: &mut dyn Controller) -> Result<EndReas
     let mut step = sim.reset(seed);
     loop {
         match step.status {
-            Status::Done(reason) => return Ok(reason),
+            Status::Done(reason) => {
+                ctl.end(sim);
+                return ctl.failure().map_or(Ok(reason), |m| Err(ActionError::Controller(m)));
+            }
             Status::Decide(dp) => {
                 let a = ctl.decide(sim, &dp);
+                if let Some(m) = ctl.failure() {
+                    return Err(ActionError::Controller(m));
+                }
                 step = sim.step(a)?;
             }
         }

@@ -99,6 +99,9 @@ pub enum ActionError {
     Infeasible { robot: String, index: usize },
     #[error("robot {robot} may not wait: nothing is pending")]
     WaitNotAllowed { robot: String },
+    /// The controller cannot go on ([`crate::Controller::failure`]).
+    #[error("{0}")]
+    Controller(String),
 }
 
 /// How a simulation runs.

@@ -10,6 +10,7 @@ mod extremes;
 mod learning;
 mod malformed_input;
 mod physics;
+mod plans;
 mod random_cells;
 mod snapshots;
 mod training_cli;
