@@ -176,6 +176,7 @@ def main():
     strong_ok = {}
     deadlock_pairs = []  # filled below
     wp_paths = {}
+    wp_pick = {}
     hop_vars = {}  # (wp, segment, option, hop) -> (s, option literal)
     type_opts = {}  # type -> per segment its options
 
@@ -289,6 +290,7 @@ def main():
                     occ.setdefault(a, []).append(iv)
             m.Add(makespan >= arrive[len(stages) - 1])
             wp_paths[label] = (enter_s, leave)
+            wp_pick[label] = leave_p
 
     # Capacities.
     for st, ivs in occ.items():
@@ -316,18 +318,53 @@ def main():
         for a, b in zip(ss, ss[1:]):
             m.Add(a <= b)
     orderings.append("workpieces of a type leave their source in index order (the engine's naming)")
-    # Same order at every station where no overtaking is possible (see strong_ok).
+    # Same order at every station where no overtaking is possible (see strong_ok). Then a
+    # workpiece also leaves each machine before the next one of its type is moved in (the
+    # machine holds one), and these orders tell which transfers cannot follow which on a robot.
+    before = {}  # hop key -> hop keys that must be decided no later (a precedence DAG)
+
+    def edge(a, b):
+        before.setdefault(b, set()).add(a)
+
     for t in cell["types"]:
         ty = t["name"]
         if not strong_ok[ty]:
             continue
-        for k in range(t["quantity"] - 1):
-            for key, s in stage_s.items():
-                if key[0] == ty and key[1] == k:
-                    nxt = stage_s.get((ty, k + 1, key[2], key[3]))
-                    if nxt is not None:
-                        m.Add(s <= nxt)
-        orderings.append(f"{ty}: the same order at every station (single machine per step, one path, no overtaking)")
+        opts = type_opts[ty]
+        hops = [(i, h) for i, o in enumerate(opts) for h in range(len(o[0][2]))]
+        for k in range(t["quantity"]):
+            label = f"{ty}#{k}"
+            for (i, h), (i2, h2) in zip(hops, hops[1:]):
+                edge((label, i, 0, h), (label, i2, 0, h2))
+            if k + 1 == t["quantity"]:
+                continue
+            nxt = f"{ty}#{k + 1}"
+            for (i, h) in hops:
+                m.Add(stage_s[(ty, k, i, h)] <= stage_s[(ty, k + 1, i, h)])
+                edge((label, i, 0, h), (nxt, i, 0, h))
+            for i in range(1, len(opts)):
+                station = opts[i][0][0]
+                if kinds[station] == "machine":
+                    m.Add(wp_paths[nxt][0][i] >= wp_pick[label][i])
+                    edge((label, i, 0, 0), (nxt, i - 1, 0, len(opts[i - 1][0][2]) - 1))
+        orderings.append(
+            f"{ty}: the same order at every station, each machine emptied before the next {ty} is moved in"
+            " (single machine per step, one path, no overtaking)"
+        )
+    preceding = {}  # hop key -> every hop key that precedes it (transitive)
+
+    def all_before(key):
+        if key not in preceding:
+            acc = set()
+            for a in before.get(key, ()):
+                acc.add(a)
+                acc |= all_before(a)
+            preceding[key] = acc
+        return preceding[key]
+
+    sys.setrecursionlimit(100000)
+    for key in list(before):
+        all_before(key)
 
     implied = []
     arc_lits = {}  # (robot, from task or -1, to task or -1) -> literal
@@ -353,17 +390,27 @@ def main():
             ivs.append(iv)
             # Work done in the transfer, with the least empty leg it can have.
             m.Add(e - s >= min(empty(r, x, fr) for x in [home] + [t2[5] for t2 in tasks]) + rb["pick"]).OnlyEnforceIf(z)
+        keys = [(task[7],) + task[8] for task in tasks]
+        mandatory = {keys[j] for j, task in enumerate(tasks) if task[0] is true}
+        pruned = 0
         for j, (z1, s1, p1, e1, fr1, to1, li1, lab1, _) in enumerate(tasks):
+            after_j = {b for b, pre in preceding.items() if keys[j] in pre}
             for k2, (z2, s2, p2, e2, fr2, to2, li2, lab2, _) in enumerate(tasks):
                 if j == k2:
                     continue
-                # A workpiece's own later hop cannot come before its earlier one.
+                pre_k = preceding.get(keys[k2], set())
+                # k2 cannot follow j directly when it must come before j, or when a transfer
+                # this robot must make lies between them.
+                if keys[k2] in preceding.get(keys[j], ()) or (after_j & pre_k & mandatory):
+                    pruned += 1
+                    continue
                 a = m.NewBoolVar("")
                 arcs.append((j + 1, k2 + 1, a))
                 arc_lits[(r, j, k2)] = a
                 m.Add(s2 >= e1).OnlyEnforceIf(a)
                 m.Add(p2 == s2 + empty(r, to1, fr2) + rb["pick"]).OnlyEnforceIf(a)
         m.AddCircuit(arcs)
+        print(f"robot {rb['name']}: {len(tasks)} transfers, {len(arcs)} arcs ({pruned} pruned by precedence)", file=sys.stderr)
         m.AddNoOverlap(ivs)
     implied.append("each robot's transfers as a no-overlap of [decide, place end) beside the circuit")
     implied.append("each transfer lasts at least pick plus the least empty leg into its source")

@@ -7,7 +7,7 @@ use anyhow::Result;
 use clap::{Parser, Subcommand};
 use rmc_engine::policy::{run as run_episode, Baseline, Controller};
 use rmc_engine::scenario::MAX_QUANTITY;
-use rmc_engine::{trace, ObsLayout, Scenario, Sim, SimConfig};
+use rmc_engine::{trace, ObsLayout, Plan, PlanPolicy, Scenario, Sim, SimConfig};
 
 use crate::output::{check_writable, load_scenario, same_file, write_atomic, write_atomic_with};
 use crate::{gantt, report, InvalidInput};
@@ -48,13 +48,16 @@ pub enum Command {
     Train(crate::train::TrainArgs),
     /// Compare a learned policy with the baseline policies.
     Eval(crate::train::EvalArgs),
+    /// Solve a deterministic cell with CP-SAT; write the engine-replayed schedule as a plan.
+    Optimal(crate::optimal::OptimalArgs),
 }
 
 #[derive(Debug, clap::Args)]
 pub struct SimulateArgs {
     /// Scenario file (.ron).
     pub file: PathBuf,
-    /// Policy: random, fifo, greedy, or checkpoint:PATH (a run folder or its policy.json).
+    /// Policy: random, fifo, greedy, checkpoint:PATH (a run folder or its policy.json), or
+    /// plan:FILE (replay a plan; see docs/plans.md).
     #[arg(long, default_value = "greedy")]
     pub policy: String,
     /// Run seed (with --episodes, the first of consecutive seeds).
@@ -73,6 +76,9 @@ pub struct SimulateArgs {
     /// Write a Gantt chart as SVG (first episode); an existing file is replaced atomically.
     #[arg(long, value_name = "FILE")]
     pub gantt: Option<PathBuf>,
+    /// Write the run's plan (first episode) as JSON; replaced atomically.
+    #[arg(long, value_name = "FILE")]
+    pub plan: Option<PathBuf>,
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
@@ -88,6 +94,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Simulate(args) => simulate(&args),
         Command::Train(args) => crate::train::train(&args),
         Command::Eval(args) => crate::train::eval(&args),
+        Command::Optimal(args) => crate::optimal::optimal(&args),
     }
 }
 
@@ -148,6 +155,23 @@ pub fn policy_by_name(name: &str) -> Result<Box<dyn Controller + Send>> {
     }
 }
 
+/// A plan file as a controller; the plan must be for this cell (and seed, on a stochastic one).
+fn plan_controller(path: &std::path::Path, sc: &Scenario, seed: u64) -> Result<Box<dyn Controller + Send>> {
+    let text = crate::output::read_text(path)?;
+    let plan =
+        Plan::from_json(&text, &path.display().to_string(), sc).map_err(|e| InvalidInput(e.to_string()))?;
+    if sc.is_stochastic() && plan.seed != seed {
+        return Err(InvalidInput(format!(
+            "{}: the plan was made with seed {} on a cell with random processing times; pass --seed {}",
+            path.display(),
+            plan.seed,
+            plan.seed
+        ))
+        .into());
+    }
+    Ok(Box::new(PlanPolicy::new(plan, sc)))
+}
+
 /// The most workpieces a traced run may have (every one is a trace line, or more).
 pub const MAX_TRACED_WORKPIECES: u64 = 10_000_000;
 
@@ -156,11 +180,12 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
     if let Some(n) = args.target {
         sc = Arc::new(Scenario::with_target(&sc, n));
     }
-    let mut ctl = match args.policy.strip_prefix("checkpoint:") {
-        Some(path) => crate::train::checkpoint_controller(std::path::Path::new(path), &sc)?,
-        None => policy_by_name(&args.policy)?,
+    let mut ctl = match (args.policy.strip_prefix("checkpoint:"), args.policy.strip_prefix("plan:")) {
+        (Some(path), _) => crate::train::checkpoint_controller(std::path::Path::new(path), &sc)?,
+        (_, Some(path)) => plan_controller(std::path::Path::new(path), &sc, args.seed)?,
+        _ => policy_by_name(&args.policy)?,
     };
-    let outputs: Vec<&PathBuf> = [&args.trace, &args.gantt].into_iter().flatten().collect();
+    let outputs: Vec<&PathBuf> = [&args.trace, &args.gantt, &args.plan].into_iter().flatten().collect();
     for p in &outputs {
         check_writable(p)?;
         if same_file(p, &args.file) {
@@ -171,10 +196,10 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
             .into());
         }
     }
-    if let [a, b] = outputs[..] {
-        if same_file(a, b) {
+    for (i, a) in outputs.iter().enumerate() {
+        if outputs[i + 1..].iter().any(|b| same_file(a, b)) {
             return Err(InvalidInput(format!(
-                "--trace and --gantt both name {}; give two files",
+                "two of --trace, --gantt and --plan name {}; give one file each",
                 a.display()
             ))
             .into());
@@ -219,14 +244,23 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
                 let title = format!("{} · {} · seed {seed}", sc.name, args.policy);
                 write_atomic(p, gantt::svg(&sc, sim.trace(), &title).as_bytes())?;
             }
+            if let Some(p) = &args.plan {
+                let mut plan = Plan::from_trace(&sc, seed, sim.trace());
+                plan.source = Some(format!("rmc simulate --policy {} --seed {seed}", args.policy));
+                write_atomic(p, plan.to_json(&sc).as_bytes())?;
+            }
         }
         runs.push((seed, sim.metrics()));
     }
     let timing = args.timing.then(|| report::Timing::new(elapsed, &runs));
+    let reference = crate::reference::lookup(&args.file, &sc)?;
     if args.json {
         let mut v = report::runs_json(&sc, &args.policy, &runs);
         if let (Some(t), Some(obj)) = (&timing, v.as_object_mut()) {
             obj.insert("timing".to_owned(), serde_json::to_value(t)?);
+        }
+        if let (Some(r), Some(obj)) = (&reference, v.as_object_mut()) {
+            crate::reference::run_json(r, &runs, obj);
         }
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
@@ -234,6 +268,9 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
             print!("{}", report::summary(&sc, &args.policy, runs[0].0, &runs[0].1));
         } else {
             print!("{}", report::statistics(&sc, &args.policy, &runs));
+        }
+        if let Some(r) = &reference {
+            print!("\n{}", crate::reference::run_lines(r, &runs));
         }
         if let Some(t) = &timing {
             println!("{t}");

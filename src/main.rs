@@ -4,8 +4,10 @@
 
 mod cli;
 mod gantt;
+mod optimal;
 mod output;
 mod plots;
+mod reference;
 mod report;
 mod train;
 

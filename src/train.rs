@@ -439,30 +439,61 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
         let mean = |v: &[f64]| if v.is_empty() { None } else { Some(v.iter().sum::<f64>() / v.len() as f64) };
         rows.push((name, reached, parts / args.episodes as f64, mean(&makespans)));
     }
+    let reference = crate::reference::lookup(&sc_path, &sc)?;
+    let best = reference.as_ref().map(|r| rmc_engine::time::ticks_to_seconds(r.best));
+    let gap = |m: Option<f64>| Some(crate::reference::gap(m?, best?));
     if args.json {
         let v: Vec<_> = rows
             .iter()
-            .map(|(n, r, p, m)| serde_json::json!({"policy": n, "target_reached": r, "episodes": args.episodes, "mean_parts_out": p, "mean_makespan_s": m}))
+            .map(|(n, r, p, m)| serde_json::json!({"policy": n, "target_reached": r, "episodes": args.episodes, "mean_parts_out": p, "mean_makespan_s": m, "gap_pct": gap(*m)}))
             .collect();
         println!(
             "{}",
-            serde_json::to_string_pretty(&serde_json::json!({"scenario": sc.name, "results": v}))?
+            serde_json::to_string_pretty(
+                &serde_json::json!({"scenario": sc.name, "results": v, "reference": reference.as_ref().map(crate::reference::json)})
+            )?
         );
         return Ok(());
     }
     println!("scenario {}  {} episodes per policy (seeds 1..={})\n", sc.name, args.episodes, args.episodes);
     println!(
-        "{:<10} {:>15} {:>15} {:>24}",
-        "policy", "target reached", "mean parts out", "mean makespan (reached)"
+        "{:<10} {:>15} {:>15} {:>24} {:>9}",
+        "policy", "target reached", "mean parts out", "mean makespan (reached)", "gap"
     );
     for (n, r, p, m) in rows {
         println!(
-            "{:<10} {:>15} {:>15.1} {:>24}",
+            "{:<10} {:>15} {:>15.1} {:>24} {:>9}",
             n,
             format!("{r}/{}", args.episodes),
             p,
-            m.map_or("-".into(), |m| format!("{m:.3} s"))
+            m.map_or("-".into(), |m| format!("{m:.3} s")),
+            gap(m).map_or("-".into(), crate::reference::pct)
         );
+    }
+    match &reference {
+        Some(r) => {
+            let s = rmc_engine::time::ticks_to_seconds;
+            let what = if r.optimal { "optimum" } else { "best known" };
+            println!(
+                "{:<10} {:>15} {:>15} {:>24} {:>9}",
+                "reference",
+                what,
+                "",
+                format!("{:.3} s", s(r.best)),
+                "+0.00%"
+            );
+            println!(
+                "{:<10} {:>15} {:>15} {:>24} {:>9}",
+                "",
+                "lower bound",
+                "",
+                format!("{:.3} s", s(r.lower_bound)),
+                crate::reference::pct(crate::reference::gap(s(r.lower_bound), s(r.best)))
+            );
+        }
+        None => {
+            println!("\nno reference makespan for this cell (scenarios/reference/index.json); gaps need one")
+        }
     }
     Ok(())
 }

@@ -9,6 +9,7 @@ mod determinism;
 mod extremes;
 mod learning;
 mod malformed_input;
+mod optimal;
 mod physics;
 mod plans;
 mod random_cells;

@@ -1,0 +1,309 @@
+//! `rmc optimal`: a CP-SAT schedule of a deterministic cell (`solver/cpsat.py`, run in a venv
+//! this verb makes once), replayed by the engine and written as an exact plan.
+
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::Arc;
+
+use anyhow::{bail, Context, Result};
+use rmc_engine::plan::{MoveSpec, PlanSpec, RobotPlanSpec, PLAN_FORMAT, PLAN_VERSION};
+use rmc_engine::policy::{run as run_episode, Baseline};
+use rmc_engine::time::ticks_to_seconds;
+use rmc_engine::trace::TraceKind;
+use rmc_engine::{EndReason, Plan, PlanPolicy, Scenario, Sim, SimConfig, Tick, Timing};
+use serde::Deserialize;
+use serde_json::json;
+
+use crate::output::{check_writable, load_scenario, same_file, write_atomic};
+use crate::reference::{self, Reference};
+use crate::InvalidInput;
+
+/// The solver script, embedded so that the verb works from any directory.
+const SCRIPT: &str = include_str!("../solver/cpsat.py");
+/// The OR-Tools release the model is written and tested against.
+pub const ORTOOLS: &str = "ortools==9.15.6755";
+
+#[derive(Debug, clap::Args)]
+pub struct OptimalArgs {
+    /// Scenario file (.ron) of a deterministic cell.
+    pub file: PathBuf,
+    /// The solver's time limit in seconds.
+    #[arg(long, default_value_t = 60.0, value_parser = parse_time)]
+    pub time: f64,
+    /// Write the engine-replayed schedule here as an exact plan (atomically).
+    #[arg(long, value_name = "FILE")]
+    pub plan: PathBuf,
+    /// Solver threads.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=64))]
+    pub workers: u32,
+    /// The Python venv holding OR-Tools (made on first use); default
+    /// $XDG_CACHE_HOME/rmc/solver-venv or ~/.cache/rmc/solver-venv.
+    #[arg(long, value_name = "DIR")]
+    pub venv: Option<PathBuf>,
+    /// Also record the result in this reference index (created if missing; replaced atomically).
+    #[arg(long, value_name = "FILE")]
+    pub index: Option<PathBuf>,
+}
+
+fn parse_time(s: &str) -> std::result::Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(t) if t > 0.0 && t <= 1e6 => Ok(t),
+        _ => Err(format!("\"{s}\" is not a time limit in seconds (more than 0, at most 1e6)")),
+    }
+}
+
+/// What the script writes on stdout.
+#[derive(Debug, Deserialize)]
+struct Solved {
+    status: String,
+    makespan: Option<Tick>,
+    lower_bound: Option<Tick>,
+    wall_s: f64,
+    moves: Vec<RawMove>,
+    orderings: Vec<String>,
+    implied: Vec<String>,
+}
+
+#[derive(Debug, Deserialize)]
+struct RawMove {
+    robot: String,
+    t: Tick,
+    link: [String; 2],
+    #[serde(rename = "type")]
+    ty: String,
+}
+
+fn default_venv() -> Result<PathBuf> {
+    let cache = match std::env::var_os("XDG_CACHE_HOME").filter(|v| !v.is_empty()) {
+        Some(d) => PathBuf::from(d),
+        None => match std::env::var_os("HOME").filter(|v| !v.is_empty()) {
+            Some(h) => PathBuf::from(h).join(".cache"),
+            None => bail!("neither XDG_CACHE_HOME nor HOME is set; give the solver's venv with --venv"),
+        },
+    };
+    Ok(cache.join("rmc").join("solver-venv"))
+}
+
+/// The venv's Python, making the venv and installing OR-Tools first if needed.
+fn solver_python(venv: &Path) -> Result<PathBuf> {
+    let python = venv.join("bin").join("python");
+    let marker = venv.join("rmc-solver-requirements.txt");
+    if python.is_file() && std::fs::read_to_string(&marker).is_ok_and(|m| m.trim() == ORTOOLS) {
+        return Ok(python);
+    }
+    eprintln!("setting up the solver in {} ({ORTOOLS}; once)", venv.display());
+    let status = Command::new("python3")
+        .arg("-m")
+        .arg("venv")
+        .arg(venv)
+        .status()
+        .context("cannot run python3 to make the solver's venv (is Python 3 installed?)")?;
+    if !status.success() {
+        bail!("python3 -m venv {} failed ({status})", venv.display());
+    }
+    let status = Command::new(&python)
+        .args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check", ORTOOLS])
+        .status()
+        .with_context(|| format!("cannot run {}", python.display()))?;
+    if !status.success() {
+        bail!("installing {ORTOOLS} into {} failed ({status})", venv.display());
+    }
+    std::fs::write(&marker, format!("{ORTOOLS}\n"))
+        .with_context(|| format!("cannot write {}", marker.display()))?;
+    Ok(python)
+}
+
+/// Greedy's run as per-workpiece moves: the solver's starting point (its makespan is an upper
+/// bound from the first second).
+fn greedy_hint(sc: &Arc<Scenario>) -> Result<Vec<serde_json::Value>> {
+    let mut sim = Sim::new(Arc::clone(sc), SimConfig { trace: true, reward: None });
+    if run_episode(&mut sim, 1, Baseline::Greedy.controller().as_mut())? != EndReason::TargetReached {
+        return Ok(Vec::new());
+    }
+    let name = |s: rmc_engine::StationId| sc.station(s).name.clone();
+    Ok(sim
+        .trace()
+        .iter()
+        .filter_map(|e| match e.kind {
+            TraceKind::MoveStart { robot, wp, from, to } => Some(json!({
+                "wp": format!("{}#{}", sc.wp_type(wp.ty).name, wp.k),
+                "robot": sc.robot(robot).name, "t": e.t, "from": name(from), "to": name(to),
+            })),
+            _ => None,
+        })
+        .collect())
+}
+
+fn solve(python: &Path, venv: &Path, request: &serde_json::Value) -> Result<Solved> {
+    let script = venv.join("rmc-cpsat.py");
+    std::fs::write(&script, SCRIPT).with_context(|| format!("cannot write {}", script.display()))?;
+    let mut child = Command::new(python)
+        .arg(&script)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .with_context(|| format!("cannot run {}", python.display()))?;
+    let body = request.to_string();
+    // The child reads all of stdin before it writes; a thread still keeps a full pipe from
+    // blocking either side.
+    let mut stdin = child.stdin.take().context("the solver's stdin is not open")?;
+    let writer = std::thread::spawn(move || stdin.write_all(body.as_bytes()));
+    let out = child.wait_with_output().context("the solver did not finish")?;
+    writer.join().map_err(|_| anyhow::anyhow!("writing to the solver failed"))??;
+    if !out.status.success() {
+        bail!("the solver failed ({}): {}", out.status, String::from_utf8_lossy(&out.stderr).trim());
+    }
+    serde_json::from_slice(&out.stdout).with_context(|| {
+        format!(
+            "the solver's answer is not the expected JSON: {}",
+            String::from_utf8_lossy(&out.stdout).trim()
+        )
+    })
+}
+
+pub fn optimal(args: &OptimalArgs) -> Result<()> {
+    let sc = load_scenario(&args.file)?;
+    if sc.is_stochastic() {
+        return Err(InvalidInput(format!(
+            "{}: the cell has random processing times; rmc optimal needs a deterministic cell",
+            args.file.display()
+        ))
+        .into());
+    }
+    for p in [Some(&args.plan), args.index.as_ref()].into_iter().flatten() {
+        check_writable(p)?;
+        if same_file(p, &args.file) {
+            return Err(InvalidInput(format!(
+                "{} is the scenario file; refusing to overwrite an input with an output",
+                p.display()
+            ))
+            .into());
+        }
+    }
+    let venv = match &args.venv {
+        Some(v) => v.clone(),
+        None => default_venv()?,
+    };
+    let python = solver_python(&venv)?;
+    let request = json!({
+        "cell": crate::report::scenario_json(&sc),
+        "time": args.time,
+        "workers": args.workers,
+        "hint": greedy_hint(&sc)?,
+    });
+    let solved = solve(&python, &venv, &request)?;
+    let (Some(raw), false) = (solved.makespan, solved.moves.is_empty()) else {
+        bail!("the solver found no schedule in {} s (status {})", args.time, solved.status);
+    };
+
+    // The solver's schedule counts only once the engine has replayed it.
+    let mut robots: Vec<RobotPlanSpec> =
+        sc.robots.iter().map(|r| RobotPlanSpec { robot: r.name.clone(), moves: Vec::new() }).collect();
+    for m in &solved.moves {
+        let Some(rp) = robots.iter_mut().find(|r| r.robot == m.robot) else {
+            bail!("the solver's schedule names an unknown robot \"{}\"", m.robot);
+        };
+        rp.moves.push(MoveSpec { t: m.t, link: m.link.clone(), ty: m.ty.clone() });
+    }
+    for rp in &mut robots {
+        rp.moves.sort_by_key(|m| m.t);
+    }
+    let spec = PlanSpec {
+        format: PLAN_FORMAT.into(),
+        version: PLAN_VERSION,
+        scenario: sc.name.clone(),
+        seed: 1,
+        timing: Timing::Earliest,
+        makespan: None,
+        lower_bound: solved.lower_bound,
+        source: None,
+        robots,
+    };
+    let earliest =
+        Plan::from_spec(&spec, "the solver's schedule", &sc).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut sim = Sim::new(Arc::clone(&sc), SimConfig { trace: true, reward: None });
+    let mut ctl = PlanPolicy::new(earliest, &sc);
+    let end = run_episode(&mut sim, 1, &mut ctl)
+        .map_err(|e| anyhow::anyhow!("the engine cannot replay the solver's schedule: {e}"))?;
+    if end != EndReason::TargetReached {
+        bail!("the engine cannot replay the solver's schedule: the replay ended in {}", end.as_str());
+    }
+    let makespan = sim.metrics().makespan;
+    // A bound above the replayed makespan would mean the model is wrong; never report one.
+    let bound = solved.lower_bound.unwrap_or(0).min(makespan);
+    let mut plan = Plan::from_trace(&sc, 1, sim.trace());
+    plan.lower_bound = Some(bound);
+    let secs = |t: Tick| ticks_to_seconds(t);
+    plan.source = Some(format!(
+        "cp-sat {} s, {} worker{}: {}, objective {raw}, bound {}",
+        args.time,
+        args.workers,
+        if args.workers == 1 { "" } else { "s" },
+        solved.status,
+        solved.lower_bound.map_or("none".into(), |b| b.to_string())
+    ));
+    write_atomic(&args.plan, plan.to_json(&sc).as_bytes())?;
+
+    let optimal = makespan == bound;
+    println!("scenario      {}", sc.name);
+    println!("makespan      {:.3} s (engine replay; the solver's own: {:.3} s)", secs(makespan), secs(raw));
+    println!("lower bound   {:.3} s", secs(bound));
+    println!("gap to bound  {}", reference::pct(reference::gap(secs(makespan), secs(bound))));
+    println!(
+        "status        {}{} after {:.1} s",
+        solved.status,
+        if optimal { " (proven optimal)" } else { "" },
+        solved.wall_s
+    );
+    println!("orderings     {}", solved.orderings.join("; "));
+    println!("implied       {}", solved.implied.join("; "));
+    println!("plan          {}", args.plan.display());
+    if let Some(index) = &args.index {
+        record(
+            index,
+            &args.plan,
+            args,
+            &sc,
+            Reference {
+                scenario: sc.name.clone(),
+                fingerprint: reference::fingerprint(&sc),
+                best: makespan,
+                lower_bound: bound,
+                optimal,
+                status: solved.status.clone(),
+                solver_makespan: raw,
+                solver_time_s: solved.wall_s,
+                plan: String::new(),
+                command: String::new(),
+            },
+        )?;
+    }
+    Ok(())
+}
+
+/// Adds the cell's entry to the reference index, replacing an earlier one of the same scenario.
+fn record(index: &Path, plan: &Path, args: &OptimalArgs, sc: &Scenario, mut entry: Reference) -> Result<()> {
+    let mut idx = if index.exists() {
+        reference::parse_index(&crate::output::read_text(index)?, &index.display().to_string())?
+    } else {
+        reference::Index { format: reference::INDEX_FORMAT.into(), version: 1, cells: Vec::new() }
+    };
+    let dir = index.parent().unwrap_or(Path::new(""));
+    entry.plan = plan.strip_prefix(dir).unwrap_or(plan).display().to_string();
+    entry.command = format!(
+        "rmc optimal {} --time {} --workers {} --plan {} --index {}",
+        args.file.display(),
+        args.time,
+        args.workers,
+        plan.display(),
+        index.display()
+    );
+    idx.cells.retain(|r| r.scenario != sc.name);
+    idx.cells.push(entry);
+    idx.cells.sort_by(|a, b| a.scenario.cmp(&b.scenario));
+    write_atomic(index, format!("{}\n", serde_json::to_string_pretty(&idx)?).as_bytes())?;
+    println!("index         {}", index.display());
+    Ok(())
+}

@@ -1,0 +1,163 @@
+//! `rmc optimal`, `--policy plan:`, `simulate --plan` and the stored references as a user runs
+//! them: the solver's schedule is replayed by the engine, every stored reference plan replays
+//! to its index's makespan, and reports carry the gap.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use rmc_engine::{EndReason, Plan, PlanPolicy, Sim, SimConfig};
+
+use crate::physics::check_trace;
+use crate::{root, scenario};
+
+fn rmc(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_rmc")).args(args).current_dir(root()).output().unwrap()
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("rmc-plan-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn text(o: &Output) -> (String, String) {
+    (String::from_utf8_lossy(&o.stdout).into_owned(), String::from_utf8_lossy(&o.stderr).into_owned())
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+#[test]
+fn optimal_solves_a_tiny_line_and_the_engine_replays_it() {
+    let dir = tmp("optimal");
+    let plan = dir.join("line.plan.json");
+    let index = dir.join("index.json");
+    let o = rmc(&[
+        "optimal",
+        "tests/data/optimal/line.ron",
+        "--time",
+        "20",
+        "--plan",
+        s(&plan),
+        "--index",
+        s(&index),
+    ]);
+    let (out, err) = text(&o);
+    assert_eq!(o.status.code(), Some(0), "{out}\n{err}");
+    // The optimum worked out by hand in line.ron's header.
+    assert!(out.contains("makespan      16.800 s (engine replay; the solver's own: 16.800 s)"), "{out}");
+    assert!(out.contains("lower bound   16.800 s"), "{out}");
+    assert!(out.contains("status        OPTIMAL (proven optimal)"), "{out}");
+    let written = std::fs::read_to_string(&plan).unwrap();
+    let sc = scenario("tests/data/optimal/line.ron");
+    let p = Plan::from_json(&written, "line.plan.json", &sc).unwrap();
+    assert_eq!((p.makespan, p.lower_bound), (Some(16_800), Some(16_800)));
+    let idx: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&index).unwrap()).unwrap();
+    assert_eq!(idx["cells"][0]["best"], 16_800);
+    assert_eq!(idx["cells"][0]["optimal"], true);
+    assert_eq!(idx["cells"][0]["plan"], "line.plan.json");
+
+    // The plan replays through the CLI, and its trace obeys the cell model.
+    let trace = dir.join("t.jsonl");
+    let o = rmc(&[
+        "simulate",
+        "tests/data/optimal/line.ron",
+        "--policy",
+        &format!("plan:{}", s(&plan)),
+        "--trace",
+        s(&trace),
+    ]);
+    let (out, err) = text(&o);
+    assert_eq!(o.status.code(), Some(0), "{err}");
+    assert!(out.contains("makespan  16.800 s"), "{out}");
+    check_trace(&sc, &std::fs::read_to_string(&trace).unwrap()).unwrap();
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn optimal_refuses_a_stochastic_cell() {
+    let dir = tmp("stochastic");
+    let plan = dir.join("p.json");
+    let o = rmc(&["optimal", "scenarios/flex.ron", "--plan", s(&plan)]);
+    let (_, err) = text(&o);
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(
+        err.trim(),
+        "error: scenarios/flex.ron: the cell has random processing times; rmc optimal needs a deterministic cell"
+    );
+    assert!(!plan.exists());
+}
+
+#[test]
+fn simulate_writes_a_plan_that_replays_to_the_same_makespan() {
+    let dir = tmp("simulate");
+    let plan = dir.join("g.plan.json");
+    let o = rmc(&["simulate", "scenarios/grmc.ron", "--policy", "greedy", "--plan", s(&plan)]);
+    let (out, err) = text(&o);
+    assert_eq!(o.status.code(), Some(0), "{err}");
+    let makespan = out.lines().find(|l| l.starts_with("makespan")).unwrap().to_owned();
+    let o = rmc(&["simulate", "scenarios/grmc.ron", "--policy", &format!("plan:{}", s(&plan))]);
+    let (out2, err) = text(&o);
+    assert_eq!(o.status.code(), Some(0), "{err}");
+    assert_eq!(out2.lines().find(|l| l.starts_with("makespan")).unwrap(), makespan);
+
+    // A plan for another cell is refused before anything runs.
+    let o = rmc(&["simulate", "scenarios/srmc.ron", "--policy", &format!("plan:{}", s(&plan))]);
+    let (_, err) = text(&o);
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(err.trim(), format!("error: {}: the plan is for scenario \"grmc\", not \"srmc\"", s(&plan)));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Every stored reference: for this very cell (fingerprint), its plan replays to `best`, the
+/// replay passes the physics checker, and the bound is no more than the best.
+#[test]
+fn stored_references_replay_to_their_makespans() {
+    let dir = root().join("scenarios/reference");
+    let idx: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("index.json")).unwrap()).unwrap();
+    let cells = idx["cells"].as_array().unwrap();
+    for want in ["grmc", "srmc", "srmc-shared"] {
+        assert!(cells.iter().any(|c| c["scenario"] == want), "no reference for {want}");
+    }
+    for c in cells {
+        let name = c["scenario"].as_str().unwrap();
+        let sc = scenario(&format!("scenarios/{name}.ron"));
+        let plan_file = dir.join(c["plan"].as_str().unwrap());
+        let plan = Plan::from_json(&std::fs::read_to_string(&plan_file).unwrap(), name, &sc).unwrap();
+        let best = c["best"].as_u64().unwrap();
+        assert_eq!(plan.makespan, Some(best), "{name}");
+        assert!(c["lower_bound"].as_u64().unwrap() <= best, "{name}");
+        assert_eq!(c["optimal"].as_bool().unwrap(), c["lower_bound"].as_u64() == Some(best), "{name}");
+        let mut sim = Sim::new(sc.clone(), SimConfig { trace: true, reward: None });
+        let end = rmc_engine::policy::run(&mut sim, plan.seed, &mut PlanPolicy::new(plan, &sc));
+        assert_eq!(end, Ok(EndReason::TargetReached), "{name}");
+        assert_eq!(sim.metrics().makespan, best, "{name}");
+        check_trace(&sc, &rmc_engine::trace::to_jsonl(&sc, 1, sim.trace())).unwrap();
+        // The index is keyed by the resolved cell: the shipped file matches it.
+        let o = rmc(&["simulate", &format!("scenarios/{name}.ron"), "--json"]);
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        assert_eq!(
+            v["reference"]["best_ticks"], best,
+            "{name}: the index's fingerprint does not match the cell"
+        );
+    }
+}
+
+#[test]
+fn an_edited_cell_gets_no_stale_reference() {
+    let dir = tmp("edited");
+    let src = std::fs::read_to_string(root().join("scenarios/srmc.ron")).unwrap();
+    let edited = dir.join("srmc.ron");
+    std::fs::write(&edited, src.replace("Fixed(12.0)", "Fixed(12.5)")).unwrap();
+    let o = rmc(&["simulate", s(&edited), "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(v.get("reference").is_none(), "{v}");
+    let o = rmc(&["simulate", "scenarios/srmc.ron"]);
+    let (out, _) = text(&o);
+    assert!(out.contains("\nreference best known ") || out.contains("\nreference optimum "), "{out}");
+    assert!(out.contains("\ngap       +"), "{out}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
