@@ -21,8 +21,10 @@ macro_rules! out {
 
 mod cli;
 mod gantt;
+mod optimal;
 mod output;
 mod plots;
+mod reference;
 mod report;
 mod train;
 
