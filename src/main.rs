@@ -7,6 +7,7 @@ mod gantt;
 mod output;
 mod plots;
 mod report;
+mod search;
 mod train;
 
 use std::process::ExitCode;

@@ -64,6 +64,13 @@ pub struct EvalArgs {
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
+    /// Search mode, reported apart from the policy: sample N rollouts of the stochastic learned
+    /// policy on episode seed 1 and keep the shortest schedule.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+    pub search: Option<u64>,
+    /// With --search: write the best schedule found as a plan (JSON).
+    #[arg(long, value_name = "FILE", requires = "search")]
+    pub plan: Option<PathBuf>,
 }
 
 /// Appends records to CSV files, a whole line per write, and knows their lengths.
@@ -343,6 +350,11 @@ pub fn train(args: &TrainArgs) -> Result<()> {
         "final_stage_target": trainer.stage_target(),
         "wall_seconds": wall,
         "wall_seconds_to_first_success": first_success_wall,
+        // policy.json is the best policy seen when keep_best is on, else the last networks.
+        "policy": if trainer.best_eval().is_some() { "best" } else { "last" },
+        "best_eval": trainer.best_eval(),
+        "last_eval": trainer.last_eval(),
+        "reference_seconds": trainer.reference_seconds(),
     });
     write_atomic(&dir.join("summary.json"), serde_json::to_string_pretty(&summary)?.as_bytes())?;
     if !args.no_plots {
@@ -373,6 +385,10 @@ fn save_checkpoint(t: &Trainer, rec: &CsvRecorder, dir: &Path) -> Result<()> {
     write_atomic(&dir.join("checkpoint.json"), serde_json::to_string(&ck)?.as_bytes())?;
     let policy = t.policy().map_err(|e| anyhow::anyhow!("{e}"))?;
     write_atomic(&dir.join("policy.json"), serde_json::to_string(&policy)?.as_bytes())?;
+    if t.cfg.keep_best.is_some() {
+        let last = t.last_policy().map_err(|e| anyhow::anyhow!("{e}"))?;
+        write_atomic(&dir.join("policy-last.json"), serde_json::to_string(&last)?.as_bytes())?;
+    }
     Ok(())
 }
 
@@ -409,6 +425,9 @@ pub fn checkpoint_controller(path: &Path, sc: &Scenario) -> Result<Box<dyn Contr
 }
 
 pub fn eval(args: &EvalArgs) -> Result<()> {
+    if let Some(p) = &args.plan {
+        crate::output::check_writable(p)?;
+    }
     let (policy, run_dir) = load_policy(&args.checkpoint)?;
     let sc_path = match &args.scenario {
         Some(p) => p.clone(),
@@ -439,6 +458,10 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
         let mean = |v: &[f64]| if v.is_empty() { None } else { Some(v.iter().sum::<f64>() / v.len() as f64) };
         rows.push((name, reached, parts / args.episodes as f64, mean(&makespans)));
     }
+    let search = match args.search {
+        Some(n) => Some(crate::search::run(&policy, &sc, n, args.plan.as_deref())?),
+        None => None,
+    };
     if args.json {
         let v: Vec<_> = rows
             .iter()
@@ -446,7 +469,11 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
             .collect();
         println!(
             "{}",
-            serde_json::to_string_pretty(&serde_json::json!({"scenario": sc.name, "results": v}))?
+            serde_json::to_string_pretty(&serde_json::json!({
+                "scenario": sc.name,
+                "results": v,
+                "search": search.as_ref().map(crate::search::to_json),
+            }))?
         );
         return Ok(());
     }
@@ -463,6 +490,9 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
             p,
             m.map_or("-".into(), |m| format!("{m:.3} s"))
         );
+    }
+    if let Some(r) = &search {
+        println!("\n{}", crate::search::to_text(r));
     }
     Ok(())
 }

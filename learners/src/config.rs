@@ -113,6 +113,51 @@ fn default_threshold() -> f64 {
     0.8
 }
 
+/// A time cost in the extrinsic reward, so that agents learn to finish soon, not only to finish.
+///
+/// Every agent pays `cost / T` per simulated second between its decisions, `T` being a reference
+/// time measured once when the run starts: `greedy`'s makespan on the cell (or, if `greedy` does
+/// not finish, the cell's work content). An agent's time cost over an episode is thus about
+/// `cost · makespan / T`, the same scale on cells of any length. Time beyond `cap · T` is free,
+/// and an episode that ends without reaching its target is charged the whole `cost · cap`, so
+/// an early deadlock never pays better than finishing.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TimeConfig {
+    /// Cost of one reference time `T`.
+    pub cost: f32,
+    /// Time charged at most, in multiples of `T`.
+    pub cap: f32,
+}
+
+impl Default for TimeConfig {
+    fn default() -> Self {
+        TimeConfig { cost: 1.0, cap: 3.0 }
+    }
+}
+
+/// Keeping the best policy seen: every `every` episodes the current policy is run greedily
+/// (most probable action) on the final target, apart from training (its own simulations, no
+/// draw from the training streams), and the best one is the run's policy.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct KeepBestConfig {
+    /// Episodes between evaluations.
+    pub every: u64,
+    /// Evaluation seeds `1..=seeds` on a stochastic cell (a deterministic cell uses one).
+    pub seeds: u64,
+}
+
+impl Default for KeepBestConfig {
+    fn default() -> Self {
+        KeepBestConfig { every: 10, seeds: 3 }
+    }
+}
+
+fn default_keep_best() -> Option<KeepBestConfig> {
+    Some(KeepBestConfig::default())
+}
+
 /// A training run: the cell, the learner, the seed and the budget.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(rename = "Train", deny_unknown_fields)]
@@ -141,6 +186,12 @@ pub struct TrainConfig {
     pub gm: Option<GmConfig>,
     #[serde(default)]
     pub curriculum: Option<CurriculumConfig>,
+    /// Time cost in the extrinsic reward; absent: none (the paper's sparse setting).
+    #[serde(default)]
+    pub time: Option<TimeConfig>,
+    /// Keep the best policy seen (on unless `keep_best: None`).
+    #[serde(default = "default_keep_best")]
+    pub keep_best: Option<KeepBestConfig>,
     /// Stop early once this many consecutive episodes at the final target succeed.
     #[serde(default)]
     pub stop_after_successes: Option<u64>,
@@ -188,6 +239,8 @@ impl TrainConfig {
             icm: Some(IcmConfig::default()),
             gm: Some(GmConfig::default()),
             curriculum: None,
+            time: None,
+            keep_best: default_keep_best(),
             stop_after_successes: None,
             checkpoint_every: default_checkpoint_every(),
         }
@@ -348,6 +401,26 @@ impl TrainConfig {
                 c.threshold.is_finite() && c.threshold > 0.0 && c.threshold <= 1.0,
                 vec![F("curriculum"), F("threshold")],
                 "curriculum.threshold must lie in (0, 1]".into(),
+            );
+        }
+        if let Some(t) = &self.time {
+            need(
+                t.cost.is_finite() && t.cost >= 0.0,
+                vec![F("time"), F("cost")],
+                format!("time.cost is {}; it must be a finite number ≥ 0", t.cost),
+            );
+            need(
+                t.cap.is_finite() && t.cap >= 1.0,
+                vec![F("time"), F("cap")],
+                format!("time.cap is {}; it must be a finite number ≥ 1", t.cap),
+            );
+        }
+        if let Some(b) = &self.keep_best {
+            need(b.every > 0, vec![F("keep_best"), F("every")], "keep_best.every must be > 0".into());
+            need(
+                (1..=1000).contains(&b.seeds),
+                vec![F("keep_best"), F("seeds")],
+                format!("keep_best.seeds is {}; it must be in 1..=1000", b.seeds),
             );
         }
         out

@@ -7,12 +7,15 @@
 
 pub mod a2c;
 pub mod agent;
+pub mod best;
 pub mod config;
 pub mod gm;
 pub mod nn;
 pub mod policy;
+pub mod search;
 pub mod train;
 
+pub use best::Evaluation;
 pub use config::{AgentsMode, TrainConfig};
 pub use policy::LearnedPolicy;
 pub use train::{Checkpoint, EpisodeRecord, PolicyFile, Recorder, Trainer, UpdateRecord};

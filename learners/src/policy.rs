@@ -1,14 +1,16 @@
 //! A learned policy as an engine `Controller`: for `rmc simulate --policy checkpoint:PATH` and
 //! `rmc eval`.
 
+use rand_chacha::ChaCha8Rng;
 use rmc_engine::{Action, Controller, DecisionPoint, ObsLayout, Scenario, Sim};
 
 use crate::agent::Agent;
 use crate::config::AgentsMode;
-use crate::train::{observe, to_action, PolicyFile};
+use crate::train::{observe, sample, to_action, PolicyFile};
 use crate::LearnError;
 
-/// Acts with the most probable feasible action of each robot's agent.
+/// Acts with the most probable feasible action of each robot's agent, or, made with
+/// [`LearnedPolicy::sampling`], draws it from the agent's probabilities.
 #[derive(Debug)]
 pub struct LearnedPolicy {
     mode: AgentsMode,
@@ -16,6 +18,7 @@ pub struct LearnedPolicy {
     layout: ObsLayout,
     obs: Vec<f32>,
     mask: Vec<f32>,
+    sampler: Option<ChaCha8Rng>,
 }
 
 impl LearnedPolicy {
@@ -45,7 +48,25 @@ impl LearnedPolicy {
                 scenario.name
             )));
         }
-        Ok(LearnedPolicy { mode: file.mode, agents, layout, obs: Vec::new(), mask: Vec::new() })
+        Ok(LearnedPolicy {
+            mode: file.mode,
+            agents,
+            layout,
+            obs: Vec::new(),
+            mask: Vec::new(),
+            sampler: None,
+        })
+    }
+
+    /// The stochastic policy: every action drawn from the agent's probabilities with `rng`.
+    pub fn sampling(mut self, rng: ChaCha8Rng) -> LearnedPolicy {
+        self.set_sampling(rng);
+        self
+    }
+
+    /// Draws actions from now on with `rng`.
+    pub fn set_sampling(&mut self, rng: ChaCha8Rng) {
+        self.sampler = Some(rng);
     }
 }
 
@@ -57,7 +78,9 @@ impl Controller for LearnedPolicy {
         };
         let agent = &self.agents[a];
         observe(sim, &self.layout, self.mode, agent.n_actions, &mut self.obs, &mut self.mask);
+        let sampler = &mut self.sampler;
         let best = match agent.act(&self.obs, &self.mask, 1) {
+            Ok((logp, _)) if sampler.is_some() => sampler.as_mut().map(|rng| sample(&logp, rng)),
             Ok((logp, _)) => logp
                 .iter()
                 .enumerate()

@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 use rmc_engine::{Action, DecisionPoint, EndReason, ObsLayout, RobotId, Scenario, Sim, SimConfig, Status};
 
 use crate::agent::{Agent, AgentState, Transition, UpdateStats, MASKED};
+use crate::best::{self, Best, Evaluation};
 use crate::config::{AgentsMode, TrainConfig};
 use crate::nn::{self, Result};
 use crate::LearnError;
@@ -20,7 +21,8 @@ use crate::LearnError;
 /// Format version of checkpoints.
 pub const CHECKPOINT_VERSION: u32 = 1;
 
-/// One finished episode, as logged.
+/// One finished episode, as logged. `ext_return` is what the environment paid, plus the time
+/// cost (`time` in the config) averaged over the agents.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeRecord {
     pub episode: u64,
@@ -136,6 +138,13 @@ pub struct Checkpoint {
     pub ticks: u64,
     pub first_success: Option<u64>,
     streak: u64,
+    /// The best policy seen, its evaluation, the latest evaluation, and when the next is due.
+    #[serde(default)]
+    best: Option<Best>,
+    #[serde(default)]
+    pub last_eval: Option<Evaluation>,
+    #[serde(default)]
+    next_eval: u64,
     /// Byte lengths of the run's metric files when the checkpoint was taken.
     pub file_lengths: BTreeMap<String, u64>,
 }
@@ -159,6 +168,43 @@ pub fn episode_seed(run_seed: u64, env: usize, k: u64) -> u64 {
     z ^ (z >> 31)
 }
 
+/// The time cost of `TimeConfig`, resolved for a run.
+#[derive(Clone, Debug)]
+struct TimeCost {
+    cost: f64,
+    cap: f64,
+    /// The discount per second, when discounting is per second.
+    gamma: Option<f64>,
+    /// Reference time of each stage, seconds.
+    refs: Vec<f64>,
+}
+
+impl TimeCost {
+    /// The time cost (a negative reward) of an agent's transition from `at` to `now` (ticks)
+    /// in `stage`: `cost / T` per second up to `cap · T`. With per-second discounting the
+    /// cost paid `s` seconds into the transition is worth `gamma^s`: `∫₀^Δt gamma^s ds`.
+    fn transition(&self, stage: usize, at: u64, now: u64) -> f32 {
+        let Some(&t_ref) = self.refs.get(stage) else { return 0.0 };
+        let cap = self.cap * t_ref;
+        let dt = (now as f64 / 1000.0).min(cap) - (at as f64 / 1000.0).min(cap);
+        let charged = match self.gamma {
+            Some(g) if g > 0.0 && g < 1.0 => (1.0 - g.powf(dt)) / -g.ln(),
+            _ => dt,
+        };
+        -(self.cost * charged / t_ref) as f32
+    }
+
+    /// What an episode that ends at `now` without its target costs on top: the rest of the
+    /// time up to the cap, so that no unfinished episode pays better than a finished one.
+    /// Paid at the end of the transition that started at `at`.
+    fn unfinished(&self, stage: usize, at: u64, now: u64) -> f32 {
+        let Some(&t_ref) = self.refs.get(stage) else { return 0.0 };
+        let rest = (self.cap - now as f64 / 1000.0 / t_ref).max(0.0);
+        let disc = self.gamma.map_or(1.0, |g| g.powf(now.saturating_sub(at) as f64 / 1000.0));
+        -(self.cost * rest * disc) as f32
+    }
+}
+
 /// The trainer.
 pub struct Trainer {
     pub cfg: TrainConfig,
@@ -179,6 +225,11 @@ pub struct Trainer {
     ticks: u64,
     first_success: Option<u64>,
     streak: u64,
+    /// The time cost, with the reference time of each stage.
+    time: Option<TimeCost>,
+    best: Option<Best>,
+    last_eval: Option<Evaluation>,
+    next_eval: u64,
 }
 
 impl std::fmt::Debug for Trainer {
@@ -255,7 +306,7 @@ pub fn to_action(a: u32, n_actions: usize) -> Action {
 }
 
 /// Samples an index from log-probabilities with one uniform draw.
-fn sample(logp: &[f32], rng: &mut ChaCha8Rng) -> u32 {
+pub(crate) fn sample(logp: &[f32], rng: &mut ChaCha8Rng) -> u32 {
     let u = rmc_engine::rng::unit_f64(rng) as f32;
     let mut acc = 0.0;
     let mut last = 0;
@@ -286,6 +337,14 @@ impl Trainer {
             None => vec![scenario],
         };
         let layout = ObsLayout::new(&stages[0]);
+        let eval_seeds = cfg.keep_best.as_ref().map_or(1, |b| b.seeds);
+        let time = cfg.time.as_ref().map(|tc| TimeCost {
+            cost: f64::from(tc.cost),
+            cap: f64::from(tc.cap),
+            gamma: cfg.a2c.per_second.then_some(f64::from(cfg.a2c.gamma)),
+            refs: stages.iter().map(|s| best::reference_seconds(s, eval_seeds)).collect(),
+        });
+        let next_eval = cfg.keep_best.as_ref().map_or(u64::MAX, |b| b.every);
         let (obs_dim, actions) = agent_shape(&stages[0], &layout, cfg.agents);
         let mut init = rmc_engine::rng::stream(cfg.seed, "learner/init");
         let agents = actions
@@ -323,6 +382,10 @@ impl Trainer {
             ticks: 0,
             first_success: None,
             streak: 0,
+            time,
+            best: None,
+            last_eval: None,
+            next_eval,
         };
         t.envs = t.build_envs(envs)?;
         Ok(t)
@@ -357,6 +420,11 @@ impl Trainer {
         t.ticks = ck.ticks;
         t.first_success = ck.first_success;
         t.streak = ck.streak;
+        t.best = ck.best;
+        t.last_eval = ck.last_eval;
+        if t.cfg.keep_best.is_some() {
+            t.next_eval = ck.next_eval;
+        }
         t.envs = t.build_envs(ck.envs)?;
         Ok(t)
     }
@@ -409,18 +477,64 @@ impl Trainer {
             ticks: self.ticks,
             first_success: self.first_success,
             streak: self.streak,
+            best: self.best.clone(),
+            last_eval: self.last_eval.clone(),
+            next_eval: self.next_eval,
             file_lengths,
         })
     }
 
+    /// The run's policy: the best one kept (`keep_best`), else the current networks.
     pub fn policy(&self) -> Result<PolicyFile> {
-        Ok(PolicyFile {
+        match &self.best {
+            Some(b) => Ok(self.policy_file(b.agents.clone())),
+            None => self.last_policy(),
+        }
+    }
+
+    /// The current networks, whether or not they are the best seen.
+    pub fn last_policy(&self) -> Result<PolicyFile> {
+        Ok(self.policy_file(self.agents.iter().map(Agent::state).collect::<Result<Vec<_>>>()?))
+    }
+
+    fn policy_file(&self, agents: Vec<AgentState>) -> PolicyFile {
+        PolicyFile {
             version: CHECKPOINT_VERSION,
             mode: self.cfg.agents,
             scenario_name: self.stages[0].name.clone(),
             obs_features: self.layout.names().to_vec(),
-            agents: self.agents.iter().map(Agent::state).collect::<Result<Vec<_>>>()?,
-        })
+            agents,
+        }
+    }
+
+    /// The evaluation of the kept best policy, if any.
+    pub fn best_eval(&self) -> Option<&Evaluation> {
+        self.best.as_ref().map(|b| &b.eval)
+    }
+
+    /// The latest evaluation of the current policy, if any.
+    pub fn last_eval(&self) -> Option<&Evaluation> {
+        self.last_eval.as_ref()
+    }
+
+    /// Reference time of the final target, seconds, when a time cost is configured.
+    pub fn reference_seconds(&self) -> Option<f64> {
+        self.time.as_ref().and_then(|t| t.refs.last().copied())
+    }
+
+    /// Evaluates the current policy greedily on the final target and keeps it if it is the
+    /// best so far. Uses its own simulations: no training stream is drawn from.
+    fn evaluate(&mut self) -> Result<()> {
+        let Some(kb) = &self.cfg.keep_best else { return Ok(()) };
+        let seeds = kb.seeds;
+        let file = self.last_policy()?;
+        let sc = Arc::clone(&self.stages[self.stages.len() - 1]);
+        let e = best::evaluate(&file, &sc, seeds, self.episodes_ended)?;
+        if self.best.as_ref().is_none_or(|b| e.better_than(&b.eval)) {
+            self.best = Some(Best { eval: e.clone(), agents: file.agents });
+        }
+        self.last_eval = Some(e);
+        Ok(())
     }
 
     pub fn episodes_ended(&self) -> u64 {
@@ -453,6 +567,8 @@ impl Trainer {
     /// One lock-step tick: every environment takes one decision.
     pub fn tick(&mut self, rec: &mut dyn Recorder) -> Result<()> {
         let mode = self.cfg.agents;
+        let n_agents = self.agents.len();
+        let time = &self.time;
         // Which agent each environment waits on, fixed at the start of the tick.
         let waiting: Vec<Option<usize>> =
             self.envs.iter().map(|e| e.dp.map(|dp| agent_of(mode, dp.robot))).collect();
@@ -476,7 +592,12 @@ impl Trainer {
                 let action = sample(row, &mut env.st.rng);
                 // The previous decision of this agent in this env ends here.
                 if let Some(p) = env.st.pending[a].take() {
-                    let t = p.finish(env.obs.clone(), values[k], false, env.sim.now(), (i, env.st.episode));
+                    let cost =
+                        time.as_ref().map_or(0.0, |tc| tc.transition(env.st.stage, p.at, env.sim.now()));
+                    env.st.ext_return += f64::from(cost) / n_agents as f64;
+                    let mut t =
+                        p.finish(env.obs.clone(), values[k], false, env.sim.now(), (i, env.st.episode));
+                    t.ext_reward += cost;
                     self.logs.entry((i, env.st.episode)).or_default().pending += 1;
                     self.buffers[a][i].push(t);
                 }
@@ -541,6 +662,18 @@ impl Trainer {
                 self.update(a, rec)?;
             }
         }
+        if let Some(kb) = &self.cfg.keep_best {
+            let every = kb.every;
+            let last_at = self.last_eval.as_ref().map(|e| e.episode);
+            if self.episodes_ended >= self.next_eval
+                || (self.finished() && last_at != Some(self.episodes_ended))
+            {
+                self.evaluate()?;
+                while self.next_eval <= self.episodes_ended {
+                    self.next_eval = self.next_eval.saturating_add(every);
+                }
+            }
+        }
         self.emit(rec)
     }
 
@@ -553,9 +686,17 @@ impl Trainer {
         let mut scratch = Vec::new();
         observe(&env.sim, &self.layout, mode, 1, &mut final_obs, &mut scratch);
         let key = (i, env.st.episode);
+        let unfinished = reason != EndReason::TargetReached;
         for a in 0..n_agents {
             if let Some(p) = env.st.pending[a].take() {
-                let t = p.finish(final_obs.clone(), 0.0, true, env.sim.now(), key);
+                let (stage, at, now) = (env.st.stage, p.at, env.sim.now());
+                let cost = self.time.as_ref().map_or(0.0, |tc| {
+                    tc.transition(stage, at, now)
+                        + if unfinished { tc.unfinished(stage, at, now) } else { 0.0 }
+                });
+                env.st.ext_return += f64::from(cost) / n_agents as f64;
+                let mut t = p.finish(final_obs.clone(), 0.0, true, now, key);
+                t.ext_reward += cost;
                 self.logs.entry(key).or_default().pending += 1;
                 self.buffers[a][i].push(t);
             }
