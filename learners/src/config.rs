@@ -7,6 +7,7 @@ use rmc_engine::scenario::span::{Locator, Seg};
 use rmc_engine::RewardSpec;
 
 use crate::gm::GmConfig;
+use crate::imitate::ImitateConfig;
 use crate::nn::OptimizerSpec;
 
 /// Who decides.
@@ -189,6 +190,9 @@ pub struct TrainConfig {
     /// Time cost in the extrinsic reward; absent: none (the paper's sparse setting).
     #[serde(default)]
     pub time: Option<TimeConfig>,
+    /// Warm start: fit the actors to `greedy`'s decisions first; absent: none.
+    #[serde(default)]
+    pub imitate: Option<ImitateConfig>,
     /// Keep the best policy seen (on unless `keep_best: None`).
     #[serde(default = "default_keep_best")]
     pub keep_best: Option<KeepBestConfig>,
@@ -240,6 +244,7 @@ impl TrainConfig {
             gm: Some(GmConfig::default()),
             curriculum: None,
             time: None,
+            imitate: None,
             keep_best: default_keep_best(),
             stop_after_successes: None,
             checkpoint_every: default_checkpoint_every(),
@@ -413,6 +418,23 @@ impl TrainConfig {
                 t.cap.is_finite() && t.cap >= 1.0,
                 vec![F("time"), F("cap")],
                 format!("time.cap is {}; it must be a finite number ≥ 1", t.cap),
+            );
+        }
+        if let Some(im) = &self.imitate {
+            need(
+                (1..=1000).contains(&im.episodes),
+                vec![F("imitate"), F("episodes")],
+                format!("imitate.episodes is {}; it must be in 1..=1000", im.episodes),
+            );
+            need(
+                im.epochs <= 100_000,
+                vec![F("imitate"), F("epochs")],
+                format!("imitate.epochs is {}; it must be at most 100000", im.epochs),
+            );
+            need(
+                pos(im.lr),
+                vec![F("imitate"), F("lr")],
+                format!("imitate.lr is {}; it must be a finite number > 0", im.lr),
             );
         }
         if let Some(b) = &self.keep_best {

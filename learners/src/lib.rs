@@ -10,6 +10,7 @@ pub mod agent;
 pub mod best;
 pub mod config;
 pub mod gm;
+pub mod imitate;
 pub mod nn;
 pub mod policy;
 pub mod search;

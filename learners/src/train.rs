@@ -138,11 +138,14 @@ pub struct Checkpoint {
     pub ticks: u64,
     pub first_success: Option<u64>,
     streak: u64,
-    /// The best policy seen, its evaluation, the latest evaluation, and when the next is due.
+    /// The best policy of the periodic evaluations, the latest evaluation, the evaluation of
+    /// the networks at the end of the run, and when the next periodic one is due.
     #[serde(default)]
     best: Option<Best>,
     #[serde(default)]
     pub last_eval: Option<Evaluation>,
+    #[serde(default)]
+    end_eval: Option<Evaluation>,
     #[serde(default)]
     next_eval: u64,
     /// Byte lengths of the run's metric files when the checkpoint was taken.
@@ -229,6 +232,9 @@ pub struct Trainer {
     time: Option<TimeCost>,
     best: Option<Best>,
     last_eval: Option<Evaluation>,
+    /// Set when the run finishes, cleared by the next tick: the final networks take part in the
+    /// choice of the run's policy without changing what a continued run keeps.
+    end_eval: Option<Evaluation>,
     next_eval: u64,
 }
 
@@ -250,7 +256,7 @@ fn agent_shape(sc: &Scenario, layout: &ObsLayout, mode: AgentsMode) -> (usize, V
 }
 
 /// Which agent decides for robot `r`.
-fn agent_of(mode: AgentsMode, r: RobotId) -> usize {
+pub(crate) fn agent_of(mode: AgentsMode, r: RobotId) -> usize {
     match mode {
         AgentsMode::Distributed => r.index(),
         AgentsMode::Central => 0,
@@ -347,10 +353,13 @@ impl Trainer {
         let next_eval = cfg.keep_best.as_ref().map_or(u64::MAX, |b| b.every);
         let (obs_dim, actions) = agent_shape(&stages[0], &layout, cfg.agents);
         let mut init = rmc_engine::rng::stream(cfg.seed, "learner/init");
-        let agents = actions
+        let mut agents = actions
             .iter()
             .map(|&n| Agent::new(obs_dim, n, &cfg.a2c, cfg.icm.as_ref(), cfg.gm.as_ref(), &mut init))
             .collect::<Result<Vec<_>>>()?;
+        if let Some(im) = &cfg.imitate {
+            crate::imitate::imitate(&mut agents, &stages[stages.len() - 1], &layout, cfg.agents, im)?;
+        }
         let n_agents = agents.len();
         let envs = (0..cfg.n_envs)
             .map(|i| EnvState {
@@ -385,9 +394,14 @@ impl Trainer {
             time,
             best: None,
             last_eval: None,
+            end_eval: None,
             next_eval,
         };
         t.envs = t.build_envs(envs)?;
+        if t.cfg.imitate.is_some() {
+            // The imitated policy is the first candidate for the best.
+            t.evaluate(true)?;
+        }
         Ok(t)
     }
 
@@ -422,6 +436,7 @@ impl Trainer {
         t.streak = ck.streak;
         t.best = ck.best;
         t.last_eval = ck.last_eval;
+        t.end_eval = ck.end_eval;
         if t.cfg.keep_best.is_some() {
             t.next_eval = ck.next_eval;
         }
@@ -479,16 +494,27 @@ impl Trainer {
             streak: self.streak,
             best: self.best.clone(),
             last_eval: self.last_eval.clone(),
+            end_eval: self.end_eval.clone(),
             next_eval: self.next_eval,
             file_lengths,
         })
     }
 
-    /// The run's policy: the best one kept (`keep_best`), else the current networks.
+    /// Whether the run's policy is the kept best rather than the current networks.
+    fn best_is_kept(&self) -> bool {
+        match (&self.best, &self.end_eval) {
+            (Some(b), Some(e)) => !e.better_than(&b.eval),
+            (Some(_), None) => true,
+            (None, _) => false,
+        }
+    }
+
+    /// The run's policy: with `keep_best`, the best of the periodic evaluations and of the
+    /// final networks (those win only if strictly better); else the current networks.
     pub fn policy(&self) -> Result<PolicyFile> {
         match &self.best {
-            Some(b) => Ok(self.policy_file(b.agents.clone())),
-            None => self.last_policy(),
+            Some(b) if self.best_is_kept() => Ok(self.policy_file(b.agents.clone())),
+            _ => self.last_policy(),
         }
     }
 
@@ -507,9 +533,13 @@ impl Trainer {
         }
     }
 
-    /// The evaluation of the kept best policy, if any.
+    /// The evaluation of the run's policy ([`Trainer::policy`]), if it was evaluated.
     pub fn best_eval(&self) -> Option<&Evaluation> {
-        self.best.as_ref().map(|b| &b.eval)
+        if self.best_is_kept() {
+            self.best.as_ref().map(|b| &b.eval)
+        } else {
+            self.end_eval.as_ref()
+        }
     }
 
     /// The latest evaluation of the current policy, if any.
@@ -522,15 +552,18 @@ impl Trainer {
         self.time.as_ref().and_then(|t| t.refs.last().copied())
     }
 
-    /// Evaluates the current policy greedily on the final target and keeps it if it is the
-    /// best so far. Uses its own simulations: no training stream is drawn from.
-    fn evaluate(&mut self) -> Result<()> {
+    /// Evaluates the current policy greedily on the final target; a periodic evaluation keeps
+    /// it if it is the best so far, the one at the end only notes it. Uses its own
+    /// simulations: no training stream is drawn from.
+    fn evaluate(&mut self, periodic: bool) -> Result<()> {
         let Some(kb) = &self.cfg.keep_best else { return Ok(()) };
         let seeds = kb.seeds;
         let file = self.last_policy()?;
         let sc = Arc::clone(&self.stages[self.stages.len() - 1]);
         let e = best::evaluate(&file, &sc, seeds, self.episodes_ended)?;
-        if self.best.as_ref().is_none_or(|b| e.better_than(&b.eval)) {
+        if !periodic {
+            self.end_eval = Some(e.clone());
+        } else if self.best.as_ref().is_none_or(|b| e.better_than(&b.eval)) {
             self.best = Some(Best { eval: e.clone(), agents: file.agents });
         }
         self.last_eval = Some(e);
@@ -566,6 +599,8 @@ impl Trainer {
 
     /// One lock-step tick: every environment takes one decision.
     pub fn tick(&mut self, rec: &mut dyn Recorder) -> Result<()> {
+        // The networks change in this tick: an evaluation of the run's end no longer holds.
+        self.end_eval = None;
         let mode = self.cfg.agents;
         let n_agents = self.agents.len();
         let time = &self.time;
@@ -664,14 +699,13 @@ impl Trainer {
         }
         if let Some(kb) = &self.cfg.keep_best {
             let every = kb.every;
-            let last_at = self.last_eval.as_ref().map(|e| e.episode);
-            if self.episodes_ended >= self.next_eval
-                || (self.finished() && last_at != Some(self.episodes_ended))
-            {
-                self.evaluate()?;
+            if self.episodes_ended >= self.next_eval {
+                self.evaluate(true)?;
                 while self.next_eval <= self.episodes_ended {
                     self.next_eval = self.next_eval.saturating_add(every);
                 }
+            } else if self.finished() {
+                self.evaluate(false)?;
             }
         }
         self.emit(rec)
@@ -846,5 +880,53 @@ impl Trainer {
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::TimeCost;
+
+    fn cost(gamma: Option<f64>) -> TimeCost {
+        TimeCost { cost: 1.0, cap: 3.0, gamma, refs: vec![100.0] }
+    }
+
+    /// What one agent deciding every `step` ticks pays over an episode ending at `end`.
+    fn episode(tc: &TimeCost, step: u64, end: u64, finished: bool) -> f64 {
+        let mut total = 0.0;
+        let mut at = 0;
+        while at < end {
+            let now = (at + step).min(end);
+            total += f64::from(tc.transition(0, at, now));
+            if now == end && !finished {
+                total += f64::from(tc.unfinished(0, at, now));
+            }
+            at = now;
+        }
+        total
+    }
+
+    #[test]
+    fn time_costs_scale_with_the_reference_and_stop_at_the_cap() {
+        let tc = cost(None);
+        // 50 s against a reference of 100 s: half a cost, however the decisions fall.
+        assert!((episode(&tc, 1_000, 50_000, true) + 0.5).abs() < 1e-4);
+        assert!((episode(&tc, 7_300, 50_000, true) + 0.5).abs() < 1e-4);
+        // Time beyond 3 reference times is free.
+        assert!((episode(&tc, 10_000, 900_000, true) + 3.0).abs() < 1e-4);
+    }
+
+    #[test]
+    fn an_unfinished_episode_never_pays_better_than_a_finished_one() {
+        for tc in [cost(None), cost(Some(0.999))] {
+            let worst_finish = episode(&tc, 5_000, 2_000_000, true);
+            for end in [1_000, 20_000, 299_000, 300_000, 2_000_000] {
+                let stuck = episode(&tc, 5_000, end, false);
+                assert!(stuck <= worst_finish + 1e-4, "stuck at {end}: {stuck} > {worst_finish}");
+                assert!(stuck < episode(&tc, 5_000, end, true) + 1e-6);
+            }
+        }
+        // Undiscounted, every unfinished episode pays the whole cap.
+        assert!((episode(&cost(None), 5_000, 20_000, false) + 3.0).abs() < 1e-4);
     }
 }

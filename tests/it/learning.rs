@@ -63,6 +63,13 @@ fn training_is_bit_identical_across_runs_and_thread_counts() {
 #[test]
 fn resumed_run_equals_uninterrupted_run() {
     let (cfg, sc) = small();
+    resumes_exactly(cfg.clone(), &sc);
+    // With the time cost too (its reference time is measured again on resume).
+    resumes_exactly(TrainConfig { time: Some(Default::default()), ..cfg }, &sc);
+}
+
+fn resumes_exactly(cfg: TrainConfig, sc: &Arc<rmc_engine::Scenario>) {
+    let sc = Arc::clone(sc);
     let (whole, whole_policy) = train(cfg.clone(), &sc);
 
     let mut first = Trainer::new(TrainConfig { episodes: 9, ..cfg.clone() }, Arc::clone(&sc)).unwrap();
@@ -81,6 +88,64 @@ fn resumed_run_equals_uninterrupted_run() {
     }
     assert_eq!(m.lines, whole.lines, "the resumed run logged something else");
     assert_eq!(serde_json::to_string(&second.policy().unwrap()).unwrap(), whole_policy);
+}
+
+#[test]
+fn keeping_the_best_policy_does_not_disturb_training_and_keeps_the_best_evaluated() {
+    let (cfg, sc) = small();
+    let run = |cfg: TrainConfig| {
+        let mut t = Trainer::new(cfg, Arc::clone(&sc)).unwrap();
+        let mut m = Mem::default();
+        while !t.finished() {
+            t.tick(&mut m).unwrap();
+        }
+        (t, m)
+    };
+    let (kept, with) = run(cfg.clone());
+    let (plain, without) = run(TrainConfig { keep_best: None, ..cfg.clone() });
+    // The evaluations run on their own simulations: the training curve is the same bit for bit.
+    assert_eq!(with.lines, without.lines);
+    assert_eq!(
+        serde_json::to_string(&kept.last_policy().unwrap()).unwrap(),
+        serde_json::to_string(&plain.policy().unwrap()).unwrap()
+    );
+    assert!(plain.best_eval().is_none() && plain.last_eval().is_none());
+
+    // Evaluations at episodes 10 and 20 and at the end (24 or a little more: the envs end
+    // episodes in lock-step); the run's policy is the best of them, and evaluating it again
+    // gives its recorded evaluation.
+    let best = kept.best_eval().expect("no evaluation kept").clone();
+    let last = kept.last_eval().unwrap().clone();
+    assert_eq!(last.episode, kept.episodes_ended());
+    assert!(best.episode >= 10 && best.episode <= kept.episodes_ended(), "{best:?}");
+    assert!(!last.better_than(&best), "the last evaluation {last:?} beats the kept {best:?}");
+    let again = rmc_learners::best::evaluate(&kept.policy().unwrap(), &sc, 3, best.episode).unwrap();
+    assert_eq!(again, best);
+    // On a deterministic cell one seed stands for all.
+    assert_eq!(best.seeds, 1);
+    // Same config, same kept policy.
+    let (twice, _) = run(cfg);
+    assert_eq!(
+        serde_json::to_string(&twice.policy().unwrap()).unwrap(),
+        serde_json::to_string(&kept.policy().unwrap()).unwrap()
+    );
+}
+
+#[test]
+fn evaluations_rank_finishing_first_then_makespan_then_parts() {
+    use rmc_learners::Evaluation;
+    let e = |reached, parts, makespan| Evaluation {
+        episode: 0,
+        seeds: 3,
+        reached,
+        mean_parts_out: parts,
+        mean_makespan_s: makespan,
+    };
+    assert!(e(2, 30.0, Some(900.0)).better_than(&e(1, 40.0, Some(800.0))));
+    assert!(e(3, 40.0, Some(850.0)).better_than(&e(3, 40.0, Some(851.0))));
+    assert!(e(0, 12.0, None).better_than(&e(0, 10.0, None)));
+    // Ties are not better: the earlier policy stays.
+    assert!(!e(3, 40.0, Some(850.0)).better_than(&e(3, 40.0, Some(850.0))));
 }
 
 #[test]

@@ -11,6 +11,7 @@ mod learning;
 mod malformed_input;
 mod physics;
 mod random_cells;
+mod search;
 mod snapshots;
 mod training_cli;
 

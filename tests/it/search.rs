@@ -1,0 +1,115 @@
+//! The search mode on top of a learned policy: the same inputs give the same schedule, and the
+//! plan it writes replays through the engine to the makespan it reports.
+
+use std::collections::VecDeque;
+use std::sync::Arc;
+
+use rmc_engine::{policy, Action, Controller, DecisionPoint, EndReason, Scenario, Sim, SimConfig, Tick};
+use rmc_learners::search::{search, Plan};
+use rmc_learners::{PolicyFile, TrainConfig, Trainer};
+
+use crate::root;
+
+/// The policy of the small gRMC run (3 workpieces of each type) and its cell.
+fn trained() -> (PolicyFile, Arc<Scenario>) {
+    let cfg_path = root().join("tests/data/train/grmc-small.ron");
+    let cfg = TrainConfig::from_ron(&std::fs::read_to_string(&cfg_path).unwrap(), "grmc-small.ron").unwrap();
+    let sc = crate::scenario("tests/data/cells/grmc3.ron");
+    let mut t = Trainer::new(cfg, Arc::clone(&sc)).unwrap();
+    let mut sink = Discard;
+    while !t.finished() {
+        t.tick(&mut sink).unwrap();
+    }
+    (t.policy().unwrap(), sc)
+}
+
+struct Discard;
+
+impl rmc_learners::Recorder for Discard {
+    fn episode(&mut self, _: &rmc_learners::EpisodeRecord) -> Result<(), rmc_learners::LearnError> {
+        Ok(())
+    }
+    fn update(&mut self, _: &rmc_learners::UpdateRecord) -> Result<(), rmc_learners::LearnError> {
+        Ok(())
+    }
+}
+
+/// Replays an `exact` plan: each robot takes its next move at its instant and waits otherwise;
+/// a decision after a move's instant fails the test.
+struct Replay {
+    moves: Vec<VecDeque<(Tick, usize)>>,
+}
+
+impl Replay {
+    fn new(plan: &Plan, sc: &Scenario) -> Replay {
+        assert_eq!((plan.format.as_str(), plan.version, plan.timing.as_str()), ("rmc-plan", 1, "exact"));
+        let moves = sc
+            .robot_ids()
+            .map(|r| {
+                let robot = sc.robot(r);
+                let rp = plan.robots.iter().find(|p| p.robot == robot.name).expect("a robot is missing");
+                rp.moves
+                    .iter()
+                    .map(|m| {
+                        let i = robot
+                            .actions
+                            .iter()
+                            .position(|a| {
+                                let l = sc.link(a.link);
+                                [&sc.station(l.from).name, &sc.station(l.to).name] == [&m.link[0], &m.link[1]]
+                                    && sc.wp_type(a.ty).name == m.ty
+                            })
+                            .unwrap_or_else(|| panic!("{} has no move {:?} {}", robot.name, m.link, m.ty));
+                        (m.t, i)
+                    })
+                    .collect()
+            })
+            .collect();
+        Replay { moves }
+    }
+}
+
+impl Controller for Replay {
+    fn decide(&mut self, sim: &Sim, point: &DecisionPoint) -> Action {
+        let q = &mut self.moves[point.robot.index()];
+        match q.front().copied() {
+            Some((t, i)) if t == sim.now() => {
+                q.pop_front();
+                Action::Move(i)
+            }
+            Some((t, _)) => {
+                assert!(t > sim.now(), "robot {} was not asked at {t}", point.robot.index());
+                Action::Wait
+            }
+            None => Action::Wait,
+        }
+    }
+}
+
+#[test]
+fn search_is_deterministic_and_its_plan_replays_to_its_makespan() {
+    let (policy, sc) = trained();
+    let a = search(&policy, &sc, 1, 6, 0).unwrap();
+    let b = search(&policy, &sc, 1, 6, 0).unwrap();
+    assert_eq!(a, b, "two searches with the same inputs differ");
+    // The policy of 8 episodes finishes this small cell on most samples (5 of 6 when written).
+    assert_eq!(a.reached as usize, a.makespans.len());
+    assert!(a.reached >= 3, "only {} of 6 samples finished", a.reached);
+    let (k, makespan, plan) = a.best.clone().expect("no sample finished");
+    assert_eq!(Some(&makespan), a.makespans.iter().min());
+    assert!(a.makespans[..k as usize].iter().all(|&m| m > makespan), "the first shortest sample is kept");
+    assert_eq!(plan.makespan, Some(makespan));
+    // Samples differ (the policy is stochastic), and another search seed draws others.
+    assert!(a.makespans.iter().any(|&m| m != makespan), "{:?}", a.makespans);
+    let c = search(&policy, &sc, 1, 6, 1).unwrap();
+    assert_ne!(a.makespans, c.makespans);
+
+    // Through JSON, as written to disk, and back through the engine.
+    let plan: Plan = serde_json::from_str(&serde_json::to_string(&plan).unwrap()).unwrap();
+    let mut replay = Replay::new(&plan, &sc);
+    let mut sim = Sim::new(Arc::clone(&sc), SimConfig::default());
+    let end = policy::run(&mut sim, plan.seed, &mut replay).unwrap();
+    assert_eq!(end, EndReason::TargetReached);
+    assert_eq!(sim.metrics().makespan, makespan);
+    assert!(replay.moves.iter().all(VecDeque::is_empty), "moves left at the end");
+}
