@@ -26,6 +26,7 @@ mod output;
 mod plots;
 mod reference;
 mod report;
+mod search;
 mod train;
 
 use std::process::ExitCode;

@@ -64,6 +64,13 @@ pub struct EvalArgs {
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
+    /// Search mode, reported apart from the policy: sample N rollouts of the stochastic learned
+    /// policy on episode seed 1 and keep the shortest schedule.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+    pub search: Option<u64>,
+    /// With --search: write the best schedule found as a plan (JSON).
+    #[arg(long, value_name = "FILE", requires = "search")]
+    pub plan: Option<PathBuf>,
 }
 /// Appends records to CSV files, a whole line per write, and knows their lengths.
 struct CsvRecorder {
@@ -481,6 +488,11 @@ pub fn train(args: &TrainArgs) -> Result<()> {
         "final_stage_targets": rec.type_names.iter().zip(&targets).map(|(n, t)| (n.clone(), serde_json::json!(t))).collect::<serde_json::Map<_, _>>(),
         "wall_seconds": wall_total,
         "wall_seconds_to_first_success": wall.to_first_success,
+        // policy.json is the best policy seen when keep_best is on, else the last networks.
+        "policy": if trainer.best_eval().is_some() { "best" } else { "last" },
+        "best_eval": trainer.best_eval(),
+        "last_eval": trainer.last_eval(),
+        "reference_seconds": trainer.reference_seconds(),
     });
     write_atomic(&dir.join("summary.json"), serde_json::to_string_pretty(&summary)?.as_bytes())?;
     if !args.no_plots {
@@ -507,6 +519,10 @@ fn save_checkpoint(t: &Trainer, rec: &CsvRecorder, dir: &Path, wall: &Wall) -> R
     write_atomic(&dir.join("checkpoint.json"), serde_json::to_string(&ck)?.as_bytes())?;
     let policy = t.policy().map_err(|e| anyhow::anyhow!("{e}"))?;
     write_atomic(&dir.join("policy.json"), serde_json::to_string(&policy)?.as_bytes())?;
+    if t.cfg.keep_best.is_some() {
+        let last = t.last_policy().map_err(|e| anyhow::anyhow!("{e}"))?;
+        write_atomic(&dir.join("policy-last.json"), serde_json::to_string(&last)?.as_bytes())?;
+    }
     Ok(())
 }
 /// Reads a policy from a run folder, a checkpoint or a policy file.
@@ -542,6 +558,9 @@ pub fn checkpoint_controller(path: &Path, sc: &Scenario) -> Result<Box<dyn Contr
 }
 
 pub fn eval(args: &EvalArgs) -> Result<()> {
+    if let Some(p) = &args.plan {
+        crate::output::check_writable(p)?;
+    }
     let (policy, run_dir) = load_policy(&args.checkpoint)?;
     let sc_path = match &args.scenario {
         Some(p) => p.clone(),
@@ -575,6 +594,10 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
     let reference = crate::reference::lookup(&sc_path, &sc)?;
     let best = reference.as_ref().map(|r| rmc_engine::time::ticks_to_seconds(r.best));
     let gap = |m: Option<f64>| Some(crate::reference::gap(m?, best?));
+    let search = match args.search {
+        Some(n) => Some(crate::search::run(&policy, &sc, n, args.plan.as_deref())?),
+        None => None,
+    };
     if args.json {
         let v: Vec<_> = rows
             .iter()
@@ -582,9 +605,12 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
             .collect();
         outln!(
             "{}",
-            serde_json::to_string_pretty(
-                &serde_json::json!({"scenario": sc.name, "results": v, "reference": reference.as_ref().map(crate::reference::json)})
-            )?
+            serde_json::to_string_pretty(&serde_json::json!({
+                "scenario": sc.name,
+                "results": v,
+                "reference": reference.as_ref().map(crate::reference::json),
+                "search": search.as_ref().map(crate::search::to_json),
+            }))?
         );
         return Ok(());
     }
@@ -627,6 +653,9 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
         None => {
             outln!("\nno reference makespan for this cell (scenarios/reference/index.json); gaps need one")
         }
+    }
+    if let Some(r) = &search {
+        outln!("\n{}", crate::search::to_text(r));
     }
     Ok(())
 }

@@ -16,6 +16,7 @@ mod optimal;
 mod physics;
 mod plans;
 mod random_cells;
+mod search;
 mod snapshots;
 mod training_cli;
 mod travel;
