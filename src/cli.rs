@@ -48,6 +48,10 @@ pub enum Command {
     Train(crate::train::TrainArgs),
     /// Compare a learned policy with the baseline policies.
     Eval(crate::train::EvalArgs),
+    /// Replay a saved trace: write its replay page, or print the state at an instant.
+    Replay(crate::page::verbs::ReplayArgs),
+    /// Two traces of one cell side by side, in lock-step, on one replay page.
+    Compare(crate::page::verbs::CompareArgs),
 }
 
 #[derive(Debug, clap::Args)]
@@ -73,6 +77,9 @@ pub struct SimulateArgs {
     /// Write a Gantt chart as SVG (first episode); an existing file is replaced atomically.
     #[arg(long, value_name = "FILE")]
     pub gantt: Option<PathBuf>,
+    /// Write a self-contained replay page as HTML (first episode); replaced atomically.
+    #[arg(long, value_name = "FILE")]
+    pub html: Option<PathBuf>,
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
@@ -88,6 +95,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Simulate(args) => simulate(&args),
         Command::Train(args) => crate::train::train(&args),
         Command::Eval(args) => crate::train::eval(&args),
+        Command::Replay(args) => crate::page::verbs::replay(&args),
+        Command::Compare(args) => crate::page::verbs::compare(&args),
     }
 }
 
@@ -160,7 +169,7 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
         Some(path) => crate::train::checkpoint_controller(std::path::Path::new(path), &sc)?,
         None => policy_by_name(&args.policy)?,
     };
-    let outputs: Vec<&PathBuf> = [&args.trace, &args.gantt].into_iter().flatten().collect();
+    let outputs: Vec<&PathBuf> = [&args.trace, &args.gantt, &args.html].into_iter().flatten().collect();
     for p in &outputs {
         check_writable(p)?;
         if same_file(p, &args.file) {
@@ -171,20 +180,18 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
             .into());
         }
     }
-    if let [a, b] = outputs[..] {
-        if same_file(a, b) {
-            return Err(InvalidInput(format!(
-                "--trace and --gantt both name {}; give two files",
-                a.display()
-            ))
-            .into());
+    for (i, a) in outputs.iter().enumerate() {
+        if let Some(b) = outputs[i + 1..].iter().find(|b| same_file(a, b)) {
+            return Err(
+                InvalidInput(format!("two outputs both name {}; give distinct files", b.display())).into()
+            );
         }
     }
     let wants_trace = !outputs.is_empty();
     // A trace holds a line per workpiece released: refuse one that could not fit in memory.
     if wants_trace && sc.total_quantity() > MAX_TRACED_WORKPIECES {
         return Err(InvalidInput(format!(
-            "--trace and --gantt record every workpiece, and this run has {}; at most {MAX_TRACED_WORKPIECES} \
+            "--trace, --gantt and --html record every workpiece, and this run has {}; at most {MAX_TRACED_WORKPIECES} \
              can be traced (lower --target)",
             sc.total_quantity()
         ))
@@ -218,6 +225,11 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
             if let Some(p) = &args.gantt {
                 let title = format!("{} · {} · seed {seed}", sc.name, args.policy);
                 write_atomic(p, gantt::svg(&sc, sim.trace(), &title).as_bytes())?;
+            }
+            if let Some(p) = &args.html {
+                let run = crate::page::Run { label: args.policy.clone(), seed, events: sim.trace() };
+                let title = format!("{} · {} · seed {seed}", sc.name, args.policy);
+                write_atomic(p, crate::page::html(&sc, &title, &[run]).as_bytes())?;
             }
         }
         runs.push((seed, sim.metrics()));

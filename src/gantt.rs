@@ -8,7 +8,7 @@ use std::fmt::Write as _;
 use rmc_engine::trace::{TraceEvent, TraceKind};
 use rmc_engine::{Scenario, StationKind, Tick, WpType};
 
-const PALETTE: [&str; 8] =
+pub const PALETTE: [&str; 8] =
     ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#17becf"];
 
 #[derive(Clone, Copy)]

@@ -5,6 +5,7 @@
 mod cli;
 mod gantt;
 mod output;
+mod page;
 mod plots;
 mod report;
 mod train;
