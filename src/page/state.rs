@@ -237,3 +237,144 @@ pub fn deadlock_cycle(sc: &Scenario, events: &[TraceEvent]) -> DeadlockCycle {
     }
     cycle
 }
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Arc;
+
+    use rmc_engine::policy::Baseline;
+    use rmc_engine::{Sim, SimConfig, Status};
+
+    use super::*;
+
+    fn shipped(name: &str) -> Arc<Scenario> {
+        let path = format!("{}/scenarios/{name}", env!("CARGO_MANIFEST_DIR"));
+        Arc::new(Scenario::from_ron(&std::fs::read_to_string(&path).unwrap(), name).unwrap())
+    }
+
+    /// Steps an episode and, at the first decision point of every instant (all its events
+    /// applied, nothing decided yet), checks the state computed from the trace so far against
+    /// the engine's own views.
+    fn check_against_engine(name: &str, policy: Baseline, seed: u64) -> usize {
+        let sc = shipped(name);
+        let mut sim = Sim::new(Arc::clone(&sc), SimConfig { trace: true, reward: None });
+        let mut ctl = policy.controller();
+        ctl.begin(&sim, seed);
+        let mut step = sim.reset(seed);
+        let mut last_t = None;
+        let mut checked = 0;
+        while let Status::Decide(dp) = step.status {
+            if last_t != Some(dp.time) {
+                last_t = Some(dp.time);
+                checked += 1;
+                let v = state_at(&sc, sim.trace(), dp.time);
+                let machines = sc.cell.station_ids().filter(|&s| sc.station(s).kind == StationKind::Machine);
+                for (m, s) in v["machines"].as_array().unwrap().iter().zip(machines) {
+                    let want = match sim.machine_content(s) {
+                        None => "starved",
+                        Some((_, false)) => "processing",
+                        Some((_, true)) => "blocked",
+                    };
+                    assert_eq!(m["phase"], want, "{name} t={} {}", dp.time, m["name"]);
+                    let ty = sim.machine_content(s).map(|(t, _)| sc.wp_type(t).name.clone());
+                    let got = m["wp"].as_str().map(|w| w.rsplit_once('#').unwrap().0.to_owned());
+                    assert_eq!(got, ty, "{name} t={} {}", dp.time, m["name"]);
+                }
+                let buffers = sc.cell.station_ids().filter(|&s| sc.station(s).kind == StationKind::Buffer);
+                for (b, s) in v["buffers"].as_array().unwrap().iter().zip(buffers) {
+                    for t in sc.type_ids() {
+                        let prefix = format!("{}#", sc.wp_type(t).name);
+                        let n = b["wps"]
+                            .as_array()
+                            .unwrap()
+                            .iter()
+                            .filter(|w| w.as_str().unwrap().starts_with(&prefix))
+                            .count();
+                        assert_eq!(n, sim.buffer_count(s, t), "{name} t={} {}", dp.time, b["name"]);
+                    }
+                }
+                for (p, n) in v["parts_out"].as_array().unwrap().iter().zip(sim.completed()) {
+                    assert_eq!(p["out"], *n);
+                }
+                for (r, rv) in sc.robot_ids().zip(v["robots"].as_array().unwrap()) {
+                    let (pos, carried, _) = sim.robot_state(r);
+                    let phase = rv["phase"].as_str().unwrap();
+                    assert_eq!(
+                        carried.is_some(),
+                        matches!(phase, "loaded" | "placing"),
+                        "{name} t={} {rv}",
+                        dp.time
+                    );
+                    let shown = if phase == "idle" { &rv["at"] } else { &rv["to"] };
+                    assert_eq!(shown, &sc.station(pos).name, "{name} t={} {rv}", dp.time);
+                }
+            }
+            let a = ctl.decide(&sim, &dp);
+            step = sim.step(a).unwrap();
+        }
+        checked
+    }
+
+    #[test]
+    fn the_state_from_the_trace_is_the_engines_state() {
+        let mut total = 0;
+        for name in ["srmc.ron", "srmc-shared.ron", "grmc.ron", "flex.ron"] {
+            for policy in Baseline::ALL {
+                let n = check_against_engine(name, policy, 3);
+                assert!(n > 0, "{name} {}: no instant checked", policy.name());
+                total += n;
+            }
+        }
+        // Greedy alone finishes every shipped cell, at hundreds of instants each.
+        assert!(total > 1000, "only {total} instants checked");
+    }
+
+    #[test]
+    fn robots_pass_through_every_phase_of_a_transfer() {
+        let sc = shipped("srmc.ron");
+        let mut sim = Sim::new(Arc::clone(&sc), SimConfig { trace: true, reward: None });
+        rmc_engine::policy::run(&mut sim, 1, Baseline::Greedy.controller().as_mut()).unwrap();
+        let ev = sim.trace();
+        // The first transfer of robot 0: move_start t0, pick t2, place t4.
+        let r0 = |k: &TraceKind| match k {
+            TraceKind::MoveStart { robot, .. }
+            | TraceKind::Pick { robot, .. }
+            | TraceKind::Place { robot, .. } => robot.index() == 0,
+            _ => false,
+        };
+        let mine = ev.iter().filter(|e| r0(&e.kind));
+        // The first transfer of robot 0 that starts with an empty leg.
+        let spec = &sc.robots[0];
+        let times: Vec<Tick> = mine.map(|e| e.t).collect();
+        let (t0, t2, t4) =
+            times.chunks(3).map(|c| (c[0], c[1], c[2])).find(|&(t0, t2, _)| t2 - spec.pick > t0).unwrap();
+        let phase = |t: Tick| state_at(&sc, ev, t)["robots"][0]["phase"].as_str().unwrap().to_owned();
+        assert_eq!(phase(t0), "empty");
+        assert_eq!(phase(t2 - spec.pick), "picking");
+        assert_eq!(phase(t2 - 1), "picking");
+        assert_eq!(phase(t2), "loaded");
+        assert_eq!(phase(t4 - spec.place), "placing");
+        assert_eq!(phase(t4), "idle");
+        assert_eq!(state_at(&sc, ev, t2)["robots"][0]["wp"], state_at(&sc, ev, t0)["robots"][0]["wp"]);
+    }
+
+    #[test]
+    fn a_deadlock_cycle_names_the_stations_that_wait_on_each_other() {
+        let sc = shipped("grmc.ron");
+        let mut sim = Sim::new(Arc::clone(&sc), SimConfig { trace: true, reward: None });
+        let end = rmc_engine::policy::run(&mut sim, 1, Baseline::Fifo.controller().as_mut()).unwrap();
+        assert_eq!(end, EndReason::Deadlock);
+        let cycle = deadlock_cycle(&sc, sim.trace());
+        let names: Vec<&str> = cycle.stations.iter().map(|s| sc.station(*s).name.as_str()).collect();
+        // Seen in the page of this run (fifo, seed 1): M1 and MB1 full of WP1, M2 blocked, MB2
+        // full of WP2 that need M1.
+        assert_eq!(names, ["M1", "M2", "MB1", "MB2"]);
+        assert!(!cycle.wps.is_empty());
+        let finished = {
+            let mut sim = Sim::new(Arc::clone(&sc), SimConfig { trace: true, reward: None });
+            rmc_engine::policy::run(&mut sim, 1, Baseline::Greedy.controller().as_mut()).unwrap();
+            deadlock_cycle(&sc, sim.trace())
+        };
+        assert_eq!(finished, DeadlockCycle::default());
+    }
+}

@@ -21,7 +21,8 @@ struct Names<'a> {
     stations: HashMap<&'a str, StationId>,
     robots: HashMap<&'a str, RobotId>,
     types: HashMap<&'a str, WpType>,
-    links: HashMap<(StationId, StationId), LinkId>,
+    /// Links by their ends; several links may join the same two stations (one per type).
+    links: HashMap<(StationId, StationId), Vec<LinkId>>,
 }
 
 impl<'a> Names<'a> {
@@ -31,7 +32,7 @@ impl<'a> Names<'a> {
             robots: sc.robot_ids().map(|r| (sc.robot(r).name.as_str(), r)).collect(),
             types: sc.type_ids().map(|t| (sc.wp_type(t).name.as_str(), t)).collect(),
             links: sc.cell.link_ids().fold(HashMap::new(), |mut m, l| {
-                m.entry((sc.link(l).from, sc.link(l).to)).or_insert(l);
+                m.entry((sc.link(l).from, sc.link(l).to)).or_insert_with(Vec::new).push(l);
                 m
             }),
         }
@@ -79,7 +80,8 @@ impl Names<'_> {
         Ok(WpRef { ty: self.ty_named(ty, sc_name)?, k })
     }
 
-    fn action(&self, v: &Value, sc_name: &str) -> Result<Option<Move>, String> {
+    fn action(&self, v: &Value, sc: &Scenario, robot: RobotId) -> Result<Option<Move>, String> {
+        let sc_name = sc.name.as_str();
         let a = field(v, "action")?;
         if a.as_str() == Some("wait") {
             return Ok(None);
@@ -91,12 +93,26 @@ impl Names<'_> {
             .and_then(|l| Some((l[0].as_str()?, l[1].as_str()?)))
             .ok_or("field \"action\" is neither \"wait\" nor {\"link\":[from,to],\"type\":T}")?;
         let (from, to) = (self.station_named(ends.0, sc_name)?, self.station_named(ends.1, sc_name)?);
-        let link = self
-            .links
-            .get(&(from, to))
+        let ty = self.ty_named(text(a, "type")?, sc_name)?;
+        let links = self.links.get(&(from, to)).map_or(&[][..], Vec::as_slice);
+        if links.is_empty() {
+            return Err(format!("no link {} -> {} in scenario {sc_name}", ends.0, ends.1));
+        }
+        // The robot's own action for these ends and this type.
+        let link = links
+            .iter()
             .copied()
-            .ok_or_else(|| format!("no link {} -> {} in scenario {sc_name}", ends.0, ends.1))?;
-        Ok(Some(Move { link, ty: self.ty_named(text(a, "type")?, sc_name)? }))
+            .find(|&l| sc.robot(robot).actions.contains(&Move { link: l, ty }))
+            .ok_or_else(|| {
+            format!(
+                "robot {} has no action {} -> {} for type {}",
+                sc.robot(robot).name,
+                ends.0,
+                ends.1,
+                sc.wp_type(ty).name
+            )
+        })?;
+        Ok(Some(Move { link, ty }))
     }
 }
 
@@ -107,7 +123,8 @@ fn end_reason(s: &str) -> Result<EndReason, String> {
         .ok_or_else(|| format!("unknown end reason \"{s}\""))
 }
 
-fn event(v: &Value, n: &Names, sc: &str) -> Result<TraceEvent, String> {
+fn event(v: &Value, n: &Names, scenario: &Scenario) -> Result<TraceEvent, String> {
+    let sc = scenario.name.as_str();
     let t = int(v, "t")?;
     let kind = match text(v, "ev")? {
         "release" => {
@@ -117,7 +134,10 @@ fn event(v: &Value, n: &Names, sc: &str) -> Result<TraceEvent, String> {
             }
             TraceKind::Release { wp, station: n.station(v, "station", sc)? }
         }
-        "decide" => TraceKind::Decide { robot: n.robot(v, sc)?, action: n.action(v, sc)? },
+        "decide" => {
+            let robot = n.robot(v, sc)?;
+            TraceKind::Decide { robot, action: n.action(v, scenario, robot)? }
+        }
         "move_start" => TraceKind::MoveStart {
             robot: n.robot(v, sc)?,
             wp: n.wp(v, sc)?,
@@ -192,7 +212,7 @@ pub fn parse(src: &str, path: &Path, sc: &Scenario) -> Result<LoadedTrace, Inval
     let mut last = 0;
     for (line, l) in lines {
         let v = parse_line(line, l)?;
-        let e = event(&v, &names, &sc.name).map_err(|m| at(line, m))?;
+        let e = event(&v, &names, sc).map_err(|m| at(line, m))?;
         if e.t < last {
             return Err(at(line, format!("time {} is before the previous event's {last}", e.t)));
         }
@@ -207,5 +227,66 @@ fn strip_position(msg: &str) -> String {
     match msg.rfind(" at line ") {
         Some(i) => msg[..i].to_owned(),
         None => msg.to_owned(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Arc;
+
+    use rmc_engine::policy::Baseline;
+    use rmc_engine::{trace, Sim, SimConfig};
+
+    use super::*;
+
+    fn shipped(name: &str) -> Scenario {
+        let path = format!("{}/scenarios/{name}", env!("CARGO_MANIFEST_DIR"));
+        Scenario::from_ron(&std::fs::read_to_string(&path).unwrap(), name).unwrap()
+    }
+
+    #[test]
+    fn a_written_trace_reads_back_as_the_same_events() {
+        for name in ["srmc.ron", "srmc-shared.ron", "grmc.ron", "flex.ron"] {
+            let sc = Arc::new(shipped(name));
+            for policy in Baseline::ALL {
+                let mut sim = Sim::new(Arc::clone(&sc), SimConfig { trace: true, reward: None });
+                rmc_engine::policy::run(&mut sim, 5, policy.controller().as_mut()).unwrap();
+                let text = trace::to_jsonl(&sc, 5, sim.trace());
+                let back = parse(&text, Path::new("t.jsonl"), &sc).unwrap();
+                assert_eq!(back.seed, 5);
+                assert_eq!(back.events.len(), sim.trace().len());
+                for (i, (a, b)) in back.events.iter().zip(sim.trace()).enumerate() {
+                    assert_eq!(a, b, "{name} {} event {i}", policy.name());
+                }
+            }
+        }
+    }
+
+    fn error(text: &str) -> String {
+        parse(text, Path::new("t.jsonl"), &shipped("srmc.ron")).unwrap_err().0
+    }
+
+    #[test]
+    fn a_malformed_trace_names_the_line_and_what_is_wrong() {
+        let h = r#"{"ev":"header","version":1,"scenario":"srmc","seed":1,"tick_ms":1}"#;
+        let cases = [
+            (String::new(), "t.jsonl: empty trace, expected a header line first"),
+            (format!("{h}\n{{\"t\":0,\"ev\":\"release\"\n"), "t.jsonl:2:"),
+            (r#"{"ev":"header","version":1,"scenario":"grmc","seed":1,"tick_ms":1}"#.into(), "t.jsonl:1: the trace is of scenario \"grmc\", not of \"srmc\""),
+            (r#"{"ev":"header","version":9,"scenario":"srmc","seed":1}"#.into(), "t.jsonl:1: trace version 9"),
+            (r#"{"t":0,"ev":"release"}"#.into(), "t.jsonl:1: expected the header"),
+            (format!("{h}\n{{\"t\":0,\"ev\":\"pick\",\"robot\":\"cobra\",\"wp\":\"WP1#0\",\"station\":\"M9\"}}"), "t.jsonl:2: no station \"M9\" in scenario srmc"),
+            (format!("{h}\n\n{{\"t\":0,\"ev\":\"pick\",\"robot\":\"r2\",\"wp\":\"WP1#0\",\"station\":\"M1\"}}"), "t.jsonl:3: no robot \"r2\""),
+            (format!("{h}\n{{\"t\":0,\"ev\":\"complete\",\"wp\":\"WP1\"}}"), "t.jsonl:2: workpiece \"WP1\" is not of the form TYPE#k"),
+            (format!("{h}\n{{\"t\":-1,\"ev\":\"complete\",\"wp\":\"WP1#0\"}}"), "t.jsonl:2: field \"t\" is not a non-negative integer"),
+            (format!("{h}\n{{\"t\":5,\"ev\":\"complete\",\"wp\":\"WP1#0\"}}\n{{\"t\":4,\"ev\":\"complete\",\"wp\":\"WP1#1\"}}"), "t.jsonl:3: time 4 is before the previous event's 5"),
+            (format!("{h}\n{{\"t\":0,\"ev\":\"teleport\"}}"), "t.jsonl:2: unknown event \"teleport\""),
+            (format!("{h}\n{{\"t\":0,\"ev\":\"decide\",\"robot\":\"cobra\",\"action\":{{\"link\":[\"M3\",\"IB1\"],\"type\":\"WP1\"}}}}"), "t.jsonl:2: no link M3 -> IB1 in scenario srmc"),
+            (format!("{h}\n{{\"t\":0,\"ev\":\"episode_end\",\"reason\":\"bored\",\"makespan\":0}}"), "t.jsonl:2: unknown end reason \"bored\""),
+        ];
+        for (text, want) in cases {
+            let e = error(&text);
+            assert!(e.starts_with(want), "{e:?} does not start with {want:?}");
+        }
     }
 }
