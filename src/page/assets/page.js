@@ -317,9 +317,10 @@
       const dot = wpDot(grp, R * 0.42, -R * 0.42, Math.max(4, R * 0.28), ui);
       const label = svg('text', { x: R * 0.5, y: R * 0.75 }, grp);
       label.textContent = r.name;
-      // Robots at one station fan out a little so each stays visible.
-      const ang = (2 * Math.PI * i) / Math.max(1, CELL.robots.length);
-      return { g: grp, dot, dx: Math.cos(ang) * R * 0.45, dy: Math.sin(ang) * R * 0.45, key: null };
+      // Robots stand beside a station, fanned out over its top, so the station's own marks and
+      // the other robots stay visible.
+      const ang = -Math.PI / 2 + (i - (CELL.robots.length - 1) / 2) * 0.9;
+      return { g: grp, dot, dx: Math.cos(ang) * R * 1.45, dy: Math.sin(ang) * R * 1.45, key: null };
     });
   }
 
