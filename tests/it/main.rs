@@ -9,6 +9,7 @@ mod determinism;
 mod extremes;
 mod learning;
 mod malformed_input;
+mod page;
 mod physics;
 mod random_cells;
 mod snapshots;
