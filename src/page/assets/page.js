@@ -453,7 +453,7 @@
       const names = ui.run.deadlock.stations.map((s) => stations[s].name);
       const wps = ui.run.deadlock.wps.map((w) => wpName(w[0], w[1]));
       node('div', 'deadlock-note', view, 'deadlock at ' + secs(ui.run.makespan) + ': ' +
-        (names.length ? names.join(', ') + ' hold ' + wps.join(', ') + ', each waiting for room the other holds' : 'no robot has a feasible move'));
+        (names.length ? names.join(', ') + ' hold ' + wps.join(', ') + ', each waiting for room held by another' : 'no robot has a feasible move'));
     }
     const parts = node('div', 'parts', view);
     ui.parts = CELL.types.map((ty, i) => {
