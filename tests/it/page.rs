@@ -186,3 +186,13 @@ fn compare_puts_two_runs_on_one_page() {
     );
     fs::remove_dir_all(&d).unwrap();
 }
+
+#[test]
+fn the_page_verbs_have_help() {
+    for (verb, flag) in [("replay", "--state-at"), ("compare", "--scenario"), ("simulate", "--html")] {
+        let o = rmc(&[verb, "--help"]);
+        assert_eq!(o.status.code(), Some(0));
+        let out = String::from_utf8_lossy(&o.stdout);
+        assert!(out.contains("Usage: rmc") && out.contains(flag), "{verb} --help:\n{out}");
+    }
+}
