@@ -77,7 +77,23 @@ after(async () => {
 
 for (const [cell, policy] of CELLS) {
   test(`${cell} under ${policy}: the DOM shows the state rmc computes from the trace`, async () => {
-    const run = simulate(cell, policy);
+    await checkDom(simulate(cell, policy), `${cell}-${policy}`);
+  });
+}
+
+test('a run cut by its time limit, robots and machines mid-task, shows the same state', async () => {
+  const ron = join(out, 'flex-short.ron');
+  const src = readFileSync(scenario('flex.ron'), 'utf8');
+  const cut = src.replace('limits: (time: 14400.0,', 'limits: (time: 100.0,');
+  assert.notEqual(cut, src);
+  writeFileSync(ron, cut);
+  const run = simulate('flex-short', 'greedy', 2, ron);
+  assert.equal(run.events[run.events.length - 1].reason, 'time_limit');
+  await checkDom(run, 'flex-short-greedy');
+});
+
+async function checkDom(run, name) {
+  {
     const inspect = JSON.parse(rmc('inspect', run.ron, '--json'));
     const { page, errors } = await open(browser.context, run.html);
     assert.equal(await page.locator('.run .robot').count(), inspect.robots.length, 'one marker per robot');
@@ -114,10 +130,10 @@ for (const [cell, policy] of CELLS) {
     const end = run.events[run.events.length - 1];
     assert.equal(end.ev, 'episode_end');
     assert.equal(await page.locator('.run .reason').getAttribute('data-reason'), end.reason);
-    await page.screenshot({ path: join(out, `${cell}-${policy}.png`), fullPage: true });
+    await page.screenshot({ path: join(out, `${name}.png`), fullPage: true });
     assert.deepEqual(errors, []);
     await page.close();
-  });
+  }
 }
 
 test('controls: play, pause, seek, step by event and by decision, keyboard', async () => {
