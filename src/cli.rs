@@ -50,6 +50,10 @@ pub enum Command {
     Eval(crate::train::EvalArgs),
     /// Solve a deterministic cell with CP-SAT; write the engine-replayed schedule as a plan.
     Optimal(crate::optimal::OptimalArgs),
+    /// Replay a saved trace: write its replay page, or print the state at an instant.
+    Replay(crate::page::verbs::ReplayArgs),
+    /// Two traces of one cell side by side, in lock-step, on one replay page.
+    Compare(crate::page::verbs::CompareArgs),
 }
 
 #[derive(Debug, clap::Args)]
@@ -80,6 +84,9 @@ pub struct SimulateArgs {
     /// Write the run's plan (first episode) as JSON; replaced atomically.
     #[arg(long, value_name = "FILE")]
     pub plan: Option<PathBuf>,
+    /// Write a self-contained replay page as HTML (first episode); replaced atomically.
+    #[arg(long, value_name = "FILE")]
+    pub html: Option<PathBuf>,
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
@@ -96,6 +103,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Train(args) => crate::train::train(&args),
         Command::Eval(args) => crate::train::eval(&args),
         Command::Optimal(args) => crate::optimal::optimal(&args),
+        Command::Replay(args) => crate::page::verbs::replay(&args),
+        Command::Compare(args) => crate::page::verbs::compare(&args),
     }
 }
 
@@ -218,7 +227,7 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
         (_, Some(path)) => plan_controller(std::path::Path::new(path), &sc, args.seed)?,
         _ => policy_by_name(&args.policy)?,
     };
-    let outputs: Vec<&PathBuf> = [&args.trace, &args.gantt, &args.plan].into_iter().flatten().collect();
+    let outputs: Vec<&PathBuf> = [&args.trace, &args.gantt, &args.plan, &args.html].into_iter().flatten().collect();
     for p in &outputs {
         check_writable(p)?;
         if same_file(p, &args.file) {
@@ -230,19 +239,17 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
         }
     }
     for (i, a) in outputs.iter().enumerate() {
-        if outputs[i + 1..].iter().any(|b| same_file(a, b)) {
-            return Err(InvalidInput(format!(
-                "two of --trace, --gantt and --plan name {}; give one file each",
-                a.display()
-            ))
-            .into());
+        if let Some(b) = outputs[i + 1..].iter().find(|b| same_file(a, b)) {
+            return Err(
+                InvalidInput(format!("two outputs both name {}; give distinct files", b.display())).into()
+            );
         }
     }
     let wants_trace = !outputs.is_empty();
     // A trace holds a line per workpiece released: refuse one that could not fit in memory.
     if wants_trace && sc.total_quantity() > MAX_TRACED_WORKPIECES {
         return Err(InvalidInput(format!(
-            "--trace and --gantt record every workpiece, and this run has {}; at most {MAX_TRACED_WORKPIECES} \
+            "--trace, --gantt and --html record every workpiece, and this run has {}; at most {MAX_TRACED_WORKPIECES} \
              can be traced (lower --target)",
             sc.total_quantity()
         ))
@@ -293,6 +300,11 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
                 let mut plan = Plan::from_trace(&sc, seed, sim.trace());
                 plan.source = Some(format!("rmc simulate --policy {} --seed {seed}", args.policy));
                 write_atomic(p, plan.to_json(&sc).as_bytes())?;
+            }
+            if let Some(p) = &args.html {
+                let run = crate::page::Run { label: args.policy.clone(), seed, events: sim.trace() };
+                let title = format!("{} · {} · seed {seed}", sc.name, args.policy);
+                write_atomic(p, crate::page::html(&sc, &title, &[run]).as_bytes())?;
             }
         }
         runs.push((seed, sim.metrics()));

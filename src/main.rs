@@ -23,6 +23,7 @@ mod cli;
 mod gantt;
 mod optimal;
 mod output;
+mod page;
 mod plots;
 mod reference;
 mod report;

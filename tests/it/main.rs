@@ -13,6 +13,7 @@ mod learning;
 mod livelock;
 mod malformed_input;
 mod optimal;
+mod page;
 mod physics;
 mod plans;
 mod random_cells;
