@@ -162,13 +162,8 @@ pub struct GreedyPolicy {
 }
 
 impl Controller for GreedyPolicy {
-    fn begin(&mut self, sim: &Sim, _seed: u64) {
-        self.dist.reset(sim.scenario());
-    }
-
     fn decide(&mut self, sim: &Sim, point: &DecisionPoint) -> Action {
         let sc = sim.scenario();
-        self.dist.reset(sc);
         let base = sim.cell_workpieces();
         let mut cands: Vec<Candidate> = sim.candidates().collect();
         cands.sort_by_key(|c| greedy_key(sim, c));
@@ -194,64 +189,58 @@ impl Controller for GreedyPolicy {
     }
 }
 
-/// Link distances to route steps, per (type, step), computed when first needed.
+/// Link distances to a route step, recomputed for each buffer hop considered (a search over
+/// the links, cheap beside the safety test each candidate gets; nothing is cached, so nothing
+/// can go stale when a policy is handed another scenario).
 ///
 /// `hops[s]` is the number of links (allowed for the type and served by a robot) from station
 /// `s` to a machine of the step, or to the type's sink for the step after the last, moving
 /// through buffers only; `u32::MAX` where none leads there.
 #[derive(Debug, Default)]
 struct Distances {
-    /// The scenario the table belongs to, by address: a policy may be handed another one.
-    of: usize,
-    table: std::collections::HashMap<(WpType, u32), Vec<u32>>,
+    hops: Vec<u32>,
+    queue: VecDeque<StationId>,
 }
 
 impl Distances {
-    fn reset(&mut self, sc: &Scenario) {
-        let of = sc as *const Scenario as usize;
-        if self.of != of {
-            self.of = of;
-            self.table.clear();
-        }
-    }
-
     /// Whether move `c` (a buffer hop) brings its workpiece strictly closer to its next step.
     fn shortens(&mut self, sc: &Scenario, c: &Candidate) -> bool {
-        let hops = self.table.entry((c.mv.ty, c.step)).or_insert_with(|| hops_to(sc, c.mv.ty, c.step));
-        hops[c.to.index()] < hops[c.from.index()]
+        self.search(sc, c.mv.ty, c.step);
+        self.hops[c.to.index()] < self.hops[c.from.index()]
     }
-}
 
-/// Breadth-first search backwards from the targets of route step `step` of `ty`.
-fn hops_to(sc: &Scenario, ty: WpType, step: u32) -> Vec<u32> {
-    use petgraph::graph::NodeIndex;
-    use petgraph::Direction;
-    let def = sc.wp_type(ty);
-    let mut hops = vec![u32::MAX; sc.cell.station_count()];
-    let mut queue = VecDeque::new();
-    match def.route.get(step as usize) {
-        Some(alts) => alts.iter().for_each(|m| queue.push_back(*m)),
-        None => queue.push_back(def.sink),
-    }
-    for s in &queue {
-        hops[s.index()] = 0;
-    }
-    let graph = sc.cell.graph();
-    while let Some(s) = queue.pop_front() {
-        for e in graph.edges_directed(NodeIndex::new(s.index()), Direction::Incoming) {
-            let link = e.weight();
-            let a = link.from;
-            if !link.types.contains(&ty) || link.robots.is_empty() || hops[a.index()] != u32::MAX {
-                continue;
-            }
-            hops[a.index()] = hops[s.index()] + 1;
-            // Only buffers are passed through on the way to a step.
-            if sc.station(a).kind == StationKind::Buffer {
-                queue.push_back(a);
+    /// Breadth-first search backwards from the targets of route step `step` of `ty`.
+    fn search(&mut self, sc: &Scenario, ty: WpType, step: u32) {
+        use petgraph::graph::NodeIndex;
+        use petgraph::Direction;
+        let def = sc.wp_type(ty);
+        let (hops, queue) = (&mut self.hops, &mut self.queue);
+        hops.clear();
+        hops.resize(sc.cell.station_count(), u32::MAX);
+        queue.clear();
+        match def.route.get(step as usize) {
+            Some(alts) => queue.extend(alts.iter().copied()),
+            None => queue.push_back(def.sink),
+        }
+        for s in queue.iter() {
+            hops[s.index()] = 0;
+        }
+        let graph = sc.cell.graph();
+        while let Some(s) = queue.pop_front() {
+            for e in graph.edges_directed(NodeIndex::new(s.index()), Direction::Incoming) {
+                let link = e.weight();
+                let a = link.from;
+                if !link.types.contains(&ty) || link.robots.is_empty() || hops[a.index()] != u32::MAX {
+                    continue;
+                }
+                hops[a.index()] = hops[s.index()] + 1;
+                // Only buffers are passed through on the way to a step.
+                if sc.station(a).kind == StationKind::Buffer {
+                    queue.push_back(a);
+                }
             }
         }
     }
-    hops
 }
 
 fn greedy_key(sim: &Sim, c: &Candidate) -> (u8, usize, u8, u64, u64, usize) {
