@@ -140,9 +140,11 @@ fn is_buffer_hop(sc: &Scenario, c: &Candidate) -> bool {
 /// pass a workpiece back and forth.
 ///
 /// **Fallback.** When no safe move passes that rule, the robot waits if it may and the cell is
-/// safe as it is. Only when it may not wait (nothing is pending and no later robot of the
-/// round can move) does it take a safe buffer hop that does not shorten the distance, and when
-/// there is none, the best move even though it is unsafe.
+/// safe as it is, so that another robot can take the workpiece on. It takes a safe buffer hop
+/// that does not shorten the distance (a *detour*) instead only when it may not wait (nothing
+/// is pending and no later robot of the round can move), or when nothing is pending, no other
+/// robot serves a link on from the detour's buffer, and the workpiece did not arrive there at
+/// this instant. With no safe move at all it takes the best move even though it is unsafe.
 ///
 /// **When the target is reached.** If the fallback is never needed, every move keeps the cell
 /// safe and the moves are bounded, so the episode ends with the target reached (within the
@@ -151,7 +153,7 @@ fn is_buffer_hop(sc: &Scenario, c: &Candidate) -> bool {
 /// instant (every robot idle, nothing pending) where the deciding robot has no safe move that
 /// makes progress: a detour when a buffer on the shortest path is full, an unsafe move only
 /// where robots serve different links and the robot with the cell's one safe move waited
-/// earlier in the same round. With one robot serving every link no unsafe move is ever taken:
+/// earlier in the same round (it waits when another robot could take its workpiece on). With one robot serving every link no unsafe move is ever taken:
 /// from a safe, quiescent cell the first move of the banker's order is one of its candidates.
 /// The property tests run random cells (some with buffers linked both ways) and check that
 /// greedy never deadlocks and, with generous limits, reaches the target.
@@ -178,6 +180,20 @@ impl Controller for GreedyPolicy {
         // No safe move makes progress. If the cell is safe as it is, waiting keeps it so;
         // otherwise (or when waiting is not allowed) a safe detour, else the best move anyway.
         if point.wait_allowed && self.check.is_safe(sc, &base) {
+            // Waiting lets another robot take the workpiece on. But when nothing is pending,
+            // wait is allowed only because a later robot can move, and that robot may have
+            // unsafe moves only: if no other robot can take the workpiece on from where it
+            // is, and it did not arrive there at this instant, take the safe detour now.
+            if sim.pending() == 0 {
+                for c in &detours {
+                    if c.ready < sim.now()
+                        && !others_serve(sc, point.robot, c)
+                        && self.check.is_safe(sc, &after_move(sim, &base, c))
+                    {
+                        return Action::Move(c.action);
+                    }
+                }
+            }
             return Action::Wait;
         }
         for c in &detours {
@@ -187,6 +203,14 @@ impl Controller for GreedyPolicy {
         }
         cands.first().map_or(Action::Wait, |c| Action::Move(c.action))
     }
+}
+
+/// Whether a robot other than `r` serves a link out of `c.from` allowed for `c`'s type.
+fn others_serve(sc: &Scenario, r: crate::cell::RobotId, c: &Candidate) -> bool {
+    sc.cell
+        .graph()
+        .edges(petgraph::graph::NodeIndex::new(c.from.index()))
+        .any(|e| e.weight().types.contains(&c.mv.ty) && e.weight().robots.iter().any(|&o| o != r))
 }
 
 /// Link distances to a route step, recomputed for each buffer hop considered (a search over
