@@ -180,9 +180,11 @@ fn is_buffer_hop(sc: &Scenario, c: &Candidate) -> bool {
 /// pass a workpiece back and forth.
 ///
 /// **Fallback.** When no safe move passes that rule, the robot waits if it may and the cell is
-/// safe as it is. Only when it may not wait (nothing is pending and no later robot of the
-/// round can move) does it take a safe buffer hop that does not shorten the distance, and when
-/// there is none, the best move even though it is unsafe.
+/// safe as it is, so that another robot can take the workpiece on. It takes a safe buffer hop
+/// that does not shorten the distance (a *detour*) instead only when it may not wait (nothing
+/// is pending and no later robot of the round can move), or when nothing is pending, no other
+/// robot serves a link on from the detour's buffer, and the workpiece did not arrive there at
+/// this instant. With no safe move at all it takes the best move even though it is unsafe.
 ///
 /// **When the target is reached.** If the fallback is never needed, every move keeps the cell
 /// safe and the moves are bounded, so the episode ends with the target reached (within the
@@ -191,7 +193,7 @@ fn is_buffer_hop(sc: &Scenario, c: &Candidate) -> bool {
 /// instant (every robot idle, nothing pending) where the deciding robot has no safe move that
 /// makes progress: a detour when a buffer on the shortest path is full, an unsafe move only
 /// where robots serve different links and the robot with the cell's one safe move waited
-/// earlier in the same round. With one robot serving every link no unsafe move is ever taken:
+/// earlier in the same round (it waits when another robot could take its workpiece on). With one robot serving every link no unsafe move is ever taken:
 /// from a safe, quiescent cell the first move of the banker's order is one of its candidates.
 /// The property tests run random cells (some with buffers linked both ways) and check that
 /// greedy never deadlocks and, with generous limits, reaches the target.
@@ -202,13 +204,8 @@ pub struct GreedyPolicy {
 }
 
 impl Controller for GreedyPolicy {
-    fn begin(&mut self, sim: &Sim, _seed: u64) {
-        self.dist.reset(sim.scenario());
-    }
-
     fn decide(&mut self, sim: &Sim, point: &DecisionPoint) -> Action {
         let sc = sim.scenario();
-        self.dist.reset(sc);
         let base = sim.cell_workpieces();
         let mut cands: Vec<Candidate> = sim.candidates().collect();
         cands.sort_by_key(|c| greedy_key(sim, c));
@@ -223,6 +220,20 @@ impl Controller for GreedyPolicy {
         // No safe move makes progress. If the cell is safe as it is, waiting keeps it so;
         // otherwise (or when waiting is not allowed) a safe detour, else the best move anyway.
         if point.wait_allowed && self.check.is_safe(sc, &base) {
+            // Waiting lets another robot take the workpiece on. But when nothing is pending,
+            // wait is allowed only because a later robot can move, and that robot may have
+            // unsafe moves only: if no other robot can take the workpiece on from where it
+            // is, and it did not arrive there at this instant, take the safe detour now.
+            if sim.pending() == 0 {
+                for c in &detours {
+                    if c.ready < sim.now()
+                        && !others_serve(sc, point.robot, c)
+                        && self.check.is_safe(sc, &after_move(sim, &base, c))
+                    {
+                        return Action::Move(c.action);
+                    }
+                }
+            }
             return Action::Wait;
         }
         for c in &detours {
@@ -234,64 +245,66 @@ impl Controller for GreedyPolicy {
     }
 }
 
-/// Link distances to route steps, per (type, step), computed when first needed.
+/// Whether a robot other than `r` serves a link out of `c.from` allowed for `c`'s type.
+fn others_serve(sc: &Scenario, r: crate::cell::RobotId, c: &Candidate) -> bool {
+    sc.cell
+        .graph()
+        .edges(petgraph::graph::NodeIndex::new(c.from.index()))
+        .any(|e| e.weight().types.contains(&c.mv.ty) && e.weight().robots.iter().any(|&o| o != r))
+}
+
+/// Link distances to a route step, recomputed for each buffer hop considered (a search over
+/// the links, cheap beside the safety test each candidate gets; nothing is cached, so nothing
+/// can go stale when a policy is handed another scenario).
 ///
 /// `hops[s]` is the number of links (allowed for the type and served by a robot) from station
 /// `s` to a machine of the step, or to the type's sink for the step after the last, moving
 /// through buffers only; `u32::MAX` where none leads there.
 #[derive(Debug, Default)]
 struct Distances {
-    /// The scenario the table belongs to, by address: a policy may be handed another one.
-    of: usize,
-    table: std::collections::HashMap<(WpType, u32), Vec<u32>>,
+    hops: Vec<u32>,
+    queue: VecDeque<StationId>,
 }
 
 impl Distances {
-    fn reset(&mut self, sc: &Scenario) {
-        let of = sc as *const Scenario as usize;
-        if self.of != of {
-            self.of = of;
-            self.table.clear();
-        }
-    }
-
     /// Whether move `c` (a buffer hop) brings its workpiece strictly closer to its next step.
     fn shortens(&mut self, sc: &Scenario, c: &Candidate) -> bool {
-        let hops = self.table.entry((c.mv.ty, c.step)).or_insert_with(|| hops_to(sc, c.mv.ty, c.step));
-        hops[c.to.index()] < hops[c.from.index()]
+        self.search(sc, c.mv.ty, c.step);
+        self.hops[c.to.index()] < self.hops[c.from.index()]
     }
-}
 
-/// Breadth-first search backwards from the targets of route step `step` of `ty`.
-fn hops_to(sc: &Scenario, ty: WpType, step: u32) -> Vec<u32> {
-    use petgraph::graph::NodeIndex;
-    use petgraph::Direction;
-    let def = sc.wp_type(ty);
-    let mut hops = vec![u32::MAX; sc.cell.station_count()];
-    let mut queue = VecDeque::new();
-    match def.route.get(step as usize) {
-        Some(alts) => alts.iter().for_each(|m| queue.push_back(*m)),
-        None => queue.push_back(def.sink),
-    }
-    for s in &queue {
-        hops[s.index()] = 0;
-    }
-    let graph = sc.cell.graph();
-    while let Some(s) = queue.pop_front() {
-        for e in graph.edges_directed(NodeIndex::new(s.index()), Direction::Incoming) {
-            let link = e.weight();
-            let a = link.from;
-            if !link.types.contains(&ty) || link.robots.is_empty() || hops[a.index()] != u32::MAX {
-                continue;
-            }
-            hops[a.index()] = hops[s.index()] + 1;
-            // Only buffers are passed through on the way to a step.
-            if sc.station(a).kind == StationKind::Buffer {
-                queue.push_back(a);
+    /// Breadth-first search backwards from the targets of route step `step` of `ty`.
+    fn search(&mut self, sc: &Scenario, ty: WpType, step: u32) {
+        use petgraph::graph::NodeIndex;
+        use petgraph::Direction;
+        let def = sc.wp_type(ty);
+        let (hops, queue) = (&mut self.hops, &mut self.queue);
+        hops.clear();
+        hops.resize(sc.cell.station_count(), u32::MAX);
+        queue.clear();
+        match def.route.get(step as usize) {
+            Some(alts) => queue.extend(alts.iter().copied()),
+            None => queue.push_back(def.sink),
+        }
+        for s in queue.iter() {
+            hops[s.index()] = 0;
+        }
+        let graph = sc.cell.graph();
+        while let Some(s) = queue.pop_front() {
+            for e in graph.edges_directed(NodeIndex::new(s.index()), Direction::Incoming) {
+                let link = e.weight();
+                let a = link.from;
+                if !link.types.contains(&ty) || link.robots.is_empty() || hops[a.index()] != u32::MAX {
+                    continue;
+                }
+                hops[a.index()] = hops[s.index()] + 1;
+                // Only buffers are passed through on the way to a step.
+                if sc.station(a).kind == StationKind::Buffer {
+                    queue.push_back(a);
+                }
             }
         }
     }
-    hops
 }
 
 fn greedy_key(sim: &Sim, c: &Candidate) -> (u8, usize, u8, u64, u64, usize) {
