@@ -251,21 +251,28 @@ fn targets_text(type_names: &[String], targets: &[u64]) -> String {
     }
 }
 
-/// The progress bar's template: 42 columns before the message, which is cut to the terminal.
-const PROGRESS_TEMPLATE: &str = "{elapsed_precise} [{bar:20}] {pos}/{len} {wide_msg}";
+/// The progress bar's template: 34 columns before the message (up to 9999 episodes), which is
+/// cut to the terminal's width rather than wrapped.
+const PROGRESS_TEMPLATE: &str = "{elapsed_precise} [{bar:12}] {pos}/{len} {wide_msg}";
+
+/// Columns of the template before the message, for `pos` and `len` episodes.
+#[cfg(test)]
+fn progress_prefix_width(pos: u64, len: u64) -> usize {
+    "00:00:00".len() + " [".len() + 12 + "] ".len() + format!("{pos}/{len}").len() + 1
+}
 
 /// The progress bar's message for the last episode: parts out of targets per type, returns,
 /// and the curriculum stage when there is a curriculum.
 fn progress_message(r: &EpisodeRecord, type_names: &[String], curriculum: bool) -> String {
     let mut msg = String::new();
     if curriculum {
-        msg.push_str(&format!("stage {} | ", r.stage));
+        msg.push_str(&format!("stage {} ", r.stage));
     }
     for (i, (t, p)) in type_names.iter().zip(&r.parts).enumerate() {
         let target = r.targets.get(i).copied().unwrap_or(r.target);
         msg.push_str(&format!("{t} {p}/{target} "));
     }
-    msg.push_str(&format!("| ext {:.2} int {:.2}", r.ext_return, r.int_return));
+    msg.push_str(&format!("ext {:.2} int {:.2}", r.ext_return, r.int_return));
     msg
 }
 
@@ -598,4 +605,68 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn record(stage: usize, parts: Vec<u64>, targets: Vec<u64>) -> EpisodeRecord {
+        EpisodeRecord {
+            episode: 999,
+            env: 3,
+            stage,
+            target: targets.iter().copied().max().unwrap_or(0),
+            targets,
+            outcome: "target_reached".into(),
+            parts,
+            makespan_s: 812.345,
+            ext_return: 1.0,
+            int_return: 12.25,
+            combined_return: 13.345,
+            decisions: 400,
+        }
+    }
+
+    #[test]
+    fn the_progress_line_fits_80_columns_and_names_a_stage_only_with_a_curriculum() {
+        let names = vec!["WP1".to_owned(), "WP2".to_owned()];
+        let plain = progress_message(&record(0, vec![20, 20], vec![20, 20]), &names, false);
+        assert_eq!(plain, "WP1 20/20 WP2 20/20 ext 1.00 int 12.25");
+        let staged = progress_message(&record(2, vec![3, 1], vec![5, 5]), &names, true);
+        assert_eq!(staged, "stage 2 WP1 3/5 WP2 1/5 ext 1.00 int 12.25");
+        for msg in [&plain, &staged] {
+            let width = progress_prefix_width(1000, 1000) + msg.chars().count();
+            assert!(width <= 80, "{width} columns: {msg}");
+        }
+        // Longer messages (many types) are cut to the terminal, never wrapped.
+        assert!(PROGRESS_TEMPLATE.ends_with("{wide_msg}"));
+        // Per-type targets, not the largest one for every type.
+        let three = vec!["A".to_owned(), "B".to_owned(), "C".to_owned()];
+        let msg = progress_message(&record(0, vec![6, 2, 4], vec![6, 5, 4]), &three, false);
+        assert!(msg.starts_with("A 6/6 B 2/5 C 4/4 "), "{msg}");
+    }
+
+    #[test]
+    fn targets_are_said_per_type_unless_equal() {
+        let names = vec!["A".to_owned(), "B".to_owned(), "C".to_owned()];
+        assert_eq!(targets_text(&names, &[6, 5, 4]), "A 6, B 5, C 4");
+        assert_eq!(targets_text(&names, &[20, 20, 20]), "20 of each type");
+    }
+
+    #[test]
+    fn csv_lines_quote_what_needs_quoting() {
+        assert_eq!(csv_line(["a", "b,c", "d\"e"]).unwrap(), b"a,\"b,c\",\"d\"\"e\"\n");
+        assert_eq!(episodes_header(&["X,1".to_owned()]).unwrap(), b"episode,env,stage,\"target_X,1\",outcome,\"parts_X,1\",makespan_s,ext_return,int_return,combined_return,decisions\n");
+    }
+
+    #[test]
+    fn the_first_word_tells_a_cell_from_a_config() {
+        assert_eq!(
+            leading_word("// a cell\n/* more */ #![enable(implicit_some)]\nScenario(name: \"x\")"),
+            "Scenario"
+        );
+        assert_eq!(leading_word("\n  Train(scenario: \"a.ron\")"), "Train");
+        assert_eq!(leading_word("(name: \"x\")"), "");
+    }
 }

@@ -120,7 +120,12 @@ fn misuse_exits_2() {
         (vec!["simulate", srmc, "--gantt", "./scenarios/../scenarios/srmc.ron"], "is the scenario file"),
         (vec!["simulate", srmc, "--trace", t, "--gantt", t], "both name"),
         (vec!["simulate", srmc, "--target", "100000000", "--trace", t], "at most 10000000 can be traced"),
-        (vec!["simulate", srmc, "--episodes", "0"], "--episodes"),
+        (vec!["simulate", srmc, "--episodes", "0"], "'0' for '--episodes <EPISODES>': must be at least 1"),
+        (vec!["simulate", srmc, "--episodes", "1000001"], "must be at most 1000000"),
+        (
+            vec!["simulate", srmc, "--seed", "18446744073709551615", "--episodes", "3"],
+            "runs past the largest seed 18446744073709551615; use --seed at most 18446744073709551613",
+        ),
         (vec!["simulate", srmc, "--episodes", "99999999999"], "--episodes"),
         (vec!["simulate", srmc, "--episodes", "-1"], "-1"),
         (vec!["simulate", srmc, "--target", "0"], "--target"),
@@ -198,11 +203,21 @@ fn traces_go_into_pipes_and_devices_in_place() {
     assert!(std::fs::metadata(&fifo).unwrap().file_type().is_fifo(), "the pipe was replaced by a file");
     assert_eq!(entries(&d), ["trace.fifo"]);
 
-    // /dev/stdout: the trace and the summary share the output.
-    let o = rmc(&["simulate", "scenarios/srmc.ron", "--trace", "/dev/stdout"]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
-    let out = stdout(&o);
-    assert!(out.starts_with(r#"{"ev":"header""#) && out.contains("outcome   target_reached"), "{out}");
+    // /dev/stdout: the trace has stdout to itself, every line JSON; the summary goes to stderr.
+    for args in [vec![], vec!["--json"], vec!["--episodes", "3"]] {
+        let mut all = vec!["simulate", "scenarios/srmc.ron", "--trace", "/dev/stdout"];
+        all.extend(args);
+        let o = rmc(&all);
+        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+        let out = stdout(&o);
+        assert!(out.starts_with(r#"{"ev":"header""#), "{out}");
+        for line in out.lines() {
+            serde_json::from_str::<serde_json::Value>(line)
+                .unwrap_or_else(|e| panic!("rmc {all:?}: not a JSON line ({e}): {line}"));
+        }
+        assert!(out.trim_end().lines().last().unwrap().contains(r#""ev":"episode_end""#), "{out}");
+        assert!(stderr(&o).contains("srmc"), "rmc {all:?}: no summary on stderr");
+    }
     std::fs::remove_dir_all(&d).unwrap();
 }
 
@@ -333,4 +348,46 @@ fn a_closed_stdout_ends_every_verb_quietly() {
     // The run finished before its report hit the closed pipe.
     assert!(run.join("summary.json").is_file());
     std::fs::remove_dir_all(&d).unwrap();
+}
+
+#[test]
+fn episode_statistics_keep_makespan_to_the_episodes_that_reached_the_target() {
+    let o = rmc(&["simulate", "scenarios/flex.ron", "--policy", "random", "--episodes", "20", "--json"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
+    let eps = v["episodes"].as_array().unwrap();
+    let reached: Vec<f64> = eps
+        .iter()
+        .filter(|e| e["metrics"]["outcome"] == "target_reached")
+        .map(|e| e["metrics"]["makespan"].as_f64().unwrap() / 1000.0)
+        .collect();
+    let deadlocks = eps.iter().filter(|e| e["metrics"]["outcome"] == "deadlock").count();
+    // The seeds give both outcomes, so mixing them would show.
+    assert!(!reached.is_empty() && deadlocks > 0, "{} reached, {deadlocks} deadlocks", reached.len());
+    let mean = reached.iter().sum::<f64>() / reached.len() as f64;
+    assert!((v["makespan_s"]["mean"].as_f64().unwrap() - mean).abs() < 1e-9, "{}", v["makespan_s"]);
+    assert_eq!(v["makespan_s"]["episodes"], reached.len());
+    let max = reached.iter().copied().fold(f64::MIN, f64::max);
+    assert_eq!(v["makespan_s"]["max"].as_f64().unwrap(), max);
+    assert_eq!(v["outcomes"]["target_reached"], reached.len());
+    assert_eq!(v["outcomes"]["deadlock"], deadlocks);
+    assert_eq!(v["outcomes"]["time_limit"], 0);
+    assert_eq!(v["outcomes"]["decision_limit"], 0);
+
+    let o = rmc(&["simulate", "scenarios/flex.ron", "--policy", "random", "--episodes", "20"]);
+    let table = stdout(&o);
+    let needle = format!(
+        "outcomes  target_reached {}  deadlock {deadlocks}  time_limit 0  decision_limit 0",
+        reached.len()
+    );
+    assert!(table.contains(&needle), "{table}");
+    assert!(table.contains(&format!("makespan (s), {} reached  {mean:.3}", reached.len())), "{table}");
+
+    // No episode reached the target: no makespan at all.
+    let o = rmc(&["simulate", "scenarios/grmc.ron", "--policy", "fifo", "--episodes", "3", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert!(v["makespan_s"].is_null(), "{}", v["makespan_s"]);
+    assert_eq!(v["outcomes"]["deadlock"], 3);
+    let o = rmc(&["simulate", "scenarios/grmc.ron", "--policy", "fifo", "--episodes", "3"]);
+    assert!(stdout(&o).contains("makespan (s), 0 reached  -"), "{}", stdout(&o));
 }

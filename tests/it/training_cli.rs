@@ -23,6 +23,37 @@ fn read(p: &Path) -> String {
 
 const CONFIG: &str = "tests/data/train/small.ron";
 
+/// The files of a run folder, sorted.
+fn listing(d: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(d)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
+
+/// A summary or checkpoint without its wall-clock fields.
+fn without_wall(json: &str) -> serde_json::Value {
+    let mut v: serde_json::Value = serde_json::from_str(json).unwrap();
+    let obj = v.as_object_mut().unwrap();
+    for k in ["wall_seconds", "wall_seconds_to_first_success"] {
+        assert!(obj.remove(k).is_some(), "no {k}");
+    }
+    v
+}
+
+/// Every file of a run folder with its bytes and modification time.
+fn snapshot(d: &Path) -> Vec<(String, Vec<u8>, std::time::SystemTime)> {
+    listing(d)
+        .into_iter()
+        .map(|f| {
+            let p = d.join(&f);
+            (f, std::fs::read(&p).unwrap(), std::fs::metadata(&p).unwrap().modified().unwrap())
+        })
+        .collect()
+}
+
 #[test]
 fn train_writes_a_run_folder_that_eval_and_simulate_use() {
     let out = tmp("run");
@@ -39,12 +70,13 @@ fn train_writes_a_run_folder_that_eval_and_simulate_use() {
         "parts.png",
         "returns.png",
         "gm.png",
-        "stage.png",
     ] {
         assert!(out.join(f).is_file(), "run folder lacks {f}");
     }
+    // No curriculum, no stage plot.
+    assert!(!out.join("stage.png").exists());
     let episodes = read(&out.join("episodes.csv"));
-    assert!(episodes.starts_with("episode,env,stage,target,outcome,parts_WP1,parts_WP2,"));
+    assert!(episodes.starts_with("episode,env,stage,target_WP1,target_WP2,outcome,parts_WP1,parts_WP2,"));
     assert!(episodes.lines().count() >= 9, "{episodes}");
     assert!(std::fs::read(out.join("parts.png")).unwrap().starts_with(b"\x89PNG"));
     // The resolved config reproduces the run.
@@ -77,7 +109,8 @@ fn train_writes_a_run_folder_that_eval_and_simulate_use() {
 #[test]
 fn killed_runs_resume_to_the_same_files() {
     let whole = tmp("whole");
-    let o = rmc(&["train", CONFIG, "--out", whole.to_str().unwrap(), "--no-plots"]);
+    let w = whole.to_str().unwrap();
+    let o = rmc(&["train", CONFIG, "--out", w, "--no-plots"]);
     assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
 
     let killed = tmp("killed");
@@ -91,6 +124,7 @@ fn killed_runs_resume_to_the_same_files() {
         .unwrap();
     // Kill it at a few points: after ~1/4 and ~1/2 of the episodes are logged.
     let mut kills = 0;
+    let mut wall_at_kill = 0.0;
     for at in [7usize, 13] {
         let start = Instant::now();
         loop {
@@ -109,6 +143,9 @@ fn killed_runs_resume_to_the_same_files() {
             kills += 1;
         }
         child.wait().unwrap();
+        // The wall time the checkpoint holds so far: the resumed run goes on from it.
+        let ck: serde_json::Value = serde_json::from_str(&read(&killed.join("checkpoint.json"))).unwrap();
+        wall_at_kill = ck["wall_seconds"].as_f64().unwrap();
         child = Command::new(env!("CARGO_BIN_EXE_rmc"))
             .args(["train", "--resume", k, "--no-plots"])
             .current_dir(root())
@@ -119,8 +156,28 @@ fn killed_runs_resume_to_the_same_files() {
     }
     assert!(child.wait().unwrap().success());
     assert!(kills > 0, "the run finished before it could be killed");
-    for f in ["episodes.csv", "updates.csv", "policy.json"] {
-        assert_eq!(read(&whole.join(f)), read(&killed.join(f)), "{f} differs after {kills} kills");
+    // Every file equals the uninterrupted run's: the wall-clock fields aside, which hold the
+    // time of the whole run over its segments, and the run folder's name in config.ron.
+    let files = listing(&whole);
+    assert_eq!(files, listing(&killed));
+    for f in &files {
+        let (a, b) = (read(&whole.join(f)), read(&killed.join(f)));
+        match f.as_str() {
+            "summary.json" | "checkpoint.json" => {
+                assert_eq!(without_wall(&a), without_wall(&b), "{f} differs after {kills} kills")
+            }
+            "config.ron" => assert_eq!(a.replace(w, "DIR"), b.replace(k, "DIR"), "{f} differs"),
+            _ => assert_eq!(a, b, "{f} differs after {kills} kills"),
+        }
+    }
+    let summary: serde_json::Value = serde_json::from_str(&read(&killed.join("summary.json"))).unwrap();
+    let total = summary["wall_seconds"].as_f64().unwrap();
+    assert!(
+        total >= wall_at_kill && wall_at_kill > 0.0,
+        "{total} s in all, {wall_at_kill} s before the last kill"
+    );
+    if let Some(first) = summary["wall_seconds_to_first_success"].as_f64() {
+        assert!(first <= total, "{summary}");
     }
     // No temporary files are left behind.
     let leftovers: Vec<_> = std::fs::read_dir(&killed)
@@ -234,4 +291,174 @@ fn a_policy_is_refused_on_a_cell_whose_actions_differ() {
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(err.contains("format 1") && err.contains("train the run again"), "{err}");
     std::fs::remove_dir_all(&out).unwrap();
+}
+
+#[test]
+fn resuming_a_finished_run_changes_nothing() {
+    let out = tmp("finished");
+    let o = rmc(&["train", CONFIG, "--episodes", "6", "--out", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    let before = snapshot(&out);
+    assert!(
+        before.iter().any(|(f, _, _)| f == "summary.json") && before.iter().any(|(f, _, _)| f == "parts.png")
+    );
+    // Let a rewrite show in the modification times too.
+    std::thread::sleep(Duration::from_millis(50));
+    for extra in [vec![], vec!["--episodes", "6"], vec!["--episodes", "3"]] {
+        let mut args = vec!["train", "--resume", out.to_str().unwrap()];
+        args.extend(extra);
+        let o = rmc(&args);
+        assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+        let said = String::from_utf8_lossy(&o.stdout).into_owned();
+        assert!(said.contains("is finished (6 episodes); nothing was changed"), "{said}");
+        assert_eq!(snapshot(&out), before, "rmc {args:?} changed the run folder");
+    }
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
+#[test]
+fn summaries_report_each_types_target() {
+    let d = tmp("targets");
+    std::fs::create_dir_all(&d).unwrap();
+    // flex with quantities 6/5/4, and a type whose name holds a comma (CSV quoting).
+    let src = read(&root().join("scenarios/flex.ron"));
+    let cell = src
+        .replace("quantity: 10,", "quantity: 6,")
+        .replace("quantity: 8,", "quantity: 5,")
+        .replace("quantity: 6, interval", "quantity: 4, interval")
+        .replace("\"C\"", "\"C,x\"");
+    assert!(cell.contains("quantity: 4, interval") && cell.contains("\"C,x\""), "flex.ron changed");
+    std::fs::write(d.join("cell.ron"), cell).unwrap();
+    std::fs::write(
+        d.join("cfg.ron"),
+        "Train(scenario: \"cell.ron\", seed: 2, episodes: 4, n_envs: 2, icm: (), gm: ())\n",
+    )
+    .unwrap();
+    let out = d.join("run");
+    let o = rmc(&["train", d.join("cfg.ron").to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    let said = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(said.contains("A 6, B 5, C,x 4"), "{said}");
+    let summary: serde_json::Value = serde_json::from_str(&read(&out.join("summary.json"))).unwrap();
+    assert_eq!(summary["final_stage_targets"], serde_json::json!({"A": 6, "B": 5, "C,x": 4}));
+    // The CSV reads back with the csv crate, the comma kept inside one column.
+    let mut r = csv::Reader::from_path(out.join("episodes.csv")).unwrap();
+    let header: Vec<String> = r.headers().unwrap().iter().map(str::to_owned).collect();
+    let col =
+        |name: &str| header.iter().position(|h| h == name).unwrap_or_else(|| panic!("no {name}: {header:?}"));
+    let (ta, tb, tc, pc) = (col("target_A"), col("target_B"), col("target_C,x"), col("parts_C,x"));
+    let rows: Vec<csv::StringRecord> = r.records().map(Result::unwrap).collect();
+    assert_eq!(rows.len(), 4);
+    for row in &rows {
+        assert_eq!(row.len(), header.len());
+        assert_eq!((&row[ta], &row[tb], &row[tc]), ("6", "5", "4"));
+        assert!(row[pc].parse::<u64>().unwrap() <= 4);
+    }
+    assert!(out.join("parts.png").is_file());
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+#[test]
+fn training_configs_are_checked_with_positions() {
+    let d = tmp("configs");
+    std::fs::create_dir_all(d.join("sub")).unwrap();
+    let write = |name: &str, text: &str| {
+        let p = d.join(name);
+        std::fs::write(&p, text).unwrap();
+        p.to_str().unwrap().to_owned()
+    };
+    let srmc = root().join("scenarios/srmc.ron");
+    let srmc = srmc.to_str().unwrap();
+    let missing = write(
+        "sub/missing.ron",
+        "Train(\n    seed: 1,\n    scenario: \"../nowhere/cell.ron\",\n    episodes: 5,\n)\n",
+    );
+    let decreasing = write(
+        "decreasing.ron",
+        &format!("Train(\n    scenario: \"{srmc}\",\n    episodes: 5,\n    curriculum: (targets: [2, 5, 3], window: 4, threshold: 0.5),\n)\n"),
+    );
+    let exceeding = write(
+        "exceeding.ron",
+        &format!("Train(\n    scenario: \"{srmc}\",\n    episodes: 5,\n    curriculum: (targets: [5, 10, 25], window: 4, threshold: 0.5),\n)\n"),
+    );
+    let resolved = d.join("nowhere/cell.ron");
+    let cases = [
+        (
+            missing.clone(),
+            format!(
+                "{missing}:3:15: scenario \"../nowhere/cell.ron\" resolves to {}",
+                d.join("sub/../nowhere/cell.ron").display()
+            ),
+        ),
+        (
+            decreasing.clone(),
+            format!("{decreasing}:4:34: curriculum target 3 comes after 5; the targets must not decrease"),
+        ),
+        (
+            exceeding.clone(),
+            format!(
+                "{exceeding}:4:35: curriculum target 25 exceeds the quantity of type WP1 (20) in \"srmc\""
+            ),
+        ),
+    ];
+    assert!(!resolved.exists());
+    for (file, says) in &cases {
+        for verb in ["validate", "train"] {
+            let o = rmc(&[verb, file]);
+            let err = String::from_utf8_lossy(&o.stderr).into_owned();
+            assert_eq!(o.status.code(), Some(2), "rmc {verb} {file}: {err}");
+            assert!(err.contains(says.as_str()), "rmc {verb} {file}: expected {says:?} in {err}");
+        }
+    }
+    // validate takes configs and cells together; a shipped config is fine.
+    let o = rmc(&["validate", "scenarios/train/grmc-icm-cl.ron", "scenarios/srmc.ron"]);
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    let said = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(said.contains("ok: scenarios/train/grmc-icm-cl.ron (training config: cell grmc"), "{said}");
+    assert!(said.contains("ok: scenarios/srmc.ron (srmc:"), "{said}");
+    // A cell given to train: said so, with a config to copy, which itself works.
+    let o = rmc(&["train", "scenarios/srmc.ron"]);
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("scenarios/srmc.ron is a cell (a Scenario), not a training config"), "{err}");
+    let example = err.split("such as ").nth(1).and_then(|r| r.split(" (see").next()).unwrap();
+    let example = example.replace("../srmc.ron", srmc);
+    let cfg = write("example.ron", &example);
+    let o = rmc(&["validate", &cfg]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "the example config {example}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+#[test]
+fn force_replaces_only_a_run_folder() {
+    let d = tmp("force");
+    std::fs::create_dir_all(&d).unwrap();
+    std::fs::write(d.join("precious.txt"), "keep me").unwrap();
+    let o = rmc(&["train", CONFIG, "--episodes", "2", "--no-plots", "--force", "--out", d.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("is not an rmc run folder"), "{err}");
+    assert_eq!(read(&d.join("precious.txt")), "keep me");
+    // A run folder is replaced.
+    let run = d.join("run");
+    for _ in 0..2 {
+        let o = rmc(&[
+            "train",
+            CONFIG,
+            "--episodes",
+            "2",
+            "--no-plots",
+            "--force",
+            "--out",
+            run.to_str().unwrap(),
+        ]);
+        assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    assert!(run.join("summary.json").is_file());
+    std::fs::remove_dir_all(&d).unwrap();
 }
