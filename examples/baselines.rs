@@ -45,6 +45,22 @@ impl Row {
     fn mean(&self) -> Option<f64> {
         (!self.makespans.is_empty()).then(|| self.makespans.iter().sum::<f64>() / self.makespans.len() as f64)
     }
+
+    /// The standard error of the mean makespan; `None` below two episodes or when every
+    /// episode took the same time.
+    fn std_error(&self) -> Option<f64> {
+        let (n, mean) = (self.makespans.len() as f64, self.mean()?);
+        let var = self.makespans.iter().map(|m| (m - mean) * (m - mean)).sum::<f64>() / (n - 1.0);
+        (n >= 2.0 && var > 0.0).then(|| (var / n).sqrt())
+    }
+
+    fn mean_text(&self) -> String {
+        match (self.mean(), self.std_error()) {
+            (Some(m), Some(se)) => format!("{m:.1} ± {se:.1}"),
+            (Some(m), None) => format!("{m:.1}"),
+            _ => "-".into(),
+        }
+    }
 }
 
 fn load(rel: &str) -> Result<Arc<Scenario>> {
@@ -85,8 +101,7 @@ fn gap(mean: Option<f64>, greedy: Option<f64>) -> String {
 }
 
 fn cell_text(row: &Row, greedy: Option<f64>) -> String {
-    let mean = row.mean().map_or("-".into(), |m| format!("{m:.1}"));
-    let mut s = format!("{mean} ({})", gap(row.mean(), greedy));
+    let mut s = format!("{} ({})", row.mean_text(), gap(row.mean(), greedy));
     if row.reached < row.episodes {
         s += &format!(" · {}/{} reached", row.reached, row.episodes);
         if row.deadlock > 0 {
@@ -112,7 +127,7 @@ fn main() -> Result<()> {
     // rows[policy][cell]
     let mut rows: Vec<Vec<Row>> = Vec::new();
     let mut seeds_used: Vec<Vec<u64>> = Vec::new();
-    for policy in Baseline::ALL {
+    for policy in Baseline::EVERY {
         let mut per_cell = Vec::new();
         let mut used = Vec::new();
         for (file, sc) in &cells {
@@ -136,14 +151,15 @@ fn main() -> Result<()> {
         rows.push(per_cell);
         seeds_used.push(used);
     }
-    let greedy_at = Baseline::ALL.iter().position(|&b| b == Baseline::Greedy).context("no greedy")?;
+    let greedy_at = Baseline::EVERY.iter().position(|&b| b == Baseline::Greedy).context("no greedy")?;
     let greedy: Vec<Option<f64>> = rows[greedy_at].iter().map(Row::mean).collect();
 
     let names: Vec<&str> = cells.iter().map(|(_, sc)| sc.name.as_str()).collect();
-    println!("Mean makespan in s over the episodes that reached the target (gap to `greedy`):\n");
+    println!("Mean makespan in s over the episodes that reached the target, ± its standard error where");
+    println!("episodes differ (gap to `greedy`'s mean):\n");
     println!("| policy | {} |", names.join(" | "));
     println!("| --- |{}", " --- |".repeat(names.len()));
-    for (policy, per_cell) in Baseline::ALL.iter().zip(&rows) {
+    for (policy, per_cell) in Baseline::EVERY.iter().zip(&rows) {
         let texts: Vec<String> = per_cell.iter().zip(&greedy).map(|(r, &g)| cell_text(r, g)).collect();
         println!("| `{}` | {} |", policy.name(), texts.join(" | "));
     }
@@ -152,7 +168,7 @@ fn main() -> Result<()> {
     println!();
 
     // The rollout's cost: decisions per second of wall time.
-    let rollout_at = Baseline::ALL.iter().position(|&b| b == Baseline::Rollout).context("no rollout")?;
+    let rollout_at = Baseline::EVERY.iter().position(|&b| b == Baseline::Rollout).context("no rollout")?;
     println!("| `rollout` cost | {} |", names.join(" | "));
     println!("| --- |{}", " --- |".repeat(names.len()));
     let cost: Vec<String> = rows[rollout_at]
@@ -188,7 +204,7 @@ fn main() -> Result<()> {
             println!(
                 "| {k} | {} | {} | {}/{} | {} | {:.0} |",
                 if wait { "yes" } else { "no" },
-                row.mean().map_or("-".into(), |m| format!("{m:.1}")),
+                row.mean_text(),
                 row.reached,
                 row.episodes,
                 gap(row.mean(), greedy[flex_at]),

@@ -143,7 +143,7 @@ pub fn policy_by_name(name: &str) -> Result<Box<dyn Controller + Send>> {
         Some(b) => Ok(b.controller()),
         None => Err(InvalidInput(format!(
             "unknown policy \"{name}\"; choose one of: {}, checkpoint:PATH",
-            Baseline::ALL.map(|b| b.name()).join(", ")
+            Baseline::EVERY.map(|b| b.name()).join(", ")
         ))
         .into()),
     }

@@ -419,7 +419,7 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
     let learned: Box<dyn Controller + Send> =
         Box::new(LearnedPolicy::new(&policy, &sc).map_err(|e| InvalidInput(e.to_string()))?);
     let mut ctls: Vec<(String, Box<dyn Controller + Send>)> = vec![("learned".into(), learned)];
-    for b in Baseline::ALL {
+    for b in Baseline::EVERY {
         ctls.push((b.name().into(), b.controller()));
     }
     for (name, mut ctl) in ctls {

@@ -55,7 +55,25 @@ pub enum Baseline {
 }
 
 impl Baseline {
-    pub const ALL: [Baseline; 10] = [
+    /// The baselines that decide from the state at hand, a decision costing at most a safety
+    /// check per move: what "every policy" means where the engine is tested on large or extreme
+    /// cells.
+    pub const ALL: [Baseline; 9] = [
+        Baseline::Random,
+        Baseline::Fifo,
+        Baseline::Greedy,
+        Baseline::Rule(Rule::FifoSafe),
+        Baseline::Rule(Rule::Spt),
+        Baseline::Rule(Rule::Lpt),
+        Baseline::Rule(Rule::Mwkr),
+        Baseline::Rule(Rule::Lwkr),
+        Baseline::Rule(Rule::Stt),
+    ];
+
+    /// Every baseline there is by name: [`Baseline::ALL`] and `rollout`, which simulates the
+    /// rest of the episode for every option at every decision (a few hundred to a few thousand
+    /// decisions per second on the shipped cells, where the others make hundreds of thousands).
+    pub const EVERY: [Baseline; 10] = [
         Baseline::Random,
         Baseline::Fifo,
         Baseline::Greedy,
@@ -79,7 +97,7 @@ impl Baseline {
     }
 
     pub fn from_name(name: &str) -> Option<Baseline> {
-        Baseline::ALL.into_iter().find(|b| b.name() == name)
+        Baseline::EVERY.into_iter().find(|b| b.name() == name)
     }
 
     pub fn controller(self) -> Box<dyn Controller + Send> {

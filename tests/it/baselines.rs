@@ -60,8 +60,8 @@ fn the_testset_is_the_four_cells_and_each_is_deterministic_with_15_to_25_parts()
 
 #[test]
 fn baseline_names_round_trip_and_are_unique() {
-    let names: Vec<&str> = Baseline::ALL.iter().map(|b| b.name()).collect();
-    for b in Baseline::ALL {
+    let names: Vec<&str> = Baseline::EVERY.iter().map(|b| b.name()).collect();
+    for b in Baseline::EVERY {
         assert_eq!(Baseline::from_name(b.name()), Some(b));
     }
     let mut sorted = names.clone();
@@ -69,16 +69,20 @@ fn baseline_names_round_trip_and_are_unique() {
     sorted.dedup();
     assert_eq!(sorted.len(), names.len(), "{names:?}");
     for rule in Rule::ALL {
-        assert!(Baseline::ALL.contains(&Baseline::Rule(rule)), "{} is not a baseline", rule.name());
+        assert!(Baseline::EVERY.contains(&Baseline::Rule(rule)), "{} is not a baseline", rule.name());
     }
-    assert!(Baseline::ALL.contains(&Baseline::Rollout));
+    // `ALL` is every baseline that decides from the state alone: all but the rollout.
+    let lookahead: Vec<Baseline> =
+        Baseline::EVERY.into_iter().filter(|b| !Baseline::ALL.contains(b)).collect();
+    assert_eq!(lookahead, [Baseline::Rollout]);
+    assert_eq!(Baseline::ALL.len() + 1, Baseline::EVERY.len());
 }
 
 #[test]
 fn every_baseline_runs_every_test_cell_within_the_physics() {
     for file in TESTSET {
         let sc = scenario(file);
-        for policy in Baseline::ALL {
+        for policy in Baseline::EVERY {
             let (jsonl, sim) = traced(&sc, policy, 1);
             sim.check_invariants().unwrap();
             let end = sim.outcome().unwrap();
@@ -95,7 +99,7 @@ fn safe_baselines_reach_the_target_on_every_deterministic_cell() {
     // and cycle3 where fifo and random do.
     for file in DETERMINISTIC {
         let sc = scenario(file);
-        for policy in Baseline::ALL {
+        for policy in Baseline::EVERY {
             if matches!(policy, Baseline::Random | Baseline::Fifo) {
                 continue;
             }
@@ -212,4 +216,30 @@ fn rollout_with_one_rollout_and_no_wait_is_another_policy_still_within_the_physi
     assert!(!jsonl.contains(r#""action":"wait""#), "a rollout without wait waited");
     let (default, _) = traced(&flex, Baseline::Rollout, 2);
     assert_ne!(jsonl, default, "the rollout configuration changed nothing");
+}
+
+#[test]
+fn the_cli_runs_every_baseline_by_name_and_lists_them_when_one_is_unknown() {
+    let rmc = |args: &[&str]| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_rmc"))
+            .args(args)
+            .current_dir(crate::root())
+            .output()
+            .unwrap()
+    };
+    for policy in Baseline::EVERY {
+        let o = rmc(&["simulate", TESTSET[1], "--policy", policy.name(), "--json"]);
+        assert_eq!(o.status.code(), Some(0), "{}: {}", policy.name(), String::from_utf8_lossy(&o.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let outcome = v.pointer("/episodes/0/metrics/outcome").and_then(|x| x.as_str());
+        let want =
+            if matches!(policy, Baseline::Random | Baseline::Fifo) { "deadlock" } else { "target_reached" };
+        assert_eq!(outcome, Some(want), "{}: {v}", policy.name());
+    }
+    let o = rmc(&["simulate", TESTSET[1], "--policy", "sptt"]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    for policy in Baseline::EVERY {
+        assert!(err.contains(policy.name()), "{err}");
+    }
 }
