@@ -104,10 +104,11 @@ def apply_hint(m, hint, cell, type_opts, hop_vars, robot_tasks, arc_lits, rname,
     m.ClearHints()
     if status not in (cp_model.OPTIMAL, cp_model.FEASIBLE):
         print(f"note: the hinted run does not fit the model ({first.StatusName(status)}); solving without it", file=sys.stderr)
-        return
+        return f"refused ({first.StatusName(status)})"
     for i in range(len(m.Proto().variables)):
         v = m.GetIntVarFromProtoIndex(i)
         m.AddHint(v, first.Value(v))
+    return f"admitted, makespan {int(first.ObjectiveValue())}"
 
 
 def main():
@@ -443,8 +444,9 @@ def main():
 
     m.Minimize(makespan)
 
+    hint_note = "none"
     if hint:
-        apply_hint(m, hint, cell, type_opts, hop_vars, robot_tasks, arc_lits, rname, limit, workers)
+        hint_note = apply_hint(m, hint, cell, type_opts, hop_vars, robot_tasks, arc_lits, rname, limit, workers)
     solver = cp_model.CpSolver()
     solver.parameters.max_time_in_seconds = limit
     solver.parameters.num_workers = workers
@@ -466,6 +468,7 @@ def main():
         "moves": [],
         "orderings": orderings,
         "implied": implied,
+        "hint": hint_note,
     }
     if status in (cp_model.OPTIMAL, cp_model.FEASIBLE):
         out["makespan"] = int(solver.ObjectiveValue())

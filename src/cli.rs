@@ -136,7 +136,12 @@ fn inspect(file: &std::path::Path, json: bool, obs: bool) -> Result<()> {
         return Ok(());
     }
     if json {
-        println!("{}", serde_json::to_string_pretty(&report::scenario_json(&sc))?);
+        let mut v = report::scenario_json(&sc);
+        if let Some(o) = v.as_object_mut() {
+            // The key of the cell's reference makespan (scenarios/reference/index.json).
+            o.insert("fingerprint".into(), crate::reference::fingerprint(&sc).into());
+        }
+        println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
         print!("{}", report::scenario_tables(&sc));
     }

@@ -63,6 +63,8 @@ struct Solved {
     moves: Vec<RawMove>,
     orderings: Vec<String>,
     implied: Vec<String>,
+    /// Whether the model admitted greedy's run as a complete solution.
+    hint: String,
 }
 
 #[derive(Debug, Deserialize)]
@@ -137,7 +139,8 @@ fn greedy_hint(sc: &Arc<Scenario>) -> Result<Vec<serde_json::Value>> {
 
 fn solve(python: &Path, venv: &Path, request: &serde_json::Value) -> Result<Solved> {
     let script = venv.join("rmc-cpsat.py");
-    std::fs::write(&script, SCRIPT).with_context(|| format!("cannot write {}", script.display()))?;
+    // Atomically: another run may be starting from the same file.
+    write_atomic(&script, SCRIPT.as_bytes())?;
     let mut child = Command::new(python)
         .arg(&script)
         .stdin(Stdio::piped())
@@ -259,6 +262,7 @@ pub fn optimal(args: &OptimalArgs) -> Result<()> {
     );
     println!("orderings     {}", solved.orderings.join("; "));
     println!("implied       {}", solved.implied.join("; "));
+    println!("greedy's run  {} by the model", solved.hint);
     println!("plan          {}", args.plan.display());
     if let Some(index) = &args.index {
         record(

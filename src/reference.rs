@@ -49,14 +49,36 @@ pub struct Reference {
 
 pub const INDEX_FORMAT: &str = "rmc-reference";
 
-/// A stable fingerprint of the cell as the engine resolved it: FNV-1a over the inspect JSON
-/// without the description (names, kinds, positions, ticks, routes, quantities all count).
+/// A stable fingerprint of the cell as the engine resolved it: FNV-1a over the parts of the
+/// inspect JSON that a schedule depends on (station kinds, capacities and processing ticks;
+/// robots' homes, pick and place, empty-travel matrices and actions; links' types and loaded
+/// ticks; types' sources, quantities, intervals, routes and sinks), so that a new report field
+/// or an edited description changes nothing.
 pub fn fingerprint(sc: &Scenario) -> String {
-    let mut v = crate::report::scenario_json(sc);
-    if let Some(o) = v.as_object_mut() {
-        o.remove("description");
-    }
-    let text = v.to_string();
+    let v = crate::report::scenario_json(sc);
+    let pick = |list: &Value, keys: &[&str]| -> Value {
+        Value::Array(
+            list.as_array()
+                .map(|a| {
+                    a.iter()
+                        .map(|x| {
+                            Value::Array(
+                                keys.iter().map(|k| x.get(*k).cloned().unwrap_or(Value::Null)).collect(),
+                            )
+                        })
+                        .collect()
+                })
+                .unwrap_or_default(),
+        )
+    };
+    let basis = Value::Array(vec![
+        v["name"].clone(),
+        pick(&v["stations"], &["name", "kind", "capacity", "process_ticks"]),
+        pick(&v["robots"], &["name", "home", "pick", "place", "travel", "actions"]),
+        pick(&v["links"], &["from", "to", "types", "ticks"]),
+        pick(&v["types"], &["name", "source", "quantity", "interval", "route", "sink"]),
+    ]);
+    let text = basis.to_string();
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
     for b in text.bytes() {
         h ^= u64::from(b);

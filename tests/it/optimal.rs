@@ -161,3 +161,22 @@ fn an_edited_cell_gets_no_stale_reference() {
     assert!(out.contains("\ngap       +"), "{out}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn inspect_json_carries_what_a_solver_needs() {
+    let o = rmc(&["inspect", "scenarios/srmc.ron", "--json"]);
+    assert_eq!(o.status.code(), Some(0));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["stations"][2]["name"], "M1");
+    assert_eq!(v["stations"][2]["process_ticks"]["WP1"], serde_json::json!({"Fixed": 12000}));
+    // cobra from IB1 (150, 650) to M1 (550, 650): 400 mm at 800 mm/s.
+    assert_eq!(v["robots"][0]["travel"][0][2], 500);
+    assert_eq!(v["robots"][0]["travel"].as_array().unwrap().len(), 6);
+    assert_eq!(v["robots"][1]["actions"][0], serde_json::json!({"link": ["IB2", "M2"], "type": "WP2"}));
+    assert_eq!(v["stochastic"], false);
+    let flex = rmc(&["inspect", "scenarios/flex.ron", "--json"]);
+    let f: serde_json::Value = serde_json::from_slice(&flex.stdout).unwrap();
+    assert_eq!(f["stochastic"], true);
+    assert!(v["fingerprint"].as_str().unwrap().starts_with("fnv1a64:"));
+    assert_ne!(v["fingerprint"], f["fingerprint"]);
+}
