@@ -190,7 +190,12 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
         (_, Some(path)) => plan_controller(std::path::Path::new(path), &sc, args.seed)?,
         _ => policy_by_name(&args.policy)?,
     };
-    let outputs: Vec<&PathBuf> = [&args.trace, &args.gantt, &args.plan].into_iter().flatten().collect();
+    let named: Vec<(&str, &PathBuf)> =
+        [("--trace", &args.trace), ("--gantt", &args.gantt), ("--plan", &args.plan)]
+            .into_iter()
+            .filter_map(|(flag, p)| Some((flag, p.as_ref()?)))
+            .collect();
+    let outputs: Vec<&PathBuf> = named.iter().map(|(_, p)| *p).collect();
     for p in &outputs {
         check_writable(p)?;
         if same_file(p, &args.file) {
@@ -201,13 +206,11 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
             .into());
         }
     }
-    for (i, a) in outputs.iter().enumerate() {
-        if outputs[i + 1..].iter().any(|b| same_file(a, b)) {
-            return Err(InvalidInput(format!(
-                "two of --trace, --gantt and --plan name {}; give one file each",
-                a.display()
-            ))
-            .into());
+    for (i, (fa, a)) in named.iter().enumerate() {
+        if let Some((fb, _)) = named[i + 1..].iter().find(|(_, b)| same_file(a, b)) {
+            return Err(
+                InvalidInput(format!("{fa} and {fb} both name {}; give two files", a.display())).into()
+            );
         }
     }
     let wants_trace = !outputs.is_empty();

@@ -41,6 +41,10 @@ pub struct OptimalArgs {
     /// $XDG_CACHE_HOME/rmc/solver-venv or ~/.cache/rmc/solver-venv.
     #[arg(long, value_name = "DIR")]
     pub venv: Option<PathBuf>,
+    /// Start from this plan's run instead of greedy's (e.g. a stored reference, to go on
+    /// improving it).
+    #[arg(long, value_name = "PLAN")]
+    pub start: Option<PathBuf>,
     /// Also record the result in this reference index (created if missing; replaced atomically).
     #[arg(long, value_name = "FILE")]
     pub index: Option<PathBuf>,
@@ -116,12 +120,25 @@ fn solver_python(venv: &Path) -> Result<PathBuf> {
     Ok(python)
 }
 
-/// Greedy's run as per-workpiece moves: the solver's starting point (its makespan is an upper
-/// bound from the first second).
-fn greedy_hint(sc: &Arc<Scenario>) -> Result<Vec<serde_json::Value>> {
+/// A run as per-workpiece moves: the solver's starting point (its makespan is an upper bound
+/// from the first second). Greedy's, or the given plan's.
+fn start_hint(sc: &Arc<Scenario>, start: Option<&Path>) -> Result<Vec<serde_json::Value>> {
+    let mut ctl: Box<dyn rmc_engine::Controller> = match start {
+        Some(p) => {
+            let text = crate::output::read_text(p)?;
+            let plan = Plan::from_json(&text, &p.display().to_string(), sc)
+                .map_err(|e| InvalidInput(e.to_string()))?;
+            Box::new(PlanPolicy::new(plan, sc))
+        }
+        None => Baseline::Greedy.controller(),
+    };
     let mut sim = Sim::new(Arc::clone(sc), SimConfig { trace: true, reward: None });
-    if run_episode(&mut sim, 1, Baseline::Greedy.controller().as_mut())? != EndReason::TargetReached {
-        return Ok(Vec::new());
+    let end = run_episode(&mut sim, 1, ctl.as_mut());
+    match (end, start) {
+        (Ok(EndReason::TargetReached), _) => {}
+        (Err(e), Some(p)) => bail!("{}: the start plan cannot be followed: {e}", p.display()),
+        (_, Some(p)) => bail!("{}: the start plan does not reach the target", p.display()),
+        _ => return Ok(Vec::new()),
     }
     let name = |s: rmc_engine::StationId| sc.station(s).name.clone();
     Ok(sim
@@ -194,7 +211,7 @@ pub fn optimal(args: &OptimalArgs) -> Result<()> {
         "cell": crate::report::scenario_json(&sc),
         "time": args.time,
         "workers": args.workers,
-        "hint": greedy_hint(&sc)?,
+        "hint": start_hint(&sc, args.start.as_deref())?,
     });
     let solved = solve(&python, &venv, &request)?;
     let (Some(raw), false) = (solved.makespan, solved.moves.is_empty()) else {
@@ -262,7 +279,11 @@ pub fn optimal(args: &OptimalArgs) -> Result<()> {
     );
     println!("orderings     {}", solved.orderings.join("; "));
     println!("implied       {}", solved.implied.join("; "));
-    println!("greedy's run  {} by the model", solved.hint);
+    println!(
+        "start         {} ({}) by the model",
+        args.start.as_ref().map_or("greedy's run".into(), |p| p.display().to_string()),
+        solved.hint
+    );
     println!("plan          {}", args.plan.display());
     if let Some(index) = &args.index {
         record(
@@ -297,10 +318,11 @@ fn record(index: &Path, plan: &Path, args: &OptimalArgs, sc: &Scenario, mut entr
     let dir = index.parent().unwrap_or(Path::new(""));
     entry.plan = plan.strip_prefix(dir).unwrap_or(plan).display().to_string();
     entry.command = format!(
-        "rmc optimal {} --time {} --workers {} --plan {} --index {}",
+        "rmc optimal {} --time {} --workers {}{} --plan {} --index {}",
         args.file.display(),
         args.time,
         args.workers,
+        args.start.as_ref().map_or(String::new(), |p| format!(" --start {}", p.display())),
         plan.display(),
         index.display()
     );
