@@ -178,7 +178,12 @@ fn inspect(file: &std::path::Path, json: bool, obs: bool) -> Result<()> {
         return Ok(());
     }
     if json {
-        outln!("{}", serde_json::to_string_pretty(&report::scenario_json(&sc))?);
+        let mut v = report::scenario_json(&sc);
+        if let Some(o) = v.as_object_mut() {
+            // The key of the cell's reference makespan (scenarios/reference/index.json).
+            o.insert("fingerprint".into(), crate::reference::fingerprint(&sc).into());
+        }
+        outln!("{}", serde_json::to_string_pretty(&v)?);
     } else {
         out!("{}", report::scenario_tables(&sc));
     }
@@ -227,7 +232,12 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
         (_, Some(path)) => plan_controller(std::path::Path::new(path), &sc, args.seed)?,
         _ => policy_by_name(&args.policy)?,
     };
-    let outputs: Vec<&PathBuf> = [&args.trace, &args.gantt, &args.plan, &args.html].into_iter().flatten().collect();
+    let named: Vec<(&str, &PathBuf)> =
+        [("--trace", &args.trace), ("--gantt", &args.gantt), ("--plan", &args.plan), ("--html", &args.html)]
+            .into_iter()
+            .filter_map(|(flag, p)| Some((flag, p.as_ref()?)))
+            .collect();
+    let outputs: Vec<&PathBuf> = named.iter().map(|(_, p)| *p).collect();
     for p in &outputs {
         check_writable(p)?;
         if same_file(p, &args.file) {
@@ -238,10 +248,10 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
             .into());
         }
     }
-    for (i, a) in outputs.iter().enumerate() {
-        if let Some(b) = outputs[i + 1..].iter().find(|b| same_file(a, b)) {
+    for (i, (fa, a)) in named.iter().enumerate() {
+        if let Some((fb, _)) = named[i + 1..].iter().find(|(_, b)| same_file(a, b)) {
             return Err(
-                InvalidInput(format!("two outputs both name {}; give distinct files", b.display())).into()
+                InvalidInput(format!("{fa} and {fb} both name {}; give two files", a.display())).into()
             );
         }
     }
