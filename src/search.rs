@@ -11,7 +11,6 @@ use rmc_learners::PolicyFile;
 use serde_json::{json, Value};
 
 use crate::output::write_atomic;
-use crate::InvalidInput;
 
 /// The episode the search schedules (the evaluation's first seed).
 pub const SEARCH_EPISODE_SEED: u64 = 1;
@@ -23,17 +22,14 @@ pub fn run(
     policy: &PolicyFile,
     sc: &Arc<Scenario>,
     samples: u64,
+    temperature: f32,
     plan: Option<&Path>,
 ) -> Result<SearchResult> {
-    let found = search(policy, sc, SEARCH_EPISODE_SEED, samples, SEARCH_SEED)
+    let found = search(policy, sc, SEARCH_EPISODE_SEED, samples, temperature, SEARCH_SEED)
         .map_err(|e| anyhow::anyhow!("search failed: {e}"))?;
     if let Some(p) = plan {
         let Some((_, _, best)) = &found.best else {
-            return Err(InvalidInput(format!(
-                "no sample of {samples} reached the target; no plan written to {}",
-                p.display()
-            ))
-            .into());
+            anyhow::bail!("no sample of {samples} reached the target; no plan written to {}", p.display());
         };
         write_atomic(p, format!("{}\n", serde_json::to_string_pretty(best)?).as_bytes())?;
     }
@@ -41,7 +37,7 @@ pub fn run(
 }
 
 /// The search's result as JSON.
-pub fn to_json(r: &SearchResult) -> Value {
+pub fn to_json(r: &SearchResult, temperature: f32) -> Value {
     let secs = rmc_engine::time::ticks_to_seconds;
     let mean = (!r.makespans.is_empty())
         .then(|| r.makespans.iter().map(|&m| secs(m)).sum::<f64>() / r.makespans.len() as f64);
@@ -49,6 +45,7 @@ pub fn to_json(r: &SearchResult) -> Value {
         "mode": "search: best of sampled rollouts of the stochastic policy",
         "episode_seed": SEARCH_EPISODE_SEED,
         "samples": r.samples,
+        "temperature": temperature,
         "reached": r.reached,
         "best_sample": r.best.as_ref().map(|b| b.0),
         "best_makespan_s": r.best.as_ref().map(|b| secs(b.1)),
@@ -57,12 +54,12 @@ pub fn to_json(r: &SearchResult) -> Value {
 }
 
 /// The search's result as text, apart from the policies' table.
-pub fn to_text(r: &SearchResult) -> String {
+pub fn to_text(r: &SearchResult, temperature: f32) -> String {
     let secs = rmc_engine::time::ticks_to_seconds;
     match &r.best {
         Some((k, m, _)) => format!(
-            "search (not the online policy): best of {} sampled rollouts on seed {SEARCH_EPISODE_SEED}: {:.3} s \
-             (sample {k}; {}/{} reached the target)",
+            "search (not the online policy): best of {} sampled rollouts at temperature {temperature} on seed \
+             {SEARCH_EPISODE_SEED}: {:.3} s (sample {k}; {}/{} reached the target)",
             r.samples,
             secs(*m),
             r.reached,

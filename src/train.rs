@@ -68,9 +68,20 @@ pub struct EvalArgs {
     /// policy on episode seed 1 and keep the shortest schedule.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
     pub search: Option<u64>,
+    /// With --search: the sampling temperature (1: the learned probabilities; lower: closer to
+    /// the most probable action).
+    #[arg(long, default_value_t = 0.3, requires = "search", value_parser = parse_temperature)]
+    pub temperature: f32,
     /// With --search: write the best schedule found as a plan (JSON).
     #[arg(long, value_name = "FILE", requires = "search")]
     pub plan: Option<PathBuf>,
+}
+
+fn parse_temperature(s: &str) -> std::result::Result<f32, String> {
+    match s.parse::<f32>() {
+        Ok(t) if t.is_finite() && t > 0.0 && t <= 100.0 => Ok(t),
+        _ => Err(format!("{s} is not a temperature in (0, 100]")),
+    }
 }
 
 /// Appends records to CSV files, a whole line per write, and knows their lengths.
@@ -459,7 +470,7 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
         rows.push((name, reached, parts / args.episodes as f64, mean(&makespans)));
     }
     let search = match args.search {
-        Some(n) => Some(crate::search::run(&policy, &sc, n, args.plan.as_deref())?),
+        Some(n) => Some(crate::search::run(&policy, &sc, n, args.temperature, args.plan.as_deref())?),
         None => None,
     };
     if args.json {
@@ -472,7 +483,7 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
             serde_json::to_string_pretty(&serde_json::json!({
                 "scenario": sc.name,
                 "results": v,
-                "search": search.as_ref().map(crate::search::to_json),
+                "search": search.as_ref().map(|r| crate::search::to_json(r, args.temperature)),
             }))?
         );
         return Ok(());
@@ -492,7 +503,7 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
         );
     }
     if let Some(r) = &search {
-        println!("\n{}", crate::search::to_text(r));
+        println!("\n{}", crate::search::to_text(r, args.temperature));
     }
     Ok(())
 }

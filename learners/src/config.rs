@@ -114,6 +114,19 @@ fn default_threshold() -> f64 {
     0.8
 }
 
+/// When an agent may choose `Wait`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum WaitRule {
+    /// Whenever the engine allows it (the cell model's action space).
+    #[default]
+    Always,
+    /// Only when its robot has no feasible move: the agents build non-delay schedules.
+    WhenIdle,
+    /// Only when no move passes the deadlock-safety check (`greedy`'s banker's test), which
+    /// also masks the unsafe moves while a safe one exists: non-delay and deadlock-free.
+    Safe,
+}
+
 /// A time cost in the extrinsic reward, so that agents learn to finish soon, not only to finish.
 ///
 /// Every agent pays `cost / T` per simulated second between its decisions, `T` being a reference
@@ -190,6 +203,9 @@ pub struct TrainConfig {
     /// Time cost in the extrinsic reward; absent: none (the paper's sparse setting).
     #[serde(default)]
     pub time: Option<TimeConfig>,
+    /// When agents may choose `Wait`.
+    #[serde(default)]
+    pub wait: WaitRule,
     /// Warm start: fit the actors to `greedy`'s decisions first; absent: none.
     #[serde(default)]
     pub imitate: Option<ImitateConfig>,
@@ -244,6 +260,7 @@ impl TrainConfig {
             gm: Some(GmConfig::default()),
             curriculum: None,
             time: None,
+            wait: WaitRule::Always,
             imitate: None,
             keep_best: default_keep_best(),
             stop_after_successes: None,

@@ -14,6 +14,7 @@ pub mod imitate;
 pub mod nn;
 pub mod policy;
 pub mod search;
+pub mod shield;
 pub mod train;
 
 pub use best::Evaluation;

@@ -2,11 +2,12 @@
 //! `rmc eval`.
 
 use rand_chacha::ChaCha8Rng;
+use rmc_engine::policy::SafetyCheck;
 use rmc_engine::{Action, Controller, DecisionPoint, ObsLayout, Scenario, Sim};
 
 use crate::agent::Agent;
-use crate::config::AgentsMode;
-use crate::train::{observe, sample, to_action, PolicyFile};
+use crate::config::{AgentsMode, WaitRule};
+use crate::train::{observe, restrict_wait, sample, to_action, PolicyFile};
 use crate::LearnError;
 
 /// Acts with the most probable feasible action of each robot's agent, or, made with
@@ -14,11 +15,14 @@ use crate::LearnError;
 #[derive(Debug)]
 pub struct LearnedPolicy {
     mode: AgentsMode,
+    wait: WaitRule,
+    check: SafetyCheck,
     agents: Vec<Agent>,
     layout: ObsLayout,
     obs: Vec<f32>,
     mask: Vec<f32>,
-    sampler: Option<ChaCha8Rng>,
+    /// The sampling stream and temperature, when sampling.
+    sampler: Option<(ChaCha8Rng, f32)>,
 }
 
 impl LearnedPolicy {
@@ -50,6 +54,8 @@ impl LearnedPolicy {
         }
         Ok(LearnedPolicy {
             mode: file.mode,
+            wait: file.wait,
+            check: SafetyCheck::default(),
             agents,
             layout,
             obs: Vec::new(),
@@ -58,15 +64,16 @@ impl LearnedPolicy {
         })
     }
 
-    /// The stochastic policy: every action drawn from the agent's probabilities with `rng`.
-    pub fn sampling(mut self, rng: ChaCha8Rng) -> LearnedPolicy {
-        self.set_sampling(rng);
+    /// The stochastic policy: every action drawn with `rng` from the agent's probabilities
+    /// sharpened by `temperature` (`p^(1/T)`, renormalised; 1: as learned).
+    pub fn sampling(mut self, rng: ChaCha8Rng, temperature: f32) -> LearnedPolicy {
+        self.set_sampling(rng, temperature);
         self
     }
 
-    /// Draws actions from now on with `rng`.
-    pub fn set_sampling(&mut self, rng: ChaCha8Rng) {
-        self.sampler = Some(rng);
+    /// Draws actions from now on with `rng` at `temperature`.
+    pub fn set_sampling(&mut self, rng: ChaCha8Rng, temperature: f32) {
+        self.sampler = Some((rng, temperature));
     }
 }
 
@@ -78,9 +85,12 @@ impl Controller for LearnedPolicy {
         };
         let agent = &self.agents[a];
         observe(sim, &self.layout, self.mode, agent.n_actions, &mut self.obs, &mut self.mask);
+        restrict_wait(self.wait, sim, &mut self.check, &mut self.mask);
         let sampler = &mut self.sampler;
         let best = match agent.act(&self.obs, &self.mask, 1) {
-            Ok((logp, _)) if sampler.is_some() => sampler.as_mut().map(|rng| sample(&logp, rng)),
+            Ok((logp, _)) if sampler.is_some() => {
+                sampler.as_mut().map(|(rng, t)| sample(&tempered(&logp, *t), rng))
+            }
             Ok((logp, _)) => logp
                 .iter()
                 .enumerate()
@@ -95,4 +105,15 @@ impl Controller for LearnedPolicy {
             None => sim.mask().iter().position(|&f| f).map_or(Action::Wait, Action::Move),
         }
     }
+}
+
+/// Log-probabilities at temperature `t`: `logp / t`, renormalised.
+fn tempered(logp: &[f32], t: f32) -> Vec<f32> {
+    if t == 1.0 {
+        return logp.to_vec();
+    }
+    let scaled: Vec<f32> = logp.iter().map(|&l| l / t).collect();
+    let max = scaled.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let log_sum = max + scaled.iter().map(|&x| (x - max).exp()).sum::<f32>().ln();
+    scaled.iter().map(|&x| x - log_sum).collect()
 }

@@ -136,20 +136,22 @@ pub struct SearchResult {
     pub makespans: Vec<Tick>,
 }
 
-/// Samples `samples` rollouts of `policy`'s stochastic policy on episode `seed` of `sc`; sample
-/// `k` draws its actions from the stream `search/k` of `search_seed`. Same inputs, same result.
+/// Samples `samples` rollouts of `policy`'s stochastic policy at `temperature` on episode
+/// `seed` of `sc`; sample `k` draws its actions from the stream `search/k` of `search_seed`.
+/// Same inputs, same result.
 pub fn search(
     policy: &PolicyFile,
     sc: &Arc<Scenario>,
     seed: u64,
     samples: u64,
+    temperature: f32,
     search_seed: u64,
 ) -> Result<SearchResult, LearnError> {
     let mut ctl = LearnedPolicy::new(policy, sc)?;
     let mut out = SearchResult { samples, reached: 0, best: None, makespans: Vec::new() };
     let mut best: Option<(u64, Tick, Moves)> = None;
     for k in 0..samples {
-        ctl.set_sampling(rmc_engine::rng::stream(search_seed, &format!("search/{k}")));
+        ctl.set_sampling(rmc_engine::rng::stream(search_seed, &format!("search/{k}")), temperature);
         let (end, makespan, moves) = run_noting(sc, seed, &mut ctl)?;
         if end != EndReason::TargetReached {
             continue;
@@ -161,7 +163,9 @@ pub fn search(
         }
     }
     out.best = best.map(|(k, m, moves)| {
-        let source = format!("rmc eval --search {samples}: sample {k} of the learned policy");
+        let source = format!(
+            "rmc eval --search {samples} --temperature {temperature}: sample {k} of the learned policy"
+        );
         (k, m, plan_of(sc, seed, &moves, Some(m), &source))
     });
     Ok(out)

@@ -10,11 +10,12 @@ use std::sync::Arc;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use rmc_engine::policy::SafetyCheck;
 use rmc_engine::{Action, DecisionPoint, EndReason, ObsLayout, RobotId, Scenario, Sim, SimConfig, Status};
 
 use crate::agent::{Agent, AgentState, Transition, UpdateStats, MASKED};
 use crate::best::{self, Best, Evaluation};
-use crate::config::{AgentsMode, TrainConfig};
+use crate::config::{AgentsMode, TrainConfig, WaitRule};
 use crate::nn::{self, Result};
 use crate::LearnError;
 
@@ -104,6 +105,8 @@ struct EnvState {
 
 struct Env {
     sim: Sim,
+    /// Scratch space of the deadlock-safety check (the `Safe` wait rule).
+    check: SafetyCheck,
     st: EnvState,
     dp: Option<DecisionPoint>,
     obs: Vec<f32>,
@@ -157,6 +160,9 @@ pub struct Checkpoint {
 pub struct PolicyFile {
     pub version: u32,
     pub mode: AgentsMode,
+    /// When the agents may choose `Wait` (as trained).
+    #[serde(default)]
+    pub wait: WaitRule,
     pub scenario_name: String,
     pub obs_features: Vec<String>,
     pub agents: Vec<AgentState>,
@@ -294,11 +300,27 @@ pub fn observe(
     }
 }
 
+/// Applies `rule` to the additive action mask (`Wait` last) of `sim`'s pending decision.
+pub fn restrict_wait(rule: WaitRule, sim: &Sim, check: &mut SafetyCheck, mask_add: &mut [f32]) {
+    match rule {
+        WaitRule::Always => {}
+        WaitRule::WhenIdle => {
+            if let Some((wait, moves)) = mask_add.split_last_mut() {
+                if moves.iter().any(|&m| m == 0.0) {
+                    *wait = MASKED;
+                }
+            }
+        }
+        WaitRule::Safe => crate::shield::shield(sim, check, mask_add),
+    }
+}
+
 /// Reads the pending decision of an environment into its observation and mask buffers.
-fn refresh(env: &mut Env, layout: &ObsLayout, mode: AgentsMode, agents_n: &[usize]) {
+fn refresh(env: &mut Env, layout: &ObsLayout, mode: AgentsMode, wait: WaitRule, agents_n: &[usize]) {
     env.dp = env.sim.decision();
     if let Some(dp) = env.dp {
         observe(&env.sim, layout, mode, agents_n[agent_of(mode, dp.robot)], &mut env.obs, &mut env.mask_add);
+        restrict_wait(wait, &env.sim, &mut env.check, &mut env.mask_add);
     }
 }
 
@@ -460,7 +482,14 @@ impl Trainer {
                     .step(to_action(a, n))
                     .map_err(|e| LearnError::Checkpoint(format!("replayed action refused: {e}")))?;
             }
-            let mut env = Env { sim, st, dp: None, obs: Vec::new(), mask_add: Vec::new() };
+            let mut env = Env {
+                sim,
+                check: SafetyCheck::default(),
+                st,
+                dp: None,
+                obs: Vec::new(),
+                mask_add: Vec::new(),
+            };
             self.refresh(&mut env);
             out.push(env);
         }
@@ -469,7 +498,7 @@ impl Trainer {
 
     fn refresh(&self, env: &mut Env) {
         let n: Vec<usize> = self.agents.iter().map(|a| a.n_actions).collect();
-        refresh(env, &self.layout, self.cfg.agents, &n);
+        refresh(env, &self.layout, self.cfg.agents, self.cfg.wait, &n);
     }
 
     pub fn checkpoint(&self, file_lengths: BTreeMap<String, u64>) -> Result<Checkpoint> {
@@ -527,6 +556,7 @@ impl Trainer {
         PolicyFile {
             version: CHECKPOINT_VERSION,
             mode: self.cfg.agents,
+            wait: self.cfg.wait,
             scenario_name: self.stages[0].name.clone(),
             obs_features: self.layout.names().to_vec(),
             agents,
@@ -685,7 +715,7 @@ impl Trainer {
                 p.reward += reward;
             }
             match status {
-                Status::Decide(_) => refresh(&mut self.envs[i], &self.layout, mode, &agents_n),
+                Status::Decide(_) => refresh(&mut self.envs[i], &self.layout, mode, self.cfg.wait, &agents_n),
                 Status::Done(reason) => self.end_episode(i, reason)?,
             }
         }
@@ -791,7 +821,8 @@ impl Trainer {
         let sc = Arc::clone(&self.stages[self.stage]);
         let mut sim = Sim::new(sc, SimConfig { trace: false, reward: self.cfg.reward.clone() });
         sim.reset(st.seed);
-        let mut e = Env { sim, st, dp: None, obs: Vec::new(), mask_add: Vec::new() };
+        let mut e =
+            Env { sim, check: SafetyCheck::default(), st, dp: None, obs: Vec::new(), mask_add: Vec::new() };
         self.refresh(&mut e);
         if e.dp.is_none() {
             return Err(LearnError::Engine("an episode ended before its first decision".into()));

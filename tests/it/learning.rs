@@ -220,3 +220,24 @@ fn a_central_agent_decides_for_every_robot() {
     assert_eq!(policy.agents[0].obs_dim, layout.len() + sc.robots.len());
     assert!(a.lines.iter().any(|l| l.contains("agent: 0")));
 }
+
+#[test]
+fn the_safe_wait_rule_keeps_every_episode_out_of_deadlock() {
+    // A no-buffer cycle of three types, where untrained agents deadlock.
+    let sc = scenario("tests/data/cells/cycle3.ron");
+    let cfg = TrainConfig {
+        scenario: "cycle3.ron".into(),
+        episodes: 12,
+        n_envs: 4,
+        keep_best: None,
+        ..TrainConfig::default_srmc()
+    };
+    let outcomes = |wait| {
+        let (m, _) = train(TrainConfig { wait, ..cfg.clone() }, &sc);
+        m.episodes.iter().map(|e| e.outcome.clone()).collect::<Vec<_>>()
+    };
+    let free = outcomes(rmc_learners::config::WaitRule::Always);
+    assert!(free.iter().any(|o| o == "deadlock"), "{free:?}");
+    let safe = outcomes(rmc_learners::config::WaitRule::Safe);
+    assert!(safe.len() >= 12 && safe.iter().all(|o| o == "target_reached"), "{safe:?}");
+}

@@ -89,8 +89,8 @@ impl Controller for Replay {
 #[test]
 fn search_is_deterministic_and_its_plan_replays_to_its_makespan() {
     let (policy, sc) = trained();
-    let a = search(&policy, &sc, 1, 6, 0).unwrap();
-    let b = search(&policy, &sc, 1, 6, 0).unwrap();
+    let a = search(&policy, &sc, 1, 6, 1.0, 0).unwrap();
+    let b = search(&policy, &sc, 1, 6, 1.0, 0).unwrap();
     assert_eq!(a, b, "two searches with the same inputs differ");
     // The policy of 8 episodes finishes this small cell on most samples (5 of 6 when written).
     assert_eq!(a.reached as usize, a.makespans.len());
@@ -101,7 +101,7 @@ fn search_is_deterministic_and_its_plan_replays_to_its_makespan() {
     assert_eq!(plan.makespan, Some(makespan));
     // Samples differ (the policy is stochastic), and another search seed draws others.
     assert!(a.makespans.iter().any(|&m| m != makespan), "{:?}", a.makespans);
-    let c = search(&policy, &sc, 1, 6, 1).unwrap();
+    let c = search(&policy, &sc, 1, 6, 1.0, 1).unwrap();
     assert_ne!(a.makespans, c.makespans);
 
     // Through JSON, as written to disk, and back through the engine.

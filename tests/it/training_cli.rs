@@ -184,3 +184,37 @@ fn reruns_without_out_get_fresh_folders() {
     assert!(cwd.join("runs/small-seed5-2/checkpoint.json").is_file());
     std::fs::remove_dir_all(&cwd).unwrap();
 }
+
+#[test]
+fn eval_search_reports_apart_and_writes_a_plan() {
+    let out = tmp("search");
+    let o = rmc(&["train", "tests/data/train/grmc-small.ron", "--out", out.to_str().unwrap(), "--no-plots"]);
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary: serde_json::Value = serde_json::from_str(&read(&out.join("summary.json"))).unwrap();
+    assert_eq!(summary["policy"], "best", "{summary}");
+    assert!(out.join("policy-last.json").is_file());
+    let plan = out.join("best.plan.json");
+    let args =
+        ["eval", out.to_str().unwrap(), "--episodes", "1", "--search", "8", "--plan", plan.to_str().unwrap()];
+    let o = rmc(&[&args[..], &["--json"]].concat());
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let search = &v["search"];
+    assert_eq!(search["samples"], 8, "{v}");
+    // The online policy's row is the learned policy's, whatever the search found.
+    assert_eq!(v["results"][0]["policy"], "learned");
+    let p: serde_json::Value = serde_json::from_str(&read(&plan)).unwrap();
+    assert_eq!((p["format"].as_str(), p["timing"].as_str()), (Some("rmc-plan"), Some("exact")));
+    let best_ms = (search["best_makespan_s"].as_f64().unwrap() * 1000.0).round() as u64;
+    assert_eq!(p["makespan"].as_u64(), Some(best_ms));
+    // The same command gives the same plan.
+    let first = read(&plan);
+    let o = rmc(&args);
+    assert_eq!(o.status.code(), Some(0));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("search (not the online policy)"));
+    assert_eq!(read(&plan), first);
+    // --plan needs --search.
+    let o = rmc(&["eval", out.to_str().unwrap(), "--plan", plan.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    std::fs::remove_dir_all(&out).unwrap();
+}
