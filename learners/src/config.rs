@@ -114,7 +114,8 @@ fn default_threshold() -> f64 {
     0.8
 }
 
-/// When an agent may choose `Wait`.
+/// When an agent may choose `Wait`. `Always` is what a policy file without the field was
+/// trained with.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub enum WaitRule {
     /// Whenever the engine allows it (the cell model's action space).
@@ -203,8 +204,9 @@ pub struct TrainConfig {
     /// Time cost in the extrinsic reward; absent: none (the paper's sparse setting).
     #[serde(default)]
     pub time: Option<TimeConfig>,
-    /// When agents may choose `Wait`.
-    #[serde(default)]
+    /// When agents may choose `Wait` (and, with `Safe`, which moves). A config that does not
+    /// say gets `Safe`; the paper's experiments say `Always`.
+    #[serde(default = "default_wait")]
     pub wait: WaitRule,
     /// Warm start: fit the actors to `greedy`'s decisions first; absent: none.
     #[serde(default)]
@@ -220,6 +222,9 @@ pub struct TrainConfig {
     pub checkpoint_every: u64,
 }
 
+fn default_wait() -> WaitRule {
+    WaitRule::Safe
+}
 fn default_envs() -> usize {
     8
 }
