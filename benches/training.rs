@@ -26,7 +26,8 @@ impl Recorder for Null {
 const TICKS: u64 = 50;
 
 fn configs() -> Vec<(&'static str, TrainConfig)> {
-    let full = TrainConfig { episodes: u64::MAX, ..TrainConfig::default_srmc() };
+    // Training alone: without the periodic evaluations of keep_best, as before it existed.
+    let full = TrainConfig { episodes: u64::MAX, keep_best: None, ..TrainConfig::default_srmc() };
     let a2c = TrainConfig { icm: None, gm: None, ..full.clone() };
     vec![("a2c", a2c), ("a2c+icm+gm", full)]
 }
