@@ -68,10 +68,22 @@ pub struct EvalArgs {
     /// policy on episode seed 1 and keep the shortest schedule.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
     pub search: Option<u64>,
+    /// With --search: the sampling temperature (1: the learned probabilities; lower: closer to
+    /// the most probable action).
+    #[arg(long, default_value_t = 0.3, requires = "search", value_parser = parse_temperature)]
+    pub temperature: f32,
     /// With --search: write the best schedule found as a plan (JSON).
     #[arg(long, value_name = "FILE", requires = "search")]
     pub plan: Option<PathBuf>,
 }
+
+fn parse_temperature(s: &str) -> std::result::Result<f32, String> {
+    match s.parse::<f32>() {
+        Ok(t) if t.is_finite() && t > 0.0 && t <= 100.0 => Ok(t),
+        _ => Err(format!("{s} is not a temperature in (0, 100]")),
+    }
+}
+
 /// Appends records to CSV files, a whole line per write, and knows their lengths.
 struct CsvRecorder {
     episodes: File,
@@ -602,7 +614,7 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
     let best = reference.as_ref().map(|r| rmc_engine::time::ticks_to_seconds(r.best));
     let gap = |m: Option<f64>| Some(crate::reference::gap(m?, best?));
     let search = match args.search {
-        Some(n) => Some(crate::search::run(&policy, &sc, n, args.plan.as_deref())?),
+        Some(n) => Some(crate::search::run(&policy, &sc, n, args.temperature, args.plan.as_deref())?),
         None => None,
     };
     if args.json {
@@ -616,7 +628,7 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
                 "scenario": sc.name,
                 "results": v,
                 "reference": reference.as_ref().map(crate::reference::json),
-                "search": search.as_ref().map(crate::search::to_json),
+                "search": search.as_ref().map(|r| crate::search::to_json(r, args.temperature)),
             }))?
         );
         return Ok(());
@@ -662,7 +674,7 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
         }
     }
     if let Some(r) = &search {
-        outln!("\n{}", crate::search::to_text(r));
+        outln!("\n{}", crate::search::to_text(r, args.temperature));
     }
     Ok(())
 }

@@ -115,6 +115,20 @@ fn default_threshold() -> f64 {
     0.8
 }
 
+/// When an agent may choose `Wait`. `Always` is what a policy file without the field was
+/// trained with.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum WaitRule {
+    /// Whenever the engine allows it (the cell model's action space).
+    #[default]
+    Always,
+    /// Only when its robot has no feasible move: the agents build non-delay schedules.
+    WhenIdle,
+    /// Only when no move passes the deadlock-safety check (`greedy`'s banker's test), which
+    /// also masks the unsafe moves while a safe one exists: non-delay and deadlock-free.
+    Safe,
+}
+
 /// A time cost in the extrinsic reward, so that agents learn to finish soon, not only to finish.
 ///
 /// Every agent pays `cost / T` per simulated second between its decisions, `T` being a reference
@@ -191,6 +205,10 @@ pub struct TrainConfig {
     /// Time cost in the extrinsic reward; absent: none (the paper's sparse setting).
     #[serde(default)]
     pub time: Option<TimeConfig>,
+    /// When agents may choose `Wait` (and, with `Safe`, which moves). A config that does not
+    /// say gets `Safe`; the paper's experiments say `Always`.
+    #[serde(default = "default_wait")]
+    pub wait: WaitRule,
     /// Warm start: fit the actors to `greedy`'s decisions first; absent: none.
     #[serde(default)]
     pub imitate: Option<ImitateConfig>,
@@ -205,6 +223,9 @@ pub struct TrainConfig {
     pub checkpoint_every: u64,
 }
 
+fn default_wait() -> WaitRule {
+    WaitRule::Safe
+}
 fn default_envs() -> usize {
     8
 }
@@ -260,6 +281,7 @@ impl TrainConfig {
             gm: Some(GmConfig::default()),
             curriculum: None,
             time: None,
+            wait: WaitRule::Always,
             imitate: None,
             keep_best: default_keep_best(),
             stop_after_successes: None,
