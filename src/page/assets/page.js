@@ -417,7 +417,7 @@
       const fx = ((e.clientX - r.left) / r.width) * W;
       seek(Math.round(((fx - left) / plotW) * tEnd));
     });
-    ui.gantt = { wrap, cursor, frac: (t) => x(t) / W };
+    ui.gantt = { wrap, cursor, frac: (t) => x(t) / W, width: 0 };
   }
 
   // ---------------------------------------------------------------- the page
@@ -563,7 +563,8 @@
         p.fill.style.width = (100 * Math.min(1, out / Math.max(1, target))).toFixed(1) + '%';
       }
     });
-    ui.gantt.cursor.style.transform = 'translateX(' + (ui.gantt.frac(t) * ui.gantt.wrap.clientWidth).toFixed(1) + 'px)';
+    // The width is read on load and on resize only: reading it here would force a layout per frame.
+    ui.gantt.cursor.style.transform = 'translateX(' + (ui.gantt.frac(t) * ui.gantt.width).toFixed(1) + 'px)';
   }
 
   // ---------------------------------------------------------------- details: a station, a workpiece
@@ -689,7 +690,11 @@
       default: break;
     }
   });
-  window.addEventListener('resize', render);
+  function measure() {
+    for (const ui of runs) ui.gantt.width = ui.gantt.wrap.clientWidth;
+  }
+  window.addEventListener('resize', () => { measure(); render(); });
+  measure();
   setSpeed(10);
 
   // For tests and scripts: the same reconstruction the page draws from.
