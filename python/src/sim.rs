@@ -223,7 +223,7 @@ impl PySim {
     fn graph<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let g = GraphObs::new(&self.core.sim);
         let d = PyDict::new(py);
-        let rows = |len: usize, w: usize| if w == 0 { 0 } else { len / w };
+        let rows = |len: usize, w: usize| len.checked_div(w).unwrap_or(0);
         let nodes = PyArray1::from_vec(py, g.nodes.clone())
             .reshape([rows(g.nodes.len(), g.node_width), g.node_width])?;
         let robots = PyArray1::from_vec(py, g.robots.clone())
