@@ -636,7 +636,11 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
     outln!("scenario {}  {} episodes per policy (seeds 1..={})\n", sc.name, args.episodes, args.episodes);
     outln!(
         "{:<10} {:>15} {:>15} {:>24} {:>9}",
-        "policy", "target reached", "mean parts out", "mean makespan (reached)", "gap"
+        "policy",
+        "target reached",
+        "mean parts out",
+        "mean makespan (reached)",
+        "gap"
     );
     for (n, r, p, m) in rows {
         outln!(

@@ -448,6 +448,9 @@ fn control_characters_in_names_are_refused_with_their_position() {
         "{err}"
     );
     assert!(err.contains(&format!("{f}:23:16: robot name \"co\\u{{7}}bra\" contains U+0007")), "{err}");
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
 /// Runs rmc with its stdout a pipe whose reading end is already closed (`rmc … | head` once
 /// `head` has gone): every write to stdout fails with a broken pipe.
 fn rmc_into_closed_pipe(args: &[&str]) -> Output {
