@@ -180,3 +180,24 @@ fn inspect_json_carries_what_a_solver_needs() {
     assert!(v["fingerprint"].as_str().unwrap().starts_with("fnv1a64:"));
     assert_ne!(v["fingerprint"], f["fingerprint"]);
 }
+
+#[test]
+fn eval_shows_the_reference_and_every_policys_gap() {
+    let dir = tmp("eval");
+    let run = dir.join("run");
+    let o = rmc(&["train", "tests/data/train/small.ron", "--episodes", "4", "--out", s(&run)]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o).1);
+    let o = rmc(&["eval", s(&run), "--episodes", "2"]);
+    let (out, err) = text(&o);
+    assert_eq!(o.status.code(), Some(0), "{err}");
+    // greedy is deterministic on the sRMC: 902.817 s against the stored best known plan.
+    let greedy = out.lines().find(|l| l.starts_with("greedy")).unwrap();
+    assert!(greedy.ends_with("902.817 s    +7.76%"), "{out}");
+    assert!(out.lines().any(|l| l.starts_with("reference       best known")), "{out}");
+    let o = rmc(&["eval", s(&run), "--episodes", "2", "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["reference"]["best_ticks"], 837_792);
+    let g = v["results"].as_array().unwrap().iter().find(|r| r["policy"] == "greedy").unwrap();
+    assert!((g["gap_pct"].as_f64().unwrap() - 7.76).abs() < 0.01, "{g}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
