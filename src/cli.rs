@@ -217,7 +217,7 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
     // A trace holds a line per workpiece released: refuse one that could not fit in memory.
     if wants_trace && sc.total_quantity() > MAX_TRACED_WORKPIECES {
         return Err(InvalidInput(format!(
-            "--trace and --gantt record every workpiece, and this run has {}; at most {MAX_TRACED_WORKPIECES} \
+            "--trace, --gantt and --plan record every workpiece, and this run has {}; at most {MAX_TRACED_WORKPIECES} \
              can be traced (lower --target)",
             sc.total_quantity()
         ))
