@@ -259,7 +259,7 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
     // A trace holds a line per workpiece released: refuse one that could not fit in memory.
     if wants_trace && sc.total_quantity() > MAX_TRACED_WORKPIECES {
         return Err(InvalidInput(format!(
-            "--trace, --gantt and --html record every workpiece, and this run has {}; at most {MAX_TRACED_WORKPIECES} \
+            "--trace, --gantt, --plan and --html record every workpiece, and this run has {}; at most {MAX_TRACED_WORKPIECES} \
              can be traced (lower --target)",
             sc.total_quantity()
         ))
