@@ -51,7 +51,8 @@ impl Row {
     fn std_error(&self) -> Option<f64> {
         let (n, mean) = (self.makespans.len() as f64, self.mean()?);
         let var = self.makespans.iter().map(|m| (m - mean) * (m - mean)).sum::<f64>() / (n - 1.0);
-        (n >= 2.0 && var > 0.0).then(|| (var / n).sqrt())
+        let differ = self.makespans.iter().any(|&m| m != self.makespans[0]);
+        (n >= 2.0 && differ).then(|| (var / n).sqrt())
     }
 
     fn mean_text(&self) -> String {
