@@ -5,7 +5,7 @@ use std::collections::VecDeque;
 
 use rand_chacha::ChaCha8Rng;
 
-use crate::cell::{StationId, StationKind, WpType};
+use crate::cell::{RobotId, StationId, StationKind, WpType};
 use crate::rng;
 use crate::scenario::Scenario;
 use crate::sim::{Action, ActionError, Candidate, CellWp, DecisionPoint, EndReason, Sim, Status};
@@ -142,21 +142,22 @@ fn is_buffer_hop(sc: &Scenario, c: &Candidate) -> bool {
 /// **Fallback.** When no safe move passes that rule, the robot waits if it may and the cell is
 /// safe as it is, so that another robot can take the workpiece on. It takes a safe buffer hop
 /// that does not shorten the distance (a *detour*) instead only when it may not wait (nothing
-/// is pending and no later robot of the round can move), or when nothing is pending, no other
-/// robot serves a link on from the detour's buffer, and the workpiece did not arrive there at
-/// this instant. With no safe move at all it takes the best move even though it is unsafe.
+/// is pending and no later robot of the round can move), or when nothing is pending and no
+/// robot after it in the round has a safe move (waiting would leave the last one with unsafe
+/// moves only). With no safe move at all it takes the best move even though it is unsafe.
 ///
 /// **When the target is reached.** If the fallback is never needed, every move keeps the cell
 /// safe and the moves are bounded, so the episode ends with the target reached (within the
 /// time and decision limits). A detour keeps the cell safe but escapes the bound (a later hop
 /// may take the workpiece back); an unsafe move can deadlock. Both happen only at a quiescent
 /// instant (every robot idle, nothing pending) where the deciding robot has no safe move that
-/// makes progress: a detour when a buffer on the shortest path is full, an unsafe move only
-/// where robots serve different links and the robot with the cell's one safe move waited
-/// earlier in the same round (it waits when another robot could take its workpiece on). With one robot serving every link no unsafe move is ever taken:
-/// from a safe, quiescent cell the first move of the banker's order is one of its candidates.
-/// The property tests run random cells (some with buffers linked both ways) and check that
-/// greedy never deadlocks and, with generous limits, reaches the target.
+/// makes progress: a detour when a buffer on the shortest path is full; an unsafe move only
+/// where robots serve different links, when a robot waited for a later one's safe move and a
+/// robot in between took a move that made it infeasible or unsafe. With one robot serving
+/// every link no unsafe move is ever taken: from a safe, quiescent cell the first move of the
+/// banker's order is one of its candidates. The property tests run random cells (some with
+/// buffers linked both ways) and check that greedy never deadlocks and, with generous limits,
+/// reaches the target.
 #[derive(Debug, Default)]
 pub struct GreedyPolicy {
     check: SafetyCheck,
@@ -181,15 +182,14 @@ impl Controller for GreedyPolicy {
         // otherwise (or when waiting is not allowed) a safe detour, else the best move anyway.
         if point.wait_allowed && self.check.is_safe(sc, &base) {
             // Waiting lets another robot take the workpiece on. But when nothing is pending,
-            // wait is allowed only because a later robot can move, and that robot may have
-            // unsafe moves only: if no other robot can take the workpiece on from where it
-            // is, and it did not arrive there at this instant, take the safe detour now.
-            if sim.pending() == 0 {
+            // wait is allowed only because a later robot can move: if none of them has a safe
+            // move, the last would be left with unsafe ones, so take a safe detour now.
+            if sim.pending() == 0
+                && !detours.is_empty()
+                && !later_robot_has_safe_move(sim, point.robot, &base, &mut self.check)
+            {
                 for c in &detours {
-                    if c.ready < sim.now()
-                        && !others_serve(sc, point.robot, c)
-                        && self.check.is_safe(sc, &after_move(sim, &base, c))
-                    {
+                    if self.check.is_safe(sc, &after_move(sim, &base, c)) {
                         return Action::Move(c.action);
                     }
                 }
@@ -205,12 +205,48 @@ impl Controller for GreedyPolicy {
     }
 }
 
-/// Whether a robot other than `r` serves a link out of `c.from` allowed for `c`'s type.
-fn others_serve(sc: &Scenario, r: crate::cell::RobotId, c: &Candidate) -> bool {
-    sc.cell
-        .graph()
-        .edges(petgraph::graph::NodeIndex::new(c.from.index()))
-        .any(|e| e.weight().types.contains(&c.mv.ty) && e.weight().robots.iter().any(|&o| o != r))
+/// At a quiescent instant (nothing pending, so every robot idle and every workpiece in the
+/// cell at rest, unreserved and done with its processing), whether a robot after `r` in the
+/// round has a move that keeps the cell safe: if none has, a robot that waits now leaves the
+/// last one to move with unsafe moves only.
+fn later_robot_has_safe_move(sim: &Sim, r: RobotId, base: &[CellWp], check: &mut SafetyCheck) -> bool {
+    let sc = sim.scenario();
+    for o in sc.robot_ids().filter(|&o| o > r) {
+        for (i, mv) in sc.robot(o).actions.iter().enumerate() {
+            let l = sc.link(mv.link);
+            let def = sc.wp_type(mv.ty);
+            let st = sc.station(l.to);
+            if st.is_bounded() && sim.occupancy(l.to) + sim.reserved_in(l.to) >= st.capacity {
+                continue;
+            }
+            // The workpiece the move would take: the oldest of its type at a buffer.
+            let w = if sc.station(l.from).is_bounded() {
+                match base.iter().filter(|w| w.ty == mv.ty && w.at == l.from).min_by_key(|w| w.since) {
+                    Some(w) => *w,
+                    None => continue,
+                }
+            } else if l.from == def.source && sim.waiting_at_source(mv.ty) > 0 {
+                CellWp { ty: mv.ty, at: l.from, next_step: 0, since: 0 }
+            } else {
+                continue;
+            };
+            let takes = match st.kind {
+                StationKind::Machine => sc.is_route_step(l.to, mv.ty, w.next_step as usize),
+                StationKind::Buffer => true,
+                StationKind::Sink => l.to == def.sink && w.next_step as usize >= def.route.len(),
+                StationKind::Source => false,
+            };
+            if !takes {
+                continue;
+            }
+            let c =
+                Candidate { action: i, mv: *mv, from: l.from, to: l.to, ready: w.since, step: w.next_step };
+            if check.is_safe(sc, &after_move(sim, base, &c)) {
+                return true;
+            }
+        }
+    }
+    false
 }
 
 /// Link distances to a route step, recomputed for each buffer hop considered (a search over
