@@ -319,8 +319,10 @@ fn a_killed_run_leaves_the_old_trace_or_the_complete_new_one() {
 /// Runs rmc with its stdout a pipe whose reading end is already closed (`rmc … | head` once
 /// `head` has gone): every write to stdout fails with a broken pipe.
 fn rmc_into_closed_pipe(args: &[&str]) -> Output {
-    let (reader, writer) = std::io::pipe().unwrap();
-    drop(reader);
+    // The writing end of a pipe whose only reader, `true`, has exited.
+    let mut reader = Command::new("true").stdin(std::process::Stdio::piped()).spawn().unwrap();
+    let writer = reader.stdin.take().unwrap();
+    assert!(reader.wait().unwrap().success());
     Command::new(env!("CARGO_BIN_EXE_rmc")).args(args).current_dir(root()).stdout(writer).output().unwrap()
 }
 

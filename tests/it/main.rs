@@ -24,7 +24,7 @@ use rmc_engine::{trace, Scenario, Sim, SimConfig};
 /// incremental feasibility at every decision: the dev-dependency turns on the `recheck` feature.
 #[test]
 fn the_suite_rechecks_feasibility() {
-    assert!(rmc_engine::sim::RECHECK);
+    const { assert!(rmc_engine::sim::RECHECK, "the tests must build the engine with its recheck feature") }
 }
 
 /// The repository root.
