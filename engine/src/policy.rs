@@ -157,7 +157,9 @@ fn is_buffer_hop(sc: &Scenario, c: &Candidate) -> bool {
 /// every link no unsafe move is ever taken: from a safe, quiescent cell the first move of the
 /// banker's order is one of its candidates. The property tests run random cells (some with
 /// buffers linked both ways) and check that greedy never deadlocks and, with generous limits,
-/// reaches the target.
+/// reaches the target; a longer run (`PROPTEST_RNG_SEED=14`, 1,000 cases) finds a cell where
+/// two robots' detours between two buffers undo each other until the decision limit: detours
+/// are not yet bounded.
 #[derive(Debug, Default)]
 pub struct GreedyPolicy {
     check: SafetyCheck,
