@@ -2,7 +2,8 @@
 //!
 //! A run folder holds `config.ron` (the resolved config), `scenario.ron` (a copy of the cell),
 //! `episodes.csv` and `updates.csv` (appended a whole line at a time), `checkpoint.json` (all
-//! state, replaced atomically), `policy.json` (the networks only), `summary.json` and the plots.
+//! state, replaced atomically), `policy.json` (the networks only: the best kept with `keep_best`),
+//! `policy-last.json` (the final networks, with `keep_best`), `summary.json` and the plots.
 
 use std::collections::BTreeMap;
 use std::fs::{self, File, OpenOptions};

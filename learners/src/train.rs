@@ -204,13 +204,19 @@ impl TimeCost {
     }
 
     /// What an episode that ends at `now` without its target costs on top: the rest of the
-    /// time up to the cap, so that no unfinished episode pays better than a finished one.
-    /// Paid at the end of the transition that started at `at`.
+    /// time up to the cap, as if it had run on until then, so that no unfinished episode pays
+    /// better than a finished one. Paid at the end of the transition that started at `at`;
+    /// with per-second discounting, the rest is discounted as the time cost it stands for.
     fn unfinished(&self, stage: usize, at: u64, now: u64) -> f32 {
         let Some(&t_ref) = self.refs.get(stage) else { return 0.0 };
-        let rest = (self.cap - now as f64 / 1000.0 / t_ref).max(0.0);
-        let disc = self.gamma.map_or(1.0, |g| g.powf(now.saturating_sub(at) as f64 / 1000.0));
-        -(self.cost * rest * disc) as f32
+        let rest_s = (self.cap * t_ref - now as f64 / 1000.0).max(0.0);
+        let charged = match self.gamma {
+            Some(g) if g > 0.0 && g < 1.0 => {
+                g.powf(now.saturating_sub(at) as f64 / 1000.0) * (1.0 - g.powf(rest_s)) / -g.ln()
+            }
+            _ => rest_s,
+        };
+        -(self.cost * charged / t_ref) as f32
     }
 }
 
@@ -306,7 +312,7 @@ pub fn restrict_wait(rule: WaitRule, sim: &Sim, check: &mut SafetyCheck, mask_ad
         WaitRule::Always => {}
         WaitRule::WhenIdle => {
             if let Some((wait, moves)) = mask_add.split_last_mut() {
-                if moves.iter().any(|&m| m == 0.0) {
+                if moves.contains(&0.0) {
                     *wait = MASKED;
                 }
             }
@@ -922,16 +928,18 @@ mod tests {
         TimeCost { cost: 1.0, cap: 3.0, gamma, refs: vec![100.0] }
     }
 
-    /// What one agent deciding every `step` ticks pays over an episode ending at `end`.
+    /// What one agent deciding every `step` ticks pays over an episode ending at `end`: its
+    /// return from the start, discounted per second when the cost is.
     fn episode(tc: &TimeCost, step: u64, end: u64, finished: bool) -> f64 {
         let mut total = 0.0;
         let mut at = 0;
         while at < end {
             let now = (at + step).min(end);
-            total += f64::from(tc.transition(0, at, now));
+            let mut r = f64::from(tc.transition(0, at, now));
             if now == end && !finished {
-                total += f64::from(tc.unfinished(0, at, now));
+                r += f64::from(tc.unfinished(0, at, now));
             }
+            total += r * tc.gamma.map_or(1.0, |g| g.powf(at as f64 / 1000.0));
             at = now;
         }
         total

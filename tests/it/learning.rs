@@ -241,3 +241,26 @@ fn the_safe_wait_rule_keeps_every_episode_out_of_deadlock() {
     let safe = outcomes(rmc_learners::config::WaitRule::Safe);
     assert!(safe.len() >= 12 && safe.iter().all(|o| o == "target_reached"), "{safe:?}");
 }
+
+#[test]
+fn imitation_starts_from_greedy_and_is_the_first_kept_policy() {
+    // The gRMC with 3 of each type; greedy's makespan there from the engine itself.
+    let sc = scenario("tests/data/cells/grmc3.ron");
+    let mut sim = rmc_engine::Sim::new(Arc::clone(&sc), rmc_engine::SimConfig::default());
+    rmc_engine::policy::run(&mut sim, 1, rmc_engine::Baseline::Greedy.controller().as_mut()).unwrap();
+    let greedy_s = rmc_engine::time::ticks_to_seconds(sim.metrics().makespan);
+    let cfg = TrainConfig {
+        scenario: "grmc3.ron".into(),
+        episodes: 4,
+        n_envs: 2,
+        imitate: Some(Default::default()),
+        ..TrainConfig::default_srmc()
+    };
+    let t = Trainer::new(cfg.clone(), Arc::clone(&sc)).unwrap();
+    let first = t.best_eval().expect("the cloned policy was not evaluated").clone();
+    assert_eq!(first.episode, 0);
+    assert_eq!((first.reached, first.mean_makespan_s), (1, Some(greedy_s)), "greedy took {greedy_s} s");
+    // Without imitation nothing is evaluated before training.
+    let plain = Trainer::new(TrainConfig { imitate: None, ..cfg }, Arc::clone(&sc)).unwrap();
+    assert!(plain.best_eval().is_none());
+}
