@@ -30,7 +30,9 @@ def test_scenario_errors_carry_the_clis_positioned_messages(path, rmc_bin):
     rel = path.relative_to(ROOT)
     with pytest.raises(rmc.ScenarioError) as err:
         rmc.Scenario.from_file(str(rel))
-    cli = run_rmc(rmc_bin, "validate", str(rel))
+    # `inspect` reads the file as a scenario, as `Scenario.from_file` does (`validate` also
+    # recognises training configs and checks those as configs).
+    cli = run_rmc(rmc_bin, "inspect", str(rel))
     assert cli.returncode == 2
     # Every line of the Python message appears, as is, in what the CLI prints.
     for line in str(err.value).splitlines():
