@@ -139,27 +139,33 @@ fn is_buffer_hop(sc: &Scenario, c: &Candidate) -> bool {
 /// buffers, and the number of moves of a run is bounded: two buffers linked both ways cannot
 /// pass a workpiece back and forth.
 ///
-/// **Fallback.** When no safe move passes that rule, the robot waits if it may and the cell is
-/// safe as it is, so that another robot can take the workpiece on. It takes a safe buffer hop
-/// that does not shorten the distance (a *detour*) instead only when it may not wait (nothing
-/// is pending and no later robot of the round can move), or when nothing is pending and no
-/// robot after it in the round has a safe move (waiting would leave the last one with unsafe
-/// moves only). With no safe move at all it takes the best move even though it is unsafe.
+/// **No returns.** A buffer hop back to the station the workpiece was last moved from
+/// ([`Candidate::came_from`], a *return*) is never taken as a progress move, even where it
+/// shortens the distance: it is held back to the very end of the fallback below.
 ///
-/// **When the target is reached.** If the fallback is never needed, every move keeps the cell
-/// safe and the moves are bounded, so the episode ends with the target reached (within the
-/// time and decision limits). A detour keeps the cell safe but escapes the bound (a later hop
-/// may take the workpiece back); an unsafe move can deadlock. Both happen only at a quiescent
+/// **Fallback.** When no safe move passes those rules, the robot waits if it may and the cell
+/// is safe as it is, so that another robot can take the workpiece on. It takes a safe buffer
+/// hop that does not shorten the distance (a *detour*) instead only when it may not wait
+/// (nothing is pending and no later robot of the round can move), or when nothing is pending
+/// and no robot after it in the round has a safe move (waiting would leave the last one with
+/// unsafe moves only). In those two cases, with no safe detour, it takes a safe return. With no
+/// safe move at all it takes the best move even though it is unsafe.
+///
+/// **What is guaranteed.** A workpiece is moved back to the buffer it came from only when the
+/// deciding robot has no other move that keeps the cell safe and may not wait safely (the two
+/// cases above). If the fallback is never needed, every move keeps the cell safe and the moves
+/// are bounded, so the episode ends with the target reached (within the time and decision
+/// limits). A detour or a return keeps the cell safe but escapes the bound: a workpiece can
+/// still cycle through three or more buffers by detours, and between two buffers when every
+/// return is forced as above; an unsafe move can deadlock. Both happen only at a quiescent
 /// instant (every robot idle, nothing pending) where the deciding robot has no safe move that
-/// makes progress: a detour when a buffer on the shortest path is full; an unsafe move only
-/// where robots serve different links, when a robot waited for a later one's safe move and a
-/// robot in between took a move that made it infeasible or unsafe. With one robot serving
-/// every link no unsafe move is ever taken: from a safe, quiescent cell the first move of the
-/// banker's order is one of its candidates. The property tests run random cells (some with
-/// buffers linked both ways) and check that greedy never deadlocks and, with generous limits,
-/// reaches the target; a longer run (`PROPTEST_RNG_SEED=14`, 1,000 cases) finds a cell where
-/// two robots' detours between two buffers undo each other until the decision limit: detours
-/// are not yet bounded.
+/// makes progress: a detour or return when a buffer on the shortest path is full; an unsafe
+/// move only where robots serve different links, when a robot waited for a later one's safe
+/// move and a robot in between took a move that made it infeasible or unsafe. With one robot
+/// serving every link no unsafe move is ever taken: from a safe, quiescent cell the first move
+/// of the banker's order is one of its candidates. The property tests run random cells (some
+/// with buffers linked both ways) and check that greedy never deadlocks and, with generous
+/// limits, reaches the target.
 #[derive(Debug, Default)]
 pub struct GreedyPolicy {
     check: SafetyCheck,
@@ -172,25 +178,31 @@ impl Controller for GreedyPolicy {
         let base = sim.cell_workpieces();
         let mut cands: Vec<Candidate> = sim.candidates().collect();
         cands.sort_by_key(|c| greedy_key(sim, c));
-        let mut detours = Vec::new();
+        // Held back: buffer hops that do not shorten the distance (detours), and buffer hops
+        // back to the station the workpiece was just moved from (returns), tried after them.
+        let (mut detours, mut returns) = (Vec::new(), Vec::new());
         for c in &cands {
-            if is_buffer_hop(sc, c) && !self.dist.shortens(sc, c) {
+            if is_buffer_hop(sc, c) && c.came_from == Some(c.to) {
+                returns.push(*c);
+            } else if is_buffer_hop(sc, c) && !self.dist.shortens(sc, c) {
                 detours.push(*c);
             } else if self.check.is_safe(sc, &after_move(sim, &base, c)) {
                 return Action::Move(c.action);
             }
         }
         // No safe move makes progress. If the cell is safe as it is, waiting keeps it so;
-        // otherwise (or when waiting is not allowed) a safe detour, else the best move anyway.
+        // otherwise (or when waiting is not allowed) a safe detour, else a safe return, else
+        // the best move anyway.
         if point.wait_allowed && self.check.is_safe(sc, &base) {
             // Waiting lets another robot take the workpiece on. But when nothing is pending,
             // wait is allowed only because a later robot can move: if none of them has a safe
-            // move, the last would be left with unsafe ones, so take a safe detour now.
+            // move, the last would be left with unsafe ones, so take a safe detour (or return)
+            // now.
             if sim.pending() == 0
-                && !detours.is_empty()
+                && !(detours.is_empty() && returns.is_empty())
                 && !later_robot_has_safe_move(sim, point.robot, &base, &mut self.check)
             {
-                for c in &detours {
+                for c in detours.iter().chain(&returns) {
                     if self.check.is_safe(sc, &after_move(sim, &base, c)) {
                         return Action::Move(c.action);
                     }
@@ -198,7 +210,7 @@ impl Controller for GreedyPolicy {
             }
             return Action::Wait;
         }
-        for c in &detours {
+        for c in detours.iter().chain(&returns) {
             if self.check.is_safe(sc, &after_move(sim, &base, c)) {
                 return Action::Move(c.action);
             }
@@ -241,8 +253,15 @@ fn later_robot_has_safe_move(sim: &Sim, r: RobotId, base: &[CellWp], check: &mut
             if !takes {
                 continue;
             }
-            let c =
-                Candidate { action: i, mv: *mv, from: l.from, to: l.to, ready: w.since, step: w.next_step };
+            let c = Candidate {
+                action: i,
+                mv: *mv,
+                from: l.from,
+                to: l.to,
+                ready: w.since,
+                step: w.next_step,
+                came_from: None,
+            };
             if check.is_safe(sc, &after_move(sim, base, &c)) {
                 return true;
             }

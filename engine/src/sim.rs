@@ -130,10 +130,24 @@ struct Wp {
     step: u32,
     /// Since when it has been waiting where it is (FIFO order).
     ready: Tick,
+    /// The station it was last moved from (`NOWHERE` until its first place): with `ready`, how
+    /// it got where it is.
+    came_from: u32,
     reserved: bool,
 }
 
 const _: () = assert!(std::mem::size_of::<Wp>() == 32);
+
+/// `Wp::came_from` for a workpiece not yet placed anywhere.
+const NOWHERE: u32 = u32::MAX;
+
+impl Wp {
+    /// The station it was last moved from, if it has been placed.
+    #[inline]
+    fn came_from(&self) -> Option<StationId> {
+        (self.came_from != NOWHERE).then_some(StationId(self.came_from))
+    }
+}
 
 #[derive(Clone, Copy, Debug)]
 struct Task {
@@ -452,6 +466,9 @@ pub struct Candidate {
     pub ready: Tick,
     /// The workpiece's next route step before the move.
     pub step: u32,
+    /// The station the workpiece was last moved from to reach `from` (a buffer it was passed
+    /// on from, a machine, a source); `None` for one still at its source.
+    pub came_from: Option<StationId>,
 }
 
 /// A workpiece in the cell as the deadlock check sees it: where it is or is going, and the
@@ -901,7 +918,7 @@ impl Sim {
                     return;
                 };
                 st.set_task(None);
-                let b = self.acts[task.act as usize].to;
+                let (a, b) = (self.acts[task.act as usize].from, self.acts[task.act as usize].to);
                 let w = task.wp;
                 self.robots[r.index()].pos = b;
                 self.set_robot_phase(r, RobotPhase::Idle);
@@ -914,6 +931,7 @@ impl Sim {
                         self.fill[b.index()].occ += 1;
                         let wp = &mut self.wps[w as usize];
                         wp.reserved = false;
+                        wp.came_from = a.0;
                         let stream = self.machines[b.index()].rng as usize;
                         let d = match (sc.process_time(b, wp.ty), self.rngs.get_mut(stream)) {
                             (Some(Dist::Fixed(t)), _) => *t,
@@ -936,6 +954,7 @@ impl Sim {
                         let wp = &mut self.wps[w as usize];
                         wp.reserved = false;
                         wp.ready = self.now;
+                        wp.came_from = a.0;
                         let ty = wp.ty;
                         self.items[b.index()].push((w, ty));
                     }
@@ -1101,7 +1120,7 @@ impl Sim {
                 let k = src.reserved;
                 src.reserved += 1;
                 let ready = self.release_time(m.ty, k);
-                let wp = Wp { ty: m.ty, k, step: 0, ready, reserved: false };
+                let wp = Wp { ty: m.ty, k, step: 0, ready, came_from: NOWHERE, reserved: false };
                 match self.free_wps.pop() {
                     Some(w) => {
                         self.wps[w as usize] = wp;
@@ -1171,8 +1190,9 @@ impl Sim {
         let range = self.current.map_or(0..0, |dp| self.hot.range(dp.robot));
         let start = range.start;
         self.acts[range].iter().enumerate().filter(move |(i, _)| self.feasible[start + i]).map(|(i, act)| {
-            let (_, step, ready) = self.found(act);
-            Candidate { action: i, mv: act.mv, from: act.from, to: act.to, ready, step }
+            let (w, step, ready) = self.found(act);
+            let came_from = w.and_then(|w| self.wps[w as usize].came_from());
+            Candidate { action: i, mv: act.mv, from: act.from, to: act.to, ready, step, came_from }
         })
     }
 
