@@ -119,12 +119,18 @@ fn stored_references_replay_to_their_makespans() {
     let idx: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("index.json")).unwrap()).unwrap();
     let cells = idx["cells"].as_array().unwrap();
-    for want in ["grmc", "srmc", "srmc-shared"] {
+    for want in ["grmc", "srmc", "srmc-shared", "tri-shared", "cycle3", "bypass-line", "flex-shop"] {
         assert!(cells.iter().any(|c| c["scenario"] == want), "no reference for {want}");
     }
     for c in cells {
         let name = c["scenario"].as_str().unwrap();
-        let sc = scenario(&format!("scenarios/{name}.ron"));
+        // A shipped cell, or one of the test set.
+        let rel = ["scenarios", "scenarios/testset"]
+            .iter()
+            .map(|d| format!("{d}/{name}.ron"))
+            .find(|r| root().join(r).is_file())
+            .unwrap_or_else(|| panic!("no cell file for the reference {name}"));
+        let sc = scenario(&rel);
         let plan_file = dir.join(c["plan"].as_str().unwrap());
         let plan = Plan::from_json(&std::fs::read_to_string(&plan_file).unwrap(), name, &sc).unwrap();
         let best = c["best"].as_u64().unwrap();
@@ -137,7 +143,7 @@ fn stored_references_replay_to_their_makespans() {
         assert_eq!(sim.metrics().makespan, best, "{name}");
         check_trace(&sc, &rmc_engine::trace::to_jsonl(&sc, 1, sim.trace())).unwrap();
         // The index is keyed by the resolved cell: the shipped file matches it.
-        let o = rmc(&["simulate", &format!("scenarios/{name}.ron"), "--json"]);
+        let o = rmc(&["simulate", &rel, "--json"]);
         let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
         assert_eq!(
             v["reference"]["best_ticks"], best,
