@@ -400,8 +400,9 @@ fn greedy_key(sim: &Sim, c: &Candidate) -> (u8, usize, u8, u64, u64, usize) {
     (class, steps_left, into, c.ready, sim.duration(c), c.action)
 }
 
-/// The cell's workpieces as they will be once move `c`, decided now, is made.
-fn after_move(sim: &Sim, base: &[CellWp], c: &Candidate) -> Vec<CellWp> {
+/// The cell's workpieces as they will be once move `c`, decided now, is made: what the
+/// safety check of `greedy`, of the dispatching rules and of the learners' `Safe` rule tests.
+pub fn after_move(sim: &Sim, base: &[CellWp], c: &Candidate) -> Vec<CellWp> {
     let sc = sim.scenario();
     let mut wps = base.to_vec();
     let since = sim.now().saturating_add(sim.duration(c));
