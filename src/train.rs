@@ -310,6 +310,26 @@ impl Wall {
     }
 }
 
+/// Removes what a killed write left in a run folder being resumed: a temporary file beside one
+/// of the run's own outputs (`.NAME.tmpXXXXXX`, see `output::temp_beside`), nothing else.
+fn remove_stale_temporaries(dir: &Path) -> Result<()> {
+    const OUTPUTS: [&str; 6] =
+        ["checkpoint.json", "policy.json", "policy-last.json", "summary.json", "config.ron", "scenario.ron"];
+    for entry in fs::read_dir(dir)? {
+        let entry = entry?;
+        let name = entry.file_name();
+        let Some(name) = name.to_str() else { continue };
+        let ours = name
+            .strip_prefix('.')
+            .and_then(|n| n.split_once(".tmp"))
+            .is_some_and(|(target, _)| OUTPUTS.contains(&target) || target.ends_with(".png"));
+        if ours && entry.file_type()?.is_file() {
+            fs::remove_file(entry.path())?;
+        }
+    }
+    Ok(())
+}
+
 pub fn train(args: &TrainArgs) -> Result<()> {
     let started = Instant::now();
     let (mut trainer, dir, mut rec, mut wall, was_finished) = match &args.resume {
@@ -351,6 +371,7 @@ pub fn train(args: &TrainArgs) -> Result<()> {
                 );
                 return Ok(());
             }
+            remove_stale_temporaries(dir)?;
             let episodes =
                 reopen(&dir.join("episodes.csv"), lengths.get("episodes.csv").copied().unwrap_or(0))?;
             let updates = reopen(&dir.join("updates.csv"), lengths.get("updates.csv").copied().unwrap_or(0))?;

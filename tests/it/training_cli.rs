@@ -496,3 +496,20 @@ fn eval_search_reports_apart_and_writes_a_plan() {
     assert_eq!(o.status.code(), Some(2));
     std::fs::remove_dir_all(&out).unwrap();
 }
+
+#[test]
+fn a_resume_removes_what_a_killed_write_left_and_nothing_else() {
+    let out = tmp("stale");
+    let o = rmc(&["train", CONFIG, "--episodes", "4", "--no-plots", "--out", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    // A write killed mid-way leaves its temporary file beside the (intact) output.
+    let stale = out.join(".checkpoint.json.tmpAb12Cd");
+    let foreign = out.join(".notes.tmp1");
+    std::fs::write(&stale, "{\"half\":").unwrap();
+    std::fs::write(&foreign, "mine").unwrap();
+    let o = rmc(&["train", "--resume", out.to_str().unwrap(), "--episodes", "6", "--no-plots"]);
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(!stale.exists(), "the stale temporary file is still there");
+    assert_eq!(read(&foreign), "mine", "a file that is not the run's was touched");
+    std::fs::remove_dir_all(&out).unwrap();
+}
