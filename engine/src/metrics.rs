@@ -2,7 +2,7 @@
 
 use serde::Serialize;
 
-use crate::sim::EndReason;
+use crate::sim::stepping::EndReason;
 use crate::time::Tick;
 
 /// How a machine spent the episode, in ticks.

@@ -5,7 +5,7 @@ use std::fmt::Write as _;
 
 use crate::cell::{Move, RobotId, StationId, WpType};
 use crate::scenario::Scenario;
-use crate::sim::EndReason;
+use crate::sim::stepping::EndReason;
 use crate::time::Tick;
 
 /// Trace format version written in the header.

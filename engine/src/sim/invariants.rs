@@ -7,9 +7,9 @@
 
 use std::fmt::Write as _;
 
+use super::EndReason;
 use super::{MachinePhase, RobotPhase, Sim};
 use crate::cell::{StationId, StationKind};
-use crate::sim::EndReason;
 
 impl Sim {
     /// Checks the state against the cell model (CELL-MODEL.md §1–§4): every workpiece in exactly

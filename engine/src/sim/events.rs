@@ -1,0 +1,255 @@
+//! The event handlers and transfer planning: what a release, a pick, a place and the end of a
+//! processing do to the state, how a decided move starts (reservations, the pick and place
+//! instants), time and phase accounting, rewards, and the trace records they write.
+
+use super::state::{Event, MachinePhase, RobotPhase, Task, Wp, NOWHERE};
+use super::Sim;
+use crate::cell::{RobotId, StationId, StationKind};
+use crate::rng::Dist;
+use crate::scenario::Scenario;
+use crate::time::Tick;
+use crate::trace::{TraceEvent, TraceKind, WpRef};
+
+impl Sim {
+    pub(super) fn take_reward(&mut self) -> f64 {
+        std::mem::take(&mut self.reward_acc)
+    }
+
+    pub(super) fn pay(&mut self, r: f64) {
+        self.reward_acc += r;
+        self.return_acc += r;
+    }
+
+    pub(super) fn record(&mut self, kind: TraceKind) {
+        if let Some(t) = &mut self.trace.events {
+            t.push(TraceEvent { t: self.now, kind });
+        }
+    }
+
+    pub(super) fn accrue_time(&mut self, t: Tick) {
+        if self.reward_spec.per_second != 0.0 && t > self.now {
+            self.pay(self.reward_spec.per_second * (t - self.now) as f64 / 1000.0);
+        }
+        self.now = t;
+    }
+
+    pub(super) fn wp_ref(&self, w: u32) -> WpRef {
+        let wp = &self.wps[w as usize];
+        WpRef { ty: wp.ty, k: wp.k }
+    }
+
+    pub(super) fn set_machine_phase(&mut self, s: StationId, phase: MachinePhase) {
+        let now = self.now;
+        let m = &mut self.machines[s.index()];
+        m.totals[m.phase as usize] += now - m.since;
+        m.phase = phase;
+        m.since = now;
+    }
+
+    pub(super) fn set_robot_phase(&mut self, r: RobotId, phase: RobotPhase) {
+        let now = self.now;
+        let st = &mut self.robots[r.index()];
+        st.totals[st.phase as usize] += now - st.since;
+        st.phase = phase;
+        st.since = now;
+    }
+
+    pub(super) fn apply(&mut self, sc: &Scenario, ev: Event) {
+        match ev {
+            Event::Release(ty) => {
+                let def = sc.wp_type(ty);
+                let src = &mut self.sources[ty.index()];
+                let first = src.released;
+                src.released = match def.interval {
+                    Some(_) => first + 1,
+                    None => def.quantity,
+                };
+                let last = src.released;
+                if let (Some(dt), true) = (def.interval, last < def.quantity) {
+                    self.queue.push(self.now.saturating_add(dt), Event::Release(ty));
+                }
+                if self.trace.events.is_some() {
+                    for k in first..last {
+                        self.record(TraceKind::Release { wp: WpRef { ty, k }, station: def.source });
+                    }
+                }
+                self.touch(def.source);
+                self.mark_station(def.source);
+            }
+            Event::Pick(r) => {
+                let st = &mut self.robots[r.index()];
+                let Some(task) = st.task() else {
+                    return;
+                };
+                st.picked = true;
+                let act = self.acts[task.act as usize];
+                let a = act.from;
+                match self.hot.kind[a.index()] {
+                    StationKind::Machine => {
+                        self.machines[a.index()].wp = None;
+                        self.fill[a.index()].occ -= 1;
+                        self.set_machine_phase(a, MachinePhase::Starved);
+                    }
+                    StationKind::Buffer => {
+                        let q = &mut self.items[a.index()];
+                        if let Some(i) = q.iter().position(|&(w, _)| w == task.wp) {
+                            q.remove(i);
+                        }
+                        self.fill[a.index()].occ -= 1;
+                    }
+                    StationKind::Source | StationKind::Sink => {}
+                }
+                self.robots[r.index()].pos = a;
+                self.set_robot_phase(r, RobotPhase::Loaded);
+                // Picked when planned, so placed when planned.
+                self.queue.push(task.end, Event::Place(r));
+                if self.trace.events.is_some() {
+                    // Only when recording: the workpiece is not otherwise read here.
+                    self.record(TraceKind::Pick { robot: r, wp: self.wp_ref(task.wp), station: a });
+                }
+                self.touch(a);
+                if self.hot.bounded(a) {
+                    self.mark_station(a);
+                }
+            }
+            Event::Place(r) => {
+                let st = &mut self.robots[r.index()];
+                let Some(task) = st.task() else {
+                    return;
+                };
+                st.set_task(None);
+                let (a, b) = (self.acts[task.act as usize].from, self.acts[task.act as usize].to);
+                let w = task.wp;
+                self.robots[r.index()].pos = b;
+                self.set_robot_phase(r, RobotPhase::Idle);
+                self.mark_dirty(r);
+                let wref = self.wp_ref(w);
+                self.record(TraceKind::Place { robot: r, wp: wref, station: b });
+                match self.hot.kind[b.index()] {
+                    StationKind::Machine => {
+                        self.fill[b.index()].reserved -= 1;
+                        self.fill[b.index()].occ += 1;
+                        let wp = &mut self.wps[w as usize];
+                        wp.reserved = false;
+                        wp.came_from = a.0;
+                        let stream = self.machines[b.index()].rng as usize;
+                        let d = match (sc.process_time(b, wp.ty), self.rngs.get_mut(stream)) {
+                            (Some(Dist::Fixed(t)), _) => *t,
+                            (Some(dist), Some(rng)) => dist.sample(&mut self.draws[stream].with(rng)),
+                            _ => 0,
+                        };
+                        let until = self.now.saturating_add(d);
+                        let m = &mut self.machines[b.index()];
+                        m.wp = Some(w);
+                        m.started = self.now;
+                        m.until = until;
+                        self.set_machine_phase(b, MachinePhase::Busy);
+                        self.queue.push(until, Event::ProcessEnd(b));
+                        self.record(TraceKind::ProcessStart { station: b, wp: wref, until });
+                        self.pay(self.reward_spec.per_step);
+                    }
+                    StationKind::Buffer => {
+                        self.fill[b.index()].reserved -= 1;
+                        self.fill[b.index()].occ += 1;
+                        let wp = &mut self.wps[w as usize];
+                        wp.reserved = false;
+                        wp.ready = self.now;
+                        wp.came_from = a.0;
+                        let ty = wp.ty;
+                        self.items[b.index()].push((w, ty));
+                    }
+                    StationKind::Sink => {
+                        let wp = self.wps[w as usize];
+                        self.completed[wp.ty.index()] += 1;
+                        if self.completed[wp.ty.index()] == sc.wp_type(wp.ty).quantity {
+                            self.types_short -= 1;
+                        }
+                        self.flow_sum[wp.ty.index()] += u128::from(self.now - self.release_time(wp.ty, wp.k));
+                        self.free_wps.push(w);
+                        self.record(TraceKind::Complete { wp: wref });
+                        self.pay(self.reward_spec.per_part);
+                    }
+                    StationKind::Source => {}
+                }
+                self.touch(b);
+                if self.hot.kind[b.index()] != StationKind::Sink {
+                    self.mark_station(b);
+                }
+            }
+            Event::ProcessEnd(s) => {
+                let Some(w) = self.machines[s.index()].wp else {
+                    return;
+                };
+                let wp = &mut self.wps[w as usize];
+                wp.step += 1;
+                wp.ready = self.now;
+                self.set_machine_phase(s, MachinePhase::Blocked);
+                self.record(TraceKind::ProcessEnd { station: s, wp: self.wp_ref(w) });
+                self.touch(s);
+                self.mark_station(s);
+            }
+        }
+    }
+
+    pub(super) fn start_move(&mut self, r: RobotId, act_index: usize) {
+        let act = self.acts[act_index];
+        let (m, a, b) = (act.mv, act.from, act.to);
+        // Feasible (the caller checked), so the slot its check found is current.
+        let w = match act.slot() {
+            Some(w) => w,
+            None => {
+                let src = &mut self.sources[m.ty.index()];
+                let k = src.reserved;
+                src.reserved += 1;
+                let ready = self.release_time(m.ty, k);
+                let wp = Wp { ty: m.ty, k, step: 0, ready, came_from: NOWHERE, reserved: false };
+                match self.free_wps.pop() {
+                    Some(w) => {
+                        self.wps[w as usize] = wp;
+                        w
+                    }
+                    None => {
+                        self.wps.push(wp);
+                        (self.wps.len() - 1) as u32
+                    }
+                }
+            }
+        };
+        self.wps[w as usize].reserved = true;
+        // Reserving the oldest workpiece of a type in a buffer exposes the next one, which
+        // may need another move: the only way a decision adds a feasible move.
+        if self.hot.kind[a.index()] == StationKind::Buffer {
+            self.exposed.extend(self.hot.robots_at(a).iter().copied().filter(|&o| o != r));
+        }
+        if self.hot.bounded(b) {
+            self.fill[b.index()].reserved += 1;
+        }
+        self.touch(a);
+        self.touch(b);
+        let (pick_at, end) = self.plan(r, act_index);
+        self.robots[r.index()].set_task(Some(Task {
+            wp: w,
+            act: act_index as u32,
+            start: self.now,
+            end,
+            picked: false,
+        }));
+        self.set_robot_phase(r, RobotPhase::Empty);
+        self.queue.push(pick_at, Event::Pick(r));
+        let wref = self.wp_ref(w);
+        self.record(TraceKind::Decide { robot: r, action: Some(m) });
+        self.record(TraceKind::MoveStart { robot: r, wp: wref, from: a, to: b });
+    }
+
+    /// When idle robot `r`, starting action `act_index` now, would pick and place: empty
+    /// travel and pick, then loaded travel and place.
+    #[inline]
+    pub(super) fn plan(&self, r: RobotId, act_index: usize) -> (Tick, Tick) {
+        let (from, pos) = (self.acts[act_index].from, self.robots[r.index()].pos);
+        let pick_at =
+            self.now.saturating_add(self.hot.travel(r, pos, from)).saturating_add(self.hot.pick[r.index()]);
+        let end =
+            pick_at.saturating_add(self.hot.loaded[act_index]).saturating_add(self.hot.place[r.index()]);
+        (pick_at, end)
+    }
+}

@@ -1,0 +1,154 @@
+//! Feasibility, kept incrementally: which workpiece a move would take, whether it may take it
+//! now, and the marking that keeps the checks few. An event marks the actions from or to the
+//! stations it touched as *stale* and the robots serving them as *dirty*; a decision round
+//! re-checks only the stale actions of the dirty robots.
+
+use super::hot::{Act, Found, SLOT_SOURCE, STEP_NEVER, STEP_SEVERAL};
+use super::state::MachinePhase;
+use super::Sim;
+use crate::cell::{RobotId, StationId, StationKind, WpType};
+use crate::time::Tick;
+
+/// Whether `Sim` re-checks its incremental feasibility against a full check at every decision
+/// (and panics on a difference): in debug builds and with the `recheck` feature, which the
+/// test suite turns on so that `cargo test --release` keeps the check.
+pub const RECHECK: bool = cfg!(any(debug_assertions, feature = "recheck"));
+
+impl Sim {
+    #[inline]
+    pub(super) fn mark_dirty(&mut self, r: RobotId) {
+        if !self.dirty[r.index()] {
+            self.dirty[r.index()] = true;
+            self.dirty_list.push(r);
+        }
+    }
+
+    #[inline]
+    pub(super) fn mark_station(&mut self, s: StationId) {
+        // Field by field, so that the scenario and the dirty set borrow apart.
+        let (dirty, list) = (&mut self.dirty, &mut self.dirty_list);
+        for &r in self.hot.robots_at(s) {
+            if !dirty[r.index()] {
+                dirty[r.index()] = true;
+                list.push(r);
+            }
+        }
+    }
+
+    /// When workpiece `k` of type `ty` is released at its source.
+    #[inline]
+    pub(super) fn release_time(&self, ty: WpType, k: u64) -> Tick {
+        self.sc.wp_type(ty).interval.map_or(0, |dt| dt.saturating_mul(k))
+    }
+
+    /// The workpiece a move would take from `a` for type `ty`, as `(slot or None for a source
+    /// workpiece not yet created, step, ready)`.
+    #[inline]
+    pub(super) fn available(&self, a: StationId, ty: WpType) -> Option<(Option<u32>, u32, Tick)> {
+        match self.hot.kind[a.index()] {
+            StationKind::Source => {
+                let def = self.sc.wp_type(ty);
+                let src = &self.sources[ty.index()];
+                (def.source == a && src.released > src.reserved)
+                    .then(|| (None, 0, self.release_time(ty, src.reserved)))
+            }
+            StationKind::Machine => {
+                let m = &self.machines[a.index()];
+                let w = m.wp?;
+                let wp = &self.wps[w as usize];
+                (wp.ty == ty && m.phase == MachinePhase::Blocked && !wp.reserved).then_some((
+                    Some(w),
+                    wp.step,
+                    wp.ready,
+                ))
+            }
+            StationKind::Buffer => self.items[a.index()]
+                .iter()
+                .filter(|&&(_, t)| t == ty)
+                .map(|&(w, _)| (w, &self.wps[w as usize]))
+                .find(|(_, wp)| !wp.reserved)
+                .map(|(w, wp)| (Some(w), wp.step, wp.ready)),
+            StationKind::Sink => None,
+        }
+    }
+
+    /// What feasible move `act` would take (as `check_move` found it): the workpiece's slot,
+    /// step and ready time.
+    #[inline]
+    pub(super) fn found(&self, act: &Act) -> Found {
+        let Some(w) = act.slot() else {
+            let ty = act.mv.ty;
+            return (None, 0, self.release_time(ty, self.sources[ty.index()].reserved));
+        };
+        let wp = &self.wps[w as usize];
+        (Some(w), wp.step, wp.ready)
+    }
+
+    /// Whether move `act` is feasible for an idle robot now; returns the workpiece's step and
+    /// ready time.
+    #[inline]
+    pub(super) fn check_move(&self, act: &Act) -> Option<(Option<u32>, u32, Tick)> {
+        let b = act.to.index();
+        let f = &self.fill[b];
+        if f.occ + f.reserved >= f.cap {
+            return None;
+        }
+        let found = self.available(act.from, act.mv.ty)?;
+        let step = found.1;
+        let ok = match self.hot.kind[b] {
+            StationKind::Machine => match act.step {
+                STEP_NEVER => false,
+                STEP_SEVERAL => self.sc.is_route_step(act.to, act.mv.ty, step as usize),
+                j => j == step,
+            },
+            StationKind::Buffer => true,
+            StationKind::Sink => {
+                let def = self.sc.wp_type(act.mv.ty);
+                step as usize >= def.route.len() && act.to == def.sink
+            }
+            StationKind::Source => false,
+        };
+        ok.then_some(found)
+    }
+
+    /// Brings robot `r`'s feasibility up to date, re-checking only its stale actions, and
+    /// returns whether any of its moves is feasible.
+    pub(super) fn refresh(&mut self, r: RobotId) -> bool {
+        let mut any = false;
+        for i in self.hot.range(r) {
+            if self.stale[i] {
+                let act = &self.acts[i];
+                let f = self.check_move(act);
+                // Moves from a source never leave the stale set (see `Act::from_source`).
+                self.stale[i] = act.from_source;
+                if let Some((slot, _, _)) = f {
+                    self.acts[i].slot = slot.unwrap_or(SLOT_SOURCE);
+                }
+                self.feasible[i] = f.is_some();
+            }
+            any |= self.feasible[i];
+        }
+        // The full re-check of the incremental feasibility: in debug builds, and in the optimised
+        // test build through the `recheck` feature (see `RECHECK`).
+        #[cfg(any(debug_assertions, feature = "recheck"))]
+        for i in self.hot.range(r) {
+            let fresh = self.check_move(&self.acts[i]);
+            assert_eq!(self.feasible[i], fresh.is_some(), "stale feasibility of action {i}");
+            assert!(fresh.is_none_or(|f| f == self.found(&self.acts[i])), "stale workpiece of action {i}");
+        }
+        any
+    }
+
+    /// Station `s` changed: every action from or to it must be checked again. Moves from a
+    /// source are checked every time anyway, and nothing feasible depends on a sink's state
+    /// (unbounded, and no link leaves it), so those two are skipped.
+    #[inline]
+    pub(super) fn touch(&mut self, s: StationId) {
+        if !self.hot.bounded(s) {
+            return;
+        }
+        for &i in self.hot.acts_at(s) {
+            self.stale[i as usize] = true;
+        }
+    }
+}

@@ -1,0 +1,185 @@
+//! The hot flat records: the scenario data that the event loop reads on every event and
+//! decision (station kinds and positions, each robot's actions with their ends, route step and
+//! loaded ticks, the robots and actions at each station), copied once per `Sim` into a few small
+//! arrays so that an event in a large cell touches few cache lines.
+
+use crate::cell::{Move, RobotId, StationId, StationKind};
+use crate::scenario::Scenario;
+use crate::time::Tick;
+
+/// What a feasible move would take: the workpiece's slot (`None` for one still counted at its
+/// source), its route step and since when it has waited.
+pub(super) type Found = (Option<u32>, u32, Tick);
+
+/// `Act::slot` for a workpiece still counted at its source.
+pub(super) const SLOT_SOURCE: u32 = u32::MAX;
+
+/// `Act::step` when the machine `to` is in no step of the route: never feasible.
+pub(super) const STEP_NEVER: u32 = u32::MAX;
+/// `Act::step` when the machine `to` is in several steps of the route: ask the scenario.
+pub(super) const STEP_SEVERAL: u32 = u32::MAX - 1;
+
+/// One entry of a robot's action list: what the feasibility check reads, and the workpiece it
+/// last found, in one 32-byte record (two to a cache line), so that re-checking a robot's
+/// moves reads one short run of memory.
+#[derive(Clone, Copy, Debug)]
+#[repr(align(32))]
+pub(super) struct Act {
+    pub(super) mv: Move,
+    pub(super) from: StationId,
+    pub(super) to: StationId,
+    /// For a machine `to`: the one route step of `mv.ty` it is in, or `STEP_NEVER` or
+    /// `STEP_SEVERAL`.
+    pub(super) step: u32,
+    /// `from` is a source. Such a move is checked afresh each time (an O(1) check): a source
+    /// feeds every line of a large cell, so invalidating all its moves on each take would cost
+    /// as much as the cell is wide.
+    pub(super) from_source: bool,
+    /// Where the move is feasible (`Sim::feasible`), the workpiece it would take, as
+    /// [`Sim::available`] says (`SLOT_SOURCE` for one not yet created); its step and ready
+    /// time are read from it when needed ([`Sim::found`]).
+    pub(super) slot: u32,
+}
+
+const _: () = assert!(std::mem::size_of::<Act>() == 32);
+
+impl Act {
+    /// The workpiece slot its last check found; `None` for one still counted at the source.
+    #[inline]
+    pub(super) fn slot(&self) -> Option<u32> {
+        (self.slot != SLOT_SOURCE).then_some(self.slot)
+    }
+}
+
+/// A station's runs of `Hot::st_robots` and `Hot::st_acts`.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct StRanges {
+    pub(super) robots: u32,
+    pub(super) robots_end: u32,
+    pub(super) acts: u32,
+    pub(super) acts_end: u32,
+}
+
+/// The scenario's data that the event loop reads on every event and decision, flattened into
+/// a few small arrays. The petgraph nodes and edges hold names and lists and lie scattered;
+/// in a cell of thousands of stations each touch of one is a cache miss.
+#[derive(Clone, Debug)]
+pub(super) struct Hot {
+    pub(super) kind: Vec<StationKind>,
+    pub(super) pos: Vec<(f64, f64)>,
+    /// Where each robot's actions lie in `Sim::acts`: robot `r`'s are `act_at[r]..act_at[r + 1]`.
+    pub(super) act_at: Vec<u32>,
+    /// Loaded travel ticks of each action's robot along its link (`Sim::acts` order; read when
+    /// a move starts).
+    pub(super) loaded: Vec<Tick>,
+    /// Where station `s`'s robots and actions lie in `st_robots` and `st_acts` (both ranges in
+    /// one record: an event reads them together).
+    pub(super) st_at: Vec<StRanges>,
+    /// The robots serving a link at each station, ascending.
+    pub(super) st_robots: Vec<RobotId>,
+    /// The actions from or to each station.
+    pub(super) st_acts: Vec<u32>,
+    pub(super) speed: Vec<f64>,
+    pub(super) pick: Vec<Tick>,
+    pub(super) place: Vec<Tick>,
+}
+
+impl Hot {
+    /// The flat data, and every robot's action list, concatenated in robot order.
+    pub(super) fn new(sc: &Scenario) -> (Hot, Vec<Act>) {
+        let stations = || sc.cell.station_ids().map(|s| sc.station(s));
+        let mut acts = Vec::new();
+        let mut loaded = Vec::new();
+        let mut act_at = vec![0];
+        for r in sc.robot_ids() {
+            for &mv in &sc.robot(r).actions {
+                let link = sc.link(mv.link);
+                let steps: Vec<usize> = (0..sc.wp_type(mv.ty).route.len())
+                    .filter(|&j| sc.is_route_step(link.to, mv.ty, j))
+                    .collect();
+                let step = match steps.as_slice() {
+                    [] => STEP_NEVER,
+                    [j] => *j as u32,
+                    _ => STEP_SEVERAL,
+                };
+                acts.push(Act {
+                    mv,
+                    from: link.from,
+                    to: link.to,
+                    step,
+                    from_source: sc.station(link.from).kind == StationKind::Source,
+                    slot: SLOT_SOURCE,
+                });
+                loaded.push(sc.link_travel(r, mv.link));
+            }
+            act_at.push(acts.len() as u32);
+        }
+        let mut by_station = vec![Vec::new(); sc.cell.station_count()];
+        for (i, a) in acts.iter().enumerate() {
+            by_station[a.from.index()].push(i as u32);
+            if a.to != a.from {
+                by_station[a.to.index()].push(i as u32);
+            }
+        }
+        let mut st_robots = Vec::new();
+        let mut st_acts = Vec::new();
+        let mut st_at = Vec::new();
+        for (s, v) in sc.cell.station_ids().zip(&by_station) {
+            let (robots, acts) = (st_robots.len() as u32, st_acts.len() as u32);
+            st_robots.extend_from_slice(sc.robots_at(s));
+            st_acts.extend_from_slice(v);
+            st_at.push(StRanges {
+                robots,
+                robots_end: st_robots.len() as u32,
+                acts,
+                acts_end: st_acts.len() as u32,
+            });
+        }
+        let hot = Hot {
+            kind: stations().map(|st| st.kind).collect(),
+            pos: stations().map(|st| st.pos).collect(),
+            act_at,
+            loaded,
+            st_at,
+            st_robots,
+            st_acts,
+            speed: sc.robots.iter().map(|r| r.speed).collect(),
+            pick: sc.robots.iter().map(|r| r.pick).collect(),
+            place: sc.robots.iter().map(|r| r.place).collect(),
+        };
+        (hot, acts)
+    }
+
+    /// Robot `r`'s actions as a range of `acts`.
+    #[inline]
+    pub(super) fn range(&self, r: RobotId) -> std::ops::Range<usize> {
+        self.act_at[r.index()] as usize..self.act_at[r.index() + 1] as usize
+    }
+
+    /// Whether the station limits its contents (a machine or a buffer).
+    #[inline]
+    pub(super) fn bounded(&self, s: StationId) -> bool {
+        matches!(self.kind[s.index()], StationKind::Machine | StationKind::Buffer)
+    }
+
+    #[inline]
+    pub(super) fn acts_at(&self, s: StationId) -> &[u32] {
+        let r = &self.st_at[s.index()];
+        &self.st_acts[r.acts as usize..r.acts_end as usize]
+    }
+
+    #[inline]
+    pub(super) fn robots_at(&self, s: StationId) -> &[RobotId] {
+        let r = &self.st_at[s.index()];
+        &self.st_robots[r.robots as usize..r.robots_end as usize]
+    }
+
+    /// Empty travel ticks, exactly as [`Scenario::travel`].
+    #[inline]
+    pub(super) fn travel(&self, r: RobotId, a: StationId, b: StationId) -> Tick {
+        if a == b {
+            return 0;
+        }
+        crate::scenario::travel_ticks(self.pos[a.index()], self.pos[b.index()], self.speed[r.index()])
+    }
+}

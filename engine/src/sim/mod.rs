@@ -1,0 +1,355 @@
+//! The simulation: state, events, feasibility, decision points, and the stepping API.
+//!
+//! One code path serves both faces: [`Sim::reset`] and [`Sim::step`] advance the event loop to
+//! the next decision point, and [`crate::policy::run`] drives them with a `Controller`.
+//!
+//! Feasibility is maintained incrementally: an event marks the robots that serve a link at the
+//! stations it touched as *dirty*, and only dirty robots are checked at the next decision round,
+//! so a decision never scans the whole cell.
+//!
+//! The code by concern: `stepping` (the API's types, a leaf), `hot` (the scenario's flat
+//! records), `state` (the mutable records), `events` (handlers and transfer planning),
+//! `feasible` (feasibility and the stale marking), `view` (read-only views), `metrics`
+//! (`Sim::metrics`), `invariants` (`Sim::check_invariants`). This file holds `Sim` and its
+//! lifecycle: `new`, `reset`, `step`, and the event loop.
+
+use std::sync::Arc;
+
+use rand_chacha::ChaCha8Rng;
+
+use crate::cell::{RobotId, StationKind, WpType};
+use crate::queue::EventQueue;
+use crate::reward::RewardSpec;
+use crate::rng;
+use crate::scenario::Scenario;
+use crate::time::Tick;
+use crate::trace::TraceKind;
+
+mod events;
+mod feasible;
+mod hot;
+mod invariants;
+mod metrics;
+mod state;
+pub(crate) mod stepping;
+mod view;
+
+pub use feasible::RECHECK;
+use hot::{Act, Hot};
+use state::{
+    Event, Fill, MachinePhase, MachineState, Recording, RobotPhase, RobotState, SourceState, Wp, NO_RNG,
+};
+pub use stepping::{Action, ActionError, DecisionPoint, EndReason, SimConfig, Status, Step};
+pub use view::{Candidate, CellWp};
+
+/// One simulation of a scenario.
+///
+/// A clone is the same simulation at the same instant, to be run on apart (a lookahead policy
+/// simulates the rest of the episode on one); it records no trace, even after a reset.
+#[derive(Clone, Debug)]
+pub struct Sim {
+    sc: Arc<Scenario>,
+    hot: Hot,
+    reward_spec: RewardSpec,
+    seed: u64,
+    n_types: usize,
+
+    now: Tick,
+    queue: EventQueue<Event>,
+    /// Per station: contents, reserved incoming capacity and capacity, side by side for the
+    /// capacity check.
+    fill: Vec<Fill>,
+    /// Buffer contents per station with each workpiece's type, in arrival order: FIFO per type
+    /// is this order filtered by type. One small list per buffer keeps a large cell compact.
+    items: Vec<Vec<(u32, WpType)>>,
+    machines: Vec<MachineState>,
+    sources: Vec<SourceState>,
+    /// The stream of each machine with a random processing time, and its name (built once, so
+    /// that `reset` does not allocate).
+    rngs: Vec<ChaCha8Rng>,
+    /// The next draws of each of `rngs`: the one line a sample reads.
+    draws: Vec<rng::Draws>,
+    rng_names: Vec<String>,
+    wps: Vec<Wp>,
+    free_wps: Vec<u32>,
+    robots: Vec<RobotState>,
+    completed: Vec<u64>,
+    /// Types whose target is not complete yet (the episode ends when it reaches 0).
+    types_short: usize,
+    flow_sum: Vec<u128>,
+
+    dirty: Vec<bool>,
+    dirty_list: Vec<RobotId>,
+    round: Vec<RobotId>,
+    round_pos: usize,
+    /// Robots to ask again at this instant: a reservation at a buffer exposed its next workpiece.
+    exposed: Vec<RobotId>,
+    current: Option<DecisionPoint>,
+    /// Every robot's action list (see `Hot::act_at`), with what was last found feasible.
+    acts: Vec<Act>,
+    /// Feasibility of every action (`acts` order), valid where the action is not stale; the
+    /// deciding robot's run of it is the mask.
+    feasible: Vec<bool>,
+    /// Actions whose `from` or `to` changed since they were last checked (apart from `acts`:
+    /// an event marks a few actions of a robot, which share one line here).
+    stale: Vec<bool>,
+
+    decisions: u64,
+    events: u64,
+    reward_acc: f64,
+    return_acc: f64,
+    outcome: Option<EndReason>,
+    makespan: Tick,
+    trace: Recording,
+}
+
+impl Sim {
+    /// A simulation of `scenario`; call [`Sim::reset`] to start an episode.
+    pub fn new(scenario: Arc<Scenario>, config: SimConfig) -> Sim {
+        let n_st = scenario.cell.station_count();
+        let n_types = scenario.types.len();
+        let n_robots = scenario.robots.len();
+        let reward_spec = config.reward.unwrap_or_else(|| scenario.reward.clone());
+        let (hot, acts) = Hot::new(&scenario);
+        let mut rng_names = Vec::new();
+        let rng_of: Vec<u32> = scenario
+            .cell
+            .station_ids()
+            .map(|id| {
+                let st = scenario.station(id);
+                let random = st.kind == StationKind::Machine
+                    && scenario
+                        .type_ids()
+                        .any(|t| scenario.process_time(id, t).is_some_and(|d| d.is_random()));
+                if !random {
+                    return NO_RNG;
+                }
+                rng_names.push(format!("process/{}", st.name));
+                (rng_names.len() - 1) as u32
+            })
+            .collect();
+        let n_acts = acts.len();
+        Sim {
+            hot,
+            reward_spec,
+            seed: 0,
+            n_types,
+            now: 0,
+            queue: EventQueue::default(),
+            fill: scenario
+                .cell
+                .stations()
+                .map(|st| Fill {
+                    occ: 0,
+                    reserved: 0,
+                    cap: if st.is_bounded() { st.capacity } else { u32::MAX },
+                })
+                .collect(),
+            items: vec![Vec::new(); n_st],
+            machines: rng_of.into_iter().map(MachineState::new).collect(),
+            sources: vec![SourceState::default(); n_types],
+            rngs: rng_names.iter().map(|n| rng::stream(0, n)).collect(),
+            draws: vec![rng::Draws::default(); rng_names.len()],
+            rng_names,
+            wps: Vec::new(),
+            free_wps: Vec::new(),
+            robots: scenario.robots.iter().map(|r| RobotState::new(r.home)).collect(),
+            completed: vec![0; n_types],
+            types_short: n_types,
+            flow_sum: vec![0; n_types],
+            dirty: vec![false; n_robots],
+            dirty_list: Vec::with_capacity(n_robots),
+            round: Vec::with_capacity(n_robots),
+            round_pos: 0,
+            exposed: Vec::with_capacity(n_robots),
+            current: None,
+            acts,
+            feasible: vec![false; n_acts],
+            stale: vec![true; n_acts],
+            decisions: 0,
+            events: 0,
+            reward_acc: 0.0,
+            return_acc: 0.0,
+            outcome: None,
+            makespan: 0,
+            trace: Recording { on: config.trace, events: None },
+            sc: scenario,
+        }
+    }
+
+    /// Starts a new episode seeded with `seed` and runs to the first decision point.
+    pub fn reset(&mut self, seed: u64) -> Step {
+        let sc = Arc::clone(&self.sc);
+        self.seed = seed;
+        self.now = 0;
+        self.queue.clear();
+        for f in &mut self.fill {
+            (f.occ, f.reserved) = (0, 0);
+        }
+        for q in &mut self.items {
+            q.clear();
+        }
+        for m in &mut self.machines {
+            *m = MachineState::new(m.rng);
+        }
+        for (rng, name) in self.rngs.iter_mut().zip(&self.rng_names) {
+            *rng = rng::stream(seed, name);
+        }
+        self.draws.fill(rng::Draws::default());
+        self.sources.fill(SourceState::default());
+        self.wps.clear();
+        self.free_wps.clear();
+        for (r, def) in self.robots.iter_mut().zip(&sc.robots) {
+            *r = RobotState::new(def.home);
+        }
+        self.completed.fill(0);
+        self.types_short = self.n_types;
+        self.flow_sum.fill(0);
+        self.dirty.fill(false);
+        self.dirty_list.clear();
+        self.feasible.fill(false);
+        self.stale.fill(true);
+        self.round.clear();
+        self.round_pos = 0;
+        self.exposed.clear();
+        self.current = None;
+        self.decisions = 0;
+        self.events = 0;
+        self.reward_acc = 0.0;
+        self.return_acc = 0.0;
+        self.outcome = None;
+        self.makespan = 0;
+        let t = &mut self.trace;
+        t.events = if t.on { Some(t.events.take().unwrap_or_default()) } else { None };
+        if let Some(t) = &mut t.events {
+            t.clear();
+        }
+        for ty in sc.type_ids() {
+            self.queue.push(0, Event::Release(ty));
+        }
+        for r in sc.robot_ids() {
+            self.mark_dirty(r);
+        }
+        self.advance(&sc)
+    }
+
+    /// Applies the pending decision and runs to the next decision point or the episode end.
+    pub fn step(&mut self, action: Action) -> Result<Step, ActionError> {
+        let dp = match (self.current, self.outcome) {
+            (_, Some(_)) => return Err(ActionError::EpisodeOver),
+            (None, None) => return Err(ActionError::NotStarted),
+            (Some(dp), None) => dp,
+        };
+        let r = dp.robot;
+        // One reference count for the whole step instead of one per event.
+        let sc = Arc::clone(&self.sc);
+        let robot_name = || sc.robot(r).name.clone();
+        match action {
+            Action::Wait => {
+                if !dp.wait_allowed {
+                    return Err(ActionError::WaitNotAllowed { robot: robot_name() });
+                }
+                self.record(TraceKind::Decide { robot: r, action: None });
+                // Asked again after the next event.
+                self.mark_dirty(r);
+            }
+            Action::Move(i) => {
+                let len = self.hot.range(r).len();
+                if i >= len {
+                    return Err(ActionError::OutOfRange { robot: robot_name(), index: i, len });
+                }
+                if !self.feasible[self.hot.range(r).start + i] {
+                    return Err(ActionError::Infeasible { robot: robot_name(), index: i });
+                }
+                self.start_move(r, self.hot.range(r).start + i);
+            }
+        }
+        self.decisions += 1;
+        self.current = None;
+        self.round_pos += 1;
+        Ok(self.advance(&sc))
+    }
+
+    /// The event loop: finish the current decision round, then process instants until a robot
+    /// must decide or the episode ends.
+    fn advance(&mut self, sc: &Scenario) -> Step {
+        loop {
+            while self.round_pos < self.round.len() {
+                let r = self.round[self.round_pos];
+                if self.robots[r.index()].task().is_none() && self.refresh(r) {
+                    if self.decisions >= sc.limits.decisions {
+                        return self.finish(EndReason::DecisionLimit);
+                    }
+                    let mut wait_allowed = !self.queue.is_empty();
+                    for j in self.round_pos + 1..self.round.len() {
+                        if wait_allowed {
+                            break;
+                        }
+                        let o = self.round[j];
+                        wait_allowed = self.robots[o.index()].task().is_none() && self.refresh(o);
+                    }
+                    let dp = DecisionPoint { time: self.now, robot: r, wait_allowed };
+                    self.current = Some(dp);
+                    return Step { status: Status::Decide(dp), reward: self.take_reward() };
+                }
+                self.round_pos += 1;
+            }
+            // Robots that a decision of this round gave a feasible move are asked now, not
+            // after some later event; robots that waited are asked after the next event.
+            if !self.exposed.is_empty() {
+                std::mem::swap(&mut self.round, &mut self.exposed);
+                self.exposed.clear();
+                self.round.sort_unstable();
+                self.round.dedup();
+                let (dirty, robots) = (&self.dirty, &self.robots);
+                self.round.retain(|&o| !dirty[o.index()] && robots[o.index()].task().is_none());
+                self.round_pos = 0;
+                continue;
+            }
+            let Some(t) = self.queue.peek_time() else {
+                return self.finish(EndReason::Deadlock);
+            };
+            if t > sc.limits.time {
+                self.accrue_time(sc.limits.time);
+                return self.finish(EndReason::TimeLimit);
+            }
+            self.accrue_time(t);
+            while let Some(ev) = self.queue.pop_at(t) {
+                self.events += 1;
+                self.apply(sc, ev);
+            }
+            if self.types_short == 0 {
+                return self.finish(EndReason::TargetReached);
+            }
+            std::mem::swap(&mut self.round, &mut self.dirty_list);
+            self.dirty_list.clear();
+            self.round.sort_unstable();
+            for &r in &self.round {
+                self.dirty[r.index()] = false;
+            }
+            self.round_pos = 0;
+        }
+    }
+
+    fn finish(&mut self, reason: EndReason) -> Step {
+        match reason {
+            EndReason::TargetReached => self.pay(self.reward_spec.on_target),
+            EndReason::Deadlock => self.pay(self.reward_spec.on_deadlock),
+            _ => {}
+        }
+        self.outcome = Some(reason);
+        self.makespan = self.now;
+        self.current = None;
+        let now = self.now;
+        for m in &mut self.machines {
+            m.totals[m.phase as usize] += now - m.since;
+            m.since = now;
+        }
+        for r in &mut self.robots {
+            r.totals[r.phase as usize] += now - r.since;
+            r.since = now;
+        }
+        self.record(TraceKind::EpisodeEnd { reason, makespan: now });
+        Step { status: Status::Done(reason), reward: self.take_reward() }
+    }
+}

@@ -1,0 +1,189 @@
+//! The simulation's mutable state records: events, workpieces, robot tasks, station fill,
+//! robot, machine and source states, and the trace recording. Each record is laid out for the
+//! event loop (sizes asserted), and means nothing on its own: the handlers in `events` keep them
+//! consistent, `invariants` checks that they do.
+
+use crate::cell::{RobotId, StationId, WpType};
+use crate::time::Tick;
+use crate::trace::TraceEvent;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum Event {
+    Release(WpType),
+    Pick(RobotId),
+    Place(RobotId),
+    ProcessEnd(StationId),
+}
+
+/// A workpiece in the cell (sources hold theirs as counts until a robot reserves one); 32
+/// bytes, two to a cache line. Its release time follows from `ty` and `k`
+/// ([`Sim::release_time`]).
+#[derive(Clone, Copy, Debug)]
+#[repr(align(32))]
+pub(super) struct Wp {
+    pub(super) ty: WpType,
+    pub(super) k: u64,
+    /// Index of the next route step.
+    pub(super) step: u32,
+    /// Since when it has been waiting where it is (FIFO order).
+    pub(super) ready: Tick,
+    /// The station it was last moved from (`NOWHERE` until its first place): with `ready`, how
+    /// it got where it is.
+    pub(super) came_from: u32,
+    pub(super) reserved: bool,
+}
+
+const _: () = assert!(std::mem::size_of::<Wp>() == 32);
+
+/// `Wp::came_from` for a workpiece not yet placed anywhere.
+pub(super) const NOWHERE: u32 = u32::MAX;
+
+impl Wp {
+    /// The station it was last moved from, if it has been placed.
+    #[inline]
+    pub(super) fn came_from(&self) -> Option<StationId> {
+        (self.came_from != NOWHERE).then_some(StationId(self.came_from))
+    }
+}
+
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Task {
+    pub(super) wp: u32,
+    /// The move, as an index into `Hot::acts`.
+    pub(super) act: u32,
+    pub(super) start: Tick,
+    pub(super) end: Tick,
+    pub(super) picked: bool,
+}
+
+/// A station's contents and reservations against its capacity (`u32::MAX` for sources and
+/// sinks).
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Fill {
+    pub(super) occ: u32,
+    pub(super) reserved: u32,
+    pub(super) cap: u32,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum RobotPhase {
+    Loaded,
+    Empty,
+    Idle,
+}
+
+/// A robot's state, its task flattened in (an `Option<Task>` would keep its padding), so that
+/// it fits one cache line.
+#[derive(Clone, Debug)]
+#[repr(align(64))]
+pub(super) struct RobotState {
+    pub(super) pos: StationId,
+    pub(super) phase: RobotPhase,
+    pub(super) busy: bool,
+    /// The task's fields, meaningful while `busy`.
+    pub(super) picked: bool,
+    pub(super) wp: u32,
+    pub(super) act: u32,
+    pub(super) start: Tick,
+    pub(super) end: Tick,
+    pub(super) since: Tick,
+    pub(super) totals: [Tick; 3],
+}
+
+const _: () = assert!(std::mem::size_of::<RobotState>() == 64);
+
+impl RobotState {
+    pub(super) fn new(home: StationId) -> RobotState {
+        RobotState {
+            pos: home,
+            phase: RobotPhase::Idle,
+            busy: false,
+            picked: false,
+            wp: 0,
+            act: 0,
+            start: 0,
+            end: 0,
+            since: 0,
+            totals: [0; 3],
+        }
+    }
+
+    #[inline]
+    pub(super) fn task(&self) -> Option<Task> {
+        self.busy.then_some(Task {
+            wp: self.wp,
+            act: self.act,
+            start: self.start,
+            end: self.end,
+            picked: self.picked,
+        })
+    }
+
+    #[inline]
+    pub(super) fn set_task(&mut self, task: Option<Task>) {
+        self.busy = task.is_some();
+        if let Some(t) = task {
+            (self.wp, self.act, self.start, self.end, self.picked) = (t.wp, t.act, t.start, t.end, t.picked);
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum MachinePhase {
+    Starved,
+    Busy,
+    Blocked,
+}
+
+/// 64 bytes, aligned to a cache line: one line per machine.
+#[derive(Clone, Debug)]
+#[repr(align(64))]
+pub(super) struct MachineState {
+    pub(super) wp: Option<u32>,
+    pub(super) started: Tick,
+    pub(super) until: Tick,
+    pub(super) phase: MachinePhase,
+    pub(super) since: Tick,
+    pub(super) totals: [Tick; 3],
+    /// The machine's random stream in `Sim::rngs` (`NO_RNG` when its times are fixed): read
+    /// with the state it is read with, and the streams packed, in a large cell.
+    pub(super) rng: u32,
+}
+
+const _: () = assert!(std::mem::size_of::<MachineState>() == 64);
+
+/// `MachineState::rng` of a station without a random stream.
+pub(super) const NO_RNG: u32 = u32::MAX;
+
+impl MachineState {
+    pub(super) fn new(rng: u32) -> MachineState {
+        MachineState {
+            wp: None,
+            started: 0,
+            until: 0,
+            phase: MachinePhase::Starved,
+            since: 0,
+            totals: [0; 3],
+            rng,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, Default)]
+pub(super) struct SourceState {
+    pub(super) released: u64,
+    pub(super) reserved: u64,
+}
+
+/// Whether a `Sim` records its trace, and what it recorded. A clone records nothing.
+#[derive(Debug, Default)]
+pub(super) struct Recording {
+    pub(super) on: bool,
+    pub(super) events: Option<Vec<TraceEvent>>,
+}
+
+impl Clone for Recording {
+    fn clone(&self) -> Recording {
+        Recording::default()
+    }
+}
