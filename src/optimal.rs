@@ -248,7 +248,7 @@ pub fn optimal(args: &OptimalArgs) -> Result<()> {
     let end = run_episode(&mut sim, 1, &mut ctl)
         .map_err(|e| anyhow::anyhow!("the engine cannot replay the solver's schedule: {e}"))?;
     if end != EndReason::TargetReached {
-        bail!("the engine cannot replay the solver's schedule: the replay ended in {}", end.as_str());
+        bail!("the engine cannot replay the solver's schedule: the replay ended in {end}");
     }
     let makespan = sim.metrics().makespan;
     // A bound above the replayed makespan would mean the model is wrong; never report one.

@@ -156,7 +156,7 @@ pub fn line(r: &Reference) -> String {
 pub fn run_gaps(r: &Reference, runs: &[(u64, rmc_engine::EpisodeMetrics)]) -> Option<(f64, f64)> {
     let done: Vec<f64> = runs
         .iter()
-        .filter(|(_, m)| m.outcome == rmc_engine::EndReason::TargetReached)
+        .filter(|(_, m)| m.outcome == Some(rmc_engine::EndReason::TargetReached))
         .map(|(_, m)| rmc_engine::time::ticks_to_seconds(m.makespan))
         .collect();
     if done.is_empty() {

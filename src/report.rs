@@ -215,7 +215,8 @@ pub fn scenario_json(sc: &Scenario) -> Value {
 pub fn summary(sc: &Scenario, policy: &str, seed: u64, m: &EpisodeMetrics) -> String {
     let mut out = String::new();
     let _ = writeln!(out, "scenario {}  policy {policy}  seed {seed}", sc.name);
-    let _ = writeln!(out, "outcome   {}", m.outcome.as_str());
+    let _ =
+        writeln!(out, "outcome   {}", m.outcome.map_or_else(|| "unfinished".to_owned(), |r| r.to_string()));
     let _ = writeln!(out, "makespan  {} s", secs(m.makespan));
     let parts: Vec<String> =
         m.types.iter().map(|t| format!("{} {}/{}", t.name, t.parts_out, t.target)).collect();
@@ -264,7 +265,7 @@ fn stats(xs: impl Iterator<Item = f64>) -> (f64, f64, f64) {
 fn outcome_counts(runs: &[(u64, EpisodeMetrics)]) -> Vec<(EndReason, usize)> {
     [EndReason::TargetReached, EndReason::Deadlock, EndReason::TimeLimit, EndReason::DecisionLimit]
         .into_iter()
-        .map(|r| (r, runs.iter().filter(|(_, m)| m.outcome == r).count()))
+        .map(|r| (r, runs.iter().filter(|(_, m)| m.outcome == Some(r)).count()))
         .collect()
 }
 
@@ -272,7 +273,7 @@ fn outcome_counts(runs: &[(u64, EpisodeMetrics)]) -> Vec<(EndReason, usize)> {
 /// time is no makespan).
 fn reached_makespans(runs: &[(u64, EpisodeMetrics)]) -> Vec<f64> {
     runs.iter()
-        .filter(|(_, m)| m.outcome == EndReason::TargetReached)
+        .filter(|(_, m)| m.outcome == Some(EndReason::TargetReached))
         .map(|(_, m)| rmc_engine::time::ticks_to_seconds(m.makespan))
         .collect()
 }
@@ -287,8 +288,7 @@ pub fn statistics(sc: &Scenario, policy: &str, runs: &[(u64, EpisodeMetrics)]) -
         sc.name,
         runs.len()
     );
-    let counts: Vec<String> =
-        outcome_counts(runs).iter().map(|(r, n)| format!("{} {n}", r.as_str())).collect();
+    let counts: Vec<String> = outcome_counts(runs).iter().map(|(r, n)| format!("{r} {n}")).collect();
     let _ = writeln!(out, "outcomes  {}\n", counts.join("  "));
     let mut rows = vec![vec!["".into(), "mean".into(), "min".into(), "max".into()]];
     let reached = reached_makespans(runs);
@@ -325,7 +325,7 @@ pub fn runs_json(sc: &Scenario, policy: &str, runs: &[(u64, EpisodeMetrics)]) ->
         "policy": policy,
         "episodes": episodes,
         "makespan_s": makespan,
-        "outcomes": outcome_counts(runs).into_iter().map(|(r, n)| (r.as_str().to_owned(), json!(n))).collect::<serde_json::Map<_, _>>(),
+        "outcomes": outcome_counts(runs).into_iter().map(|(r, n)| (r.to_string(), json!(n))).collect::<serde_json::Map<_, _>>(),
     })
 }
 

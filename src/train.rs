@@ -623,7 +623,7 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
             let mut sim = Sim::new(Arc::clone(&sc), SimConfig::default());
             run_episode(&mut sim, seed, ctl.as_mut())?;
             let m = sim.metrics();
-            if m.outcome == rmc_engine::EndReason::TargetReached {
+            if m.outcome == Some(rmc_engine::EndReason::TargetReached) {
                 reached += 1;
                 makespans.push(rmc_engine::time::ticks_to_seconds(m.makespan));
             }

@@ -41,7 +41,8 @@ pub struct TypeMetrics {
 /// Everything measured over one episode.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct EpisodeMetrics {
-    pub outcome: EndReason,
+    /// How the episode ended; `None` while it runs (the rest is then the episode so far).
+    pub outcome: Option<EndReason>,
     pub makespan: Tick,
     pub types: Vec<TypeMetrics>,
     pub machines: Vec<MachineMetrics>,

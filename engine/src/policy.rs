@@ -9,7 +9,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::cell::{RobotId, StationId, StationKind, WpType};
 use crate::rng;
 use crate::scenario::Scenario;
-use crate::sim::{Action, ActionError, Candidate, CellWp, DecisionPoint, EndReason, Sim, Status};
+use crate::sim::{next_step, Action, ActionError, Candidate, CellWp, DecisionPoint, EndReason, Sim, Status};
 
 pub mod rollout;
 pub mod rules;
@@ -302,13 +302,7 @@ fn later_robot_has_safe_move(sim: &Sim, r: RobotId, base: &[CellWp], check: &mut
             } else {
                 continue;
             };
-            let takes = match st.kind {
-                StationKind::Machine => sc.is_route_step(l.to, mv.ty, w.next_step as usize),
-                StationKind::Buffer => true,
-                StationKind::Sink => l.to == def.sink && w.next_step as usize >= def.route.len(),
-                StationKind::Source => false,
-            };
-            if !takes {
+            if next_step(sc, l.to, mv.ty, w.next_step).is_none() {
                 continue;
             }
             let c = Candidate {
@@ -412,10 +406,11 @@ pub fn after_move(sim: &Sim, base: &[CellWp], c: &Candidate) -> Vec<CellWp> {
             wps.remove(i);
         }
     }
-    match sc.station(c.to).kind {
-        StationKind::Machine => wps.push(CellWp { ty: c.mv.ty, at: c.to, next_step: c.step + 1, since }),
-        StationKind::Buffer => wps.push(CellWp { ty: c.mv.ty, at: c.to, next_step: c.step, since }),
-        _ => {}
+    if sc.station(c.to).is_bounded() {
+        // A feasible candidate's move is allowed, so this is `Some`.
+        if let Some(next) = next_step(sc, c.to, c.mv.ty, c.step) {
+            wps.push(CellWp { ty: c.mv.ty, at: c.to, next_step: next, since });
+        }
     }
     wps
 }
@@ -499,20 +494,19 @@ impl SafetyCheck {
                 let st = sc.station(b);
                 let occ = self.occ[b.index()] - u32::from(b == w.at);
                 let free = occ < st.capacity;
+                let Some(next) = next_step(sc, b, w.ty, step) else {
+                    continue;
+                };
                 let next = match st.kind {
-                    StationKind::Sink if b == def.sink && step as usize >= def.route.len() => return true,
-                    StationKind::Machine
-                        if free && def.route.get(step as usize).is_some_and(|alts| alts.contains(&b)) =>
-                    {
-                        step + 1
-                    }
+                    StationKind::Sink => return true,
+                    StationKind::Machine if free => next,
                     // Behind an older workpiece of its type, it could not leave alone.
                     StationKind::Buffer
                         if free
                             && self.per_type[b.index() * sc.types.len() + w.ty.index()]
                                 == u32::from(b == w.at) =>
                     {
-                        step
+                        next
                     }
                     _ => continue,
                 };

@@ -891,7 +891,7 @@ impl Trainer {
             stage: env.st.stage,
             target,
             targets,
-            outcome: reason.as_str().into(),
+            outcome: reason.to_string(),
             parts: m.types.iter().map(|t| t.parts_out).collect(),
             makespan_s: m.makespan as f64 / 1000.0,
             ext_return: env.st.ext_return,

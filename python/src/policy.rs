@@ -77,7 +77,7 @@ impl PyPolicy {
     /// Runs one episode of `sim` from a reset with `seed` (as `Sim.reset`) to its end, all in
     /// Rust; returns the outcome.
     #[pyo3(signature = (sim, seed = None))]
-    fn run(&self, py: Python<'_>, mut sim: PyRefMut<'_, PySim>, seed: Option<u64>) -> PyResult<&'static str> {
+    fn run(&self, py: Python<'_>, mut sim: PyRefMut<'_, PySim>, seed: Option<u64>) -> PyResult<String> {
         let core = &mut sim.core;
         let inner = &self.inner;
         py.detach(|| {
@@ -90,7 +90,7 @@ impl PyPolicy {
                     let a = c.ctl.decide(&core.sim, &dp);
                     core.apply(a).map_err(|e| PyValueError::new_err(format!("policy {}: {e}", self.name)))?;
                 }
-                Ok(core.done().map_or("time_limit", |r| r.as_str()))
+                Ok(core.done().map_or_else(|| "time_limit".to_owned(), |r| r.to_string()))
             })
         })
     }

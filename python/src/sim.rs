@@ -137,8 +137,8 @@ impl PySim {
     /// How the episode ended (`target_reached`, `deadlock`, `time_limit`, `decision_limit`),
     /// or `None` while it runs.
     #[getter]
-    fn outcome(&self) -> Option<&'static str> {
-        self.core.done().map(|r| r.as_str())
+    fn outcome(&self) -> Option<String> {
+        self.core.done().map(|r| r.to_string())
     }
 
     #[getter]

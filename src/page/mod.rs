@@ -96,7 +96,7 @@ fn events_flat(sc: &Scenario, events: &[TraceEvent]) -> Vec<i64> {
             }
             TraceKind::Complete { wp } => [7, i(wp.ty.index()), wp.k as i64, 0, 0, 0],
             TraceKind::EpisodeEnd { reason, makespan } => {
-                let code = REASONS.iter().position(|r| *r == reason.as_str()).unwrap_or(0);
+                let code = REASONS.iter().position(|r| *r == reason.to_string()).unwrap_or(0);
                 [8, i(code), makespan as i64, 0, 0, 0]
             }
         };
@@ -108,7 +108,7 @@ fn events_flat(sc: &Scenario, events: &[TraceEvent]) -> Vec<i64> {
 
 fn run_json(sc: &Scenario, run: &Run) -> Value {
     let end = run.events.iter().rev().find_map(|e| match e.kind {
-        TraceKind::EpisodeEnd { reason, makespan } => Some((reason.as_str(), makespan)),
+        TraceKind::EpisodeEnd { reason, makespan } => Some((reason, makespan)),
         _ => None,
     });
     let last_t = run.events.last().map_or(0, |e| e.t);

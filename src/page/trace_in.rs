@@ -119,7 +119,7 @@ impl Names<'_> {
 fn end_reason(s: &str) -> Result<EndReason, String> {
     [EndReason::TargetReached, EndReason::Deadlock, EndReason::TimeLimit, EndReason::DecisionLimit]
         .into_iter()
-        .find(|r| r.as_str() == s)
+        .find(|r| r.to_string() == s)
         .ok_or_else(|| format!("unknown end reason \"{s}\""))
 }
 

@@ -48,7 +48,7 @@ fn greedy_reaches_the_target_between_linked_buffers() {
     let parts: u64 = sc.types.iter().map(|t| t.quantity).sum();
     for seed in 0..20 {
         let (jsonl, sim) = traced(&sc, Baseline::Greedy, seed);
-        assert_eq!(sim.outcome().unwrap().as_str(), "target_reached", "seed {seed}");
+        assert_eq!(sim.outcome().unwrap().to_string(), "target_reached", "seed {seed}");
         let (hops, same_instant, back) = buffer_hops(&jsonl, &["BUF_IN", "BUF_OUT"]);
         // Each part goes IN -> BUF_IN -> BUF_OUT -> M -> OUT: one hop, never back.
         assert_eq!((hops as u64, same_instant, back), (parts, 0, 0), "seed {seed}");
@@ -89,7 +89,7 @@ fn fifo_does_not_bounce_a_workpiece_at_one_instant() {
         let (hops, _, _) = buffer_hops(&jsonl, &["BUF_IN", "BUF_OUT"]);
         assert!(hops > 0, "seed {seed}: the cell did not exercise the buffer link");
         // On this cell that is enough: the feeder is asked before the shuttle comes back.
-        assert_eq!(sim.outcome().unwrap().as_str(), "target_reached", "seed {seed}");
+        assert_eq!(sim.outcome().unwrap().to_string(), "target_reached", "seed {seed}");
         let mut watched = WatchedFifo { fifo: FifoPolicy, fresh_hops: 0, while_wait_allowed: 0 };
         let mut sim = Sim::new(sc.clone(), SimConfig::default());
         run(&mut sim, seed, &mut watched).unwrap();

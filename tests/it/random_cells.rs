@@ -81,7 +81,7 @@ fn episode(
         match step.status {
             Status::Done(reason) => {
                 prop_assert_eq!(sim.outcome(), Some(reason));
-                prop_assert_eq!(sim.metrics().outcome, reason);
+                prop_assert_eq!(sim.metrics().outcome, Some(reason));
                 break;
             }
             Status::Decide(dp) => {
@@ -137,7 +137,7 @@ pub fn check_cell(ron: &str, seed: u64, wait: u64) -> Result<(), TestCaseError> 
     let (jsonl, sim) = checked_episode(&sc, seed, wait, true)?;
     let replay = check_trace(&sc, &jsonl).map_err(|e| TestCaseError::fail(format!("{e:#}")))?;
     let outcome = sim.outcome().unwrap();
-    prop_assert_eq!(replay.reason.as_str(), outcome.as_str());
+    prop_assert_eq!(replay.reason, outcome.to_string());
     prop_assert_eq!(replay.makespan, sim.metrics().makespan);
     prop_assert_eq!(&replay.completed[..], sim.completed());
     prop_assert_eq!(replay.decisions, sim.decisions());

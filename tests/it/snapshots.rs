@@ -20,7 +20,7 @@ fn check(file: &Path) {
         let (jsonl, sim) = traced(&sc, policy, SEED);
         let replay =
             check_trace(&sc, &jsonl).unwrap_or_else(|e| panic!("{}, {}: {e:#}", rel(file), policy.name()));
-        assert_eq!(replay.reason, sim.outcome().unwrap().as_str());
+        assert_eq!(replay.reason, sim.outcome().unwrap().to_string());
         assert_eq!(replay.makespan, sim.metrics().makespan);
         assert_eq!(replay.completed, sim.completed());
         insta::assert_snapshot!(format!("trace-{}", policy.name()), jsonl);
@@ -56,7 +56,7 @@ fn greedy_reaches_the_target_on_every_shipped_cell() {
         let sc = scenario(&rel(file));
         for seed in 0..5 {
             let (_, sim) = traced(&sc, Baseline::Greedy, seed);
-            assert_eq!(sim.outcome().unwrap().as_str(), "target_reached", "{} seed {seed}", rel(file));
+            assert_eq!(sim.outcome().unwrap().to_string(), "target_reached", "{} seed {seed}", rel(file));
         }
     });
 }

@@ -41,7 +41,7 @@ impl Sim {
     pub(super) fn set_machine_phase(&mut self, s: StationId, phase: MachinePhase) {
         let now = self.now;
         let m = &mut self.machines[s.index()];
-        m.totals[m.phase as usize] += now - m.since;
+        m.totals.add(m.phase, now - m.since);
         m.phase = phase;
         m.since = now;
     }
@@ -49,7 +49,7 @@ impl Sim {
     pub(super) fn set_robot_phase(&mut self, r: RobotId, phase: RobotPhase) {
         let now = self.now;
         let st = &mut self.robots[r.index()];
-        st.totals[st.phase as usize] += now - st.since;
+        st.totals.add(st.phase, now - st.since);
         st.phase = phase;
         st.since = now;
     }

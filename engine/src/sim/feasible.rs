@@ -7,7 +7,34 @@ use super::hot::{Act, Found, SLOT_SOURCE, STEP_NEVER, STEP_SEVERAL};
 use super::state::MachinePhase;
 use super::Sim;
 use crate::cell::{RobotId, StationId, StationKind, WpType};
+use crate::scenario::Scenario;
 use crate::time::Tick;
+
+/// The one rule for what a move does to a workpiece's route (CELL-MODEL.md §4): a workpiece of
+/// `ty` that needs route step `step` next, moved into station `to`, needs this step next once
+/// there, or `None` where the move is not allowed. Into a machine of that step: `step + 1` (the
+/// machine performs it); into a buffer: `step`; into the type's own sink with no step left:
+/// `step` (nothing is left). The engine's feasibility, what the deadlock check sees
+/// ([`Sim::cell_workpieces`]) and greedy's safety model all ask this.
+#[inline]
+pub fn next_step(sc: &Scenario, to: StationId, ty: WpType, step: u32) -> Option<u32> {
+    step_into(sc, sc.station(to).kind, to, ty, step)
+}
+
+/// [`next_step`] with the kind of `to` already known (the event loop reads it from its flat
+/// copy, not from the graph).
+#[inline]
+fn step_into(sc: &Scenario, kind: StationKind, to: StationId, ty: WpType, step: u32) -> Option<u32> {
+    match kind {
+        StationKind::Machine => sc.is_route_step(to, ty, step as usize).then_some(step + 1),
+        StationKind::Buffer => Some(step),
+        StationKind::Sink => {
+            let def = sc.wp_type(ty);
+            (step as usize >= def.route.len() && to == def.sink).then_some(step)
+        }
+        StationKind::Source => None,
+    }
+}
 
 /// Whether `Sim` re-checks its incremental feasibility against a full check at every decision
 /// (and panics on a difference): in debug builds and with the `recheck` feature, which the
@@ -95,18 +122,12 @@ impl Sim {
         }
         let found = self.available(act.from, act.mv.ty)?;
         let step = found.1;
-        let ok = match self.hot.kind[b] {
-            StationKind::Machine => match act.step {
-                STEP_NEVER => false,
-                STEP_SEVERAL => self.sc.is_route_step(act.to, act.mv.ty, step as usize),
-                j => j == step,
-            },
-            StationKind::Buffer => true,
-            StationKind::Sink => {
-                let def = self.sc.wp_type(act.mv.ty);
-                step as usize >= def.route.len() && act.to == def.sink
-            }
-            StationKind::Source => false,
+        // `Act::step` holds `next_step`'s answer for a machine in one route step only.
+        let ok = match (self.hot.kind[b], act.step) {
+            (StationKind::Buffer, _) => true,
+            (StationKind::Machine, STEP_NEVER) => false,
+            (StationKind::Machine, j) if j != STEP_SEVERAL => j == step,
+            (kind, _) => step_into(&self.sc, kind, act.to, act.mv.ty, step).is_some(),
         };
         ok.then_some(found)
     }

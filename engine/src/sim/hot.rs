@@ -94,8 +94,9 @@ impl Hot {
         for r in sc.robot_ids() {
             for &mv in &sc.robot(r).actions {
                 let link = sc.link(mv.link);
+                let link_to_machine = sc.station(link.to).kind == StationKind::Machine;
                 let steps: Vec<usize> = (0..sc.wp_type(mv.ty).route.len())
-                    .filter(|&j| sc.is_route_step(link.to, mv.ty, j))
+                    .filter(|&j| link_to_machine && super::next_step(sc, link.to, mv.ty, j as u32).is_some())
                     .collect();
                 let step = match steps.as_slice() {
                     [] => STEP_NEVER,

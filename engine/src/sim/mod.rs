@@ -34,7 +34,7 @@ mod state;
 pub(crate) mod stepping;
 mod view;
 
-pub use feasible::RECHECK;
+pub use feasible::{next_step, RECHECK};
 use hot::{Act, Hot};
 use state::{
     Event, Fill, MachinePhase, MachineState, Recording, RobotPhase, RobotState, SourceState, Wp, NO_RNG,
@@ -342,11 +342,11 @@ impl Sim {
         self.current = None;
         let now = self.now;
         for m in &mut self.machines {
-            m.totals[m.phase as usize] += now - m.since;
+            m.totals.add(m.phase, now - m.since);
             m.since = now;
         }
         for r in &mut self.robots {
-            r.totals[r.phase as usize] += now - r.since;
+            r.totals.add(r.phase, now - r.since);
             r.since = now;
         }
         self.record(TraceKind::EpisodeEnd { reason, makespan: now });

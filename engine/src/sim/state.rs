@@ -72,6 +72,27 @@ pub(super) enum RobotPhase {
     Idle,
 }
 
+/// The ticks a robot has spent in each phase, by name (so that reordering `RobotPhase` cannot
+/// swap two metrics).
+#[derive(Clone, Copy, Debug, Default)]
+pub(super) struct RobotTimes {
+    pub(super) loaded: Tick,
+    pub(super) empty: Tick,
+    pub(super) idle: Tick,
+}
+
+impl RobotTimes {
+    /// Counts `dt` ticks spent in `phase`.
+    #[inline]
+    pub(super) fn add(&mut self, phase: RobotPhase, dt: Tick) {
+        *match phase {
+            RobotPhase::Loaded => &mut self.loaded,
+            RobotPhase::Empty => &mut self.empty,
+            RobotPhase::Idle => &mut self.idle,
+        } += dt;
+    }
+}
+
 /// A robot's state, its task flattened in (an `Option<Task>` would keep its padding), so that
 /// it fits one cache line.
 #[derive(Clone, Debug)]
@@ -87,7 +108,7 @@ pub(super) struct RobotState {
     pub(super) start: Tick,
     pub(super) end: Tick,
     pub(super) since: Tick,
-    pub(super) totals: [Tick; 3],
+    pub(super) totals: RobotTimes,
 }
 
 const _: () = assert!(std::mem::size_of::<RobotState>() == 64);
@@ -104,7 +125,7 @@ impl RobotState {
             start: 0,
             end: 0,
             since: 0,
-            totals: [0; 3],
+            totals: Default::default(),
         }
     }
 
@@ -135,6 +156,26 @@ pub(super) enum MachinePhase {
     Blocked,
 }
 
+/// The ticks a machine has spent in each phase, by name.
+#[derive(Clone, Copy, Debug, Default)]
+pub(super) struct MachineTimes {
+    pub(super) starved: Tick,
+    pub(super) busy: Tick,
+    pub(super) blocked: Tick,
+}
+
+impl MachineTimes {
+    /// Counts `dt` ticks spent in `phase`.
+    #[inline]
+    pub(super) fn add(&mut self, phase: MachinePhase, dt: Tick) {
+        *match phase {
+            MachinePhase::Starved => &mut self.starved,
+            MachinePhase::Busy => &mut self.busy,
+            MachinePhase::Blocked => &mut self.blocked,
+        } += dt;
+    }
+}
+
 /// 64 bytes, aligned to a cache line: one line per machine.
 #[derive(Clone, Debug)]
 #[repr(align(64))]
@@ -144,7 +185,7 @@ pub(super) struct MachineState {
     pub(super) until: Tick,
     pub(super) phase: MachinePhase,
     pub(super) since: Tick,
-    pub(super) totals: [Tick; 3],
+    pub(super) totals: MachineTimes,
     /// The machine's random stream in `Sim::rngs` (`NO_RNG` when its times are fixed): read
     /// with the state it is read with, and the streams packed, in a large cell.
     pub(super) rng: u32,
@@ -163,7 +204,7 @@ impl MachineState {
             until: 0,
             phase: MachinePhase::Starved,
             since: 0,
-            totals: [0; 3],
+            totals: Default::default(),
             rng,
         }
     }

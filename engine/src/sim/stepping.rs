@@ -3,6 +3,8 @@
 //! simulation runs ([`SimConfig`]). A leaf: it imports nothing of the simulation, so that
 //! `metrics` and `trace` can name an [`EndReason`] without depending on `Sim`.
 
+use std::fmt;
+
 use serde::Serialize;
 
 use crate::cell::RobotId;
@@ -24,18 +26,20 @@ pub enum EndReason {
 }
 
 impl EndReason {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            EndReason::TargetReached => "target_reached",
-            EndReason::Deadlock => "deadlock",
-            EndReason::TimeLimit => "time_limit",
-            EndReason::DecisionLimit => "decision_limit",
-        }
-    }
-
     /// Whether the episode was cut short rather than finished.
     pub fn is_truncation(self) -> bool {
         matches!(self, EndReason::TimeLimit | EndReason::DecisionLimit)
+    }
+}
+
+/// Serde's name (`target_reached`, `deadlock`, …): the one spelling of a reason, in the trace,
+/// the metrics and messages alike.
+impl fmt::Display for EndReason {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match serde_json::to_value(self) {
+            Ok(serde_json::Value::String(name)) => f.write_str(&name),
+            _ => Err(fmt::Error),
+        }
     }
 }
 
@@ -97,4 +101,20 @@ pub struct SimConfig {
     pub trace: bool,
     /// Reward settings; `None` uses the scenario's.
     pub reward: Option<RewardSpec>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::EndReason;
+
+    #[test]
+    fn an_end_reason_displays_as_its_serde_name() {
+        let all =
+            [EndReason::TargetReached, EndReason::Deadlock, EndReason::TimeLimit, EndReason::DecisionLimit];
+        let shown: Vec<String> = all.iter().map(|r| r.to_string()).collect();
+        assert_eq!(shown, ["target_reached", "deadlock", "time_limit", "decision_limit"]);
+        for r in all {
+            assert_eq!(serde_json::to_string(&r).unwrap(), format!("\"{r}\""));
+        }
+    }
 }

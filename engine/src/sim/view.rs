@@ -6,8 +6,8 @@
 use std::sync::Arc;
 
 use super::state::MachinePhase;
-use super::{DecisionPoint, EndReason, Sim};
-use crate::cell::{Move, RobotId, StationId, StationKind, WpType};
+use super::{next_step, DecisionPoint, EndReason, Sim};
+use crate::cell::{Move, RobotId, StationId, WpType};
 use crate::rng;
 use crate::scenario::Scenario;
 use crate::time::Tick;
@@ -103,8 +103,13 @@ impl Sim {
             let st = &self.machines[m.index()];
             let Some(w) = st.wp else { continue };
             let wp = &self.wps[w as usize];
-            if !wp.reserved {
-                let next = if st.phase == MachinePhase::Busy { wp.step + 1 } else { wp.step };
+            // Processing, it needs what the move into the machine left it needing (always
+            // `Some`: that move was feasible); finished, its step has moved on already.
+            let next = match st.phase {
+                MachinePhase::Busy => next_step(&self.sc, m, wp.ty, wp.step),
+                _ => Some(wp.step),
+            };
+            if let (false, Some(next)) = (wp.reserved, next) {
                 out.push(CellWp { ty: wp.ty, at: m, next_step: next, since: st.started });
             }
         }
@@ -121,13 +126,11 @@ impl Sim {
             if let Some(t) = r.task() {
                 let b = self.acts[t.act as usize].to;
                 let wp = &self.wps[t.wp as usize];
-                let since = t.end;
-                match self.sc.station(b).kind {
-                    StationKind::Machine => {
-                        out.push(CellWp { ty: wp.ty, at: b, next_step: wp.step + 1, since })
-                    }
-                    StationKind::Buffer => out.push(CellWp { ty: wp.ty, at: b, next_step: wp.step, since }),
-                    _ => {}
+                if !self.hot.bounded(b) {
+                    continue;
+                }
+                if let Some(next) = next_step(&self.sc, b, wp.ty, wp.step) {
+                    out.push(CellWp { ty: wp.ty, at: b, next_step: next, since: t.end });
                 }
             }
         }
