@@ -241,8 +241,9 @@ impl PySim {
         Ok(d)
     }
 
-    /// The episode's metrics so far (final once it is over), as a dict: outcome, makespan (ticks),
-    /// per type, machine and robot totals, decisions, events, extrinsic return.
+    /// The episode's metrics so far (final once it is over), as a dict: outcome (`None` while the
+    /// episode runs), makespan (ticks), per type, machine and robot totals, decisions, events,
+    /// extrinsic return.
     fn metrics<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         let json = serde_json::to_string(&self.core.sim.metrics())
             .map_err(|e| PyValueError::new_err(format!("cannot encode metrics: {e}")))?;
