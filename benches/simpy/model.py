@@ -7,16 +7,29 @@ runs episodes under the same `fifo` or `greedy` policy as the engine, reproducin
 - events in ascending (time, insertion order): every engine event (release, pick, place,
   process end) is one SimPy timeout created when the engine would push it, and SimPy orders
   its queue by (time, priority, insertion id);
-- robots are SimPy processes (one per transfer), machines are processes (one per operation);
+- every robot and every machine is one long-lived SimPy process, woken by an event: a robot
+  waits for its next order (the decision round succeeds the robot's `order` event with it), a
+  machine for the next workpiece placed into it; sources are processes too. (A `simpy.Store`
+  per robot and machine gives the same traces, but its put and get events made the gRMC
+  `fifo` episodes about 25 % slower.)
 - after all events of an instant, the idle robots marked by those events are asked in robot
   index order; a move reserves the workpiece and the destination slot at once;
+- a reservation that exposes the next workpiece of a type in a buffer asks the robots
+  serving that buffer again at the same instant (CELL-MODEL.md §9);
 - `Wait` only while something is pending or a later robot of the round can move;
 - travel = ceil(sqrt(dx*dx + dy*dy) * 1000 / speed) ticks, loaded travel from the link.
 
 Events are counted as the engine counts them (`metrics.events`, queue pops): one per release,
 pick, place and process end. SimPy's own bookkeeping events (a process starting or ending) are
-not counted. Only fixed processing times are modelled: a cell with random times needs the
-engine's ChaCha streams and is refused.
+not counted. Random processing times are drawn as the engine draws them: each machine with
+one has its own ChaCha8 stream `process/NAME` of the episode seed (`Stream` below, the
+engine's `rng::stream`), sampled when a workpiece is placed into it.
+
+Station capacity is plain bookkeeping, not a `simpy.Resource` or `Container`: in this cell
+model nothing ever queues for a station (a move is only chosen when it is feasible, and it
+reserves its slot at the decision), so a resource's request would always be granted at once
+and only add events. The trace is formatted only when it is recorded (`trace=True`), from
+names quoted once per cell.
 
     python model.py CELL.json --policy fifo --seed 1 --episodes 100 [--target N] [--trace F]
 """
@@ -24,7 +37,6 @@ engine's ChaCha streams and is refused.
 import argparse
 import json
 import math
-import sys
 import time
 from collections import deque
 
@@ -33,6 +45,103 @@ import simpy
 INF = float("inf")
 SOURCE, MACHINE, BUFFER, SINK = "source", "machine", "buffer", "sink"
 STARVED, BUSY, BLOCKED = 0, 1, 2
+
+
+M32 = 0xFFFFFFFF
+M64 = 0xFFFFFFFFFFFFFFFF
+
+
+def fnv1a64(name):
+    h = 0xCBF29CE484222325
+    for b in name.encode():
+        h = ((h ^ b) * 0x100000001B3) & M64
+    return h
+
+
+class Stream:
+    """The engine's random stream `rng::stream(seed, name)`: ChaCha8 (rand_chacha 0.9) seeded
+    by `seed_from_u64(seed)` (PCG32 expanding the seed into the key), its 64-bit stream
+    (nonce) set to FNV-1a of the name, a 64-bit block counter from 0; `next_u64` joins two
+    32-bit words, low first."""
+
+    def __init__(self, seed, name):
+        state, key = seed & M64, []
+        for _ in range(8):
+            state = (state * 6364136223846793005 + 11634580027462260723) & M64
+            xs = (((state >> 18) ^ state) >> 27) & M32
+            rot = state >> 59
+            key.append(((xs >> rot) | (xs << (32 - rot))) & M32)
+        nonce = fnv1a64(name)
+        self.key = key
+        self.nonce = [nonce & M32, nonce >> 32]
+        self.counter = 0
+        self.buf, self.pos = [], 0
+
+    def _block(self):
+        x = [0x61707865, 0x3320646E, 0x79622D32, 0x6B206574, *self.key,
+             self.counter & M32, self.counter >> 32, *self.nonce]
+        w = list(x)
+
+        def qr(a, b, c, d):
+            w[a] = (w[a] + w[b]) & M32; t = w[d] ^ w[a]; w[d] = ((t << 16) | (t >> 16)) & M32
+            w[c] = (w[c] + w[d]) & M32; t = w[b] ^ w[c]; w[b] = ((t << 12) | (t >> 20)) & M32
+            w[a] = (w[a] + w[b]) & M32; t = w[d] ^ w[a]; w[d] = ((t << 8) | (t >> 24)) & M32
+            w[c] = (w[c] + w[d]) & M32; t = w[b] ^ w[c]; w[b] = ((t << 7) | (t >> 25)) & M32
+
+        for _ in range(4):  # ChaCha8: four double rounds
+            qr(0, 4, 8, 12); qr(1, 5, 9, 13); qr(2, 6, 10, 14); qr(3, 7, 11, 15)
+            qr(0, 5, 10, 15); qr(1, 6, 11, 12); qr(2, 7, 8, 13); qr(3, 4, 9, 14)
+        self.counter += 1
+        return [(a + b) & M32 for a, b in zip(w, x)]
+
+    def next_u64(self):
+        if self.pos >= len(self.buf):
+            self.buf, self.pos = self._block(), 0
+        lo, hi = self.buf[self.pos], self.buf[self.pos + 1]
+        self.pos += 2
+        return lo | (hi << 32)
+
+    def unit(self):
+        return (self.next_u64() >> 11) * (1.0 / (1 << 53))
+
+
+def parse_dist(d):
+    """A processing time as `rmc inspect --json` prints it, parameters in ticks:
+    (name, parameters)."""
+    name, _, rest = d.partition("(")
+    return name, tuple(float(x) for x in rest.rstrip(")").split(","))
+
+
+def sample(dist, rng):
+    """The engine's `Dist::sample`: a draw rounded to the nearest tick (ties away from zero)."""
+    name, p = dist
+    if name == "Uniform":
+        x = p[0] + (p[1] - p[0]) * rng.unit()
+    elif name == "Triangular":
+        a, m, b = p
+        u = rng.unit()
+        if b <= a:
+            x = a
+        elif u < (m - a) / (b - a):
+            x = a + math.sqrt(u * (b - a) * (m - a))
+        else:
+            x = b - math.sqrt((1.0 - u) * (b - a) * (b - m))
+    elif name == "Normal":
+        mean, sd = p
+        while True:
+            u1 = 1.0 - rng.unit()
+            u2 = rng.unit()
+            x = mean + sd * math.sqrt(-2.0 * math.log(u1)) * math.cos(math.tau * u2)
+            if x >= 0.0:
+                break
+    elif name == "Exponential":
+        x = -p[0] * math.log(1.0 - rng.unit())
+    else:
+        raise ValueError(f"unknown distribution {name}")
+    if x <= 0.0:
+        return 0
+    r = math.floor(x)
+    return int(r) + (1 if x - r >= 0.5 else 0)
 
 
 class Cell:
@@ -55,13 +164,25 @@ class Cell:
         self.quantity = [target if target else t["quantity"] for t in doc["types"]]
         self.interval = [t["interval"] for t in doc["types"]]
         self.route = [[[sid[m] for m in step] for step in t["route"]] for t in doc["types"]]
+        # Processing times: ticks when fixed, (distribution, parameters) when random.
         self.process = {}
         for i, s in enumerate(st):
             for ty, d in s["process"].items():
-                if not d.startswith("Fixed("):
-                    sys.exit(f"model.py: {s['name']} has a random processing time ({d}); only Fixed is modelled")
-                self.process[(i, tid[ty])] = int(d[len("Fixed("):-1])
+                if d.startswith("Fixed("):
+                    self.process[(i, tid[ty])] = int(d[len("Fixed("):-1])
+                else:
+                    self.process[(i, tid[ty])] = parse_dist(d)
+        # The same as flat tables, read on the hot path.
+        self.process_at = [[self.process.get((i, ty), 0) for ty in range(len(self.types))] for i in range(len(st))]
+        # The machines with a random time, which own a stream (named as the engine names it).
+        self.random = [any(not isinstance(d, int) for d in row) for row in self.process_at]
+        self.is_bounded = [k in (MACHINE, BUFFER) for k in self.kind]
+        self.from_class = [{MACHINE: 0, BUFFER: 1}.get(k, 2) for k in self.kind]
         self.robots = [r["name"] for r in doc["robots"]]
+        # Names as JSON strings, quoted once, for the trace.
+        self.q_st = [json.dumps(n) for n in self.st_names]
+        self.q_types = [json.dumps(n) for n in self.types]
+        self.q_robots = [json.dumps(n) for n in self.robots]
         self.home = [sid[r["home"]] for r in doc["robots"]]
         self.speed = [r["speed"] for r in doc["robots"]]
         self.pick = [r["pick"] for r in doc["robots"]]
@@ -81,6 +202,8 @@ class Cell:
                 )
                 acts.append((f, t, ty, ticks))
             self.actions.append(acts)
+        # Whether each action moves a workpiece from one buffer into another.
+        self.hop = [[self.kind[f] == BUFFER and self.kind[t] == BUFFER for f, t, _, _ in acts] for acts in self.actions]
         # Robots that serve a link from or to each station (the ones an event there marks).
         self.robots_at = [[] for _ in st]
         for ri, acts in enumerate(self.actions):
@@ -103,7 +226,11 @@ class Cell:
         return math.ceil(math.sqrt(dx * dx + dy * dy) * 1000.0 / self.speed[r])
 
     def bounded(self, s):
-        return self.kind[s] in (MACHINE, BUFFER)
+        return self.is_bounded[s]
+
+    def wp_name(self, ty, k):
+        """A workpiece's name as a JSON string (a type's quoted name with `#k` inside)."""
+        return "%s#%d\"" % (self.q_types[ty][:-1], k)
 
 
 class Wp:
@@ -135,23 +262,39 @@ class Episode:
         self.task = [None] * len(c.robots)  # (wp, action) while busy
         self.dirty = [False] * len(c.robots)
         self.dirty_list = []
+        # Robots to ask again at this instant: a reservation at a buffer exposed its next
+        # workpiece (CELL-MODEL.md §9).
+        self.exposed = []
         self.events = 0
         self.decisions = 0
         self.trace = [] if trace else None
         self.outcome = None
         self.makespan = 0
+        env = self.env
+        # The event each robot waits on for its next order (it is asked only while idle), and
+        # each machine for its next workpiece.
+        self.orders = [env.event() for _ in c.robots]
+        self.rngs = [Stream(seed, "process/" + n) if rnd else None for n, rnd in zip(c.st_names, c.random)]
+        # The processing time drawn at each machine's last process start.
+        self.until = [0] * n
+        self.inputs = [env.event() if k == MACHINE else None for k in c.kind]
+        for r in range(len(c.robots)):
+            env.process(self.robot(r))
+        for m, k in enumerate(c.kind):
+            if k == MACHINE:
+                env.process(self.machine(m))
 
     # ---- trace ----
 
     def rec(self, line):
-        if self.trace is not None:
-            self.trace.append('{"t":%d,"ev":%s}' % (self.env.now, line))
+        """Records one trace line; callers build `line` only when `self.trace` is not None."""
+        self.trace.append('{"t":%d,"ev":%s}' % (self.env.now, line))
 
     def wp_name(self, w):
-        return json.dumps(f"{self.c.types[w.ty]}#{w.k}")
+        return self.c.wp_name(w.ty, w.k)
 
     def name(self, s):
-        return json.dumps(self.c.st_names[s])
+        return self.c.q_st[s]
 
     # ---- dirty robots ----
 
@@ -172,69 +315,90 @@ class Episode:
             self.events += 1
             first = self.released[ty]
             self.released[ty] = first + 1 if c.interval[ty] is not None else c.quantity[ty]
-            for k in range(first, self.released[ty]):
-                self.rec('"release","wp":%s,"type":%s,"station":%s' % (
-                    json.dumps(f"{c.types[ty]}#{k}"), json.dumps(c.types[ty]), self.name(c.source[ty])))
+            if self.trace is not None:
+                for k in range(first, self.released[ty]):
+                    self.rec('"release","wp":%s,"type":%s,"station":%s' % (
+                        c.wp_name(ty, k), c.q_types[ty], c.q_st[c.source[ty]]))
             self.mark_station(c.source[ty])
             if c.interval[ty] is None or self.released[ty] >= c.quantity[ty]:
                 return
             yield self.env.timeout(c.interval[ty])
 
-    def transfer(self, r, w, act, pick_at):
-        c = self.c
-        a, b, ty, loaded = act
-        yield self.env.timeout(pick_at - self.env.now)
-        # pick
-        self.events += 1
-        if c.kind[a] == MACHINE:
-            self.m_wp[a] = None
-            self.m_phase[a] = STARVED
-            self.occ[a] -= 1
-        elif c.kind[a] == BUFFER:
-            self.items[(a, ty)].remove(w)
-            self.occ[a] -= 1
-        self.pos[r] = a
-        place = self.env.timeout(loaded + c.place[r])
-        self.rec('"pick","robot":%s,"wp":%s,"station":%s' % (json.dumps(c.robots[r]), self.wp_name(w), self.name(a)))
-        if c.bounded(a):
-            self.mark_station(a)
-        yield place
-        # place
-        self.events += 1
-        self.task[r] = None
-        self.pos[r] = b
-        self.mark(r)
-        self.rec('"place","robot":%s,"wp":%s,"station":%s' % (json.dumps(c.robots[r]), self.wp_name(w), self.name(b)))
-        kind = c.kind[b]
-        if kind == MACHINE:
-            self.reserved_in[b] -= 1
-            self.occ[b] += 1
-            w.reserved = False
-            d = c.process.get((b, w.ty), 0)
-            self.m_wp[b] = w
-            self.m_phase[b] = BUSY
-            self.rec('"process_start","station":%s,"wp":%s,"until":%d' % (self.name(b), self.wp_name(w), self.env.now + d))
-            self.env.process(self.operate(b, w, d))
-        elif kind == BUFFER:
-            self.reserved_in[b] -= 1
-            self.occ[b] += 1
-            w.reserved = False
-            w.ready = self.env.now
-            self.items.setdefault((b, w.ty), deque()).append(w)
-        elif kind == SINK:
-            self.completed[w.ty] += 1
-            self.rec('"complete","wp":%s,"type":%s' % (self.wp_name(w), json.dumps(c.types[w.ty])))
-        if kind != SINK:
-            self.mark_station(b)
+    def robot(self, r):
+        """Robot r: takes an order (workpiece, action, pick instant), picks, places, repeats."""
+        c, env = self.c, self.env
+        kind, mark = c.kind, self.mark
+        while True:
+            w, act, pick_at = yield self.orders[r]
+            a, b, ty, loaded = act
+            yield env.timeout(pick_at - env.now)
+            # pick
+            self.events += 1
+            if kind[a] == MACHINE:
+                self.m_wp[a] = None
+                self.m_phase[a] = STARVED
+                self.occ[a] -= 1
+            elif kind[a] == BUFFER:
+                self.items[(a, ty)].remove(w)
+                self.occ[a] -= 1
+            self.pos[r] = a
+            place = env.timeout(loaded + c.place[r])
+            if self.trace is not None:
+                self.rec('"pick","robot":%s,"wp":%s,"station":%s' % (c.q_robots[r], self.wp_name(w), c.q_st[a]))
+            if c.is_bounded[a]:
+                self.mark_station(a)
+            yield place
+            # place
+            self.events += 1
+            self.task[r] = None
+            self.pos[r] = b
+            mark(r)
+            if self.trace is not None:
+                self.rec('"place","robot":%s,"wp":%s,"station":%s' % (c.q_robots[r], self.wp_name(w), c.q_st[b]))
+            k = kind[b]
+            if k == MACHINE:
+                self.reserved_in[b] -= 1
+                self.occ[b] += 1
+                w.reserved = False
+                self.m_wp[b] = w
+                self.m_phase[b] = BUSY
+                d = c.process_at[b][w.ty]
+                if not isinstance(d, int):
+                    d = sample(d, self.rngs[b])
+                self.until[b] = env.now + d
+                if self.trace is not None:
+                    self.rec('"process_start","station":%s,"wp":%s,"until":%d' % (
+                        c.q_st[b], self.wp_name(w), self.until[b]))
+                ev, self.inputs[b] = self.inputs[b], env.event()
+                ev.succeed(w)
+                self.mark_station(b)
+            elif k == BUFFER:
+                self.reserved_in[b] -= 1
+                self.occ[b] += 1
+                w.reserved = False
+                w.ready = env.now
+                self.items.setdefault((b, w.ty), deque()).append(w)
+                self.mark_station(b)
+            elif k == SINK:
+                self.completed[w.ty] += 1
+                if self.trace is not None:
+                    self.rec('"complete","wp":%s,"type":%s' % (self.wp_name(w), c.q_types[w.ty]))
+            else:
+                self.mark_station(b)
 
-    def operate(self, m, w, d):
-        yield self.env.timeout(d)
-        self.events += 1
-        w.step += 1
-        w.ready = self.env.now
-        self.m_phase[m] = BLOCKED
-        self.rec('"process_end","station":%s,"wp":%s' % (self.name(m), self.wp_name(w)))
-        self.mark_station(m)
+    def machine(self, m):
+        """Machine m: processes each workpiece placed into it; the robot that picks it frees it."""
+        env, until = self.env, self.until
+        while True:
+            w = yield self.inputs[m]
+            yield env.timeout(until[m] - env.now)
+            self.events += 1
+            w.step += 1
+            w.ready = env.now
+            self.m_phase[m] = BLOCKED
+            if self.trace is not None:
+                self.rec('"process_end","station":%s,"wp":%s' % (self.c.q_st[m], self.wp_name(w)))
+            self.mark_station(m)
 
     # ---- feasibility ----
 
@@ -261,7 +425,7 @@ class Episode:
     def check(self, act):
         c = self.c
         a, b, ty, _ = act
-        if c.bounded(b) and self.occ[b] + self.reserved_in[b] >= c.cap[b]:
+        if c.is_bounded[b] and self.occ[b] + self.reserved_in[b] >= c.cap[b]:
             return None
         found = self.available(a, ty)
         if found is None:
@@ -305,15 +469,18 @@ class Episode:
             self.taken[ty] += 1
             w = Wp(ty, k, c.interval[ty] * k if c.interval[ty] is not None else 0)
         w.reserved = True
-        if c.bounded(b):
+        if c.kind[a] == BUFFER:
+            self.exposed.extend(o for o in c.robots_at[a] if o != r)
+        if c.is_bounded[b]:
             self.reserved_in[b] += 1
         pick_at = self.env.now + c.travel(r, self.pos[r], a) + c.pick[r]
         self.task[r] = (w, act)
-        self.rec('"decide","robot":%s,"action":{"link":[%s,%s],"type":%s}' % (
-            json.dumps(c.robots[r]), self.name(a), self.name(b), json.dumps(c.types[ty])))
-        self.rec('"move_start","robot":%s,"wp":%s,"from":%s,"to":%s' % (
-            json.dumps(c.robots[r]), self.wp_name(w), self.name(a), self.name(b)))
-        self.env.process(self.transfer(r, w, act, pick_at))
+        if self.trace is not None:
+            q_r, q_a, q_b = c.q_robots[r], c.q_st[a], c.q_st[b]
+            self.rec('"decide","robot":%s,"action":{"link":[%s,%s],"type":%s}' % (q_r, q_a, q_b, c.q_types[ty]))
+            self.rec('"move_start","robot":%s,"wp":%s,"from":%s,"to":%s' % (q_r, self.wp_name(w), q_a, q_b))
+        ev, self.orders[r] = self.orders[r], self.env.event()
+        ev.succeed((w, act, pick_at))
 
     def finish(self, reason, now):
         self.outcome, self.makespan = reason, now
@@ -338,12 +505,18 @@ class Episode:
                         self.task[o] is None and self.any_feasible(o) for o in rnd[pos + 1:])
                     choice = self.policy(self, r, wait_ok)
                     if choice is None:
-                        self.rec('"decide","robot":%s,"action":"wait"' % json.dumps(c.robots[r]))
+                        if self.trace is not None:
+                            self.rec('"decide","robot":%s,"action":"wait"' % c.q_robots[r])
                         self.mark(r)
                     else:
                         self.start_move(r, choice)
                     self.decisions += 1
                 pos += 1
+            if self.exposed:
+                rnd = [o for o in sorted(set(self.exposed)) if not self.dirty[o] and self.task[o] is None]
+                self.exposed = []
+                pos = 0
+                continue
             t = env.peek()
             if t == INF:
                 return self.finish("deadlock", env.now)
@@ -353,7 +526,7 @@ class Episode:
             while env.peek() == t:
                 env.step()
             if self.events == before:
-                continue  # only processes starting at this instant: no engine event yet
+                continue  # only SimPy's own events at this instant (orders, hand-overs): no engine event
             if all(done >= q for done, q in zip(self.completed, c.quantity)):
                 return self.finish("target_reached", env.now)
             rnd = sorted(self.dirty_list)
@@ -366,9 +539,17 @@ class Episode:
 # ---- policies: (episode, robot, wait allowed) -> action index, or None to wait ----
 
 def fifo(ep, r, wait_ok):
-    """The longest-waiting workpiece first; ties by action order."""
+    """The longest-waiting workpiece first; ties by action order. A workpiece that has just
+    arrived in a buffer is not passed straight on to another buffer while anything else can be
+    done."""
     cands = ep.candidates(r)
     if not cands:
+        return None
+    now, hop = ep.env.now, ep.c.hop[r]
+    fresh = [x for x in cands if not (x[3] == now and hop[x[0]])]
+    if fresh:
+        return min(fresh, key=lambda x: (x[3], x[0]))[0]
+    if wait_ok:
         return None
     return min(cands, key=lambda x: (x[3], x[0]))[0]
 
@@ -389,7 +570,7 @@ def greedy(ep, r, wait_ok):
 
 def greedy_key(c, cand):
     i, (a, b, ty, _), step, ready, dur = cand
-    from_kind = {MACHINE: 0, BUFFER: 1}.get(c.kind[a], 2)
+    from_kind = c.from_class[a]
     steps_left = max(len(c.route[ty]) - step, 0)
     into = 0 if c.kind[b] in (SINK, MACHINE) else 1
     cls = 3 if from_kind == 1 and c.kind[b] == BUFFER else from_kind
@@ -421,7 +602,7 @@ def cell_workpieces(ep):
 def after_move(c, base, cand):
     _, (a, b, ty, _), step, _, _ = cand
     wps = list(base)
-    if c.bounded(a):
+    if c.is_bounded[a]:
         for i, w in enumerate(wps):
             if w == (ty, a, step):
                 wps[i] = wps[-1]
