@@ -26,3 +26,13 @@ def rmc_bin() -> Path:
 
 def run_rmc(rmc_bin: Path, *args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
     return subprocess.run([str(rmc_bin), *args], cwd=cwd, capture_output=True, text=True, timeout=600)
+
+
+def extra(module: str):
+    """An optional heavy dependency (python/requirements-extras.txt): imported, or, outside CI,
+    the test skipped when it is not installed. In CI (``CI`` set) a missing one fails the test."""
+    if os.environ.get("CI"):
+        import importlib
+
+        return importlib.import_module(module)
+    return pytest.importorskip(module)
