@@ -121,7 +121,11 @@ def build(scenario: str, reward: str, env_runners: int, batch: int, minibatch: i
     agents = rmc.pettingzoo.env(scenario).possible_agents
     config = (
         PPOConfig()
-        .environment(RmcMultiAgentEnv, env_config={"scenario": scenario, "reward": reward})
+        # RLlib's env check steps random, unmasked actions, which the cell refuses (a masked
+        # action raises): the adapter is checked by the smoke mode and the tests instead.
+        .environment(
+            RmcMultiAgentEnv, env_config={"scenario": scenario, "reward": reward}, disable_env_checking=True
+        )
         .env_runners(num_env_runners=env_runners, num_envs_per_env_runner=1, num_cpus_per_env_runner=1)
         .learners(num_learners=0)
         .multi_agent(policies=set(agents), policy_mapping_fn=lambda agent_id, *a, **k: agent_id)
@@ -187,8 +191,8 @@ def main(argv=None) -> int:
             ev = greedy_episode(modules, scenario, a.reward)
             row = {
                 "iteration": i,
-                "env_steps": er.get("num_env_steps_sampled_lifetime"),
-                "episodes": er.get("num_episodes_lifetime"),
+                "env_steps": int(er.get("num_env_steps_sampled_lifetime") or 0),
+                "episodes": int(er.get("num_episodes_lifetime") or 0),
                 "episode_return_mean": er.get("episode_return_mean"),
                 "wall_s": round(time.perf_counter() - started, 1),
                 "greedy": ev,

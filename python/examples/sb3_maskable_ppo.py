@@ -49,13 +49,22 @@ def evaluate(model, scenario: str, reward: str, seed: int) -> dict:
     }
 
 
+def make_venv(scenario: str, reward: str, n_envs: int, seed: int):
+    """``n_envs`` copies of ``rmc/Cell-v0`` in an SB3 ``DummyVecEnv``, seeded ``seed``, ``seed + 1``, …"""
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    venv = DummyVecEnv([lambda: Monitor(gym.make("rmc/Cell-v0", scenario=scenario, reward=reward))] * n_envs)
+    venv.seed(seed)
+    return venv
+
+
 def smoke(scenario: str) -> None:
     """A few hundred steps: the env behaves under SB3 and the masks are obeyed."""
     from sb3_contrib import MaskablePPO
     from sb3_contrib.common.maskable.utils import get_action_masks
-    from stable_baselines3.common.env_util import make_vec_env
 
-    venv = make_vec_env("rmc/Cell-v0", n_envs=2, seed=1, env_kwargs={"scenario": scenario, "reward": "shaped"})
+    venv = make_venv(scenario, "shaped", 2, seed=1)
     model = MaskablePPO("MlpPolicy", venv, n_steps=64, batch_size=64, n_epochs=2, seed=1, device="cpu")
     model.learn(total_timesteps=256)
     assert model.num_timesteps >= 256, model.num_timesteps
@@ -95,7 +104,6 @@ def main(argv=None) -> int:
 
     from sb3_contrib import MaskablePPO
     from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.env_util import make_vec_env
 
     class Progress(BaseCallback):
         """First training episode at the target; the deterministic policy every eval_every steps."""
@@ -135,7 +143,7 @@ def main(argv=None) -> int:
                     return False
             return True
 
-    venv = make_vec_env("rmc/Cell-v0", n_envs=a.n_envs, seed=a.seed, env_kwargs={"scenario": a.scenario, "reward": a.reward})
+    venv = make_venv(a.scenario, a.reward, a.n_envs, a.seed)
     model = MaskablePPO("MlpPolicy", venv, n_steps=256, batch_size=256, seed=a.seed, device="cpu", verbose=0)
     cb = Progress()
     model.learn(total_timesteps=a.steps, callback=cb)

@@ -351,7 +351,9 @@ def sweep(
     log(f"{len(specs)} runs, {len(specs) - len(todo)} already done")
     fresh = {s: r for s, r in zip(todo, _ray_map(todo, address, num_cpus, log))} if todo else {}
     rows = [fresh[s] if s in fresh else run_one(s) for s in specs]
-    for name, text in (("results.json", json.dumps(rows, indent=1) + "\n"), ("results.md", tables(rows))):
+    # What the folders hold, not how this call got it: the same folders give the same files.
+    stored = [{k: v for k, v in r.items() if k not in ("action", "pid")} for r in rows]
+    for name, text in (("results.json", json.dumps(stored, indent=1) + "\n"), ("results.md", tables(rows))):
         path = Path(out) / name
         if not path.is_file() or path.read_text() != text:
             write_atomic(path, text)
