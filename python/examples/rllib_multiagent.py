@@ -126,7 +126,11 @@ def build(scenario: str, reward: str, env_runners: int, batch: int, minibatch: i
         .environment(
             RmcMultiAgentEnv, env_config={"scenario": scenario, "reward": reward}, disable_env_checking=True
         )
-        .env_runners(num_env_runners=env_runners, num_envs_per_env_runner=1, num_cpus_per_env_runner=1)
+        # Sampling through RLlib's multi-agent connectors is slow on a loaded machine: no
+        # timeout cuts an iteration's sampling short.
+        .env_runners(
+            num_env_runners=env_runners, num_envs_per_env_runner=1, num_cpus_per_env_runner=1, sample_timeout_s=None
+        )
         .learners(num_learners=0)
         .multi_agent(policies=set(agents), policy_mapping_fn=lambda agent_id, *a, **k: agent_id)
         .rl_module(
@@ -151,8 +155,9 @@ def main(argv=None) -> int:
     ap.add_argument("--scenario", default=str(ROOT / "scenarios" / "srmc.ron"))
     ap.add_argument("--reward", default="shaped", help="the cell's reward (default shaped)")
     ap.add_argument("--iterations", type=int, default=20, help="PPO iterations (default 20)")
-    ap.add_argument("--batch", type=int, default=4000, help="env steps per iteration (default 4000)")
+    ap.add_argument("--batch", type=int, default=2000, help="env steps per iteration (default 2000)")
     ap.add_argument("--env-runners", type=int, default=2)
+    ap.add_argument("--time-budget", type=float, default=0, help="stop after the iteration that passes this many seconds")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--json", help="write the report as JSON to this file")
     ap.add_argument("--smoke", action="store_true", help="one small iteration, asserting the env behaves")
@@ -199,6 +204,8 @@ def main(argv=None) -> int:
             }
             history.append(row)
             print(json.dumps(row), flush=True)
+            if a.time_budget and row["wall_s"] >= a.time_budget:
+                break
     finally:
         algo.stop()
         ray.shutdown()
@@ -212,7 +219,8 @@ def main(argv=None) -> int:
     report = {
         "scenario": Path(scenario).stem,
         "reward": a.reward,
-        "iterations": a.iterations,
+        "iterations": len(history),
+        "time_budget_s": a.time_budget or None,
         "env_runners": a.env_runners,
         "env_steps": history[-1]["env_steps"],
         "wall_s": history[-1]["wall_s"],

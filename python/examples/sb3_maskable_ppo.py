@@ -8,8 +8,8 @@ with the paper's sparse reward and no curiosity, PPO's random start almost never
 target. Training reports the first training episode that reaches the target (env steps, wall
 time) and, every ``--eval-every`` steps, the makespan of the deterministic policy.
 
-    python python/examples/sb3_maskable_ppo.py                  # the sRMC, until the policy reaches 20 + 20
-    python python/examples/sb3_maskable_ppo.py --steps 400000 --json ppo.json
+    python python/examples/sb3_maskable_ppo.py                  # the sRMC, 300,000 env steps
+    python python/examples/sb3_maskable_ppo.py --until-target --json ppo.json
     python python/examples/sb3_maskable_ppo.py --smoke          # a few hundred steps, for CI
 """
 
@@ -86,11 +86,11 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenario", default=str(ROOT / "scenarios" / "srmc.ron"))
     ap.add_argument("--reward", default="shaped", help="rmc/Cell-v0's reward (default shaped)")
-    ap.add_argument("--steps", type=int, default=1_000_000, help="env-step budget (default 1e6)")
+    ap.add_argument("--steps", type=int, default=300_000, help="env-step budget (default 300,000)")
     ap.add_argument("--n-envs", type=int, default=8)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--eval-every", type=int, default=16_384, help="env steps between evaluations")
-    ap.add_argument("--run-on", action="store_true", help="use the whole budget (default: stop once the policy reaches the target)")
+    ap.add_argument("--until-target", action="store_true", help="stop once the policy reaches the target (default: the whole budget)")
     ap.add_argument("--json", help="write the report as JSON to this file")
     ap.add_argument("--smoke", action="store_true", help="a few hundred steps, asserting the env behaves")
     a = ap.parse_args(argv)
@@ -139,7 +139,7 @@ def main(argv=None) -> int:
                     self.first_policy = r
                 if self.best is None or r["makespan_s"] < self.best["makespan_s"]:
                     self.best = r
-                if not a.run_on:
+                if a.until_target:
                     return False
             return True
 
