@@ -99,3 +99,14 @@ def test_sweep_cli_reports_bad_input(tmp_path, rmc_bin, capsys):
     assert capsys.readouterr().err == f"error: --rmc names {tmp_path / 'nope'}, which is not an executable file\n"
     assert sweep.main([cfg, "--seeds", "0", "--rmc", str(rmc_bin)]) == 2
     assert capsys.readouterr().err == "error: --seeds must be at least 1, not 0\n"
+
+
+def test_a_failing_run_names_itself_and_rmcs_error(local_ray, tmp_path, rmc_bin):
+    from rmc import sweep
+
+    bad = tmp_path / "bad.ron"
+    bad.write_text('Train(scenario: "missing.ron", episodes: 2)\n')
+    with pytest.raises(sweep.RunFailed) as e:
+        sweep.sweep([str(bad)], 1, out=str(tmp_path / "out"), rmc=str(rmc_bin))
+    assert str(e.value).startswith("bad seed 1: rmc train failed: error: ")
+    assert "missing.ron" in str(e.value)
