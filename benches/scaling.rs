@@ -22,7 +22,7 @@ fn scaling(c: &mut Criterion) {
     let mut group = c.benchmark_group("scaling");
     for n in SIZES {
         let sc = line_cell(n);
-        let stations = sc.cell.station_count();
+        let stations = sc.cell().station_count();
         let fifo = profile(&sc, Baseline::Fifo.controller().as_mut(), SEED);
         let mut sim = Sim::new(Arc::clone(&sc), SimConfig::default());
         let mut ctl = Baseline::Fifo.controller();

@@ -155,7 +155,7 @@ fn main() -> Result<()> {
     let greedy_at = Baseline::EVERY.iter().position(|&b| b == Baseline::Greedy).context("no greedy")?;
     let greedy: Vec<Option<f64>> = rows[greedy_at].iter().map(Row::mean).collect();
 
-    let names: Vec<&str> = cells.iter().map(|(_, sc)| sc.name.as_str()).collect();
+    let names: Vec<&str> = cells.iter().map(|(_, sc)| sc.name()).collect();
     println!("Mean makespan in s over the episodes that reached the target, ± its standard error where");
     println!("episodes differ (gap to `greedy`'s mean):\n");
     println!("| policy | {} |", names.join(" | "));

@@ -134,7 +134,7 @@ fn validate(files: &[PathBuf]) -> Result<()> {
                 Ok(c) => outln!(
                     "ok: {} (training config: cell {} from {}, {} episodes, seed {})",
                     f.display(),
-                    c.cell.name,
+                    c.cell.name(),
                     c.scenario_path.display(),
                     c.cfg.episodes,
                     c.cfg.seed
@@ -147,11 +147,11 @@ fn validate(files: &[PathBuf]) -> Result<()> {
             Ok(sc) => outln!(
                 "ok: {} ({}: {}, {}, {}, {})",
                 f.display(),
-                sc.name,
-                report::count(sc.cell.station_count(), "station"),
-                report::count(sc.cell.link_count(), "link"),
-                report::count(sc.robots.len(), "robot"),
-                report::count(sc.types.len(), "type"),
+                sc.name(),
+                report::count(sc.cell().station_count(), "station"),
+                report::count(sc.cell().link_count(), "link"),
+                report::count(sc.robots().len(), "robot"),
+                report::count(sc.types().len(), "type"),
             ),
             Err(e) => failed.push(e.to_string()),
         }
@@ -295,7 +295,7 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
         if i == 0 {
             if let Some(p) = &args.trace {
                 write_atomic_with(p, |w| {
-                    writeln!(w, "{}", trace::header_json(&sc.name, seed))?;
+                    writeln!(w, "{}", trace::header_json(sc.name(), seed))?;
                     for e in sim.trace() {
                         writeln!(w, "{}", e.to_json(&sc))?;
                     }
@@ -303,7 +303,7 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
                 })?;
             }
             if let Some(p) = &args.gantt {
-                let title = format!("{} · {} · seed {seed}", sc.name, args.policy);
+                let title = format!("{} · {} · seed {seed}", sc.name(), args.policy);
                 write_atomic(p, gantt::svg(&sc, sim.trace(), &title).as_bytes())?;
             }
             if let Some(p) = &args.plan {
@@ -313,7 +313,7 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
             }
             if let Some(p) = &args.html {
                 let run = crate::page::Run { label: args.policy.clone(), seed, events: sim.trace() };
-                let title = format!("{} · {} · seed {seed}", sc.name, args.policy);
+                let title = format!("{} · {} · seed {seed}", sc.name(), args.policy);
                 write_atomic(p, crate::page::html(&sc, &title, &[run]).as_bytes())?;
             }
         }

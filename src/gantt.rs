@@ -49,11 +49,11 @@ fn esc(s: &str) -> String {
 /// The chart of `events` (a trace of one episode) as an SVG document.
 pub fn svg(sc: &Scenario, events: &[TraceEvent], title: &str) -> String {
     let machines: Vec<_> =
-        sc.cell.station_ids().filter(|&s| sc.station(s).kind == StationKind::Machine).collect();
+        sc.cell().station_ids().filter(|&s| sc.station(s).kind == StationKind::Machine).collect();
     let mut rows: Vec<String> = machines.iter().map(|&s| sc.station(s).name.clone()).collect();
     let machine_row: HashMap<_, _> = machines.iter().enumerate().map(|(i, &s)| (s, i)).collect();
     let robot_row = |r: rmc_engine::RobotId| machines.len() + r.index();
-    rows.extend(sc.robots.iter().map(|r| r.name.clone()));
+    rows.extend(sc.robots().iter().map(|r| r.name.clone()));
 
     let mut bars = Vec::new();
     let mut open_proc = HashMap::new();
@@ -160,7 +160,7 @@ pub fn svg(sc: &Scenario, events: &[TraceEvent], title: &str) -> String {
         );
     }
     let mut lx = left;
-    for (i, t) in sc.types.iter().enumerate() {
+    for (i, t) in sc.types().iter().enumerate() {
         let c = PALETTE[i % PALETTE.len()];
         let _ = writeln!(o, r#"<rect x="{lx}" y="{:.1}" width="12" height="12" fill="{c}"/>"#, axis_y + 12.0);
         let _ = writeln!(o, r#"<text x="{}" y="{:.1}">{}</text>"#, lx + 16.0, axis_y + 22.0, esc(&t.name));

@@ -220,7 +220,7 @@ pub fn optimal(args: &OptimalArgs) -> Result<()> {
 
     // The solver's schedule counts only once the engine has replayed it.
     let mut robots: Vec<RobotPlanSpec> =
-        sc.robots.iter().map(|r| RobotPlanSpec { robot: r.name.clone(), moves: Vec::new() }).collect();
+        sc.robots().iter().map(|r| RobotPlanSpec { robot: r.name.clone(), moves: Vec::new() }).collect();
     for m in &solved.moves {
         let Some(rp) = robots.iter_mut().find(|r| r.robot == m.robot) else {
             bail!("the solver's schedule names an unknown robot \"{}\"", m.robot);
@@ -233,7 +233,7 @@ pub fn optimal(args: &OptimalArgs) -> Result<()> {
     let spec = PlanSpec {
         format: PLAN_FORMAT.into(),
         version: PLAN_VERSION,
-        scenario: sc.name.clone(),
+        scenario: sc.name().to_owned(),
         seed: 1,
         timing: Timing::Earliest,
         makespan: None,
@@ -267,7 +267,7 @@ pub fn optimal(args: &OptimalArgs) -> Result<()> {
     write_atomic(&args.plan, plan.to_json(&sc).as_bytes())?;
 
     let optimal = makespan == bound;
-    println!("scenario      {}", sc.name);
+    println!("scenario      {}", sc.name());
     println!("makespan      {:.3} s (engine replay; the solver's own: {:.3} s)", secs(makespan), secs(raw));
     println!("lower bound   {:.3} s", secs(bound));
     println!("gap to bound  {}", reference::pct(reference::gap(secs(makespan), secs(bound))));
@@ -292,7 +292,7 @@ pub fn optimal(args: &OptimalArgs) -> Result<()> {
             args,
             &sc,
             Reference {
-                scenario: sc.name.clone(),
+                scenario: sc.name().to_owned(),
                 fingerprint: reference::fingerprint(&sc),
                 best: makespan,
                 lower_bound: bound,
@@ -326,7 +326,7 @@ fn record(index: &Path, plan: &Path, args: &OptimalArgs, sc: &Scenario, mut entr
         plan.display(),
         index.display()
     );
-    idx.cells.retain(|r| r.scenario != sc.name);
+    idx.cells.retain(|r| r.scenario != sc.name());
     idx.cells.push(entry);
     idx.cells.sort_by(|a, b| a.scenario.cmp(&b.scenario));
     write_atomic(index, format!("{}\n", serde_json::to_string_pretty(&idx)?).as_bytes())?;

@@ -115,7 +115,7 @@ pub fn index_for(scenario_file: &Path) -> Result<(Index, Option<PathBuf>)> {
 pub fn lookup(scenario_file: &Path, sc: &Scenario) -> Result<Option<Reference>> {
     let (idx, _) = index_for(scenario_file)?;
     let fp = fingerprint(sc);
-    Ok(idx.cells.into_iter().find(|r| r.scenario == sc.name && r.fingerprint == fp))
+    Ok(idx.cells.into_iter().find(|r| r.scenario == sc.name() && r.fingerprint == fp))
 }
 
 /// `(makespan − best) / best` in %.

@@ -75,13 +75,14 @@ pub fn scenario_tables(sc: &Scenario) -> String {
     let _ = writeln!(
         out,
         "scenario {}{}",
-        sc.name,
-        sc.description.as_ref().map(|d| format!(": {d}")).unwrap_or_default()
+        sc.name(),
+        sc.description().as_ref().map(|d| format!(": {d}")).unwrap_or_default()
     );
     let _ = writeln!(
         out,
         "limits: time {} ticks, {} decisions; times below in ticks (1 tick = 1 ms)\n",
-        sc.limits.time, sc.limits.decisions
+        sc.limits().time,
+        sc.limits().decisions
     );
     let mut rows = vec![vec![
         "station".into(),
@@ -90,7 +91,7 @@ pub fn scenario_tables(sc: &Scenario) -> String {
         "capacity".into(),
         "processing (ticks)".into(),
     ]];
-    for id in sc.cell.station_ids() {
+    for id in sc.cell().station_ids() {
         let s = sc.station(id);
         let procs: Vec<String> = sc
             .type_ids()
@@ -109,7 +110,7 @@ pub fn scenario_tables(sc: &Scenario) -> String {
     out.push_str(&table(&rows));
     out.push('\n');
     let mut rows = vec![vec!["link".into(), "types".into(), "robot: loaded travel (ticks)".into()]];
-    for lid in sc.cell.link_ids() {
+    for lid in sc.cell().link_ids() {
         let l = sc.link(lid);
         rows.push(vec![
             format!("{} -> {}", sc.station(l.from).name, sc.station(l.to).name),
@@ -131,7 +132,7 @@ pub fn scenario_tables(sc: &Scenario) -> String {
         "place".into(),
         "actions".into(),
     ]];
-    for r in &sc.robots {
+    for r in sc.robots() {
         rows.push(vec![
             r.name.clone(),
             sc.station(r.home).name.clone(),
@@ -151,7 +152,7 @@ pub fn scenario_tables(sc: &Scenario) -> String {
         "route".into(),
         "sink".into(),
     ]];
-    for t in &sc.types {
+    for t in sc.types() {
         rows.push(vec![
             t.name.clone(),
             sc.station(t.source).name.clone(),
@@ -172,11 +173,11 @@ pub fn scenario_tables(sc: &Scenario) -> String {
 pub fn scenario_json(sc: &Scenario) -> Value {
     let name = |s: rmc_engine::StationId| sc.station(s).name.clone();
     json!({
-        "name": sc.name,
-        "description": sc.description,
+        "name": sc.name(),
+        "description": sc.description(),
         "tick_ms": 1,
-        "limits": {"time": sc.limits.time, "decisions": sc.limits.decisions},
-        "stations": sc.cell.station_ids().map(|id| {
+        "limits": {"time": sc.limits().time, "decisions": sc.limits().decisions},
+        "stations": sc.cell().station_ids().map(|id| {
             let s = sc.station(id);
             json!({
                 "name": s.name, "kind": s.kind.as_str(), "pos": [s.pos.0, s.pos.1],
@@ -185,7 +186,7 @@ pub fn scenario_json(sc: &Scenario) -> Value {
                 "process_ticks": sc.type_ids().filter_map(|t| sc.process_time(id, t).map(|d| (sc.wp_type(t).name.clone(), dist_json(d)))).collect::<serde_json::Map<_, _>>(),
             })
         }).collect::<Vec<_>>(),
-        "links": sc.cell.link_ids().map(|lid| {
+        "links": sc.cell().link_ids().map(|lid| {
             let l = sc.link(lid);
             json!({
                 "from": name(l.from), "to": name(l.to),
@@ -198,13 +199,13 @@ pub fn scenario_json(sc: &Scenario) -> Value {
             "name": r.name, "home": name(r.home), "speed": r.speed, "pick": r.pick, "place": r.place,
             // Empty travel in ticks, `travel[a][b]` over every station in index order, so that
             // a solver never recomputes a float.
-            "travel": sc.cell.station_ids().map(|a| sc.cell.station_ids().map(|b| sc.travel(rid, a, b)).collect::<Vec<_>>()).collect::<Vec<_>>(),
+            "travel": sc.cell().station_ids().map(|a| sc.cell().station_ids().map(|b| sc.travel(rid, a, b)).collect::<Vec<_>>()).collect::<Vec<_>>(),
             "actions": r.actions.iter().map(|m| {
                 let l = sc.link(m.link);
                 json!({"link": [name(l.from), name(l.to)], "type": sc.wp_type(m.ty).name})
             }).collect::<Vec<_>>(),
         })).collect::<Vec<_>>(),
-        "types": sc.types.iter().map(|t| json!({
+        "types": sc.types().iter().map(|t| json!({
             "name": t.name, "source": name(t.source), "quantity": t.quantity, "interval": t.interval,
             "route": t.route.iter().map(|alts| alts.iter().map(|m| name(*m)).collect::<Vec<_>>()).collect::<Vec<_>>(),
             "sink": name(t.sink),
@@ -214,7 +215,7 @@ pub fn scenario_json(sc: &Scenario) -> Value {
 
 pub fn summary(sc: &Scenario, policy: &str, seed: u64, m: &EpisodeMetrics) -> String {
     let mut out = String::new();
-    let _ = writeln!(out, "scenario {}  policy {policy}  seed {seed}", sc.name);
+    let _ = writeln!(out, "scenario {}  policy {policy}  seed {seed}", sc.name());
     let _ = writeln!(out, "outcome   {}", m.outcome.as_str());
     let _ = writeln!(out, "makespan  {} s", secs(m.makespan));
     let parts: Vec<String> =
@@ -284,7 +285,7 @@ pub fn statistics(sc: &Scenario, policy: &str, runs: &[(u64, EpisodeMetrics)]) -
     let _ = writeln!(
         out,
         "scenario {}  policy {policy}  seeds {first}..={last} ({} episodes)",
-        sc.name,
+        sc.name(),
         runs.len()
     );
     let counts: Vec<String> =
@@ -299,7 +300,7 @@ pub fn statistics(sc: &Scenario, policy: &str, runs: &[(u64, EpisodeMetrics)]) -
         let (mean, min, max) = stats(reached.into_iter());
         rows.push(vec![label, format!("{mean:.3}"), format!("{min:.3}"), format!("{max:.3}")]);
     }
-    for (i, t) in sc.types.iter().enumerate() {
+    for (i, t) in sc.types().iter().enumerate() {
         let (mean, min, max) = stats(runs.iter().map(|(_, m)| m.types[i].parts_out as f64));
         rows.push(vec![format!("{} out", t.name), format!("{mean:.2}"), format!("{min}"), format!("{max}")]);
     }
@@ -321,7 +322,7 @@ pub fn runs_json(sc: &Scenario, policy: &str, runs: &[(u64, EpisodeMetrics)]) ->
         json!({"mean": mean, "min": min, "max": max, "episodes": n})
     };
     json!({
-        "scenario": sc.name,
+        "scenario": sc.name(),
         "policy": policy,
         "episodes": episodes,
         "makespan_s": makespan,

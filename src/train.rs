@@ -350,7 +350,7 @@ pub fn train(args: &TrainArgs) -> Result<()> {
                 ck.config.threads = t as usize;
             }
             let sc = load_cell(&dir.join("scenario.ron"))?;
-            let type_names = sc.types.iter().map(|t| t.name.clone()).collect();
+            let type_names = sc.types().iter().map(|t| t.name.clone()).collect();
             let lengths = ck.file_lengths.clone();
             let wall =
                 Wall { before: ck.wall_seconds, started, to_first_success: ck.wall_seconds_to_first_success };
@@ -461,7 +461,7 @@ pub fn train(args: &TrainArgs) -> Result<()> {
                 )
                 .as_bytes(),
             )?;
-            let type_names: Vec<String> = sc.types.iter().map(|t| t.name.clone()).collect();
+            let type_names: Vec<String> = sc.types().iter().map(|t| t.name.clone()).collect();
             let eh = episodes_header(&type_names)?;
             write_atomic(&dir.join("episodes.csv"), &eh)?;
             write_atomic(&dir.join("updates.csv"), UPDATES_HEADER.as_bytes())?;
@@ -647,7 +647,7 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
         outln!(
             "{}",
             serde_json::to_string_pretty(&serde_json::json!({
-                "scenario": sc.name,
+                "scenario": sc.name(),
                 "results": v,
                 "reference": reference.as_ref().map(crate::reference::json),
                 "search": search.as_ref().map(|r| crate::search::to_json(r, args.temperature)),
@@ -655,7 +655,7 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
         );
         return Ok(());
     }
-    outln!("scenario {}  {} episodes per policy (seeds 1..={})\n", sc.name, args.episodes, args.episodes);
+    outln!("scenario {}  {} episodes per policy (seeds 1..={})\n", sc.name(), args.episodes, args.episodes);
     outln!(
         "{:<10} {:>15} {:>15} {:>24} {:>9}",
         "policy",

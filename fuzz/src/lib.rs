@@ -8,6 +8,7 @@
 use std::sync::Arc;
 
 use rmc_engine::policy::Baseline;
+use rmc_engine::scenario::Limits;
 use rmc_engine::{trace, Action, Scenario, Sim, SimConfig, Status};
 
 /// The test suite's trace checker: every fuzzed episode's trace must obey the cell model.
@@ -61,9 +62,12 @@ pub fn check_train_config(src: &str) -> Option<rmc_learners::TrainConfig> {
 /// simulated seconds, checking the engine's invariants after every step and, when the cell is
 /// small enough to trace, the trace.
 pub fn simulate_capped(sc: &Scenario, policy: Baseline, seed: u64, decisions: u64, secs: u64) {
-    let mut sc = sc.clone();
-    sc.limits.decisions = sc.limits.decisions.min(decisions);
-    sc.limits.time = sc.limits.time.min(secs * 1000);
+    let limits = sc.limits();
+    let capped = Limits {
+        decisions: limits.decisions.min(decisions).max(1),
+        time: limits.time.min(secs * 1000).max(1),
+    };
+    let sc = sc.with_limits(capped).expect("limits capped below valid ones stay valid");
     let traced = sc.total_quantity() <= 10_000;
     let sc = Arc::new(sc);
     let mut sim = Sim::new(Arc::clone(&sc), SimConfig { trace: traced, reward: None });

@@ -59,7 +59,7 @@ fn mean_ticks(d: &Dist) -> f64 {
 pub fn work_content_seconds(sc: &Scenario) -> f64 {
     let mut work = 0.0;
     let mut machines = std::collections::BTreeSet::new();
-    for (ty, t) in sc.type_ids().zip(&sc.types) {
+    for (ty, t) in sc.type_ids().zip(sc.types()) {
         let mut per_piece = 0.0;
         for step in &t.route {
             machines.extend(step.iter().copied());

@@ -321,7 +321,7 @@ impl TrainConfig {
     /// and name, for positions.
     pub fn check_cell(&self, src: &str, file: &str, cell: &rmc_engine::Scenario) -> Result<(), ConfigErrors> {
         let Some(c) = &self.curriculum else { return Ok(()) };
-        let Some(smallest) = cell.types.iter().min_by_key(|t| t.quantity) else { return Ok(()) };
+        let Some(smallest) = cell.types().iter().min_by_key(|t| t.quantity) else { return Ok(()) };
         let loc = Locator::new(src);
         let errs: Vec<ConfigError> = c
             .targets
@@ -335,7 +335,9 @@ impl TrainConfig {
                     .map(|p| (p.line, p.col)),
                 message: format!(
                     "curriculum target {t} exceeds the quantity of type {} ({}) in \"{}\"",
-                    smallest.name, smallest.quantity, cell.name
+                    smallest.name,
+                    smallest.quantity,
+                    cell.name()
                 ),
             })
             .collect();

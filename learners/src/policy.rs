@@ -35,7 +35,8 @@ impl LearnedPolicy {
         let refuse = |why: String| {
             LearnError::Checkpoint(format!(
                 "the policy was trained on \"{}\" and does not fit \"{}\": {why}",
-                file.scenario_name, scenario.name
+                file.scenario_name,
+                scenario.name()
             ))
         };
         if file.version < POLICY_VERSION {
@@ -61,14 +62,14 @@ impl LearnedPolicy {
         }
         let agents = file.agents.iter().map(Agent::from_state).collect::<Result<Vec<_>, _>>()?;
         let expected = match file.mode {
-            AgentsMode::Distributed => scenario.robots.len(),
+            AgentsMode::Distributed => scenario.robots().len(),
             AgentsMode::Central => 1,
         };
         if agents.len() != expected {
             return Err(LearnError::Checkpoint(format!(
                 "the policy has {} agents; \"{}\" needs {expected}",
                 agents.len(),
-                scenario.name
+                scenario.name()
             )));
         }
         Ok(LearnedPolicy {

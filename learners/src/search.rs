@@ -80,7 +80,7 @@ pub fn plan_of(sc: &Scenario, seed: u64, moves: &Moves, makespan: Option<Tick>, 
     Plan {
         format: "rmc-plan".into(),
         version: 1,
-        scenario: sc.name.clone(),
+        scenario: sc.name().to_owned(),
         seed,
         timing: "exact".into(),
         makespan,

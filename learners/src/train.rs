@@ -211,7 +211,7 @@ impl std::fmt::Display for MoveName {
 
 /// Every robot's action list in `sc`, by names.
 pub fn action_lists(sc: &Scenario) -> Vec<RobotActions> {
-    sc.robots
+    sc.robots()
         .iter()
         .map(|r| RobotActions {
             robot: r.name.clone(),
@@ -353,8 +353,8 @@ impl std::fmt::Debug for Trainer {
 /// Observation width and action count of each agent for a scenario.
 fn agent_shape(sc: &Scenario, layout: &ObsLayout, mode: AgentsMode) -> (usize, Vec<usize>) {
     match mode {
-        AgentsMode::Distributed => (layout.len(), sc.robots.iter().map(|r| r.actions.len() + 1).collect()),
-        AgentsMode::Central => (layout.len() + sc.robots.len(), vec![sc.max_actions() + 1]),
+        AgentsMode::Distributed => (layout.len(), sc.robots().iter().map(|r| r.actions.len() + 1).collect()),
+        AgentsMode::Central => (layout.len() + sc.robots().len(), vec![sc.max_actions() + 1]),
     }
 }
 
@@ -376,7 +376,7 @@ pub fn observe(
     mask_add: &mut Vec<f32>,
 ) {
     let sc = sim.scenario();
-    let extra = if mode == AgentsMode::Central { sc.robots.len() } else { 0 };
+    let extra = if mode == AgentsMode::Central { sc.robots().len() } else { 0 };
     obs.clear();
     obs.resize(layout.len() + extra, 0.0);
     layout.write(sim, &mut obs[..layout.len()]);
@@ -541,10 +541,11 @@ impl Trainer {
                 ck.version
             )));
         }
-        if ck.scenario_name != scenario.name {
+        if ck.scenario_name != scenario.name() {
             return Err(LearnError::Checkpoint(format!(
                 "checkpoint is for scenario \"{}\", not \"{}\"",
-                ck.scenario_name, scenario.name
+                ck.scenario_name,
+                scenario.name()
             )));
         }
         let mut t = Trainer::new(ck.config.clone(), scenario)?;
@@ -611,7 +612,7 @@ impl Trainer {
         Ok(Checkpoint {
             version: CHECKPOINT_VERSION,
             config: self.cfg.clone(),
-            scenario_name: self.stages[0].name.clone(),
+            scenario_name: self.stages[0].name().to_owned(),
             agents: self.agents.iter().map(Agent::state).collect::<Result<Vec<_>>>()?,
             envs: self.envs.iter().map(|e| e.st.clone()).collect(),
             buffers: self.buffers.clone(),
@@ -665,7 +666,7 @@ impl Trainer {
             version: POLICY_VERSION,
             mode: self.cfg.agents,
             wait: self.cfg.wait,
-            scenario_name: self.stages[0].name.clone(),
+            scenario_name: self.stages[0].name().to_owned(),
             obs_features: self.layout.names().to_vec(),
             actions: action_lists(&self.stages[0]),
             agents,
@@ -719,11 +720,11 @@ impl Trainer {
 
     /// Each type's target in the current stage, in the cell's order.
     pub fn stage_targets(&self) -> Vec<u64> {
-        self.stages[self.stage].types.iter().map(|t| t.quantity).collect()
+        self.stages[self.stage].types().iter().map(|t| t.quantity).collect()
     }
 
     pub fn stage_target(&self) -> u64 {
-        self.stages[self.stage].types.iter().map(|t| t.quantity).max().unwrap_or(0)
+        self.stages[self.stage].types().iter().map(|t| t.quantity).max().unwrap_or(0)
     }
 
     pub fn updates(&self) -> u64 {
@@ -881,7 +882,7 @@ impl Trainer {
         }
         let m = env.sim.metrics();
         let sc = env.sim.scenario();
-        let targets: Vec<u64> = sc.types.iter().map(|t| t.quantity).collect();
+        let targets: Vec<u64> = sc.types().iter().map(|t| t.quantity).collect();
         let target = targets.iter().copied().max().unwrap_or(0);
         let final_stage = self.stages.len() - 1;
         let success = reason == EndReason::TargetReached;

@@ -84,7 +84,7 @@ impl Core {
     }
 
     pub fn robot_name(&self, r: usize) -> &str {
-        &self.scenario().robots[r].name
+        &self.scenario().robots()[r].name
     }
 
     /// The engine action for flat action `a`, or why it is refused now; checks everything
@@ -109,7 +109,7 @@ impl Core {
             return Ok(Action::Wait);
         }
         let i = a as usize;
-        let own = self.scenario().robots[dp.robot.index()].actions.len();
+        let own = self.scenario().robots()[dp.robot.index()].actions.len();
         if i >= own {
             return Err(format!("action {a} of robot {name} is masked: the robot has {own} moves"));
         }
@@ -162,6 +162,6 @@ impl Core {
     }
 
     pub fn obs_len(&self, one_hot: bool) -> usize {
-        self.layout.len() + if one_hot { self.scenario().robots.len() } else { 0 }
+        self.layout.len() + if one_hot { self.scenario().robots().len() } else { 0 }
     }
 }

@@ -26,16 +26,16 @@ impl PyScenario {
     fn robot_index(&self, robot: &Bound<'_, PyAny>) -> PyResult<usize> {
         let sc = &self.inner;
         if let Ok(i) = robot.extract::<usize>() {
-            if i < sc.robots.len() {
+            if i < sc.robots().len() {
                 return Ok(i);
             }
-            return Err(PyValueError::new_err(format!("robot {i} is out of range 0..{}", sc.robots.len())));
+            return Err(PyValueError::new_err(format!("robot {i} is out of range 0..{}", sc.robots().len())));
         }
         let name: String = robot.extract()?;
-        sc.robots
+        sc.robots()
             .iter()
             .position(|r| r.name == name)
-            .ok_or_else(|| PyValueError::new_err(format!("no robot named \"{name}\" in \"{}\"", sc.name)))
+            .ok_or_else(|| PyValueError::new_err(format!("no robot named \"{name}\" in \"{}\"", sc.name())))
     }
 }
 
@@ -70,31 +70,31 @@ impl PyScenario {
 
     #[getter]
     fn name(&self) -> &str {
-        &self.inner.name
+        self.inner.name()
     }
 
     /// Robot names, in index order (the order decisions are asked in).
     #[getter]
     fn robots(&self) -> Vec<String> {
-        self.inner.robots.iter().map(|r| r.name.clone()).collect()
+        self.inner.robots().iter().map(|r| r.name.clone()).collect()
     }
 
     /// Workpiece type names.
     #[getter]
     fn types(&self) -> Vec<String> {
-        self.inner.types.iter().map(|t| t.name.clone()).collect()
+        self.inner.types().iter().map(|t| t.name.clone()).collect()
     }
 
     /// Target quantity per type.
     #[getter]
     fn targets(&self) -> Vec<u64> {
-        self.inner.types.iter().map(|t| t.quantity).collect()
+        self.inner.types().iter().map(|t| t.quantity).collect()
     }
 
     /// Station names, in index order.
     #[getter]
     fn stations(&self) -> Vec<String> {
-        self.inner.cell.stations().map(|s| s.name.clone()).collect()
+        self.inner.cell().stations().map(|s| s.name.clone()).collect()
     }
 
     /// The flat action space's size: the longest action list plus one (wait, the last index).
@@ -118,14 +118,14 @@ impl PyScenario {
     /// `(time limit in ticks, decision limit)`.
     #[getter]
     fn limits(&self) -> (u64, u64) {
-        (self.inner.limits.time, self.inner.limits.decisions)
+        (self.inner.limits().time, self.inner.limits().decisions)
     }
 
     /// A robot's moves as `(from, to, type)` names, index = action (by robot index or name).
     fn actions(&self, robot: &Bound<'_, PyAny>) -> PyResult<Vec<(String, String, String)>> {
         let sc = &self.inner;
         let r = self.robot_index(robot)?;
-        Ok(sc.robots[r]
+        Ok(sc.robots()[r]
             .actions
             .iter()
             .map(|m| {
@@ -155,10 +155,10 @@ impl PyScenario {
     fn __repr__(&self) -> String {
         format!(
             "Scenario(name={:?}, robots={}, types={}, stations={})",
-            self.inner.name,
-            self.inner.robots.len(),
-            self.inner.types.len(),
-            self.inner.cell.station_count()
+            self.inner.name(),
+            self.inner.robots().len(),
+            self.inner.types().len(),
+            self.inner.cell().station_count()
         )
     }
 }

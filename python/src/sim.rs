@@ -256,7 +256,7 @@ impl PySim {
             return Err(PyValueError::new_err("trace recording is off: make the Sim with trace=True"));
         }
         let sc = self.core.scenario();
-        let mut s = trace::header_json(&sc.name, self.core.sim.seed());
+        let mut s = trace::header_json(sc.name(), self.core.sim.seed());
         s.push('\n');
         for e in self.core.sim.trace() {
             s.push_str(&e.to_json(sc));
@@ -268,7 +268,7 @@ impl PySim {
     fn __repr__(&self) -> String {
         format!(
             "Sim(scenario={:?}, time={}, robot={:?}, outcome={:?})",
-            self.core.scenario().name,
+            self.core.scenario().name(),
             self.core.sim.now(),
             self.robot_name(),
             self.outcome()

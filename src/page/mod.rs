@@ -36,15 +36,15 @@ const STRIDE: usize = 7;
 fn cell_json(sc: &Scenario) -> Value {
     let ix = |s: rmc_engine::StationId| s.index();
     json!({
-        "name": sc.name,
-        "stations": sc.cell.station_ids().map(|id| {
+        "name": sc.name(),
+        "stations": sc.cell().station_ids().map(|id| {
             let s = sc.station(id);
             json!({
                 "name": s.name, "kind": s.kind.as_str(), "pos": [s.pos.0, s.pos.1],
                 "capacity": if s.is_bounded() { json!(s.capacity) } else { Value::Null },
             })
         }).collect::<Vec<_>>(),
-        "links": sc.cell.link_ids().map(|lid| {
+        "links": sc.cell().link_ids().map(|lid| {
             let l = sc.link(lid);
             json!({
                 "from": ix(l.from), "to": ix(l.to),
@@ -52,10 +52,10 @@ fn cell_json(sc: &Scenario) -> Value {
                 "robots": l.robots.iter().map(|r| r.index()).collect::<Vec<_>>(),
             })
         }).collect::<Vec<_>>(),
-        "robots": sc.robots.iter().map(|r| json!({
+        "robots": sc.robots().iter().map(|r| json!({
             "name": r.name, "home": ix(r.home), "pick": r.pick, "place": r.place,
         })).collect::<Vec<_>>(),
-        "types": sc.types.iter().map(|t| json!({
+        "types": sc.types().iter().map(|t| json!({
             "name": t.name, "source": ix(t.source), "sink": ix(t.sink), "target": t.quantity,
             "route": t.route.iter().map(|alts| alts.iter().map(|m| ix(*m)).collect::<Vec<_>>()).collect::<Vec<_>>(),
         })).collect::<Vec<_>>(),

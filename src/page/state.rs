@@ -41,7 +41,7 @@ struct Places {
 }
 
 fn places(sc: &Scenario, events: &[TraceEvent], t: Tick) -> Places {
-    let n = sc.cell.station_count();
+    let n = sc.cell().station_count();
     let mut p = Places { at: vec![Vec::new(); n], done: vec![false; n], steps: HashMap::new() };
     for e in events.iter().take_while(|e| e.t <= t) {
         match e.kind {
@@ -72,7 +72,7 @@ fn wp_name(sc: &Scenario, w: WpRef) -> String {
 /// the workpieces left at the sources per type.
 pub fn state_at(sc: &Scenario, events: &[TraceEvent], t: Tick) -> Value {
     let p = places(sc, events, t);
-    let ids: Vec<StationId> = sc.cell.station_ids().collect();
+    let ids: Vec<StationId> = sc.cell().station_ids().collect();
     let of_kind = |k: StationKind| ids.iter().copied().filter(move |&s| sc.station(s).kind == k);
     let machines: Vec<Value> = of_kind(StationKind::Machine)
         .map(|s| {
@@ -91,12 +91,12 @@ pub fn state_at(sc: &Scenario, events: &[TraceEvent], t: Tick) -> Value {
             json!({"name": sc.station(s).name, "wps": wps})
         })
         .collect();
-    let mut completed = vec![0u64; sc.types.len()];
-    let mut picked_at_source = vec![0u64; sc.types.len()];
+    let mut completed = vec![0u64; sc.types().len()];
+    let mut picked_at_source = vec![0u64; sc.types().len()];
     // Per robot: (phase, station it is at or last left, the transfer's two ends, load).
     type Ends = Option<(StationId, StationId)>;
     let mut robots: Vec<(RobotPhase, StationId, Ends, Option<WpRef>)> =
-        sc.robots.iter().map(|r| (RobotPhase::Idle, r.home, None, None)).collect();
+        sc.robots().iter().map(|r| (RobotPhase::Idle, r.home, None, None)).collect();
     for e in events.iter().take_while(|e| e.t <= t) {
         match e.kind {
             TraceKind::Complete { wp } => completed[wp.ty.index()] += 1,
@@ -123,7 +123,7 @@ pub fn state_at(sc: &Scenario, events: &[TraceEvent], t: Tick) -> Value {
         .iter()
         .enumerate()
         .map(|(i, &(mut phase, at, ends, wp))| {
-            let spec = &sc.robots[i];
+            let spec = &sc.robots()[i];
             let next = |want: fn(&TraceKind, usize) -> bool| {
                 events.iter().find(|e| e.t > t && want(&e.kind, i)).map(|e| e.t)
             };
@@ -154,8 +154,8 @@ pub fn state_at(sc: &Scenario, events: &[TraceEvent], t: Tick) -> Value {
         "machines": machines,
         "buffers": buffers,
         "robots": robots,
-        "parts_out": sc.types.iter().zip(&completed).map(|(ty, n)| json!({"type": ty.name, "out": n, "target": ty.quantity})).collect::<Vec<_>>(),
-        "at_source": sc.types.iter().zip(&picked_at_source).map(|(ty, n)| json!({"type": ty.name, "left": ty.quantity - n.min(&ty.quantity)})).collect::<Vec<_>>(),
+        "parts_out": sc.types().iter().zip(&completed).map(|(ty, n)| json!({"type": ty.name, "out": n, "target": ty.quantity})).collect::<Vec<_>>(),
+        "at_source": sc.types().iter().zip(&picked_at_source).map(|(ty, n)| json!({"type": ty.name, "left": ty.quantity - n.min(&ty.quantity)})).collect::<Vec<_>>(),
     })
 }
 
@@ -191,13 +191,14 @@ pub fn deadlock_cycle(sc: &Scenario, events: &[TraceEvent]) -> DeadlockCycle {
             _ => Vec::new(),
         }
     };
-    let n = sc.cell.station_count();
+    let n = sc.cell().station_count();
     let mut waits: Vec<Vec<(StationId, WpRef)>> = vec![Vec::new(); n];
-    for s in sc.cell.station_ids() {
+    for s in sc.cell().station_ids() {
         for w in heads(s) {
             let step = p.steps.get(&w).copied().unwrap_or(0);
             let route = &sc.wp_type(w.ty).route;
-            for l in sc.cell.link_ids().map(|l| sc.link(l)).filter(|l| l.from == s && l.types.contains(&w.ty))
+            for l in
+                sc.cell().link_ids().map(|l| sc.link(l)).filter(|l| l.from == s && l.types.contains(&w.ty))
             {
                 let d = l.to;
                 let useful = match sc.station(d).kind {
@@ -227,7 +228,7 @@ pub fn deadlock_cycle(sc: &Scenario, events: &[TraceEvent]) -> DeadlockCycle {
     };
     let on_cycle: Vec<bool> = (0..n).map(reaches_itself).collect();
     let mut cycle = DeadlockCycle::default();
-    for s in sc.cell.station_ids().filter(|s| on_cycle[s.index()]) {
+    for s in sc.cell().station_ids().filter(|s| on_cycle[s.index()]) {
         cycle.stations.push(s);
         for &(d, w) in &waits[s.index()] {
             if on_cycle[d.index()] && !cycle.wps.contains(&w) {
@@ -268,7 +269,8 @@ mod tests {
                 last_t = Some(dp.time);
                 checked += 1;
                 let v = state_at(&sc, sim.trace(), dp.time);
-                let machines = sc.cell.station_ids().filter(|&s| sc.station(s).kind == StationKind::Machine);
+                let machines =
+                    sc.cell().station_ids().filter(|&s| sc.station(s).kind == StationKind::Machine);
                 for (m, s) in v["machines"].as_array().unwrap().iter().zip(machines) {
                     let want = match sim.machine_content(s) {
                         None => "starved",
@@ -280,7 +282,7 @@ mod tests {
                     let got = m["wp"].as_str().map(|w| w.rsplit_once('#').unwrap().0.to_owned());
                     assert_eq!(got, ty, "{name} t={} {}", dp.time, m["name"]);
                 }
-                let buffers = sc.cell.station_ids().filter(|&s| sc.station(s).kind == StationKind::Buffer);
+                let buffers = sc.cell().station_ids().filter(|&s| sc.station(s).kind == StationKind::Buffer);
                 for (b, s) in v["buffers"].as_array().unwrap().iter().zip(buffers) {
                     for t in sc.type_ids() {
                         let prefix = format!("{}#", sc.wp_type(t).name);
@@ -344,7 +346,7 @@ mod tests {
         };
         let mine = ev.iter().filter(|e| r0(&e.kind));
         // The first transfer of robot 0 that starts with an empty leg.
-        let spec = &sc.robots[0];
+        let spec = &sc.robots()[0];
         let times: Vec<Tick> = mine.map(|e| e.t).collect();
         let (t0, t2, t4) =
             times.chunks(3).map(|c| (c[0], c[1], c[2])).find(|&(t0, t2, _)| t2 - spec.pick > t0).unwrap();

@@ -31,7 +31,7 @@ impl<'a> Names<'a> {
             stations: sc.station_names(),
             robots: sc.robot_ids().map(|r| (sc.robot(r).name.as_str(), r)).collect(),
             types: sc.type_ids().map(|t| (sc.wp_type(t).name.as_str(), t)).collect(),
-            links: sc.cell.link_ids().fold(HashMap::new(), |mut m, l| {
+            links: sc.cell().link_ids().fold(HashMap::new(), |mut m, l| {
                 m.entry((sc.link(l).from, sc.link(l).to)).or_insert_with(Vec::new).push(l);
                 m
             }),
@@ -81,7 +81,7 @@ impl Names<'_> {
     }
 
     fn action(&self, v: &Value, sc: &Scenario, robot: RobotId) -> Result<Option<Move>, String> {
-        let sc_name = sc.name.as_str();
+        let sc_name = sc.name();
         let a = field(v, "action")?;
         if a.as_str() == Some("wait") {
             return Ok(None);
@@ -124,7 +124,7 @@ fn end_reason(s: &str) -> Result<EndReason, String> {
 }
 
 fn event(v: &Value, n: &Names, scenario: &Scenario) -> Result<TraceEvent, String> {
-    let sc = scenario.name.as_str();
+    let sc = scenario.name();
     let t = int(v, "t")?;
     let kind = match text(v, "ev")? {
         "release" => {
@@ -197,12 +197,12 @@ pub fn parse(src: &str, path: &Path, sc: &Scenario) -> Result<LoadedTrace, Inval
         return Err(at(hl, format!("trace version {version}; this rmc reads version {TRACE_VERSION}")));
     }
     let name = text(&h, "scenario").map_err(|e| at(hl, format!("header: {e}")))?;
-    if name != sc.name {
+    if name != sc.name() {
         return Err(at(
             hl,
             format!(
                 "the trace is of scenario \"{name}\", not of \"{}\"; give the scenario it was recorded on",
-                sc.name
+                sc.name()
             ),
         ));
     }

@@ -99,7 +99,7 @@ pub fn replay(args: &ReplayArgs) -> Result<()> {
     let tr = read_trace(&args.trace, &sc)?;
     if let Some(out) = &args.html {
         let run = Run { label: label(&args.trace), seed: tr.seed, events: &tr.events };
-        let title = format!("{} · {} · seed {}", sc.name, run.label, tr.seed);
+        let title = format!("{} · {} · seed {}", sc.name(), run.label, tr.seed);
         write_atomic(out, html(&sc, &title, &[run]).as_bytes())?;
     }
     if let Some(t) = args.state_at {
@@ -114,7 +114,7 @@ pub fn replay(args: &ReplayArgs) -> Result<()> {
         println!(
             "{}: scenario {}, seed {}, {} events, last at {end} ticks",
             args.trace.display(),
-            sc.name,
+            sc.name(),
             tr.seed,
             tr.events.len()
         );
@@ -157,7 +157,7 @@ pub fn compare(args: &CompareArgs) -> Result<()> {
     let a = read_trace(&args.a, &sc)?;
     let b = read_trace(&args.b, &sc)?;
     let (la, lb) = (label(&args.a), label(&args.b));
-    let title = format!("{} · {la} vs {lb}", sc.name);
+    let title = format!("{} · {la} vs {lb}", sc.name());
     let runs = [
         Run { label: la, seed: a.seed, events: &a.events },
         Run { label: lb, seed: b.seed, events: &b.events },

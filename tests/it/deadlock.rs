@@ -41,8 +41,8 @@ fn srmc_cross_blocking_is_a_deadlock() {
 
     // The deadlock is declared when the last processing ends: WP2 on M2.
     let irb = sc.robot_ids().find(|&r| sc.robot(r).name == "irb1400").unwrap();
-    let (ib2, m2) = (sc.cell.station_by_name("IB2").unwrap(), sc.cell.station_by_name("M2").unwrap());
-    let link = sc.cell.link_ids().find(|&l| sc.link(l).from == ib2 && sc.link(l).to == m2).unwrap();
+    let (ib2, m2) = (sc.cell().station_by_name("IB2").unwrap(), sc.cell().station_by_name("M2").unwrap());
+    let link = sc.cell().link_ids().find(|&l| sc.link(l).from == ib2 && sc.link(l).to == m2).unwrap();
     let wp2 = sc.type_ids().find(|&t| sc.wp_type(t).name == "WP2").unwrap();
     let rob = sc.robot(irb);
     let expected = sc.travel(irb, rob.home, ib2)

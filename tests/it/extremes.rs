@@ -7,7 +7,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use rmc_engine::policy::{run, Baseline};
-use rmc_engine::scenario::MAX_QUANTITY;
+use rmc_engine::scenario::{Limits, MAX_QUANTITY};
 use rmc_engine::{EndReason, Scenario, Sim, SimConfig};
 
 use crate::physics::check_trace;
@@ -29,9 +29,8 @@ fn peak_rss_kb() -> u64 {
 #[test]
 fn a_trillion_workpieces_cost_no_memory() {
     let srmc = scenario("scenarios/srmc.ron");
-    let mut sc = srmc.with_target(1_000_000_000_000);
-    sc.limits.decisions = 20_000;
-    let sc = Arc::new(sc);
+    let sc = srmc.with_target(1_000_000_000_000);
+    let sc = Arc::new(sc.with_limits(Limits { decisions: 20_000, ..sc.limits() }).unwrap());
     let before = peak_rss_kb();
     for policy in [Baseline::Random, Baseline::Fifo, Baseline::Greedy] {
         let mut sim = Sim::new(Arc::clone(&sc), SimConfig::default());
@@ -65,7 +64,7 @@ fn largest_quantity_with_interval_releases_runs() {
         )
         .replace("limits: (time: 7200.0, decisions: 100000)", "limits: (time: 30.0, decisions: 100000)");
     let sc = Arc::new(Scenario::from_ron(&src, "srmc-flood.ron").unwrap());
-    assert_eq!(sc.types[0].quantity, MAX_QUANTITY);
+    assert_eq!(sc.types()[0].quantity, MAX_QUANTITY);
     for policy in Baseline::ALL {
         let mut sim = Sim::new(Arc::clone(&sc), SimConfig::default());
         let end = run(&mut sim, 1, &mut Checked(policy.controller())).unwrap();
@@ -129,7 +128,7 @@ fn thousands_of_stations_validate_and_run_quickly() {
     let t = Instant::now();
     let sc = Arc::new(Scenario::from_ron(&src, "chain.ron").unwrap_or_else(|e| panic!("{e}")));
     let validate = t.elapsed();
-    assert_eq!(sc.cell.station_count(), 2002);
+    assert_eq!(sc.cell().station_count(), 2002);
     let t = Instant::now();
     for policy in [Baseline::Random, Baseline::Fifo] {
         let (jsonl, sim) = traced(&sc, policy, 1);
@@ -147,7 +146,7 @@ fn many_types_validate_quickly() {
     let src = chain(200, 100);
     let t = Instant::now();
     let sc = Scenario::from_ron(&src, "chain.ron").unwrap_or_else(|e| panic!("{e}"));
-    assert_eq!(sc.types.len(), 100);
+    assert_eq!(sc.types().len(), 100);
     assert!(t.elapsed().as_secs() < 10, "validation took {:?}", t.elapsed());
 }
 
@@ -174,7 +173,7 @@ fn durations_and_limits_at_the_cap_do_not_overflow() {
         limits: (time: 1e9, decisions: 18446744073709551615),
     )"#;
     let sc = Arc::new(Scenario::from_ron(src, "cap.ron").unwrap_or_else(|e| panic!("{e}")));
-    assert_eq!(sc.limits.time, 1_000_000_000_000);
+    assert_eq!(sc.limits().time, 1_000_000_000_000);
     for policy in Baseline::ALL {
         let (jsonl, sim) = traced(&sc, policy, 9);
         sim.check_invariants().unwrap();

@@ -14,7 +14,7 @@ mod common;
 fn generated_line_cells_finish_under_every_policy() {
     for stations in [10, 100] {
         let sc = common::line_cell(stations);
-        assert_eq!(sc.cell.station_count(), if stations == 10 { 11 } else { 102 });
+        assert_eq!(sc.cell().station_count(), if stations == 10 { 11 } else { 102 });
         let mut sim = Sim::new(Arc::clone(&sc), SimConfig::default());
         for policy in Baseline::ALL {
             let end = run(&mut sim, 2, policy.controller().as_mut()).unwrap();

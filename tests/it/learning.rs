@@ -232,7 +232,7 @@ fn a_central_agent_decides_for_every_robot() {
     assert_eq!(policy.agents.len(), 1);
     // Its input carries the acting robot: the layout's features plus one flag per robot.
     let layout = rmc_engine::ObsLayout::new(&sc);
-    assert_eq!(policy.agents[0].obs_dim, layout.len() + sc.robots.len());
+    assert_eq!(policy.agents[0].obs_dim, layout.len() + sc.robots().len());
     assert!(a.lines.iter().any(|l| l.contains("agent: 0")));
 }
 

@@ -45,7 +45,7 @@ fn buffer_hops(jsonl: &str, buffers: &[&str]) -> (usize, usize, usize) {
 #[test]
 fn greedy_reaches_the_target_between_linked_buffers() {
     let sc = scenario(CELL);
-    let parts: u64 = sc.types.iter().map(|t| t.quantity).sum();
+    let parts: u64 = sc.types().iter().map(|t| t.quantity).sum();
     for seed in 0..20 {
         let (jsonl, sim) = traced(&sc, Baseline::Greedy, seed);
         assert_eq!(sim.outcome().unwrap().as_str(), "target_reached", "seed {seed}");

@@ -11,6 +11,7 @@ use std::time::Duration;
 
 use proptest::prelude::*;
 use rmc_engine::policy::{run, Baseline};
+use rmc_engine::scenario::Limits;
 use rmc_engine::{Scenario, Sim, SimConfig};
 
 use crate::cellgen::config;
@@ -314,10 +315,10 @@ fn check_text(src: &str) -> Result<(), String> {
         }
         Ok(sc) => {
             // Briefly: a mutant may ask for a trillion parts or a day of 1 ms releases.
-            let mut sc = sc;
-            sc.limits.decisions = sc.limits.decisions.min(300);
-            sc.limits.time = sc.limits.time.min(3_600_000);
-            let small = sc.types.iter().all(|t| t.quantity <= 1000);
+            let limits = sc.limits();
+            let brief = Limits { decisions: limits.decisions.min(300), time: limits.time.min(3_600_000) };
+            let sc = sc.with_limits(brief).map_err(|e| e.to_string())?;
+            let small = sc.types().iter().all(|t| t.quantity <= 1000);
             let sc = Arc::new(sc);
             let (jsonl, _) = checked_episode(&sc, 1, 2, small).map_err(|e| e.to_string())?;
             if small {

@@ -98,7 +98,7 @@ impl State<'_> {
         }
         let Some(name) = self.available(l.from, mv.ty.index()) else { return false };
         let wp = &self.wps[name];
-        let def = &sc.types[wp.ty];
+        let def = &sc.types()[wp.ty];
         match st.kind {
             StationKind::Machine => def.route.get(wp.step).is_some_and(|alts| alts.contains(&b)),
             StationKind::Buffer => true,
@@ -179,20 +179,20 @@ pub fn check_trace(sc: &Scenario, jsonl: &str) -> Result<Replay> {
     let station = sc.station_names();
     let robot: HashMap<&str, RobotId> = sc.robot_ids().map(|r| (sc.robot(r).name.as_str(), r)).collect();
     let ty_of: HashMap<&str, usize> =
-        sc.types.iter().enumerate().map(|(i, t)| (t.name.as_str(), i)).collect();
+        sc.types().iter().enumerate().map(|(i, t)| (t.name.as_str(), i)).collect();
     let st = |name: &str| station.get(name).copied().ok_or_else(|| anyhow!("unknown station {name}"));
     let ty_named = |name: &str| ty_of.get(name).copied().ok_or_else(|| anyhow!("unknown type {name}"));
 
     let mut s = State {
         sc,
         wps: HashMap::new(),
-        robots: sc.robots.iter().map(|r| RobotSt { pos: r.home, transfer: None }).collect(),
-        occupancy: vec![0u32; sc.cell.station_count()],
-        reserved: vec![0u32; sc.cell.station_count()],
+        robots: sc.robots().iter().map(|r| RobotSt { pos: r.home, transfer: None }).collect(),
+        occupancy: vec![0u32; sc.cell().station_count()],
+        reserved: vec![0u32; sc.cell().station_count()],
     };
     let mut processing: HashMap<StationId, (String, Tick)> = HashMap::new();
-    let mut released = vec![0u64; sc.types.len()];
-    let mut completed = vec![0u64; sc.types.len()];
+    let mut released = vec![0u64; sc.types().len()];
+    let mut completed = vec![0u64; sc.types().len()];
     let mut decisions = 0u64;
     // The line that must come next: (event, field, its value), and why.
     let mut expect: Option<(&str, &str, String, &str)> = None;
@@ -203,7 +203,7 @@ pub fn check_trace(sc: &Scenario, jsonl: &str) -> Result<Replay> {
     // been asked (CELL-MODEL.md §4), so a missed one means feasibility went stale.
     let mut last_event_line = 0usize;
     let mut instant_has_events = false;
-    let mut last_decide = vec![0usize; sc.robots.len()];
+    let mut last_decide = vec![0usize; sc.robots().len()];
     let all_asked = |s: &State, last_event_line: usize, last_decide: &[usize], t: Tick| -> Result<()> {
         for r in sc.robot_ids() {
             ensure!(
@@ -222,7 +222,7 @@ pub fn check_trace(sc: &Scenario, jsonl: &str) -> Result<Replay> {
     let header: Value = serde_json::from_str(lines.next().context("empty trace")?)?;
     ensure!(text(&header, "ev")? == "header", "first line is not the header");
     ensure!(num(&header, "version")? == 1 && num(&header, "tick_ms")? == 1, "bad header {header}");
-    ensure!(text(&header, "scenario")? == sc.name, "header names another scenario");
+    ensure!(text(&header, "scenario")? == sc.name(), "header names another scenario");
     num(&header, "seed")?;
 
     for (i, line) in lines.enumerate() {
@@ -233,7 +233,7 @@ pub fn check_trace(sc: &Scenario, jsonl: &str) -> Result<Replay> {
         let at = || format!("line {lineno} (t={t}, {ev})");
         ensure!(ended.is_none(), "{}: event after episode_end", at());
         ensure!(t >= clock, "{}: clock went back from {clock}", at());
-        ensure!(t <= sc.limits.time, "{}: past the time limit {}", at(), sc.limits.time);
+        ensure!(t <= sc.limits().time, "{}: past the time limit {}", at(), sc.limits().time);
         if let Some((want, key, who, why)) = expect.take() {
             let got = v.get(key).and_then(Value::as_str).unwrap_or("");
             ensure!(ev == want && got == who, "{}: expected {want} of {who} ({why})", at());
@@ -251,7 +251,7 @@ pub fn check_trace(sc: &Scenario, jsonl: &str) -> Result<Replay> {
             "release" => {
                 let name = text(&v, "wp")?.to_owned();
                 let ty = ty_named(text(&v, "type")?)?;
-                let def = &sc.types[ty];
+                let def = &sc.types()[ty];
                 let s_at = st(text(&v, "station")?)?;
                 ensure!(s_at == def.source, "{}: released away from its source", at());
                 let k = released[ty];
@@ -282,7 +282,7 @@ pub fn check_trace(sc: &Scenario, jsonl: &str) -> Result<Replay> {
                 ensure!(s.robots[r.index()].transfer.is_none(), "{}: a busy robot decided", at());
                 ensure!(s.any_feasible(r), "{}: asked a robot that has no feasible move", at());
                 decisions += 1;
-                ensure!(decisions <= sc.limits.decisions, "{}: past the decision limit", at());
+                ensure!(decisions <= sc.limits().decisions, "{}: past the decision limit", at());
                 last_decide[r.index()] = lineno;
                 let action = field(&v, "action")?;
                 if action.as_str() == Some("wait") {
@@ -290,7 +290,7 @@ pub fn check_trace(sc: &Scenario, jsonl: &str) -> Result<Replay> {
                     let pending = s.robots.iter().any(|r| r.transfer.is_some())
                         || !processing.is_empty()
                         || sc
-                            .types
+                            .types()
                             .iter()
                             .zip(&released)
                             .any(|(d, &n)| d.interval.is_some() && n < d.quantity);
@@ -339,8 +339,8 @@ pub fn check_trace(sc: &Scenario, jsonl: &str) -> Result<Replay> {
                     "{}: {name} jumps the queue ({first:?} first)",
                     at()
                 );
-                let def = &sc.types[wp.ty];
-                let link_ok = sc.cell.link_ids().any(|l| {
+                let def = &sc.types()[wp.ty];
+                let link_ok = sc.cell().link_ids().any(|l| {
                     let l = sc.link(l);
                     l.from == from
                         && l.to == to
@@ -485,7 +485,7 @@ pub fn check_trace(sc: &Scenario, jsonl: &str) -> Result<Replay> {
             "complete" => {
                 let name = text(&v, "wp")?;
                 let wp = s.wps.get_mut(name).context("unknown workpiece")?;
-                let def = &sc.types[wp.ty];
+                let def = &sc.types()[wp.ty];
                 ensure!(text(&v, "type")? == def.name, "{}: wrong type", at());
                 ensure!(wp.place == Place::At(def.sink), "{}: completed away from its sink", at());
                 ensure!(wp.step == def.route.len(), "{}: completed before its route", at());
@@ -496,7 +496,7 @@ pub fn check_trace(sc: &Scenario, jsonl: &str) -> Result<Replay> {
                 let reason = text(&v, "reason")?.to_owned();
                 let makespan = num(&v, "makespan")?;
                 ensure!(makespan == t, "{}: makespan is not the end time", at());
-                for (ty, def) in sc.types.iter().enumerate() {
+                for (ty, def) in sc.types().iter().enumerate() {
                     ensure!(
                         released[ty] == due(def, t),
                         "{}: {} of {} released, {} due",
@@ -506,7 +506,7 @@ pub fn check_trace(sc: &Scenario, jsonl: &str) -> Result<Replay> {
                         due(def, t)
                     );
                 }
-                let target = sc.types.iter().zip(&completed).all(|(d, &c)| c == d.quantity);
+                let target = sc.types().iter().zip(&completed).all(|(d, &c)| c == d.quantity);
                 if matches!(reason.as_str(), "deadlock" | "time_limit") && instant_has_events {
                     all_asked(&s, last_event_line, &last_decide, t)?;
                 }
@@ -523,7 +523,7 @@ pub fn check_trace(sc: &Scenario, jsonl: &str) -> Result<Replay> {
                         );
                         ensure!(processing.is_empty(), "{}: deadlock while a machine processes", at());
                         ensure!(
-                            sc.types.iter().zip(&released).all(|(d, &n)| n == d.quantity),
+                            sc.types().iter().zip(&released).all(|(d, &n)| n == d.quantity),
                             "{}: deadlock with releases pending",
                             at()
                         );
@@ -536,9 +536,9 @@ pub fn check_trace(sc: &Scenario, jsonl: &str) -> Result<Replay> {
                             );
                         }
                     }
-                    "time_limit" => ensure!(t == sc.limits.time, "{}: time_limit before the limit", at()),
+                    "time_limit" => ensure!(t == sc.limits().time, "{}: time_limit before the limit", at()),
                     "decision_limit" => ensure!(
-                        decisions == sc.limits.decisions,
+                        decisions == sc.limits().decisions,
                         "{}: decision_limit after {decisions} decisions",
                         at()
                     ),

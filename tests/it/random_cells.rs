@@ -76,7 +76,7 @@ fn episode(
         }
         let g = GraphObs::new(&sim);
         prop_assert!(g.nodes.iter().all(|v| (0.0..=1.0).contains(v)), "a graph node feature out of [0, 1]");
-        prop_assert_eq!(g.nodes.len(), sc.cell.station_count() * g.node_width);
+        prop_assert_eq!(g.nodes.len(), sc.cell().station_count() * g.node_width);
         clock = sim.now();
         match step.status {
             Status::Done(reason) => {
@@ -86,7 +86,7 @@ fn episode(
             }
             Status::Decide(dp) => {
                 prop_assert_eq!(sim.decision(), Some(dp));
-                prop_assert!(steps <= sc.limits.decisions, "more decisions than the limit");
+                prop_assert!(steps <= sc.limits().decisions, "more decisions than the limit");
                 if mischief {
                     let n = sc.robot(dp.robot).actions.len();
                     let mut refused = vec![Action::Move(n), Action::Move(usize::MAX)];
@@ -133,7 +133,7 @@ pub fn check_cell(ron: &str, seed: u64, wait: u64) -> Result<(), TestCaseError> 
         Arc::new(Scenario::from_ron(ron, "generated.ron").map_err(|e| TestCaseError::fail(e.to_string()))?);
 
     // Generous limits: the generator's (20,000 s, 1,500 decisions), or a file's of an hour or more.
-    let generous = sc.limits.time >= 3_600_000 && sc.limits.decisions >= 1500;
+    let generous = sc.limits().time >= 3_600_000 && sc.limits().decisions >= 1500;
     let (jsonl, sim) = checked_episode(&sc, seed, wait, true)?;
     let replay = check_trace(&sc, &jsonl).map_err(|e| TestCaseError::fail(format!("{e:#}")))?;
     let outcome = sim.outcome().unwrap();

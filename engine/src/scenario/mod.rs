@@ -60,7 +60,11 @@ pub(crate) fn travel_ticks(pa: (f64, f64), pb: (f64, f64), speed: f64) -> Tick {
     }
 }
 
-/// When an episode is truncated.
+/// The longest time limit a scenario may give: 1e9 s, in ticks.
+pub const MAX_TIME_LIMIT: Tick = 1_000_000_000_000;
+
+/// When an episode is truncated. A [`Scenario`] holds only limits that
+/// [`Scenario::with_limits`] accepts: both at least 1, the time at most [`MAX_TIME_LIMIT`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Limits {
     pub time: Tick,
@@ -68,15 +72,18 @@ pub struct Limits {
 }
 
 /// A validated cell and its workload: everything the engine needs, nothing it must check again.
+///
+/// The fields are private beside the indexes derived from them: read them through the
+/// accessors, and change a validated scenario only through the checked `with_*` methods.
 #[derive(Clone, Debug)]
 pub struct Scenario {
-    pub name: String,
-    pub description: Option<String>,
-    pub cell: Cell,
-    pub robots: Vec<Robot>,
-    pub types: Vec<WpTypeDef>,
-    pub limits: Limits,
-    pub reward: RewardSpec,
+    pub(crate) name: String,
+    pub(crate) description: Option<String>,
+    pub(crate) cell: Cell,
+    pub(crate) robots: Vec<Robot>,
+    pub(crate) types: Vec<WpTypeDef>,
+    pub(crate) limits: Limits,
+    pub(crate) reward: RewardSpec,
     /// Processing time per (station, type): `process[station * types + type]`.
     process: Vec<Option<Dist>>,
     /// For each station, the robots with a link from or to it, ascending.
@@ -108,6 +115,63 @@ impl Scenario {
             t.quantity = n.clamp(1, MAX_QUANTITY);
         }
         s
+    }
+
+    /// The same cell with other truncation limits, or an error (one, named by the scenario's
+    /// name) if a limit is 0 or the time limit exceeds [`MAX_TIME_LIMIT`]: the bounds that
+    /// validation gives a file's `limits`.
+    pub fn with_limits(&self, limits: Limits) -> Result<Scenario, ScenarioErrors> {
+        let reason = if limits.time == 0 {
+            Some(("time limit", limits.time, "the time limit must be > 0"))
+        } else if limits.time > MAX_TIME_LIMIT {
+            Some(("time limit", limits.time, "larger than the 1e12 ticks (1e9 s) a scenario may give"))
+        } else if limits.decisions == 0 {
+            Some(("decision limit", 0, "the decision limit must be > 0"))
+        } else {
+            None
+        };
+        if let Some((what, value, reason)) = reason {
+            let kind = ErrorKind::BadNumber { what: what.into(), value: value as f64, reason };
+            return Err(ScenarioErrors(vec![ScenarioError { file: self.name.clone(), pos: None, kind }]));
+        }
+        let mut s = self.clone();
+        s.limits = limits;
+        Ok(s)
+    }
+
+    /// The scenario's name, as its file gives it.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The file's description, if it gives one.
+    pub fn description(&self) -> Option<&str> {
+        self.description.as_deref()
+    }
+
+    /// The cell graph: stations and links.
+    pub fn cell(&self) -> &Cell {
+        &self.cell
+    }
+
+    /// The robots, in scenario order (index = [`RobotId::index`]).
+    pub fn robots(&self) -> &[Robot] {
+        &self.robots
+    }
+
+    /// The workpiece types, in scenario order (index = [`WpType::index`]).
+    pub fn types(&self) -> &[WpTypeDef] {
+        &self.types
+    }
+
+    /// When an episode is truncated.
+    pub fn limits(&self) -> Limits {
+        self.limits
+    }
+
+    /// The extrinsic reward the file gives.
+    pub fn reward(&self) -> &RewardSpec {
+        &self.reward
     }
 
     pub fn station(&self, id: StationId) -> &Station {
@@ -218,6 +282,30 @@ impl Scenario {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn with_limits_checks_what_validation_checks() {
+        let src = include_str!("../../../scenarios/srmc.ron");
+        let sc = Scenario::from_ron(src, "srmc.ron").unwrap();
+        assert_eq!(sc.limits(), Limits { time: 7_200_000, decisions: 100_000 });
+        let ok = sc.with_limits(Limits { time: MAX_TIME_LIMIT, decisions: 1 }).unwrap();
+        assert_eq!(ok.limits(), Limits { time: MAX_TIME_LIMIT, decisions: 1 });
+        assert_eq!(ok.name(), "srmc");
+        assert_eq!(sc.limits().time, 7_200_000, "the original is unchanged");
+        let msg = |l| sc.with_limits(l).unwrap_err().to_string();
+        assert_eq!(
+            msg(Limits { time: 0, decisions: 1 }),
+            "srmc: time limit is 0: the time limit must be > 0"
+        );
+        assert_eq!(
+            msg(Limits { time: 1, decisions: 0 }),
+            "srmc: decision limit is 0: the decision limit must be > 0"
+        );
+        assert_eq!(
+            msg(Limits { time: MAX_TIME_LIMIT + 1, decisions: 1 }),
+            "srmc: time limit is 1000000000001: larger than the 1e12 ticks (1e9 s) a scenario may give"
+        );
+    }
 
     /// The exact tick count for whole-micrometre positions and a whole mm/s speed: the least
     /// `t` with `t * speed >= euclid` in micrometres, in integers.
