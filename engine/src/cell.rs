@@ -7,8 +7,12 @@ use crate::time::Tick;
 macro_rules! typed_id {
     ($(#[$m:meta])* $name:ident) => {
         $(#[$m])*
+        ///
+        /// Only the engine makes ids, from a validated scenario, so an id always names an
+        /// entry of its scenario's tables; the outside reads [`Self::index`] and asks the
+        /// scenario for an id by index (`Scenario::robot_id` and the like: checked).
         #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
-        pub struct $name(pub u32);
+        pub struct $name(pub(crate) u32);
 
         impl $name {
             /// The id as an index into the scenario's tables.
@@ -182,6 +186,16 @@ impl Cell {
 
     pub fn links(&self) -> impl Iterator<Item = &Link> + '_ {
         self.graph.edge_weights()
+    }
+
+    /// The station at `index` (node order), if the cell has that many.
+    pub fn station_id(&self, index: usize) -> Option<StationId> {
+        (index < self.graph.node_count()).then_some(StationId(index as u32))
+    }
+
+    /// The link at `index` (edge order), if the cell has that many.
+    pub fn link_id(&self, index: usize) -> Option<LinkId> {
+        (index < self.graph.edge_count()).then_some(LinkId(index as u32))
     }
 
     pub fn station_by_name(&self, name: &str) -> Option<StationId> {

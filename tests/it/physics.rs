@@ -444,7 +444,7 @@ pub fn check_trace(sc: &Scenario, jsonl: &str) -> Result<Replay> {
                     at()
                 );
                 let wp = &s.wps[&name];
-                let ty = rmc_engine::WpType(wp.ty as u32);
+                let ty = sc.type_id(wp.ty).context("no such type")?;
                 ensure!(until >= t, "{}: processing ends before it starts", at());
                 let d = until - t;
                 match sc.process_time(s_at, ty).context("no processing time")? {

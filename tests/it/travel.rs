@@ -4,7 +4,7 @@
 use std::sync::Arc;
 
 use rmc_engine::policy::Baseline;
-use rmc_engine::{RobotId, Scenario, StationId};
+use rmc_engine::Scenario;
 
 use crate::physics::{check_trace, travel};
 use crate::traced;
@@ -28,8 +28,8 @@ fn whole_tick_distances_take_exactly_that_many_ticks() {
         ],
     )"#;
     let sc = Arc::new(Scenario::from_ron(src, "boundary.ron").unwrap());
-    let r = RobotId(0);
-    let [inp, m, out] = [0, 1, 2].map(StationId);
+    let r = sc.robot_id(0).unwrap();
+    let [inp, m, out] = [0, 1, 2].map(|i| sc.cell().station_id(i).unwrap());
     assert_eq!(sc.travel(r, inp, m), 400);
     assert_eq!(sc.travel(r, m, out), 300);
     assert_eq!(sc.travel(r, out, inp), 500);

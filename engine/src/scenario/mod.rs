@@ -190,6 +190,16 @@ impl Scenario {
         &self.types[id.index()]
     }
 
+    /// The robot at `index` in scenario order, if there is one.
+    pub fn robot_id(&self, index: usize) -> Option<RobotId> {
+        (index < self.robots.len()).then_some(RobotId(index as u32))
+    }
+
+    /// The workpiece type at `index` in scenario order, if there is one.
+    pub fn type_id(&self, index: usize) -> Option<WpType> {
+        (index < self.types.len()).then_some(WpType(index as u32))
+    }
+
     pub fn robot_ids(&self) -> impl ExactSizeIterator<Item = RobotId> {
         (0..self.robots.len() as u32).map(RobotId)
     }
@@ -282,6 +292,25 @@ impl Scenario {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn ids_by_index_are_checked() {
+        let src = include_str!("../../../scenarios/srmc.ron");
+        let sc = Scenario::from_ron(src, "srmc.ron").unwrap();
+        assert_eq!(sc.robot_id(1).map(|r| sc.robot(r).name.as_str()), Some("irb1400"));
+        assert_eq!(sc.robot_id(2), None);
+        assert_eq!(sc.type_id(1).map(|t| sc.wp_type(t).name.as_str()), Some("WP2"));
+        assert_eq!(sc.type_id(2), None);
+        assert_eq!(sc.cell().station_id(5).map(|s| sc.station(s).name.as_str()), Some("OB"));
+        assert_eq!(sc.cell().station_id(6), None);
+        let last = sc.cell().link_id(7).map(|l| sc.link(l)).map(|l| (l.from.index(), l.to.index()));
+        assert_eq!(last, Some((4, 5)), "M3 -> OB");
+        assert_eq!(sc.cell().link_id(8), None);
+        for (i, r) in sc.robot_ids().enumerate() {
+            assert_eq!(sc.robot_id(i), Some(r));
+            assert_eq!(r.index(), i);
+        }
+    }
 
     #[test]
     fn with_limits_checks_what_validation_checks() {
