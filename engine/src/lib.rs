@@ -39,7 +39,6 @@ pub use metrics::EpisodeMetrics;
 pub use observe::{GraphObs, ObsLayout};
 pub use plan::{Plan, PlanError, PlanPolicy, Timing};
 pub use policy::{Baseline, Controller};
-pub use queue::EventQueue;
 pub use reward::RewardSpec;
 pub use scenario::{ErrorKind, Scenario, ScenarioError, ScenarioErrors};
 pub use sim::{Action, ActionError, DecisionPoint, EndReason, Sim, SimConfig, Status, Step};

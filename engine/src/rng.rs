@@ -33,7 +33,7 @@ pub fn stream(seed: u64, name: &str) -> ChaCha8Rng {
 /// state and buffer, which lie on several.
 #[derive(Clone, Copy, Debug)]
 #[repr(align(64))]
-pub struct Draws {
+pub(crate) struct Draws {
     buf: [u64; Draws::LEN],
     /// The next unread entry of `buf` (`LEN` when empty).
     pos: usize,
@@ -46,18 +46,18 @@ impl Default for Draws {
 }
 
 impl Draws {
-    pub const LEN: usize = 7;
+    pub(crate) const LEN: usize = 7;
 
     /// The draws as a generator that refills from `rng`.
     #[inline]
-    pub fn with<'a>(&'a mut self, rng: &'a mut ChaCha8Rng) -> Buffered<'a> {
+    pub(crate) fn with<'a>(&'a mut self, rng: &'a mut ChaCha8Rng) -> Buffered<'a> {
         Buffered { draws: self, rng }
     }
 }
 
 /// [`Draws`] and the stream that fills them; only `next_u64` may be used (debug-checked).
 #[derive(Debug)]
-pub struct Buffered<'a> {
+pub(crate) struct Buffered<'a> {
     draws: &'a mut Draws,
     rng: &'a mut ChaCha8Rng,
 }

@@ -3,8 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use rmc_engine::scenario::span::{Locator, Seg};
-use rmc_engine::scenario::{syntax, text};
+use rmc_engine::scenario::{locate, syntax, text, Seg};
 use rmc_engine::RewardSpec;
 
 use crate::gm::GmConfig;
@@ -299,13 +298,12 @@ impl TrainConfig {
                 message: format!("syntax error: {}", syntax::describe(&e, src, CONFIG_WORDS)),
             }])
         })?;
-        let loc = Locator::new(src);
         let errs: Vec<ConfigError> = cfg
             .problems()
             .into_iter()
             .map(|(path, message)| ConfigError {
                 file: file.into(),
-                pos: loc.locate(&path).map(|p| (p.line, p.col)),
+                pos: locate(src, &path).map(|p| (p.line, p.col)),
                 message,
             })
             .collect();
@@ -322,7 +320,6 @@ impl TrainConfig {
     pub fn check_cell(&self, src: &str, file: &str, cell: &rmc_engine::Scenario) -> Result<(), ConfigErrors> {
         let Some(c) = &self.curriculum else { return Ok(()) };
         let Some(smallest) = cell.types().iter().min_by_key(|t| t.quantity) else { return Ok(()) };
-        let loc = Locator::new(src);
         let errs: Vec<ConfigError> = c
             .targets
             .iter()
@@ -330,8 +327,7 @@ impl TrainConfig {
             .filter(|(_, &t)| t > smallest.quantity)
             .map(|(i, &t)| ConfigError {
                 file: file.into(),
-                pos: loc
-                    .locate(&[Seg::Field("curriculum"), Seg::Field("targets"), Seg::Index(i)])
+                pos: locate(src, &[Seg::Field("curriculum"), Seg::Field("targets"), Seg::Index(i)])
                     .map(|p| (p.line, p.col)),
                 message: format!(
                     "curriculum target {t} exceeds the quantity of type {} ({}) in \"{}\"",
@@ -351,7 +347,7 @@ impl TrainConfig {
     /// Where `field` (a top-level field, such as `scenario`) is written in `src`: line and
     /// column of its value.
     pub fn position(src: &str, field: &'static str) -> Option<(usize, usize)> {
-        Locator::new(src).locate(&[Seg::Field(field)]).map(|p| (p.line, p.col))
+        locate(src, &[Seg::Field(field)]).map(|p| (p.line, p.col))
     }
 
     /// Every out-of-range value, with its path.

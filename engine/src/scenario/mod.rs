@@ -2,7 +2,7 @@
 //! only form the engine runs.
 
 mod error;
-pub mod span;
+mod span;
 pub mod spec;
 pub mod syntax;
 pub mod text;
@@ -11,6 +11,7 @@ mod validate;
 use std::collections::HashMap;
 
 pub use error::{ErrorKind, ScenarioError, ScenarioErrors};
+pub use span::{Pos, Seg};
 pub use spec::ScenarioSpec;
 
 use crate::cell::{Cell, Link, LinkId, Robot, RobotId, Station, StationId, WpType, WpTypeDef};
@@ -62,6 +63,14 @@ pub(crate) fn travel_ticks(pa: (f64, f64), pb: (f64, f64), speed: f64) -> Tick {
 
 /// The longest time limit a scenario may give: 1e9 s, in ticks.
 pub const MAX_TIME_LIMIT: Tick = 1_000_000_000_000;
+
+/// Where the value at `path` (from the document's root: `[Field("types"), Index(1)]` for
+/// `types[1]`) starts in the RON text `src`, or its deepest ancestor that `src` holds; `None`
+/// when `src` holds no value at all. For messages about files that `ron` accepted, which keeps
+/// no positions: validation uses it for scenarios, and the learners for training configs.
+pub fn locate(src: &str, path: &[Seg]) -> Option<Pos> {
+    span::Locator::new(src).locate(path)
+}
 
 /// When an episode is truncated. A [`Scenario`] holds only limits that
 /// [`Scenario::with_limits`] accepts: both at least 1, the time at most [`MAX_TIME_LIMIT`].
