@@ -67,12 +67,9 @@ fn main() -> ExitCode {
         Err(e) if is_broken_pipe(&e) => ExitCode::SUCCESS,
         Err(e) => {
             if let Some(inv) = e.downcast_ref::<InvalidInput>() {
-                // Scenario errors come pre-formatted, one "error: …" per line.
-                let msg = inv.to_string();
-                if msg.starts_with("error: ") {
-                    eprintln!("{msg}");
-                } else {
-                    eprintln!("error: {msg}");
+                // One problem a line (a scenario's or a config's error list), each said as one.
+                for line in inv.to_string().split('\n') {
+                    eprintln!("error: {line}");
                 }
                 ExitCode::from(2)
             } else {

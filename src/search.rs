@@ -26,7 +26,7 @@ pub fn run(
     plan: Option<&Path>,
 ) -> Result<SearchResult> {
     let found = search(policy, sc, SEARCH_EPISODE_SEED, samples, temperature, SEARCH_SEED)
-        .map_err(|e| anyhow::anyhow!("search failed: {e}"))?;
+        .map_err(|e| anyhow::anyhow!("search failed: {}", e.chain()))?;
     if let Some(p) = plan {
         let Some((_, _, best)) = &found.best else {
             anyhow::bail!("no sample of {samples} reached the target; no plan written to {}", p.display());

@@ -95,7 +95,7 @@ struct CsvRecorder {
 }
 
 fn io_err(e: std::io::Error) -> LearnError {
-    LearnError::Io(e.to_string())
+    LearnError::Io(e)
 }
 
 /// One CSV record, quoted where a field needs it (a type name with a comma), with its newline.
@@ -355,7 +355,7 @@ pub fn train(args: &TrainArgs) -> Result<()> {
             let wall =
                 Wall { before: ck.wall_seconds, started, to_first_success: ck.wall_seconds_to_first_success };
             let trainer = Trainer::resume(ck, sc)
-                .map_err(|e| anyhow::anyhow!("cannot resume from {}: {e}", dir.display()))?;
+                .map_err(|e| anyhow::anyhow!("cannot resume from {}: {}", dir.display(), e.chain()))?;
             let finished = trainer.finished();
             if finished && dir.join("summary.json").is_file() {
                 // Nothing to do: every file stays as it is.
@@ -470,7 +470,7 @@ pub fn train(args: &TrainArgs) -> Result<()> {
             lengths.insert("updates.csv".to_string(), UPDATES_HEADER.len() as u64);
             let episodes = OpenOptions::new().append(true).open(dir.join("episodes.csv"))?;
             let updates = OpenOptions::new().append(true).open(dir.join("updates.csv"))?;
-            let trainer = Trainer::new(cfg, sc).map_err(|e| InvalidInput(e.to_string()))?;
+            let trainer = Trainer::new(cfg, sc).map_err(|e| InvalidInput(e.chain()))?;
             let rec = CsvRecorder { episodes, updates, lengths, last: None, type_names };
             (trainer, dir, rec, Wall { before: 0.0, started, to_first_success: None }, false)
         }
@@ -493,7 +493,7 @@ pub fn train(args: &TrainArgs) -> Result<()> {
     let mut next_ck = trainer.episodes_ended().checked_div(every).map_or(u64::MAX, |k| (k + 1) * every);
     let mut first_success_known = trainer.first_success().is_some();
     while !trainer.finished() {
-        trainer.tick(&mut rec).map_err(|e| anyhow::anyhow!("training failed: {e}"))?;
+        trainer.tick(&mut rec).map_err(|e| anyhow::anyhow!("training failed: {}", e.chain()))?;
         if !first_success_known && trainer.first_success().is_some() {
             first_success_known = true;
             wall.to_first_success = Some(wall.now());
@@ -517,7 +517,7 @@ pub fn train(args: &TrainArgs) -> Result<()> {
         save_checkpoint(&trainer, &rec, &dir, &wall)?;
     }
     let wall_total = wall.before;
-    trainer.flush(&mut rec).map_err(|e| anyhow::anyhow!("{e}"))?;
+    trainer.flush(&mut rec).map_err(|e| anyhow::anyhow!("{}", e.chain()))?;
     bar.finish_and_clear();
     let targets = trainer.stage_targets();
     let summary = serde_json::json!({
@@ -554,14 +554,14 @@ pub fn train(args: &TrainArgs) -> Result<()> {
 }
 
 fn save_checkpoint(t: &Trainer, rec: &CsvRecorder, dir: &Path, wall: &Wall) -> Result<()> {
-    let mut ck = t.checkpoint(rec.lengths.clone()).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut ck = t.checkpoint(rec.lengths.clone()).map_err(|e| anyhow::anyhow!("{}", e.chain()))?;
     ck.wall_seconds = wall.now();
     ck.wall_seconds_to_first_success = wall.to_first_success;
     write_atomic(&dir.join("checkpoint.json"), serde_json::to_string(&ck)?.as_bytes())?;
-    let policy = t.policy().map_err(|e| anyhow::anyhow!("{e}"))?;
+    let policy = t.policy().map_err(|e| anyhow::anyhow!("{}", e.chain()))?;
     write_atomic(&dir.join("policy.json"), serde_json::to_string(&policy)?.as_bytes())?;
     if t.cfg.keep_best.is_some() {
-        let last = t.last_policy().map_err(|e| anyhow::anyhow!("{e}"))?;
+        let last = t.last_policy().map_err(|e| anyhow::anyhow!("{}", e.chain()))?;
         write_atomic(&dir.join("policy-last.json"), serde_json::to_string(&last)?.as_bytes())?;
     }
     Ok(())
@@ -585,8 +585,8 @@ pub fn load_policy(path: &Path) -> Result<(PolicyFile, Option<PathBuf>)> {
                 InvalidInput(format!("{} is neither a policy nor a checkpoint: {e}", file.display()))
             })?;
             let sc = load_cell(&run_dir.clone().unwrap_or_default().join("scenario.ron"))?;
-            let t = Trainer::resume(ck, sc).map_err(|e| InvalidInput(e.to_string()))?;
-            t.policy().map_err(|e| anyhow::anyhow!("{e}"))?
+            let t = Trainer::resume(ck, sc).map_err(|e| InvalidInput(e.chain()))?;
+            t.policy().map_err(|e| anyhow::anyhow!("{}", e.chain()))?
         }
     };
     Ok((policy, run_dir))
@@ -595,7 +595,7 @@ pub fn load_policy(path: &Path) -> Result<(PolicyFile, Option<PathBuf>)> {
 /// A controller for `--policy checkpoint:PATH`.
 pub fn checkpoint_controller(path: &Path, sc: &Scenario) -> Result<Box<dyn Controller + Send>> {
     let (policy, _) = load_policy(path)?;
-    Ok(Box::new(LearnedPolicy::new(&policy, sc).map_err(|e| InvalidInput(e.to_string()))?))
+    Ok(Box::new(LearnedPolicy::new(&policy, sc).map_err(|e| InvalidInput(e.chain()))?))
 }
 
 pub fn eval(args: &EvalArgs) -> Result<()> {
@@ -610,7 +610,7 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
     let sc = load_cell(&sc_path)?;
     let mut rows = Vec::new();
     let learned: Box<dyn Controller + Send> =
-        Box::new(LearnedPolicy::new(&policy, &sc).map_err(|e| InvalidInput(e.to_string()))?);
+        Box::new(LearnedPolicy::new(&policy, &sc).map_err(|e| InvalidInput(e.chain()))?);
     let mut ctls: Vec<(String, Box<dyn Controller + Send>)> = vec![("learned".into(), learned)];
     for b in Baseline::EVERY {
         ctls.push((b.name().into(), b.controller()));

@@ -114,7 +114,7 @@ pub fn evaluate(
     let n = eval_seeds(sc, seeds);
     let (mut reached, mut parts, mut makespan) = (0, 0.0, 0.0);
     for seed in 1..=n {
-        let end = policy::run(&mut sim, seed, &mut ctl).map_err(|e| LearnError::Engine(e.to_string()))?;
+        let end = policy::run(&mut sim, seed, &mut ctl)?;
         let m = sim.metrics();
         parts += m.parts_out() as f64;
         if end == EndReason::TargetReached {

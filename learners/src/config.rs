@@ -259,9 +259,10 @@ pub struct ConfigError {
     pub message: String,
 }
 
-/// Every problem found in a config file, one per line.
+/// Every problem found in a config file, one per line (without an `error: ` prefix, which is
+/// the program's to add).
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
-#[error("{}", .0.iter().map(|e| format!("error: {e}")).collect::<Vec<_>>().join("\n"))]
+#[error("{}", .0.iter().map(ToString::to_string).collect::<Vec<_>>().join("\n"))]
 pub struct ConfigErrors(pub Vec<ConfigError>);
 
 impl TrainConfig {

@@ -12,7 +12,6 @@ use crate::agent::Agent;
 use crate::config::AgentsMode;
 use crate::nn::{self, Batch, Group, LossCoefs, Optimizer, OptimizerSpec, Result};
 use crate::train::{agent_of, observe};
-use crate::LearnError;
 
 /// Behaviour cloning of `greedy`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -90,7 +89,7 @@ pub fn imitate(
     };
     let mut sim = Sim::new(Arc::clone(sc), SimConfig::default());
     for seed in 1..=cfg.episodes {
-        policy::run(&mut sim, seed, &mut rec).map_err(|e| LearnError::Engine(e.to_string()))?;
+        policy::run(&mut sim, seed, &mut rec)?;
     }
     let mut losses = Vec::with_capacity(agents.len());
     for (agent, demo) in agents.iter_mut().zip(&rec.demos) {

@@ -18,45 +18,35 @@ use crate::LearnError;
 
 pub type Result<T> = std::result::Result<T, LearnError>;
 
-impl From<candle_core::Error> for LearnError {
-    fn from(e: candle_core::Error) -> Self {
-        LearnError::Tensor(e.to_string())
-    }
-}
-
 fn device() -> Device {
     Device::Cpu
 }
 
 /// A batch as a `[rows, cols]` tensor.
-pub fn matrix(data: &[f32], rows: usize, cols: usize) -> Result<Tensor> {
+pub(crate) fn matrix(data: &[f32], rows: usize, cols: usize) -> Result<Tensor> {
     Ok(Tensor::from_slice(data, (rows, cols), &device())?)
 }
 
 /// A `[rows]` tensor.
-pub fn vector(data: &[f32]) -> Result<Tensor> {
+pub(crate) fn vector(data: &[f32]) -> Result<Tensor> {
     Ok(Tensor::from_slice(data, data.len(), &device())?)
 }
 
 /// A `[rows, 1]` tensor of indices.
-pub fn indices(data: &[u32]) -> Result<Tensor> {
+pub(crate) fn indices(data: &[u32]) -> Result<Tensor> {
     Ok(Tensor::from_slice(data, (data.len(), 1), &device())?)
 }
 
-pub fn to_rows(t: &Tensor) -> Result<Vec<Vec<f32>>> {
-    Ok(t.to_dtype(DType::F32)?.to_vec2::<f32>()?)
-}
-
-pub fn to_vec(t: &Tensor) -> Result<Vec<f32>> {
+pub(crate) fn to_vec(t: &Tensor) -> Result<Vec<f32>> {
     Ok(t.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?)
 }
 
-pub fn scalar(t: &Tensor) -> Result<f32> {
+pub(crate) fn scalar(t: &Tensor) -> Result<f32> {
     Ok(t.to_dtype(DType::F32)?.to_scalar::<f32>()?)
 }
 
 /// Row-wise log-softmax.
-pub fn log_softmax(t: &Tensor) -> Result<Tensor> {
+pub(crate) fn log_softmax(t: &Tensor) -> Result<Tensor> {
     Ok(candle_nn::ops::log_softmax(t, D::Minus1)?)
 }
 
@@ -115,7 +105,7 @@ impl Mlp {
         Ok(MlpParams { layers })
     }
 
-    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+    pub(crate) fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let mut h = x.clone();
         let n = self.layers.len();
         for (i, (w, b)) in self.layers.iter().enumerate() {
@@ -166,7 +156,7 @@ impl Group<'_> {
     }
 
     /// The gradient of every tensor (zero where the loss does not depend on it).
-    pub fn grads(&self, store: &candle_core::backprop::GradStore) -> Result<Vec<Slot>> {
+    pub(crate) fn grads(&self, store: &candle_core::backprop::GradStore) -> Result<Vec<Slot>> {
         let mut out = Vec::new();
         for net in &self.nets {
             for (v, is_weight) in net.vars() {

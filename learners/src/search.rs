@@ -119,7 +119,7 @@ pub fn run_noting(
 ) -> Result<(EndReason, Tick, Moves), LearnError> {
     let mut sim = Sim::new(Arc::clone(sc), SimConfig::default());
     let mut noting = Noting { inner: ctl, moves: Vec::new() };
-    let end = policy::run(&mut sim, seed, &mut noting).map_err(|e| LearnError::Engine(e.to_string()))?;
+    let end = policy::run(&mut sim, seed, &mut noting)?;
     Ok((end, sim.metrics().makespan, noting.moves))
 }
 

@@ -585,9 +585,7 @@ impl Trainer {
                     return Err(LearnError::Checkpoint("replayed episode ended early".into()));
                 };
                 let n = self.agents[agent_of(self.cfg.agents, dp.robot)].n_actions;
-                step = sim
-                    .step(to_action(a, n))
-                    .map_err(|e| LearnError::Checkpoint(format!("replayed action refused: {e}")))?;
+                step = sim.step(to_action(a, n)).map_err(LearnError::Replay)?;
             }
             let mut env = Env {
                 sim,
@@ -799,7 +797,7 @@ impl Trainer {
             |env: &mut Env, action: Option<u32>| -> std::result::Result<Option<(f32, Status)>, LearnError> {
                 let (Some(a), Some(dp)) = (action, env.dp) else { return Ok(None) };
                 let n = agents_n[agent_of(mode, dp.robot)];
-                let st = env.sim.step(to_action(a, n)).map_err(|e| LearnError::Engine(e.to_string()))?;
+                let st = env.sim.step(to_action(a, n))?;
                 env.st.actions.push(a);
                 Ok(Some((st.reward as f32, st.status)))
             };
@@ -942,7 +940,7 @@ impl Trainer {
             Env { sim, check: SafetyCheck::default(), st, dp: None, obs: Vec::new(), mask_add: Vec::new() };
         self.refresh(&mut e);
         if e.dp.is_none() {
-            return Err(LearnError::Engine("an episode ended before its first decision".into()));
+            return Err(LearnError::NoDecision);
         }
         self.envs[i] = e;
         Ok(())

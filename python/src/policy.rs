@@ -126,10 +126,10 @@ pub fn load_policy(path: PathBuf, scenario: PyScenario) -> PyResult<PyPolicy> {
         Err(_) => {
             let ck: Checkpoint = serde_json::from_str(&text)
                 .map_err(|e| bad(format!("neither a policy nor a checkpoint: {e}")))?;
-            let t = Trainer::resume(ck, scenario.inner.clone()).map_err(|e| bad(e.to_string()))?;
-            t.policy().map_err(|e| bad(e.to_string()))?
+            let t = Trainer::resume(ck, scenario.inner.clone()).map_err(|e| bad(e.chain()))?;
+            t.policy().map_err(|e| bad(e.chain()))?
         }
     };
-    let ctl = LearnedPolicy::new(&policy, &scenario.inner).map_err(|e| bad(e.to_string()))?;
+    let ctl = LearnedPolicy::new(&policy, &scenario.inner).map_err(|e| bad(e.chain()))?;
     Ok(PyPolicy::new(format!("checkpoint:{}", path.display()), Box::new(ctl)))
 }

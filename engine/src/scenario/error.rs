@@ -97,7 +97,8 @@ pub enum ErrorKind {
     UnreachableSink { ty: String, from: String, sink: String },
 }
 
-/// Every problem found in one file; `Display` prints one per line.
+/// Every problem found in one file; `Display` prints one per line, each as
+/// `file:line:col: what` (a program adds its own `error: ` prefix).
 #[derive(Clone, Debug, PartialEq)]
 pub struct ScenarioErrors(pub Vec<ScenarioError>);
 
@@ -107,7 +108,7 @@ impl fmt::Display for ScenarioErrors {
             if i > 0 {
                 writeln!(f)?;
             }
-            write!(f, "error: {e}")?;
+            write!(f, "{e}")?;
         }
         Ok(())
     }
