@@ -1,6 +1,6 @@
 //! Verbs and flags, and what each verb does.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use anyhow::Result;
@@ -8,8 +8,11 @@ use clap::{Parser, Subcommand};
 use rmc_engine::policy::{run as run_episode, Baseline, Controller};
 use rmc_engine::scenario::MAX_QUANTITY;
 use rmc_engine::{trace, ObsLayout, Plan, PlanPolicy, Scenario, Sim, SimConfig};
+use rmc_learners::LearnedPolicy;
 
-use crate::output::{check_writable, load_scenario, same_file, write_atomic, write_atomic_with};
+use crate::output::{
+    check_writable, load_scenario, policy_error, read_text, same_file, write_atomic, write_atomic_with,
+};
 use crate::{gantt, report, InvalidInput};
 
 /// rmc: a deterministic discrete-event simulator of robot manufacturing cells.
@@ -228,7 +231,9 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
         sc = Arc::new(Scenario::with_target(&sc, n));
     }
     let mut ctl = match (args.policy.strip_prefix("checkpoint:"), args.policy.strip_prefix("plan:")) {
-        (Some(path), _) => crate::train::checkpoint_controller(std::path::Path::new(path), &sc)?,
+        (Some(path), _) => {
+            Box::new(LearnedPolicy::load(Path::new(path), &sc, read_text).map_err(policy_error)?)
+        }
         (_, Some(path)) => plan_controller(std::path::Path::new(path), &sc, args.seed)?,
         _ => policy_by_name(&args.policy)?,
     };

@@ -17,6 +17,7 @@ use std::sync::Arc;
 
 use anyhow::{Context, Result};
 use rmc_engine::Scenario;
+use rmc_learners::LoadError;
 
 use crate::InvalidInput;
 
@@ -43,6 +44,16 @@ pub fn read_text(path: &Path) -> Result<String> {
     }
     String::from_utf8(bytes)
         .map_err(|_| InvalidInput(format!("cannot read {}: not UTF-8 text", path.display())).into())
+}
+
+/// The CLI's error for a saved policy that cannot be loaded: bad input (exit code 2), except a
+/// valid checkpoint whose agents did not give their policy.
+pub fn policy_error(e: LoadError<anyhow::Error>) -> anyhow::Error {
+    match e {
+        LoadError::Read(e) => e,
+        LoadError::Policy(e) => anyhow::anyhow!("{}", e.chain()),
+        e => InvalidInput(rmc_learners::chain(&e)).into(),
+    }
 }
 
 /// Reads and validates a scenario file.

@@ -17,11 +17,11 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rmc_engine::policy::run as run_episode;
 use rmc_engine::{Baseline, Controller, Scenario, Sim, SimConfig};
 use rmc_learners::{
-    Checkpoint, EpisodeRecord, LearnError, LearnedPolicy, PolicyFile, Recorder, TrainConfig, Trainer,
-    UpdateRecord,
+    load_policy, Checkpoint, EpisodeRecord, LearnError, LearnedPolicy, Recorder, SavedPolicy, TrainConfig,
+    Trainer, UpdateRecord,
 };
 
-use crate::output::{read_text, write_atomic};
+use crate::output::{policy_error, read_text, write_atomic};
 use crate::{plots, InvalidInput};
 
 #[derive(Debug, clap::Args)]
@@ -566,43 +566,11 @@ fn save_checkpoint(t: &Trainer, rec: &CsvRecorder, dir: &Path, wall: &Wall) -> R
     }
     Ok(())
 }
-/// Reads a policy from a run folder, a checkpoint or a policy file.
-pub fn load_policy(path: &Path) -> Result<(PolicyFile, Option<PathBuf>)> {
-    // `runs/x/checkpoint` and `runs/x/policy` name the files without their extension.
-    let with_ext = path.with_extension("json");
-    let path = if !path.exists() && with_ext.is_file() { with_ext.as_path() } else { path };
-    let (file, run_dir) = if path.is_dir() {
-        (path.join("policy.json"), Some(path.to_path_buf()))
-    } else {
-        (path.to_path_buf(), path.parent().map(Path::to_path_buf))
-    };
-    let text = read_text(&file)?;
-    let policy: PolicyFile = match serde_json::from_str::<PolicyFile>(&text) {
-        Ok(p) => p,
-        Err(_) => {
-            // A checkpoint holds the agents too.
-            let ck: Checkpoint = serde_json::from_str(&text).map_err(|e| {
-                InvalidInput(format!("{} is neither a policy nor a checkpoint: {e}", file.display()))
-            })?;
-            let sc = load_cell(&run_dir.clone().unwrap_or_default().join("scenario.ron"))?;
-            let t = Trainer::resume(ck, sc).map_err(|e| InvalidInput(e.chain()))?;
-            t.policy().map_err(|e| anyhow::anyhow!("{}", e.chain()))?
-        }
-    };
-    Ok((policy, run_dir))
-}
-
-/// A controller for `--policy checkpoint:PATH`.
-pub fn checkpoint_controller(path: &Path, sc: &Scenario) -> Result<Box<dyn Controller + Send>> {
-    let (policy, _) = load_policy(path)?;
-    Ok(Box::new(LearnedPolicy::new(&policy, sc).map_err(|e| InvalidInput(e.chain()))?))
-}
-
 pub fn eval(args: &EvalArgs) -> Result<()> {
     if let Some(p) = &args.plan {
         crate::output::check_writable(p)?;
     }
-    let (policy, run_dir) = load_policy(&args.checkpoint)?;
+    let SavedPolicy { policy, run_dir } = load_policy(&args.checkpoint, read_text).map_err(policy_error)?;
     let sc_path = match &args.scenario {
         Some(p) => p.clone(),
         None => run_dir.clone().unwrap_or_default().join("scenario.ron"),

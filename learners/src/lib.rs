@@ -19,7 +19,7 @@ pub mod train;
 
 pub use best::Evaluation;
 pub use config::{AgentsMode, TrainConfig};
-pub use policy::LearnedPolicy;
+pub use policy::{load_policy, LearnedPolicy, LoadError, SavedPolicy};
 pub use train::{Checkpoint, EpisodeRecord, PolicyFile, Recorder, Trainer, UpdateRecord};
 
 /// What can go wrong while learning.
@@ -49,17 +49,22 @@ pub enum LearnError {
 }
 
 impl LearnError {
-    /// The message and those of its sources, joined by `: ` (as anyhow's `{:#}` joins them).
+    /// The message and those of its sources (see [`chain`]).
     pub fn chain(&self) -> String {
-        let mut out = self.to_string();
-        let mut source = std::error::Error::source(self);
-        while let Some(e) = source {
-            out.push_str(": ");
-            out.push_str(&e.to_string());
-            source = e.source();
-        }
-        out
+        chain(self)
     }
+}
+
+/// An error's message and those of its sources, joined by `: ` (as anyhow's `{:#}` joins them).
+pub fn chain(e: &dyn std::error::Error) -> String {
+    let mut out = e.to_string();
+    let mut source = e.source();
+    while let Some(s) = source {
+        out.push_str(": ");
+        out.push_str(&s.to_string());
+        source = s.source();
+    }
+    out
 }
 
 #[cfg(test)]

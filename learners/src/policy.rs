@@ -1,14 +1,18 @@
 //! A learned policy as an engine `Controller`: for `rmc simulate --policy checkpoint:PATH` and
-//! `rmc eval`.
+//! `rmc eval`; and loading one from a run's saved files.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use rand_chacha::ChaCha8Rng;
 use rmc_engine::policy::SafetyCheck;
-use rmc_engine::{Action, Controller, DecisionPoint, ObsLayout, Scenario, Sim};
+use rmc_engine::{Action, Controller, DecisionPoint, ObsLayout, Scenario, ScenarioErrors, Sim};
 
 use crate::agent::Agent;
 use crate::config::{AgentsMode, WaitRule};
 use crate::train::{
-    action_lists, action_mismatch, observe, restrict_wait, sample, to_action, PolicyFile, POLICY_VERSION,
+    action_lists, action_mismatch, observe, restrict_wait, sample, to_action, Checkpoint, PolicyFile,
+    Trainer, POLICY_VERSION,
 };
 use crate::LearnError;
 
@@ -84,6 +88,17 @@ impl LearnedPolicy {
         })
     }
 
+    /// The policy saved at `path` (see [`load_policy`]) for `scenario`, which must fit it as
+    /// for [`LearnedPolicy::new`].
+    pub fn load<E>(
+        path: &Path,
+        scenario: &Scenario,
+        read: impl Fn(&Path) -> Result<String, E>,
+    ) -> Result<LearnedPolicy, LoadError<E>> {
+        let saved = load_policy(path, read)?;
+        LearnedPolicy::new(&saved.policy, scenario).map_err(LoadError::Invalid)
+    }
+
     /// The stochastic policy: every action drawn with `rng` from the agent's probabilities
     /// sharpened by `temperature` (`p^(1/T)`, renormalised; 1: as learned).
     pub fn sampling(mut self, rng: ChaCha8Rng, temperature: f32) -> LearnedPolicy {
@@ -127,6 +142,81 @@ impl Controller for LearnedPolicy {
     }
 }
 
+/// Why a saved policy cannot be loaded. A variant caused by another error keeps it as its
+/// source; [`crate::chain`] says the whole story.
+#[derive(Debug, thiserror::Error)]
+pub enum LoadError<E> {
+    /// A file could not be read: the reader's own error.
+    #[error("{0}")]
+    Read(E),
+    /// The file is neither a policy nor a checkpoint; the source is the error of reading it as
+    /// a checkpoint.
+    #[error("{} is neither a policy nor a checkpoint", .file.display())]
+    NotAPolicy {
+        file: PathBuf,
+        #[source]
+        source: serde_json::Error,
+    },
+    /// The run's cell, which a checkpoint is resumed on, is not a valid scenario.
+    #[error(transparent)]
+    Cell(ScenarioErrors),
+    /// The checkpoint cannot be resumed, or the policy does not fit the cell.
+    #[error(transparent)]
+    Invalid(LearnError),
+    /// A valid checkpoint's agents did not give their policy.
+    #[error(transparent)]
+    Policy(LearnError),
+}
+
+/// A policy read from a run's files, and the run folder it belongs to (the folder it names,
+/// or the file's folder).
+#[derive(Debug)]
+pub struct SavedPolicy {
+    pub policy: PolicyFile,
+    pub run_dir: Option<PathBuf>,
+}
+
+/// The policy saved at `path`: a run folder (its `policy.json`), a policy file or a checkpoint
+/// (`runs/x/checkpoint` names `runs/x/checkpoint.json`). A checkpoint's agents are resumed on
+/// the run folder's `scenario.ron` to give their policy. `read` reads a file, so that the caller
+/// keeps its own limits and messages for a file it cannot read.
+pub fn load_policy<E>(
+    path: &Path,
+    read: impl Fn(&Path) -> Result<String, E>,
+) -> Result<SavedPolicy, LoadError<E>> {
+    let with_ext = path.with_extension("json");
+    let path = if !path.exists() && with_ext.is_file() { with_ext.as_path() } else { path };
+    let (file, run_dir) = if path.is_dir() {
+        (path.join("policy.json"), Some(path.to_path_buf()))
+    } else {
+        (path.to_path_buf(), path.parent().map(Path::to_path_buf))
+    };
+    let text = read(&file).map_err(LoadError::Read)?;
+    let policy = policy_from_json(&text, &file, || {
+        let cell = run_dir.clone().unwrap_or_default().join("scenario.ron");
+        let src = read(&cell).map_err(LoadError::Read)?;
+        Scenario::from_ron(&src, &cell.display().to_string()).map(Arc::new).map_err(LoadError::Cell)
+    })?;
+    Ok(SavedPolicy { policy, run_dir })
+}
+
+/// The policy in `json`, the text of a policy file or of a checkpoint (`file` names it in
+/// errors). A checkpoint's agents are resumed on the cell that `run_cell` gives (asked only for
+/// a checkpoint) to give their policy.
+pub fn policy_from_json<E>(
+    json: &str,
+    file: &Path,
+    run_cell: impl FnOnce() -> Result<Arc<Scenario>, LoadError<E>>,
+) -> Result<PolicyFile, LoadError<E>> {
+    if let Ok(p) = serde_json::from_str::<PolicyFile>(json) {
+        return Ok(p);
+    }
+    let ck: Checkpoint = serde_json::from_str(json)
+        .map_err(|source| LoadError::NotAPolicy { file: file.to_path_buf(), source })?;
+    let t = Trainer::resume(ck, run_cell()?).map_err(LoadError::Invalid)?;
+    t.policy().map_err(LoadError::Policy)
+}
+
 /// Log-probabilities at temperature `t`: `logp / t`, renormalised.
 fn tempered(logp: &[f32], t: f32) -> Vec<f32> {
     if t == 1.0 {
@@ -136,4 +226,31 @@ fn tempered(logp: &[f32], t: f32) -> Vec<f32> {
     let max = scaled.iter().copied().fold(f32::NEG_INFINITY, f32::max);
     let log_sum = max + scaled.iter().map(|&x| (x - max).exp()).sum::<f32>().ln();
     scaled.iter().map(|&x| x - log_sum).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use std::cell::RefCell;
+    use std::path::{Path, PathBuf};
+
+    use super::{load_policy, LoadError};
+
+    #[test]
+    fn loading_reads_through_the_callers_reader_and_names_the_file() {
+        let asked = RefCell::new(Vec::<PathBuf>::new());
+        let read = |p: &Path| {
+            asked.borrow_mut().push(p.to_path_buf());
+            Ok::<_, String>("{\"version\": 1}".to_owned())
+        };
+        let e = load_policy(Path::new("no-such-run/policy"), read).unwrap_err();
+        assert_eq!(asked.borrow().as_slice(), [PathBuf::from("no-such-run/policy")]);
+        assert!(matches!(&e, LoadError::NotAPolicy { file, .. } if file == Path::new("no-such-run/policy")));
+        let said = crate::chain(&e);
+        assert!(said.starts_with("no-such-run/policy is neither a policy nor a checkpoint: "), "{said}");
+        assert!(said.len() > "no-such-run/policy is neither a policy nor a checkpoint: ".len(), "{said}");
+
+        let e =
+            load_policy(Path::new("gone.json"), |_| Err::<String, _>("cannot read gone.json")).unwrap_err();
+        assert!(matches!(e, LoadError::Read("cannot read gone.json")), "{e:?}");
+    }
 }

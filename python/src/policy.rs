@@ -1,13 +1,15 @@
 //! `rmc.Policy`: an engine `Controller` (a baseline, or a learned policy from an `rmc train`
 //! run) that Python can ask for one action or have run whole episodes in Rust.
 
+use std::convert::Infallible;
 use std::path::PathBuf;
 use std::sync::Mutex;
 
 use pyo3::exceptions::{PyIOError, PyValueError};
 use pyo3::prelude::*;
 use rmc_engine::{Action, Baseline, Controller};
-use rmc_learners::{Checkpoint, LearnedPolicy, PolicyFile, Trainer};
+use rmc_learners::policy::policy_from_json;
+use rmc_learners::{LearnedPolicy, LoadError};
 
 use crate::guard;
 use crate::scenario::PyScenario;
@@ -121,15 +123,11 @@ pub fn load_policy(path: PathBuf, scenario: PyScenario) -> PyResult<PyPolicy> {
     let text = std::fs::read_to_string(&file)
         .map_err(|e| PyIOError::new_err(format!("cannot read {shown}: {e}")))?;
     let bad = |e: String| PyValueError::new_err(format!("{shown}: {e}"));
-    let policy: PolicyFile = match serde_json::from_str::<PolicyFile>(&text) {
-        Ok(p) => p,
-        Err(_) => {
-            let ck: Checkpoint = serde_json::from_str(&text)
-                .map_err(|e| bad(format!("neither a policy nor a checkpoint: {e}")))?;
-            let t = Trainer::resume(ck, scenario.inner.clone()).map_err(|e| bad(e.chain()))?;
-            t.policy().map_err(|e| bad(e.chain()))?
-        }
-    };
+    let cell = || Ok::<_, LoadError<Infallible>>(scenario.inner.clone());
+    let policy = policy_from_json(&text, &file, cell).map_err(|e| match e {
+        LoadError::NotAPolicy { source, .. } => bad(format!("neither a policy nor a checkpoint: {source}")),
+        e => bad(rmc_learners::chain(&e)),
+    })?;
     let ctl = LearnedPolicy::new(&policy, &scenario.inner).map_err(|e| bad(e.chain()))?;
     Ok(PyPolicy::new(format!("checkpoint:{}", path.display()), Box::new(ctl)))
 }
