@@ -1,26 +1,36 @@
 //! The trainer: `n_envs` environments in lock-step, one batched forward per agent per tick,
-//! per-agent rollouts, updates, curriculum, and checkpoints that resume bit for bit.
+//! per-agent rollouts and updates. Its environments' glue is in `env`, the curriculum in
+//! `curriculum`, checkpoints (which resume bit for bit) and policy files in `checkpoint`.
 //!
 //! The learner sees the engine only through the stepping API, the observation layout and the
 //! action mask.
 
+mod checkpoint;
+mod curriculum;
+mod env;
+
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::Arc;
 
-use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use rmc_engine::policy::SafetyCheck;
-use rmc_engine::{Action, DecisionPoint, EndReason, ObsLayout, RobotId, Scenario, Sim, SimConfig, Status};
+use rmc_engine::{EndReason, ObsLayout, Scenario, Sim, SimConfig, Status};
 
-use crate::agent::{Agent, AgentState, Transition, UpdateStats, MASKED};
+pub use checkpoint::{
+    action_lists, action_mismatch, Checkpoint, MoveName, PolicyFile, RobotActions, CHECKPOINT_VERSION,
+    POLICY_VERSION,
+};
+pub(crate) use env::{agent_of, sample};
+pub use env::{episode_seed, observe, restrict_wait, to_action};
+
+use crate::agent::{Agent, Transition, UpdateStats};
 use crate::best::{self, Best, Evaluation};
-use crate::config::{AgentsMode, TrainConfig, WaitRule};
+use crate::config::TrainConfig;
 use crate::nn::Result;
 use crate::LearnError;
-
-/// Format version of checkpoints.
-pub const CHECKPOINT_VERSION: u32 = 1;
+use curriculum::stages;
+use env::{agent_shape, refresh, Env, EnvState};
 
 /// One finished episode, as logged. `ext_return` is what the environment paid, plus the time
 /// cost (`time` in the config) averaged over the agents.
@@ -95,28 +105,6 @@ impl Pending {
     }
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-struct EnvState {
-    stage: usize,
-    episode: u64,
-    seed: u64,
-    /// Agent actions taken this episode, to rebuild the simulation on resume.
-    actions: Vec<u32>,
-    pending: Vec<Option<Pending>>,
-    rng: ChaCha8Rng,
-    ext_return: f64,
-}
-
-struct Env {
-    sim: Sim,
-    /// Scratch space of the deadlock-safety check (the `Safe` wait rule).
-    check: SafetyCheck,
-    st: EnvState,
-    dp: Option<DecisionPoint>,
-    obs: Vec<f32>,
-    mask_add: Vec<f32>,
-}
-
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 struct EpisodeLog {
     record: Option<EpisodeRecord>,
@@ -124,148 +112,57 @@ struct EpisodeLog {
     pending: usize,
 }
 
-/// Everything a run needs to continue exactly where it stopped.
+/// What a run has done beyond its networks and environments: the state that a checkpoint
+/// saves as it is (its fields inline in the checkpoint's JSON) and a resume takes back whole.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Checkpoint {
-    pub version: u32,
-    pub config: TrainConfig,
-    pub scenario_name: String,
-    agents: Vec<AgentState>,
-    envs: Vec<EnvState>,
+struct RunState {
     buffers: Vec<Vec<Vec<Transition>>>,
     rewems: Vec<Vec<f64>>,
-    logs: Vec<((usize, u64), EpisodeLog)>,
+    #[serde(with = "pairs")]
+    logs: BTreeMap<(usize, u64), EpisodeLog>,
     ready: BTreeMap<u64, EpisodeRecord>,
-    pub stage: usize,
+    stage: usize,
     recent: VecDeque<bool>,
     returns: VecDeque<f64>,
-    pub episodes_ended: u64,
+    episodes_ended: u64,
     next_emit: u64,
-    pub updates: u64,
-    pub ticks: u64,
-    pub first_success: Option<u64>,
+    updates: u64,
+    ticks: u64,
+    first_success: Option<u64>,
     streak: u64,
     /// The best policy of the periodic evaluations, the latest evaluation, the evaluation of
     /// the networks at the end of the run, and when the next periodic one is due.
     #[serde(default)]
     best: Option<Best>,
     #[serde(default)]
-    pub last_eval: Option<Evaluation>,
+    last_eval: Option<Evaluation>,
     #[serde(default)]
     end_eval: Option<Evaluation>,
     #[serde(default)]
     next_eval: u64,
-    /// Byte lengths of the run's metric files when the checkpoint was taken.
-    pub file_lengths: BTreeMap<String, u64>,
-    /// Wall-clock seconds spent training up to this checkpoint, over every segment of the run
-    /// (kept by the program that drives the trainer; 0 if it keeps none).
-    #[serde(default)]
-    pub wall_seconds: f64,
-    /// Wall-clock seconds from the run's start to its first episode at the final target.
-    #[serde(default)]
-    pub wall_seconds_to_first_success: Option<f64>,
 }
 
-/// Format version of policy files. Version 2 added the action lists; a version-1 file is
-/// refused (its actions cannot be checked against a cell).
-pub const POLICY_VERSION: u32 = 2;
+/// A map saved as a list of `(key, value)` pairs (JSON keys must be strings).
+mod pairs {
+    use std::collections::BTreeMap;
 
-/// A learned policy, for evaluation and simulation: the agents' networks, and the observation
-/// features and actions their inputs and outputs mean.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct PolicyFile {
-    pub version: u32,
-    pub mode: AgentsMode,
-    /// When the agents may choose `Wait` (as trained).
-    #[serde(default)]
-    pub wait: WaitRule,
-    pub scenario_name: String,
-    pub obs_features: Vec<String>,
-    /// Per robot, in order, the moves its action indices stand for (Wait is the last index).
-    #[serde(default)]
-    pub actions: Vec<RobotActions>,
-    pub agents: Vec<AgentState>,
-}
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
-/// One robot's actions, in the order of its action indices.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub struct RobotActions {
-    pub robot: String,
-    pub moves: Vec<MoveName>,
-}
-
-/// A move by names: the link `from -> to` carrying a workpiece of type `ty`.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub struct MoveName {
-    pub from: String,
-    pub to: String,
-    #[serde(rename = "type")]
-    pub ty: String,
-}
-
-impl std::fmt::Display for MoveName {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{} -> {} ({})", self.from, self.to, self.ty)
+    pub fn serialize<K: Serialize, V: Serialize, S: Serializer>(
+        m: &BTreeMap<K, V>,
+        s: S,
+    ) -> Result<S::Ok, S::Error> {
+        s.collect_seq(m)
     }
-}
 
-/// Every robot's action list in `sc`, by names.
-pub fn action_lists(sc: &Scenario) -> Vec<RobotActions> {
-    sc.robots()
-        .iter()
-        .map(|r| RobotActions {
-            robot: r.name.clone(),
-            moves: r
-                .actions
-                .iter()
-                .map(|m| {
-                    let l = sc.link(m.link);
-                    MoveName {
-                        from: sc.station(l.from).name.clone(),
-                        to: sc.station(l.to).name.clone(),
-                        ty: sc.wp_type(m.ty).name.clone(),
-                    }
-                })
-                .collect(),
-        })
-        .collect()
-}
-
-/// The first difference between the action lists a policy was trained with and a cell's, in
-/// words; `None` if they are the same.
-pub fn action_mismatch(trained: &[RobotActions], cell: &[RobotActions]) -> Option<String> {
-    if trained.len() != cell.len() {
-        return Some(format!("it has {} robots, the cell {}", trained.len(), cell.len()));
+    pub fn deserialize<'de, K, V, D>(d: D) -> Result<BTreeMap<K, V>, D::Error>
+    where
+        K: Deserialize<'de> + Ord,
+        V: Deserialize<'de>,
+        D: Deserializer<'de>,
+    {
+        Ok(Vec::<(K, V)>::deserialize(d)?.into_iter().collect())
     }
-    for (t, c) in trained.iter().zip(cell) {
-        if t.robot != c.robot {
-            return Some(format!("its robot \"{}\" is \"{}\" in the cell", t.robot, c.robot));
-        }
-        for (i, (a, b)) in t.moves.iter().zip(&c.moves).enumerate() {
-            if a != b {
-                return Some(format!("action {i} of robot {} is {a} for it, {b} in the cell", t.robot));
-            }
-        }
-        if t.moves.len() != c.moves.len() {
-            let (n, m) = (t.moves.len(), c.moves.len());
-            let extra = if n < m {
-                format!("the cell adds {}", c.moves[n])
-            } else {
-                format!("the cell lacks {}", t.moves[m])
-            };
-            return Some(format!("robot {} has {n} actions for it, {m} in the cell ({extra})", t.robot));
-        }
-    }
-    None
-}
-
-/// Seed of episode `k` of environment `env`: splitmix64 of the run seed, env and episode.
-pub fn episode_seed(run_seed: u64, env: usize, k: u64) -> u64 {
-    let mut z =
-        run_seed ^ (env as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ k.wrapping_mul(0xD1B5_4A32_D192_ED03);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
 }
 
 /// The time cost of `TimeConfig`, resolved for a run.
@@ -318,115 +215,17 @@ pub struct Trainer {
     layout: ObsLayout,
     agents: Vec<Agent>,
     envs: Vec<Env>,
-    buffers: Vec<Vec<Vec<Transition>>>,
-    rewems: Vec<Vec<f64>>,
-    logs: BTreeMap<(usize, u64), EpisodeLog>,
-    ready: BTreeMap<u64, EpisodeRecord>,
-    stage: usize,
-    recent: VecDeque<bool>,
-    returns: VecDeque<f64>,
-    episodes_ended: u64,
-    next_emit: u64,
-    updates: u64,
-    ticks: u64,
-    first_success: Option<u64>,
-    streak: u64,
+    run: RunState,
     /// The time cost, with the reference time of each stage.
     time: Option<TimeCost>,
-    best: Option<Best>,
-    last_eval: Option<Evaluation>,
-    /// Set when the run finishes, cleared by the next tick: the final networks take part in the
-    /// choice of the run's policy without changing what a continued run keeps.
-    end_eval: Option<Evaluation>,
-    next_eval: u64,
 }
 
 impl std::fmt::Debug for Trainer {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Trainer")
-            .field("episodes_ended", &self.episodes_ended)
-            .field("stage", &self.stage)
+            .field("episodes_ended", &self.run.episodes_ended)
+            .field("stage", &self.run.stage)
             .finish()
-    }
-}
-
-/// Observation width and action count of each agent for a scenario.
-fn agent_shape(sc: &Scenario, layout: &ObsLayout, mode: AgentsMode) -> (usize, Vec<usize>) {
-    match mode {
-        AgentsMode::Distributed => (layout.len(), sc.robots().iter().map(|r| r.actions.len() + 1).collect()),
-        AgentsMode::Central => (layout.len() + sc.robots().len(), vec![sc.max_actions() + 1]),
-    }
-}
-
-/// Which agent decides for robot `r`.
-pub(crate) fn agent_of(mode: AgentsMode, r: RobotId) -> usize {
-    match mode {
-        AgentsMode::Distributed => r.index(),
-        AgentsMode::Central => 0,
-    }
-}
-
-/// Writes the agent's observation and action mask at the pending decision of `sim`.
-pub fn observe(
-    sim: &Sim,
-    layout: &ObsLayout,
-    mode: AgentsMode,
-    n_actions: usize,
-    obs: &mut Vec<f32>,
-    mask_add: &mut Vec<f32>,
-) {
-    let sc = sim.scenario();
-    let extra = if mode == AgentsMode::Central { sc.robots().len() } else { 0 };
-    obs.clear();
-    obs.resize(layout.len() + extra, 0.0);
-    layout.write(sim, &mut obs[..layout.len()]);
-    mask_add.clear();
-    mask_add.resize(n_actions, MASKED);
-    if let Some(dp) = sim.decision() {
-        if extra > 0 {
-            obs[layout.len() + dp.robot.index()] = 1.0;
-        }
-        for (i, &ok) in sim.mask().iter().enumerate() {
-            if ok {
-                mask_add[i] = 0.0;
-            }
-        }
-        if dp.wait_allowed {
-            mask_add[n_actions - 1] = 0.0;
-        }
-    }
-}
-
-/// Applies `rule` to the additive action mask (`Wait` last) of `sim`'s pending decision.
-pub fn restrict_wait(rule: WaitRule, sim: &Sim, check: &mut SafetyCheck, mask_add: &mut [f32]) {
-    match rule {
-        WaitRule::Always => {}
-        WaitRule::WhenIdle => {
-            if let Some((wait, moves)) = mask_add.split_last_mut() {
-                if moves.contains(&0.0) {
-                    *wait = MASKED;
-                }
-            }
-        }
-        WaitRule::Safe => crate::shield::shield(sim, check, mask_add),
-    }
-}
-
-/// Reads the pending decision of an environment into its observation and mask buffers.
-fn refresh(env: &mut Env, layout: &ObsLayout, mode: AgentsMode, wait: WaitRule, agents_n: &[usize]) {
-    env.dp = env.sim.decision();
-    if let Some(dp) = env.dp {
-        observe(&env.sim, layout, mode, agents_n[agent_of(mode, dp.robot)], &mut env.obs, &mut env.mask_add);
-        restrict_wait(wait, &env.sim, &mut env.check, &mut env.mask_add);
-    }
-}
-
-/// The engine action for an agent's action index.
-pub fn to_action(a: u32, n_actions: usize) -> Action {
-    if a as usize == n_actions - 1 {
-        Action::Wait
-    } else {
-        Action::Move(a as usize)
     }
 }
 
@@ -440,24 +239,6 @@ fn join_in_order<T>(handles: Vec<std::thread::ScopedJoinHandle<'_, Vec<T>>>) -> 
         .collect()
 }
 
-/// Samples an index from log-probabilities with one uniform draw.
-pub(crate) fn sample(logp: &[f32], rng: &mut ChaCha8Rng) -> u32 {
-    let u = rmc_engine::rng::unit_f64(rng) as f32;
-    let mut acc = 0.0;
-    let mut last = 0;
-    for (i, &lp) in logp.iter().enumerate() {
-        let p = lp.exp();
-        if p > 0.0 {
-            last = i;
-            acc += p;
-            if u < acc {
-                return i as u32;
-            }
-        }
-    }
-    last as u32
-}
-
 impl Trainer {
     /// A new run. `scenario` is the cell (its target is the final stage unless a curriculum
     /// gives one).
@@ -466,10 +247,7 @@ impl Trainer {
         if let Some((_, msg)) = problems.first() {
             return Err(LearnError::Config(msg.clone()));
         }
-        let stages: Vec<Arc<Scenario>> = match &cfg.curriculum {
-            Some(c) => c.targets.iter().map(|&t| Arc::new(scenario.with_target(t))).collect(),
-            None => vec![scenario],
-        };
+        let stages = stages(&cfg, scenario);
         let layout = ObsLayout::new(&stages[0]);
         let eval_seeds = cfg.keep_best.as_ref().map_or(1, |b| b.seeds);
         let time = cfg.time.as_ref().map(|tc| TimeCost {
@@ -501,29 +279,31 @@ impl Trainer {
             })
             .collect();
         let mut t = Trainer {
-            buffers: vec![vec![Vec::new(); cfg.n_envs]; n_agents],
-            rewems: vec![vec![0.0; cfg.n_envs]; n_agents],
+            run: RunState {
+                buffers: vec![vec![Vec::new(); cfg.n_envs]; n_agents],
+                rewems: vec![vec![0.0; cfg.n_envs]; n_agents],
+                logs: BTreeMap::new(),
+                ready: BTreeMap::new(),
+                stage: 0,
+                recent: VecDeque::new(),
+                returns: VecDeque::new(),
+                episodes_ended: 0,
+                next_emit: 0,
+                updates: 0,
+                ticks: 0,
+                first_success: None,
+                streak: 0,
+                best: None,
+                last_eval: None,
+                end_eval: None,
+                next_eval,
+            },
             cfg,
             stages,
             layout,
             agents,
             envs: Vec::new(),
-            logs: BTreeMap::new(),
-            ready: BTreeMap::new(),
-            stage: 0,
-            recent: VecDeque::new(),
-            returns: VecDeque::new(),
-            episodes_ended: 0,
-            next_emit: 0,
-            updates: 0,
-            ticks: 0,
-            first_success: None,
-            streak: 0,
             time,
-            best: None,
-            last_eval: None,
-            end_eval: None,
-            next_eval,
         };
         t.envs = t.build_envs(envs)?;
         if t.cfg.imitate.is_some() {
@@ -533,156 +313,18 @@ impl Trainer {
         Ok(t)
     }
 
-    /// Continues a run from a checkpoint.
-    pub fn resume(ck: Checkpoint, scenario: Arc<Scenario>) -> Result<Trainer> {
-        if ck.version != CHECKPOINT_VERSION {
-            return Err(LearnError::Checkpoint(format!(
-                "checkpoint format {} is not the supported {CHECKPOINT_VERSION}",
-                ck.version
-            )));
-        }
-        if ck.scenario_name != scenario.name() {
-            return Err(LearnError::Checkpoint(format!(
-                "checkpoint is for scenario \"{}\", not \"{}\"",
-                ck.scenario_name,
-                scenario.name()
-            )));
-        }
-        let mut t = Trainer::new(ck.config.clone(), scenario)?;
-        t.agents = ck.agents.iter().map(Agent::from_state).collect::<Result<Vec<_>>>()?;
-        t.buffers = ck.buffers;
-        t.rewems = ck.rewems;
-        t.logs = ck.logs.into_iter().collect();
-        t.ready = ck.ready;
-        t.stage = ck.stage;
-        t.recent = ck.recent;
-        t.returns = ck.returns;
-        t.episodes_ended = ck.episodes_ended;
-        t.next_emit = ck.next_emit;
-        t.updates = ck.updates;
-        t.ticks = ck.ticks;
-        t.first_success = ck.first_success;
-        t.streak = ck.streak;
-        t.best = ck.best;
-        t.last_eval = ck.last_eval;
-        t.end_eval = ck.end_eval;
-        if t.cfg.keep_best.is_some() {
-            t.next_eval = ck.next_eval;
-        }
-        t.envs = t.build_envs(ck.envs)?;
-        Ok(t)
-    }
-
-    /// Rebuilds each environment's simulation by replaying its episode's actions.
-    fn build_envs(&self, states: Vec<EnvState>) -> Result<Vec<Env>> {
-        let mut out = Vec::with_capacity(states.len());
-        for st in states {
-            let sc = Arc::clone(&self.stages[st.stage.min(self.stages.len() - 1)]);
-            let mut sim = Sim::new(sc, SimConfig { trace: false, reward: self.cfg.reward.clone() });
-            let mut step = sim.reset(st.seed);
-            for &a in &st.actions {
-                let Status::Decide(dp) = step.status else {
-                    return Err(LearnError::Checkpoint("replayed episode ended early".into()));
-                };
-                let n = self.agents[agent_of(self.cfg.agents, dp.robot)].n_actions;
-                step = sim.step(to_action(a, n)).map_err(LearnError::Replay)?;
-            }
-            let mut env = Env {
-                sim,
-                check: SafetyCheck::default(),
-                st,
-                dp: None,
-                obs: Vec::new(),
-                mask_add: Vec::new(),
-            };
-            self.refresh(&mut env);
-            out.push(env);
-        }
-        Ok(out)
-    }
-
-    fn refresh(&self, env: &mut Env) {
-        let n: Vec<usize> = self.agents.iter().map(|a| a.n_actions).collect();
-        refresh(env, &self.layout, self.cfg.agents, self.cfg.wait, &n);
-    }
-
-    pub fn checkpoint(&self, file_lengths: BTreeMap<String, u64>) -> Result<Checkpoint> {
-        Ok(Checkpoint {
-            version: CHECKPOINT_VERSION,
-            config: self.cfg.clone(),
-            scenario_name: self.stages[0].name().to_owned(),
-            agents: self.agents.iter().map(Agent::state).collect::<Result<Vec<_>>>()?,
-            envs: self.envs.iter().map(|e| e.st.clone()).collect(),
-            buffers: self.buffers.clone(),
-            rewems: self.rewems.clone(),
-            logs: self.logs.iter().map(|(k, v)| (*k, v.clone())).collect(),
-            ready: self.ready.clone(),
-            stage: self.stage,
-            recent: self.recent.clone(),
-            returns: self.returns.clone(),
-            episodes_ended: self.episodes_ended,
-            next_emit: self.next_emit,
-            updates: self.updates,
-            ticks: self.ticks,
-            first_success: self.first_success,
-            streak: self.streak,
-            best: self.best.clone(),
-            last_eval: self.last_eval.clone(),
-            end_eval: self.end_eval.clone(),
-            next_eval: self.next_eval,
-            file_lengths,
-            wall_seconds: 0.0,
-            wall_seconds_to_first_success: None,
-        })
-    }
-
-    /// Whether the run's policy is the kept best rather than the current networks.
-    fn best_is_kept(&self) -> bool {
-        match (&self.best, &self.end_eval) {
-            (Some(b), Some(e)) => !e.better_than(&b.eval),
-            (Some(_), None) => true,
-            (None, _) => false,
-        }
-    }
-
-    /// The run's policy: with `keep_best`, the best of the periodic evaluations and of the
-    /// final networks (those win only if strictly better); else the current networks.
-    pub fn policy(&self) -> Result<PolicyFile> {
-        match &self.best {
-            Some(b) if self.best_is_kept() => Ok(self.policy_file(b.agents.clone())),
-            _ => self.last_policy(),
-        }
-    }
-
-    /// The current networks, whether or not they are the best seen.
-    pub fn last_policy(&self) -> Result<PolicyFile> {
-        Ok(self.policy_file(self.agents.iter().map(Agent::state).collect::<Result<Vec<_>>>()?))
-    }
-
-    fn policy_file(&self, agents: Vec<AgentState>) -> PolicyFile {
-        PolicyFile {
-            version: POLICY_VERSION,
-            mode: self.cfg.agents,
-            wait: self.cfg.wait,
-            scenario_name: self.stages[0].name().to_owned(),
-            obs_features: self.layout.names().to_vec(),
-            actions: action_lists(&self.stages[0]),
-            agents,
-        }
-    }
-
     /// The evaluation of the run's policy ([`Trainer::policy`]), if it was evaluated.
     pub fn best_eval(&self) -> Option<&Evaluation> {
         if self.best_is_kept() {
-            self.best.as_ref().map(|b| &b.eval)
+            self.run.best.as_ref().map(|b| &b.eval)
         } else {
-            self.end_eval.as_ref()
+            self.run.end_eval.as_ref()
         }
     }
 
     /// The latest evaluation of the current policy, if any.
     pub fn last_eval(&self) -> Option<&Evaluation> {
-        self.last_eval.as_ref()
+        self.run.last_eval.as_ref()
     }
 
     /// Reference time of the final target, seconds, when a time cost is configured.
@@ -698,52 +340,39 @@ impl Trainer {
         let seeds = kb.seeds;
         let file = self.last_policy()?;
         let sc = Arc::clone(&self.stages[self.stages.len() - 1]);
-        let e = best::evaluate(&file, &sc, seeds, self.episodes_ended)?;
+        let e = best::evaluate(&file, &sc, seeds, self.run.episodes_ended)?;
         if !periodic {
-            self.end_eval = Some(e.clone());
-        } else if self.best.as_ref().is_none_or(|b| e.better_than(&b.eval)) {
-            self.best = Some(Best { eval: e.clone(), agents: file.agents });
+            self.run.end_eval = Some(e.clone());
+        } else if self.run.best.as_ref().is_none_or(|b| e.better_than(&b.eval)) {
+            self.run.best = Some(Best { eval: e.clone(), agents: file.agents });
         }
-        self.last_eval = Some(e);
+        self.run.last_eval = Some(e);
         Ok(())
     }
 
     pub fn episodes_ended(&self) -> u64 {
-        self.episodes_ended
-    }
-
-    pub fn stage(&self) -> usize {
-        self.stage
-    }
-
-    /// Each type's target in the current stage, in the cell's order.
-    pub fn stage_targets(&self) -> Vec<u64> {
-        self.stages[self.stage].types().iter().map(|t| t.quantity).collect()
-    }
-
-    pub fn stage_target(&self) -> u64 {
-        self.stages[self.stage].types().iter().map(|t| t.quantity).max().unwrap_or(0)
+        self.run.episodes_ended
     }
 
     pub fn updates(&self) -> u64 {
-        self.updates
+        self.run.updates
     }
 
     /// The first episode (0-based) that reached the final target, if any.
     pub fn first_success(&self) -> Option<u64> {
-        self.first_success
+        self.run.first_success
     }
 
     /// Whether the run is over: budget spent, or the stop rule met.
     pub fn finished(&self) -> bool {
-        self.episodes_ended >= self.cfg.episodes
-            || self.cfg.stop_after_successes.is_some_and(|n| n > 0 && self.streak >= n)
+        self.run.episodes_ended >= self.cfg.episodes
+            || self.cfg.stop_after_successes.is_some_and(|n| n > 0 && self.run.streak >= n)
     }
 
     /// One lock-step tick: every environment takes one decision.
     pub fn tick(&mut self, rec: &mut dyn Recorder) -> Result<()> {
         // The networks change in this tick: an evaluation of the run's end no longer holds.
-        self.end_eval = None;
+        self.run.end_eval = None;
         let mode = self.cfg.agents;
         let n_agents = self.agents.len();
         let time = &self.time;
@@ -776,8 +405,8 @@ impl Trainer {
                     let mut t =
                         p.finish(env.obs.clone(), values[k], false, env.sim.now(), (i, env.st.episode));
                     t.ext_reward += cost;
-                    self.logs.entry((i, env.st.episode)).or_default().pending += 1;
-                    self.buffers[a][i].push(t);
+                    self.run.logs.entry((i, env.st.episode)).or_default().pending += 1;
+                    self.run.buffers[a][i].push(t);
                 }
                 env.st.pending[a] = Some(Pending {
                     obs: env.obs.clone(),
@@ -832,20 +461,20 @@ impl Trainer {
                 Status::Done(reason) => self.end_episode(i, reason)?,
             }
         }
-        self.ticks += 1;
+        self.run.ticks += 1;
         // Updates: an agent learns once it holds n_steps transitions per environment.
         for a in 0..self.agents.len() {
-            let n: usize = self.buffers[a].iter().map(Vec::len).sum();
+            let n: usize = self.run.buffers[a].iter().map(Vec::len).sum();
             if n >= self.cfg.a2c.n_steps * self.cfg.n_envs {
                 self.update(a, rec)?;
             }
         }
         if let Some(kb) = &self.cfg.keep_best {
             let every = kb.every;
-            if self.episodes_ended >= self.next_eval {
+            if self.run.episodes_ended >= self.run.next_eval {
                 self.evaluate(true)?;
-                while self.next_eval <= self.episodes_ended {
-                    self.next_eval = self.next_eval.saturating_add(every);
+                while self.run.next_eval <= self.run.episodes_ended {
+                    self.run.next_eval = self.run.next_eval.saturating_add(every);
                 }
             } else if self.finished() {
                 self.evaluate(false)?;
@@ -874,8 +503,8 @@ impl Trainer {
                 env.st.ext_return += f64::from(cost) / n_agents as f64;
                 let mut t = p.finish(final_obs.clone(), 0.0, true, now, key);
                 t.ext_reward += cost;
-                self.logs.entry(key).or_default().pending += 1;
-                self.buffers[a][i].push(t);
+                self.run.logs.entry(key).or_default().pending += 1;
+                self.run.buffers[a][i].push(t);
             }
         }
         let m = env.sim.metrics();
@@ -885,7 +514,7 @@ impl Trainer {
         let final_stage = self.stages.len() - 1;
         let success = reason == EndReason::TargetReached;
         let rec = EpisodeRecord {
-            episode: self.episodes_ended,
+            episode: self.run.episodes_ended,
             env: i,
             stage: env.st.stage,
             target,
@@ -899,33 +528,21 @@ impl Trainer {
             decisions: m.decisions,
         };
         if env.st.stage == final_stage && success {
-            self.first_success.get_or_insert(self.episodes_ended);
-            self.streak += 1;
+            self.run.first_success.get_or_insert(self.run.episodes_ended);
+            self.run.streak += 1;
         } else if env.st.stage == final_stage {
-            self.streak = 0;
+            self.run.streak = 0;
         }
-        self.logs.entry(key).or_default().record = Some(rec);
-        self.episodes_ended += 1;
+        self.run.logs.entry(key).or_default().record = Some(rec);
+        self.run.episodes_ended += 1;
 
         // Curriculum: promote on the success rate of the current stage's episodes.
-        if env.st.stage == self.stage {
-            self.recent.push_back(success);
-            if let Some(c) = &self.cfg.curriculum {
-                while self.recent.len() > c.window {
-                    self.recent.pop_front();
-                }
-                let rate = self.recent.iter().filter(|&&s| s).count() as f64 / c.window as f64;
-                if self.recent.len() >= c.window && rate >= c.threshold && self.stage < final_stage {
-                    self.stage += 1;
-                    self.recent.clear();
-                }
-            }
-        }
+        self.run.promote(self.cfg.curriculum.as_ref(), env.st.stage, success, final_stage);
 
         // Next episode of this environment.
         let next_ep = env.st.episode + 1;
         let st = EnvState {
-            stage: self.stage,
+            stage: self.run.stage,
             episode: next_ep,
             seed: episode_seed(self.cfg.seed, i, next_ep),
             actions: Vec::new(),
@@ -933,7 +550,7 @@ impl Trainer {
             rng: env.st.rng.clone(),
             ext_return: 0.0,
         };
-        let sc = Arc::clone(&self.stages[self.stage]);
+        let sc = Arc::clone(&self.stages[self.run.stage]);
         let mut sim = Sim::new(sc, SimConfig { trace: false, reward: self.cfg.reward.clone() });
         sim.reset(st.seed);
         let mut e =
@@ -947,45 +564,50 @@ impl Trainer {
     }
 
     fn update(&mut self, a: usize, rec: &mut dyn Recorder) -> Result<()> {
-        let groups: Vec<Vec<Transition>> = self.buffers[a].iter_mut().map(std::mem::take).collect();
-        let recent = if self.returns.is_empty() {
+        let groups: Vec<Vec<Transition>> = self.run.buffers[a].iter_mut().map(std::mem::take).collect();
+        let recent = if self.run.returns.is_empty() {
             None
         } else {
-            Some(self.returns.iter().sum::<f64>() / self.returns.len() as f64)
+            Some(self.run.returns.iter().sum::<f64>() / self.run.returns.len() as f64)
         };
         let (stats, int_rewards) = self.agents[a].update(
             &groups,
-            &mut self.rewems[a],
+            &mut self.run.rewems[a],
             &self.cfg.a2c,
             self.cfg.icm.as_ref(),
             recent,
         )?;
         for (g, ri) in groups.iter().zip(&int_rewards) {
             for (t, r) in g.iter().zip(ri) {
-                if let Some(log) = self.logs.get_mut(&t.episode) {
+                if let Some(log) = self.run.logs.get_mut(&t.episode) {
                     log.int_return += f64::from(*r);
                     log.pending = log.pending.saturating_sub(1);
                 }
             }
         }
-        self.updates += 1;
+        self.run.updates += 1;
         rec.update(&UpdateRecord {
-            update: self.updates - 1,
+            update: self.run.updates - 1,
             agent: a,
-            episodes: self.episodes_ended,
+            episodes: self.run.episodes_ended,
             stats,
         })?;
         // Episodes whose every transition is scored are final.
-        let done: Vec<(usize, u64)> =
-            self.logs.iter().filter(|(_, l)| l.pending == 0 && l.record.is_some()).map(|(k, _)| *k).collect();
+        let done: Vec<(usize, u64)> = self
+            .run
+            .logs
+            .iter()
+            .filter(|(_, l)| l.pending == 0 && l.record.is_some())
+            .map(|(k, _)| *k)
+            .collect();
         for k in done {
-            if let Some(log) = self.logs.remove(&k) {
+            if let Some(log) = self.run.logs.remove(&k) {
                 if let Some(r) = self.complete(log) {
-                    self.returns.push_back(r.combined_return);
-                    while self.returns.len() > 20 {
-                        self.returns.pop_front();
+                    self.run.returns.push_back(r.combined_return);
+                    while self.run.returns.len() > 20 {
+                        self.run.returns.pop_front();
                     }
-                    self.ready.insert(r.episode, r);
+                    self.run.ready.insert(r.episode, r);
                 }
             }
         }
@@ -1004,9 +626,9 @@ impl Trainer {
 
     /// Writes finished episodes in episode order.
     fn emit(&mut self, rec: &mut dyn Recorder) -> Result<()> {
-        while let Some(r) = self.ready.remove(&self.next_emit) {
+        while let Some(r) = self.run.ready.remove(&self.run.next_emit) {
             rec.episode(&r)?;
-            self.next_emit += 1;
+            self.run.next_emit += 1;
         }
         Ok(())
     }
@@ -1014,15 +636,15 @@ impl Trainer {
     /// At the end of a run: logs every ended episode still waiting for its last intrinsic
     /// rewards (those transitions were never scored), in order.
     pub fn flush(&mut self, rec: &mut dyn Recorder) -> Result<()> {
-        for (_, log) in std::mem::take(&mut self.logs) {
+        for (_, log) in std::mem::take(&mut self.run.logs) {
             if let Some(r) = self.complete(log) {
-                self.ready.insert(r.episode, r);
+                self.run.ready.insert(r.episode, r);
             }
         }
-        while let Some((&k, _)) = self.ready.iter().next() {
-            if let Some(r) = self.ready.remove(&k) {
+        while let Some((&k, _)) = self.run.ready.iter().next() {
+            if let Some(r) = self.run.ready.remove(&k) {
                 rec.episode(&r)?;
-                self.next_emit = k + 1;
+                self.run.next_emit = k + 1;
             }
         }
         Ok(())
