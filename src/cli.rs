@@ -1,6 +1,6 @@
 //! Verbs and flags, and what each verb does.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use anyhow::Result;
@@ -8,8 +8,11 @@ use clap::{Parser, Subcommand};
 use rmc_engine::policy::{run as run_episode, Baseline, Controller};
 use rmc_engine::scenario::MAX_QUANTITY;
 use rmc_engine::{trace, ObsLayout, Plan, PlanPolicy, Scenario, Sim, SimConfig};
+use rmc_learners::LearnedPolicy;
 
-use crate::output::{check_writable, load_scenario, same_file, write_atomic, write_atomic_with};
+use crate::output::{
+    check_writable, load_scenario, policy_error, read_text, same_file, write_atomic, write_atomic_with,
+};
 use crate::{gantt, report, InvalidInput};
 
 /// rmc: a deterministic discrete-event simulator of robot manufacturing cells.
@@ -134,7 +137,7 @@ fn validate(files: &[PathBuf]) -> Result<()> {
                 Ok(c) => outln!(
                     "ok: {} (training config: cell {} from {}, {} episodes, seed {})",
                     f.display(),
-                    c.cell.name,
+                    c.cell.name(),
                     c.scenario_path.display(),
                     c.cfg.episodes,
                     c.cfg.seed
@@ -147,11 +150,11 @@ fn validate(files: &[PathBuf]) -> Result<()> {
             Ok(sc) => outln!(
                 "ok: {} ({}: {}, {}, {}, {})",
                 f.display(),
-                sc.name,
-                report::count(sc.cell.station_count(), "station"),
-                report::count(sc.cell.link_count(), "link"),
-                report::count(sc.robots.len(), "robot"),
-                report::count(sc.types.len(), "type"),
+                sc.name(),
+                report::count(sc.cell().station_count(), "station"),
+                report::count(sc.cell().link_count(), "link"),
+                report::count(sc.robots().len(), "robot"),
+                report::count(sc.types().len(), "type"),
             ),
             Err(e) => failed.push(e.to_string()),
         }
@@ -228,7 +231,9 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
         sc = Arc::new(Scenario::with_target(&sc, n));
     }
     let mut ctl = match (args.policy.strip_prefix("checkpoint:"), args.policy.strip_prefix("plan:")) {
-        (Some(path), _) => crate::train::checkpoint_controller(std::path::Path::new(path), &sc)?,
+        (Some(path), _) => {
+            Box::new(LearnedPolicy::load(Path::new(path), &sc, read_text).map_err(policy_error)?)
+        }
         (_, Some(path)) => plan_controller(std::path::Path::new(path), &sc, args.seed)?,
         _ => policy_by_name(&args.policy)?,
     };
@@ -295,7 +300,7 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
         if i == 0 {
             if let Some(p) = &args.trace {
                 write_atomic_with(p, |w| {
-                    writeln!(w, "{}", trace::header_json(&sc.name, seed))?;
+                    writeln!(w, "{}", trace::header_json(sc.name(), seed))?;
                     for e in sim.trace() {
                         writeln!(w, "{}", e.to_json(&sc))?;
                     }
@@ -303,7 +308,7 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
                 })?;
             }
             if let Some(p) = &args.gantt {
-                let title = format!("{} · {} · seed {seed}", sc.name, args.policy);
+                let title = format!("{} · {} · seed {seed}", sc.name(), args.policy);
                 write_atomic(p, gantt::svg(&sc, sim.trace(), &title).as_bytes())?;
             }
             if let Some(p) = &args.plan {
@@ -313,7 +318,7 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
             }
             if let Some(p) = &args.html {
                 let run = crate::page::Run { label: args.policy.clone(), seed, events: sim.trace() };
-                let title = format!("{} · {} · seed {seed}", sc.name, args.policy);
+                let title = format!("{} · {} · seed {seed}", sc.name(), args.policy);
                 write_atomic(p, crate::page::html(&sc, &title, &[run]).as_bytes())?;
             }
         }

@@ -17,11 +17,11 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rmc_engine::policy::run as run_episode;
 use rmc_engine::{Baseline, Controller, Scenario, Sim, SimConfig};
 use rmc_learners::{
-    Checkpoint, EpisodeRecord, LearnError, LearnedPolicy, PolicyFile, Recorder, TrainConfig, Trainer,
-    UpdateRecord,
+    load_policy, Checkpoint, EpisodeRecord, LearnError, LearnedPolicy, Recorder, SavedPolicy, TrainConfig,
+    Trainer, UpdateRecord,
 };
 
-use crate::output::{read_text, write_atomic};
+use crate::output::{policy_error, read_text, write_atomic};
 use crate::{plots, InvalidInput};
 
 #[derive(Debug, clap::Args)]
@@ -95,7 +95,7 @@ struct CsvRecorder {
 }
 
 fn io_err(e: std::io::Error) -> LearnError {
-    LearnError::Io(e.to_string())
+    LearnError::Io(e)
 }
 
 /// One CSV record, quoted where a field needs it (a type name with a comma), with its newline.
@@ -350,12 +350,12 @@ pub fn train(args: &TrainArgs) -> Result<()> {
                 ck.config.threads = t as usize;
             }
             let sc = load_cell(&dir.join("scenario.ron"))?;
-            let type_names = sc.types.iter().map(|t| t.name.clone()).collect();
+            let type_names = sc.types().iter().map(|t| t.name.clone()).collect();
             let lengths = ck.file_lengths.clone();
             let wall =
                 Wall { before: ck.wall_seconds, started, to_first_success: ck.wall_seconds_to_first_success };
             let trainer = Trainer::resume(ck, sc)
-                .map_err(|e| anyhow::anyhow!("cannot resume from {}: {e}", dir.display()))?;
+                .map_err(|e| anyhow::anyhow!("cannot resume from {}: {}", dir.display(), e.chain()))?;
             let finished = trainer.finished();
             if finished && dir.join("summary.json").is_file() {
                 // Nothing to do: every file stays as it is.
@@ -461,7 +461,7 @@ pub fn train(args: &TrainArgs) -> Result<()> {
                 )
                 .as_bytes(),
             )?;
-            let type_names: Vec<String> = sc.types.iter().map(|t| t.name.clone()).collect();
+            let type_names: Vec<String> = sc.types().iter().map(|t| t.name.clone()).collect();
             let eh = episodes_header(&type_names)?;
             write_atomic(&dir.join("episodes.csv"), &eh)?;
             write_atomic(&dir.join("updates.csv"), UPDATES_HEADER.as_bytes())?;
@@ -470,7 +470,7 @@ pub fn train(args: &TrainArgs) -> Result<()> {
             lengths.insert("updates.csv".to_string(), UPDATES_HEADER.len() as u64);
             let episodes = OpenOptions::new().append(true).open(dir.join("episodes.csv"))?;
             let updates = OpenOptions::new().append(true).open(dir.join("updates.csv"))?;
-            let trainer = Trainer::new(cfg, sc).map_err(|e| InvalidInput(e.to_string()))?;
+            let trainer = Trainer::new(cfg, sc).map_err(|e| InvalidInput(e.chain()))?;
             let rec = CsvRecorder { episodes, updates, lengths, last: None, type_names };
             (trainer, dir, rec, Wall { before: 0.0, started, to_first_success: None }, false)
         }
@@ -493,7 +493,7 @@ pub fn train(args: &TrainArgs) -> Result<()> {
     let mut next_ck = trainer.episodes_ended().checked_div(every).map_or(u64::MAX, |k| (k + 1) * every);
     let mut first_success_known = trainer.first_success().is_some();
     while !trainer.finished() {
-        trainer.tick(&mut rec).map_err(|e| anyhow::anyhow!("training failed: {e}"))?;
+        trainer.tick(&mut rec).map_err(|e| anyhow::anyhow!("training failed: {}", e.chain()))?;
         if !first_success_known && trainer.first_success().is_some() {
             first_success_known = true;
             wall.to_first_success = Some(wall.now());
@@ -517,7 +517,7 @@ pub fn train(args: &TrainArgs) -> Result<()> {
         save_checkpoint(&trainer, &rec, &dir, &wall)?;
     }
     let wall_total = wall.before;
-    trainer.flush(&mut rec).map_err(|e| anyhow::anyhow!("{e}"))?;
+    trainer.flush(&mut rec).map_err(|e| anyhow::anyhow!("{}", e.chain()))?;
     bar.finish_and_clear();
     let targets = trainer.stage_targets();
     let summary = serde_json::json!({
@@ -554,55 +554,23 @@ pub fn train(args: &TrainArgs) -> Result<()> {
 }
 
 fn save_checkpoint(t: &Trainer, rec: &CsvRecorder, dir: &Path, wall: &Wall) -> Result<()> {
-    let mut ck = t.checkpoint(rec.lengths.clone()).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut ck = t.checkpoint(rec.lengths.clone()).map_err(|e| anyhow::anyhow!("{}", e.chain()))?;
     ck.wall_seconds = wall.now();
     ck.wall_seconds_to_first_success = wall.to_first_success;
     write_atomic(&dir.join("checkpoint.json"), serde_json::to_string(&ck)?.as_bytes())?;
-    let policy = t.policy().map_err(|e| anyhow::anyhow!("{e}"))?;
+    let policy = t.policy().map_err(|e| anyhow::anyhow!("{}", e.chain()))?;
     write_atomic(&dir.join("policy.json"), serde_json::to_string(&policy)?.as_bytes())?;
     if t.cfg.keep_best.is_some() {
-        let last = t.last_policy().map_err(|e| anyhow::anyhow!("{e}"))?;
+        let last = t.last_policy().map_err(|e| anyhow::anyhow!("{}", e.chain()))?;
         write_atomic(&dir.join("policy-last.json"), serde_json::to_string(&last)?.as_bytes())?;
     }
     Ok(())
 }
-/// Reads a policy from a run folder, a checkpoint or a policy file.
-pub fn load_policy(path: &Path) -> Result<(PolicyFile, Option<PathBuf>)> {
-    // `runs/x/checkpoint` and `runs/x/policy` name the files without their extension.
-    let with_ext = path.with_extension("json");
-    let path = if !path.exists() && with_ext.is_file() { with_ext.as_path() } else { path };
-    let (file, run_dir) = if path.is_dir() {
-        (path.join("policy.json"), Some(path.to_path_buf()))
-    } else {
-        (path.to_path_buf(), path.parent().map(Path::to_path_buf))
-    };
-    let text = read_text(&file)?;
-    let policy: PolicyFile = match serde_json::from_str::<PolicyFile>(&text) {
-        Ok(p) => p,
-        Err(_) => {
-            // A checkpoint holds the agents too.
-            let ck: Checkpoint = serde_json::from_str(&text).map_err(|e| {
-                InvalidInput(format!("{} is neither a policy nor a checkpoint: {e}", file.display()))
-            })?;
-            let sc = load_cell(&run_dir.clone().unwrap_or_default().join("scenario.ron"))?;
-            let t = Trainer::resume(ck, sc).map_err(|e| InvalidInput(e.to_string()))?;
-            t.policy().map_err(|e| anyhow::anyhow!("{e}"))?
-        }
-    };
-    Ok((policy, run_dir))
-}
-
-/// A controller for `--policy checkpoint:PATH`.
-pub fn checkpoint_controller(path: &Path, sc: &Scenario) -> Result<Box<dyn Controller + Send>> {
-    let (policy, _) = load_policy(path)?;
-    Ok(Box::new(LearnedPolicy::new(&policy, sc).map_err(|e| InvalidInput(e.to_string()))?))
-}
-
 pub fn eval(args: &EvalArgs) -> Result<()> {
     if let Some(p) = &args.plan {
         crate::output::check_writable(p)?;
     }
-    let (policy, run_dir) = load_policy(&args.checkpoint)?;
+    let SavedPolicy { policy, run_dir } = load_policy(&args.checkpoint, read_text).map_err(policy_error)?;
     let sc_path = match &args.scenario {
         Some(p) => p.clone(),
         None => run_dir.clone().unwrap_or_default().join("scenario.ron"),
@@ -610,7 +578,7 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
     let sc = load_cell(&sc_path)?;
     let mut rows = Vec::new();
     let learned: Box<dyn Controller + Send> =
-        Box::new(LearnedPolicy::new(&policy, &sc).map_err(|e| InvalidInput(e.to_string()))?);
+        Box::new(LearnedPolicy::new(&policy, &sc).map_err(|e| InvalidInput(e.chain()))?);
     let mut ctls: Vec<(String, Box<dyn Controller + Send>)> = vec![("learned".into(), learned)];
     for b in Baseline::EVERY {
         ctls.push((b.name().into(), b.controller()));
@@ -647,7 +615,7 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
         outln!(
             "{}",
             serde_json::to_string_pretty(&serde_json::json!({
-                "scenario": sc.name,
+                "scenario": sc.name(),
                 "results": v,
                 "reference": reference.as_ref().map(crate::reference::json),
                 "search": search.as_ref().map(|r| crate::search::to_json(r, args.temperature)),
@@ -655,7 +623,7 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
         );
         return Ok(());
     }
-    outln!("scenario {}  {} episodes per policy (seeds 1..={})\n", sc.name, args.episodes, args.episodes);
+    outln!("scenario {}  {} episodes per policy (seeds 1..={})\n", sc.name(), args.episodes, args.episodes);
     outln!(
         "{:<10} {:>15} {:>15} {:>24} {:>9}",
         "policy",

@@ -59,7 +59,7 @@ fn mean_ticks(d: &Dist) -> f64 {
 pub fn work_content_seconds(sc: &Scenario) -> f64 {
     let mut work = 0.0;
     let mut machines = std::collections::BTreeSet::new();
-    for (ty, t) in sc.type_ids().zip(&sc.types) {
+    for (ty, t) in sc.type_ids().zip(sc.types()) {
         let mut per_piece = 0.0;
         for step in &t.route {
             machines.extend(step.iter().copied());
@@ -114,7 +114,7 @@ pub fn evaluate(
     let n = eval_seeds(sc, seeds);
     let (mut reached, mut parts, mut makespan) = (0, 0.0, 0.0);
     for seed in 1..=n {
-        let end = policy::run(&mut sim, seed, &mut ctl).map_err(|e| LearnError::Engine(e.to_string()))?;
+        let end = policy::run(&mut sim, seed, &mut ctl)?;
         let m = sim.metrics();
         parts += m.parts_out() as f64;
         if end == EndReason::TargetReached {

@@ -3,8 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use rmc_engine::scenario::span::{Locator, Seg};
-use rmc_engine::scenario::{syntax, text};
+use rmc_engine::scenario::{locate, syntax, text, Seg};
 use rmc_engine::RewardSpec;
 
 use crate::gm::GmConfig;
@@ -260,9 +259,10 @@ pub struct ConfigError {
     pub message: String,
 }
 
-/// Every problem found in a config file, one per line.
+/// Every problem found in a config file, one per line (without an `error: ` prefix, which is
+/// the program's to add).
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
-#[error("{}", .0.iter().map(|e| format!("error: {e}")).collect::<Vec<_>>().join("\n"))]
+#[error("{}", .0.iter().map(ToString::to_string).collect::<Vec<_>>().join("\n"))]
 pub struct ConfigErrors(pub Vec<ConfigError>);
 
 impl TrainConfig {
@@ -299,13 +299,12 @@ impl TrainConfig {
                 message: format!("syntax error: {}", syntax::describe(&e, src, CONFIG_WORDS)),
             }])
         })?;
-        let loc = Locator::new(src);
         let errs: Vec<ConfigError> = cfg
             .problems()
             .into_iter()
             .map(|(path, message)| ConfigError {
                 file: file.into(),
-                pos: loc.locate(&path).map(|p| (p.line, p.col)),
+                pos: locate(src, &path).map(|p| (p.line, p.col)),
                 message,
             })
             .collect();
@@ -321,8 +320,7 @@ impl TrainConfig {
     /// and name, for positions.
     pub fn check_cell(&self, src: &str, file: &str, cell: &rmc_engine::Scenario) -> Result<(), ConfigErrors> {
         let Some(c) = &self.curriculum else { return Ok(()) };
-        let Some(smallest) = cell.types.iter().min_by_key(|t| t.quantity) else { return Ok(()) };
-        let loc = Locator::new(src);
+        let Some(smallest) = cell.types().iter().min_by_key(|t| t.quantity) else { return Ok(()) };
         let errs: Vec<ConfigError> = c
             .targets
             .iter()
@@ -330,12 +328,13 @@ impl TrainConfig {
             .filter(|(_, &t)| t > smallest.quantity)
             .map(|(i, &t)| ConfigError {
                 file: file.into(),
-                pos: loc
-                    .locate(&[Seg::Field("curriculum"), Seg::Field("targets"), Seg::Index(i)])
+                pos: locate(src, &[Seg::Field("curriculum"), Seg::Field("targets"), Seg::Index(i)])
                     .map(|p| (p.line, p.col)),
                 message: format!(
                     "curriculum target {t} exceeds the quantity of type {} ({}) in \"{}\"",
-                    smallest.name, smallest.quantity, cell.name
+                    smallest.name,
+                    smallest.quantity,
+                    cell.name()
                 ),
             })
             .collect();
@@ -349,7 +348,7 @@ impl TrainConfig {
     /// Where `field` (a top-level field, such as `scenario`) is written in `src`: line and
     /// column of its value.
     pub fn position(src: &str, field: &'static str) -> Option<(usize, usize)> {
-        Locator::new(src).locate(&[Seg::Field(field)]).map(|p| (p.line, p.col))
+        locate(src, &[Seg::Field(field)]).map(|p| (p.line, p.col))
     }
 
     /// Every out-of-range value, with its path.

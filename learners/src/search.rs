@@ -80,7 +80,7 @@ pub fn plan_of(sc: &Scenario, seed: u64, moves: &Moves, makespan: Option<Tick>, 
     Plan {
         format: "rmc-plan".into(),
         version: 1,
-        scenario: sc.name.clone(),
+        scenario: sc.name().to_owned(),
         seed,
         timing: "exact".into(),
         makespan,
@@ -119,7 +119,7 @@ pub fn run_noting(
 ) -> Result<(EndReason, Tick, Moves), LearnError> {
     let mut sim = Sim::new(Arc::clone(sc), SimConfig::default());
     let mut noting = Noting { inner: ctl, moves: Vec::new() };
-    let end = policy::run(&mut sim, seed, &mut noting).map_err(|e| LearnError::Engine(e.to_string()))?;
+    let end = policy::run(&mut sim, seed, &mut noting)?;
     Ok((end, sim.metrics().makespan, noting.moves))
 }
 

@@ -2,7 +2,7 @@
 //! only form the engine runs.
 
 mod error;
-pub mod span;
+mod span;
 pub mod spec;
 pub mod syntax;
 pub mod text;
@@ -11,6 +11,7 @@ mod validate;
 use std::collections::HashMap;
 
 pub use error::{ErrorKind, ScenarioError, ScenarioErrors};
+pub use span::{Pos, Seg};
 pub use spec::ScenarioSpec;
 
 use crate::cell::{Cell, Link, LinkId, Robot, RobotId, Station, StationId, WpType, WpTypeDef};
@@ -60,7 +61,19 @@ pub(crate) fn travel_ticks(pa: (f64, f64), pb: (f64, f64), speed: f64) -> Tick {
     }
 }
 
-/// When an episode is truncated.
+/// The longest time limit a scenario may give: 1e9 s, in ticks.
+pub const MAX_TIME_LIMIT: Tick = 1_000_000_000_000;
+
+/// Where the value at `path` (from the document's root: `[Field("types"), Index(1)]` for
+/// `types[1]`) starts in the RON text `src`, or its deepest ancestor that `src` holds; `None`
+/// when `src` holds no value at all. For messages about files that `ron` accepted, which keeps
+/// no positions: validation uses it for scenarios, and the learners for training configs.
+pub fn locate(src: &str, path: &[Seg]) -> Option<Pos> {
+    span::Locator::new(src).locate(path)
+}
+
+/// When an episode is truncated. A [`Scenario`] holds only limits that
+/// [`Scenario::with_limits`] accepts: both at least 1, the time at most [`MAX_TIME_LIMIT`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Limits {
     pub time: Tick,
@@ -68,15 +81,18 @@ pub struct Limits {
 }
 
 /// A validated cell and its workload: everything the engine needs, nothing it must check again.
+///
+/// The fields are private beside the indexes derived from them: read them through the
+/// accessors, and change a validated scenario only through the checked `with_*` methods.
 #[derive(Clone, Debug)]
 pub struct Scenario {
-    pub name: String,
-    pub description: Option<String>,
-    pub cell: Cell,
-    pub robots: Vec<Robot>,
-    pub types: Vec<WpTypeDef>,
-    pub limits: Limits,
-    pub reward: RewardSpec,
+    pub(crate) name: String,
+    pub(crate) description: Option<String>,
+    pub(crate) cell: Cell,
+    pub(crate) robots: Vec<Robot>,
+    pub(crate) types: Vec<WpTypeDef>,
+    pub(crate) limits: Limits,
+    pub(crate) reward: RewardSpec,
     /// Processing time per (station, type): `process[station * types + type]`.
     process: Vec<Option<Dist>>,
     /// For each station, the robots with a link from or to it, ascending.
@@ -110,6 +126,63 @@ impl Scenario {
         s
     }
 
+    /// The same cell with other truncation limits, or an error (one, named by the scenario's
+    /// name) if a limit is 0 or the time limit exceeds [`MAX_TIME_LIMIT`]: the bounds that
+    /// validation gives a file's `limits`.
+    pub fn with_limits(&self, limits: Limits) -> Result<Scenario, ScenarioErrors> {
+        let reason = if limits.time == 0 {
+            Some(("time limit", limits.time, "the time limit must be > 0"))
+        } else if limits.time > MAX_TIME_LIMIT {
+            Some(("time limit", limits.time, "larger than the 1e12 ticks (1e9 s) a scenario may give"))
+        } else if limits.decisions == 0 {
+            Some(("decision limit", 0, "the decision limit must be > 0"))
+        } else {
+            None
+        };
+        if let Some((what, value, reason)) = reason {
+            let kind = ErrorKind::BadNumber { what: what.into(), value: value as f64, reason };
+            return Err(ScenarioErrors(vec![ScenarioError { file: self.name.clone(), pos: None, kind }]));
+        }
+        let mut s = self.clone();
+        s.limits = limits;
+        Ok(s)
+    }
+
+    /// The scenario's name, as its file gives it.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The file's description, if it gives one.
+    pub fn description(&self) -> Option<&str> {
+        self.description.as_deref()
+    }
+
+    /// The cell graph: stations and links.
+    pub fn cell(&self) -> &Cell {
+        &self.cell
+    }
+
+    /// The robots, in scenario order (index = [`RobotId::index`]).
+    pub fn robots(&self) -> &[Robot] {
+        &self.robots
+    }
+
+    /// The workpiece types, in scenario order (index = [`WpType::index`]).
+    pub fn types(&self) -> &[WpTypeDef] {
+        &self.types
+    }
+
+    /// When an episode is truncated.
+    pub fn limits(&self) -> Limits {
+        self.limits
+    }
+
+    /// The extrinsic reward the file gives.
+    pub fn reward(&self) -> &RewardSpec {
+        &self.reward
+    }
+
     pub fn station(&self, id: StationId) -> &Station {
         self.cell.station(id)
     }
@@ -124,6 +197,16 @@ impl Scenario {
 
     pub fn wp_type(&self, id: WpType) -> &WpTypeDef {
         &self.types[id.index()]
+    }
+
+    /// The robot at `index` in scenario order, if there is one.
+    pub fn robot_id(&self, index: usize) -> Option<RobotId> {
+        (index < self.robots.len()).then_some(RobotId(index as u32))
+    }
+
+    /// The workpiece type at `index` in scenario order, if there is one.
+    pub fn type_id(&self, index: usize) -> Option<WpType> {
+        (index < self.types.len()).then_some(WpType(index as u32))
     }
 
     pub fn robot_ids(&self) -> impl ExactSizeIterator<Item = RobotId> {
@@ -218,6 +301,49 @@ impl Scenario {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn ids_by_index_are_checked() {
+        let src = include_str!("../../../scenarios/srmc.ron");
+        let sc = Scenario::from_ron(src, "srmc.ron").unwrap();
+        assert_eq!(sc.robot_id(1).map(|r| sc.robot(r).name.as_str()), Some("irb1400"));
+        assert_eq!(sc.robot_id(2), None);
+        assert_eq!(sc.type_id(1).map(|t| sc.wp_type(t).name.as_str()), Some("WP2"));
+        assert_eq!(sc.type_id(2), None);
+        assert_eq!(sc.cell().station_id(5).map(|s| sc.station(s).name.as_str()), Some("OB"));
+        assert_eq!(sc.cell().station_id(6), None);
+        let last = sc.cell().link_id(7).map(|l| sc.link(l)).map(|l| (l.from.index(), l.to.index()));
+        assert_eq!(last, Some((4, 5)), "M3 -> OB");
+        assert_eq!(sc.cell().link_id(8), None);
+        for (i, r) in sc.robot_ids().enumerate() {
+            assert_eq!(sc.robot_id(i), Some(r));
+            assert_eq!(r.index(), i);
+        }
+    }
+
+    #[test]
+    fn with_limits_checks_what_validation_checks() {
+        let src = include_str!("../../../scenarios/srmc.ron");
+        let sc = Scenario::from_ron(src, "srmc.ron").unwrap();
+        assert_eq!(sc.limits(), Limits { time: 7_200_000, decisions: 100_000 });
+        let ok = sc.with_limits(Limits { time: MAX_TIME_LIMIT, decisions: 1 }).unwrap();
+        assert_eq!(ok.limits(), Limits { time: MAX_TIME_LIMIT, decisions: 1 });
+        assert_eq!(ok.name(), "srmc");
+        assert_eq!(sc.limits().time, 7_200_000, "the original is unchanged");
+        let msg = |l| sc.with_limits(l).unwrap_err().to_string();
+        assert_eq!(
+            msg(Limits { time: 0, decisions: 1 }),
+            "srmc: time limit is 0: the time limit must be > 0"
+        );
+        assert_eq!(
+            msg(Limits { time: 1, decisions: 0 }),
+            "srmc: decision limit is 0: the decision limit must be > 0"
+        );
+        assert_eq!(
+            msg(Limits { time: MAX_TIME_LIMIT + 1, decisions: 1 }),
+            "srmc: time limit is 1000000000001: larger than the 1e12 ticks (1e9 s) a scenario may give"
+        );
+    }
 
     /// The exact tick count for whole-micrometre positions and a whole mm/s speed: the least
     /// `t` with `t * speed >= euclid` in micrometres, in integers.
