@@ -1,7 +1,9 @@
 """CP-SAT model of a deterministic rmc cell (CELL-MODEL.md §3, §4): the best makespan and a bound.
 
 Reads one JSON object on stdin:
-    {"cell": <rmc inspect --json>, "time": seconds, "workers": n, "hint": [moves] | null}
+    {"cell": <rmc inspect --json>, "time": seconds, "workers": n, "hint": [moves] | null,
+     "lower_bound": {"name": ..., "ticks": t} | null}
+(`lower_bound`: a proven bound on every engine run's makespan, from `rmc_engine::bounds`)
 and writes one JSON object on stdout:
     {"status": ..., "makespan": ticks | null, "lower_bound": ticks, "wall_s": s,
      "moves": [{"robot": r, "t": decide tick, "link": [from, to], "type": T}, ...],
@@ -416,10 +418,14 @@ def main():
     implied.append("each robot's transfers as a no-overlap of [decide, place end) beside the circuit")
     implied.append("each transfer lasts at least pick plus the least empty leg into its source")
 
-    # Deadlock pairs: machines A, B where one type goes A -> B directly and another B -> A
-    # directly (single machines, no buffer between). A workpiece of the first type that holds
-    # A without having reserved B, and one of the second that holds B without having reserved
-    # A, wait on each other forever; so those holding spans never overlap.
+    # Deadlock pairs (rmc_engine::bounds, pair_bounds, has the proof): machines A, B where
+    # some types go from a step [A] straight to a step [B] (every link out of A allowed for
+    # them goes to B) and other types from [B] straight to [A]. A crossing is a workpiece's span
+    # [s into its first machine of the pair, p out of its second); crossings of the two
+    # directions never overlap. So (1) the occupations of A by the first direction and of B by
+    # the second are one no-overlap, and (2) per pair of workpieces of opposite directions one
+    # crossing ends before the other begins; where both types keep their order at every
+    # station (strong_ok), "A_k before B_j" implies "A_(k-1) before B_j" and "A_k before B_(j+1)".
     direct = {}
     for t in cell["types"]:
         ty = t["name"]
@@ -427,20 +433,50 @@ def main():
         for i in range(1, len(stages) - 2):
             if len(stages[i]) == 1 and len(stages[i + 1]) == 1:
                 a, b = stages[i][0], stages[i + 1][0]
-                paths = buffer_paths(cell, kinds, links_from, a, b, ty)
-                if kinds[a] == "machine" and kinds[b] == "machine" and all(len(p) == 1 for p in paths):
+                outs = [links[li]["to"] for li in links_from.get(a, []) if ty in links[li]["types"] and links[li]["ticks"]]
+                if kinds[a] == "machine" and kinds[b] == "machine" and outs and all(o == b for o in outs):
                     direct.setdefault((a, b), []).append((ty, i))
     for (a, b), fwd in direct.items():
         if a > b or (b, a) not in direct:
             continue
+        back = direct[(b, a)]
+        if {ty for ty, _ in fwd} & {ty for ty, _ in back}:
+            continue
         ivs = []
-        for (ty, i) in fwd + direct[(b, a)]:
-            t = next(x for x in cell["types"] if x["name"] == ty)
-            for k in range(t["quantity"]):
-                enter_s, leave = wp_paths[f"{ty}#{k}"]
-                ivs.append(span(enter_s[i], leave[i]))
+        cross = {}  # (direction, type, step) -> per k (start, end)
+        for d, group in ((0, fwd), (1, back)):
+            for (ty, i) in group:
+                t = next(x for x in cell["types"] if x["name"] == ty)
+                spans = []
+                for k in range(t["quantity"]):
+                    enter_s, _ = wp_paths[f"{ty}#{k}"]
+                    ivs.append(span(enter_s[i], wp_pick[f"{ty}#{k}"][i]))
+                    spans.append((enter_s[i], wp_pick[f"{ty}#{k}"][i + 1]))
+                cross[(d, ty, i)] = spans
         m.AddNoOverlap(ivs)
-        implied.append(f"deadlock pair {a}/{b}: one of the two types holds its first machine of the pair at a time")
+        for (d1, ta, ia), sa in cross.items():
+            for (d2, tb, ib), sb in cross.items():
+                if d1 != 0 or d2 != 1:
+                    continue
+                o = [[m.NewBoolVar("") for _ in sb] for _ in sa]
+                for k, (a0, a1) in enumerate(sa):
+                    for j, (b0, b1) in enumerate(sb):
+                        m.Add(a1 <= b0).OnlyEnforceIf(o[k][j])
+                        m.Add(b1 <= a0).OnlyEnforceIf(o[k][j].Not())
+                        if strong_ok[ta] and strong_ok[tb]:
+                            if k > 0:
+                                m.AddImplication(o[k][j], o[k - 1][j])
+                            if j + 1 < len(sb):
+                                m.AddImplication(o[k][j], o[k][j + 1])
+        implied.append(
+            f"deadlock pair {a}/{b}: the first machine's occupations of the two directions are one no-overlap,"
+            " and crossings of opposite directions are disjoint (ordered as a staircase)"
+        )
+
+    lb = req.get("lower_bound")
+    if lb:
+        m.Add(makespan >= int(lb["ticks"]))
+        implied.append(f"makespan at least {lb['ticks']} ticks ({lb['name']}, a proven bound)")
 
     m.Minimize(makespan)
 

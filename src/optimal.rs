@@ -32,8 +32,12 @@ pub struct OptimalArgs {
     #[arg(long, default_value_t = 60.0, value_parser = parse_time)]
     pub time: f64,
     /// Write the engine-replayed schedule here as an exact plan (atomically).
-    #[arg(long, value_name = "FILE")]
-    pub plan: PathBuf,
+    #[arg(long, value_name = "FILE", required_unless_present = "bounds")]
+    pub plan: Option<PathBuf>,
+    /// Only compute the cell's combinatorial lower bounds (no solver) and print them; with
+    /// --index, store them in the cell's entry there.
+    #[arg(long, conflicts_with_all = ["plan", "start"])]
+    pub bounds: bool,
     /// Solver threads.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=64))]
     pub workers: u32,
@@ -185,6 +189,10 @@ fn solve(python: &Path, venv: &Path, request: &serde_json::Value) -> Result<Solv
 
 pub fn optimal(args: &OptimalArgs) -> Result<()> {
     let sc = load_scenario(&args.file)?;
+    if args.bounds {
+        return bounds_only(args, &sc);
+    }
+    let plan_path = args.plan.as_ref().context("--plan is required")?;
     if sc.is_stochastic() {
         return Err(InvalidInput(format!(
             "{}: the cell has random processing times; rmc optimal needs a deterministic cell",
@@ -192,7 +200,7 @@ pub fn optimal(args: &OptimalArgs) -> Result<()> {
         ))
         .into());
     }
-    for p in [Some(&args.plan), args.index.as_ref()].into_iter().flatten() {
+    for p in [Some(plan_path), args.index.as_ref()].into_iter().flatten() {
         check_writable(p)?;
         if same_file(p, &args.file) {
             return Err(InvalidInput(format!(
@@ -207,11 +215,14 @@ pub fn optimal(args: &OptimalArgs) -> Result<()> {
         None => default_venv()?,
     };
     let python = solver_python(&venv)?;
+    let bounds = reference::named_bounds(&sc);
+    let (comb, comb_by) = reference::strongest(None, &bounds);
     let request = json!({
         "cell": crate::report::scenario_json(&sc),
         "time": args.time,
         "workers": args.workers,
         "hint": start_hint(&sc, args.start.as_deref())?,
+        "lower_bound": (comb > 0).then(|| json!({"name": comb_by, "ticks": comb})),
     });
     let solved = solve(&python, &venv, &request)?;
     let (Some(raw), false) = (solved.makespan, solved.moves.is_empty()) else {
@@ -251,8 +262,15 @@ pub fn optimal(args: &OptimalArgs) -> Result<()> {
         bail!("the engine cannot replay the solver's schedule: the replay ended in {}", end.as_str());
     }
     let makespan = sim.metrics().makespan;
-    // A bound above the replayed makespan would mean the model is wrong; never report one.
-    let bound = solved.lower_bound.unwrap_or(0).min(makespan);
+    // The model is given the combinatorial bound, so its own bound is at least that; the
+    // larger of the two is what is proven. One above the replayed makespan would mean a bound
+    // or the model is wrong: an error, never a report.
+    let (bound, bound_by) = reference::strongest(solved.lower_bound, &bounds);
+    if bound > makespan {
+        bail!(
+            "the lower bound {bound} ({bound_by}) exceeds the replayed makespan {makespan}: the bound or the model is wrong"
+        );
+    }
     let mut plan = Plan::from_trace(&sc, 1, sim.trace());
     plan.lower_bound = Some(bound);
     let secs = |t: Tick| ticks_to_seconds(t);
@@ -264,12 +282,15 @@ pub fn optimal(args: &OptimalArgs) -> Result<()> {
         solved.status,
         solved.lower_bound.map_or("none".into(), |b| b.to_string())
     ));
-    write_atomic(&args.plan, plan.to_json(&sc).as_bytes())?;
+    write_atomic(plan_path, plan.to_json(&sc).as_bytes())?;
 
     let optimal = makespan == bound;
     println!("scenario      {}", sc.name);
     println!("makespan      {:.3} s (engine replay; the solver's own: {:.3} s)", secs(makespan), secs(raw));
-    println!("lower bound   {:.3} s", secs(bound));
+    println!("lower bound   {:.3} s ({bound_by})", secs(bound));
+    for b in &bounds {
+        println!("  bound       {:.3} s  {}", secs(b.ticks), b.name);
+    }
     println!("gap to bound  {}", reference::pct(reference::gap(secs(makespan), secs(bound))));
     println!(
         "status        {}{} after {:.1} s",
@@ -284,11 +305,11 @@ pub fn optimal(args: &OptimalArgs) -> Result<()> {
         args.start.as_ref().map_or("greedy's run".into(), |p| p.display().to_string()),
         solved.hint
     );
-    println!("plan          {}", args.plan.display());
+    println!("plan          {}", plan_path.display());
     if let Some(index) = &args.index {
         record(
             index,
-            &args.plan,
+            plan_path,
             args,
             &sc,
             Reference {
@@ -302,6 +323,9 @@ pub fn optimal(args: &OptimalArgs) -> Result<()> {
                 solver_time_s: solved.wall_s,
                 plan: String::new(),
                 command: String::new(),
+                solver_bound: solved.lower_bound,
+                bounds,
+                lower_bound_by: Some(bound_by),
             },
         )?;
     }
@@ -329,6 +353,53 @@ fn record(index: &Path, plan: &Path, args: &OptimalArgs, sc: &Scenario, mut entr
     idx.cells.retain(|r| r.scenario != sc.name);
     idx.cells.push(entry);
     idx.cells.sort_by(|a, b| a.scenario.cmp(&b.scenario));
+    write_atomic(index, format!("{}\n", serde_json::to_string_pretty(&idx)?).as_bytes())?;
+    println!("index         {}", index.display());
+    Ok(())
+}
+
+/// `rmc optimal CELL --bounds [--index FILE]`: the combinatorial bounds, printed, and stored in
+/// the cell's entry of the index (its lower bound becomes the larger of the solver's and the
+/// best of them).
+fn bounds_only(args: &OptimalArgs, sc: &Scenario) -> Result<()> {
+    if sc.is_stochastic() {
+        return Err(InvalidInput(format!(
+            "{}: the cell has random processing times; the bounds need a deterministic cell",
+            args.file.display()
+        ))
+        .into());
+    }
+    let bounds = reference::named_bounds(sc);
+    let secs = |t: Tick| ticks_to_seconds(t);
+    println!("scenario      {}", sc.name);
+    for b in &bounds {
+        println!("bound         {:.3} s  {}", secs(b.ticks), b.name);
+    }
+    let (best, by) = reference::strongest(None, &bounds);
+    println!("best          {:.3} s  {by}", secs(best));
+    let Some(index) = &args.index else { return Ok(()) };
+    check_writable(index)?;
+    let mut idx = reference::parse_index(&crate::output::read_text(index)?, &index.display().to_string())?;
+    let fp = reference::fingerprint(sc);
+    let Some(entry) = idx.cells.iter_mut().find(|r| r.scenario == sc.name && r.fingerprint == fp) else {
+        return Err(InvalidInput(format!(
+            "{}: no reference for this cell ({}, {fp}); run rmc optimal with --plan first",
+            index.display(),
+            sc.name
+        ))
+        .into());
+    };
+    // Entries made before the solver's bound was kept apart hold it as their lower bound.
+    let solver = entry.solver_bound.or(Some(entry.lower_bound).filter(|_| entry.lower_bound_by.is_none()));
+    let (bound, bound_by) = reference::strongest(solver, &bounds);
+    if bound > entry.best {
+        bail!("the lower bound {bound} ({bound_by}) exceeds the best known {}: a bound is wrong", entry.best);
+    }
+    entry.solver_bound = solver;
+    entry.lower_bound = bound;
+    entry.lower_bound_by = Some(bound_by);
+    entry.optimal = bound == entry.best;
+    entry.bounds = bounds;
     write_atomic(index, format!("{}\n", serde_json::to_string_pretty(&idx)?).as_bytes())?;
     println!("index         {}", index.display());
     Ok(())

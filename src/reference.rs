@@ -45,6 +45,46 @@ pub struct Reference {
     pub plan: String,
     /// The command that made it.
     pub command: String,
+    /// CP-SAT's own proven bound, in ticks (absent in entries made before it was kept apart).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub solver_bound: Option<Tick>,
+    /// The combinatorial bounds of the cell (`rmc_engine::bounds`), as `rmc optimal` computed
+    /// them; a test recomputes them.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub bounds: Vec<NamedBound>,
+    /// What proves `lower_bound`: `cp-sat` or the name of the best combinatorial bound.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lower_bound_by: Option<String>,
+}
+
+/// A combinatorial lower bound and its argument's name, in ticks.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NamedBound {
+    pub name: String,
+    pub ticks: Tick,
+}
+
+/// The cell's combinatorial bounds, as stored in an index.
+pub fn named_bounds(sc: &Scenario) -> Vec<NamedBound> {
+    rmc_engine::bounds::lower_bounds(sc)
+        .into_iter()
+        .map(|b| NamedBound { name: b.name, ticks: b.ticks })
+        .collect()
+}
+
+/// The larger of the solver's bound and the best combinatorial one, and what proves it (the
+/// combinatorial bound on a tie: the solver is given it as a constraint).
+pub fn strongest(solver: Option<Tick>, bounds: &[NamedBound]) -> (Tick, String) {
+    let best = bounds.iter().fold(None::<&NamedBound>, |b, x| match b {
+        Some(b) if b.ticks >= x.ticks => Some(b),
+        _ => Some(x),
+    });
+    match (solver, best) {
+        (Some(s), Some(b)) if b.ticks >= s => (b.ticks, b.name.clone()),
+        (None, Some(b)) => (b.ticks, b.name.clone()),
+        (s, _) => (s.unwrap_or(0), "cp-sat".into()),
+    }
 }
 
 pub const INDEX_FORMAT: &str = "rmc-reference";
@@ -137,6 +177,7 @@ pub fn json(r: &Reference) -> Value {
         "lower_bound_s": rmc_engine::time::ticks_to_seconds(r.lower_bound),
         "optimal": r.optimal,
         "status": r.status,
+        "lower_bound_by": r.lower_bound_by.as_deref().unwrap_or("cp-sat"),
     })
 }
 
@@ -144,10 +185,11 @@ pub fn json(r: &Reference) -> Value {
 pub fn line(r: &Reference) -> String {
     let s = rmc_engine::time::ticks_to_seconds;
     format!(
-        "{} {:.3} s, lower bound {:.3} s{}",
+        "{} {:.3} s, lower bound {:.3} s ({}){}",
         if r.optimal { "optimum" } else { "best known" },
         s(r.best),
         s(r.lower_bound),
+        r.lower_bound_by.as_deref().unwrap_or("cp-sat"),
         if r.optimal { "" } else { " (not proven optimal)" }
     )
 }

@@ -694,6 +694,7 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
                 format!("{:.3} s", s(r.lower_bound)),
                 crate::reference::pct(crate::reference::gap(s(r.lower_bound), s(r.best)))
             );
+            outln!("{:<10} {:>15} proven by {}", "", "", r.lower_bound_by.as_deref().unwrap_or("cp-sat"));
         }
         None => {
             outln!("\nno reference makespan for this cell (scenarios/reference/index.json); gaps need one")

@@ -19,6 +19,7 @@
 //!
 //! **Invariant:** the engine does no file or terminal I/O and knows no particular cell.
 
+pub mod bounds;
 pub mod cell;
 pub mod metrics;
 pub mod observe;

@@ -3,6 +3,7 @@
 
 mod alloc;
 mod baselines;
+mod bounds;
 mod cellgen;
 mod cli;
 mod deadlock;

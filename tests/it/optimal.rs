@@ -137,6 +137,30 @@ fn stored_references_replay_to_their_makespans() {
         assert_eq!(plan.makespan, Some(best), "{name}");
         assert!(c["lower_bound"].as_u64().unwrap() <= best, "{name}");
         assert_eq!(c["optimal"].as_bool().unwrap(), c["lower_bound"].as_u64() == Some(best), "{name}");
+        // The combinatorial bounds are what the code computes today, each at most the best
+        // known, and the lower bound is the larger of the solver's and the best of them.
+        let stored: Vec<(String, u64)> = c["bounds"]
+            .as_array()
+            .unwrap_or_else(|| panic!("{name}: no bounds stored"))
+            .iter()
+            .map(|b| (b["name"].as_str().unwrap().to_string(), b["ticks"].as_u64().unwrap()))
+            .collect();
+        let now: Vec<(String, u64)> =
+            rmc_engine::bounds::lower_bounds(&sc).into_iter().map(|b| (b.name, b.ticks)).collect();
+        assert_eq!(
+            stored, now,
+            "{name}: the stored bounds are stale (rmc optimal CELL --bounds --index ...)"
+        );
+        assert!(now.iter().all(|b| b.1 <= best), "{name}: a bound above the best known: {now:?}");
+        let comb = now.iter().map(|b| b.1).max().unwrap();
+        let solver = c["solver_bound"].as_u64().unwrap();
+        assert_eq!(c["lower_bound"].as_u64().unwrap(), solver.max(comb), "{name}");
+        let by = c["lower_bound_by"].as_str().unwrap();
+        if comb >= solver {
+            assert_eq!(Some(by), now.iter().find(|b| b.1 == comb).map(|b| b.0.as_str()), "{name}");
+        } else {
+            assert_eq!(by, "cp-sat", "{name}");
+        }
         let mut sim = Sim::new(sc.clone(), SimConfig { trace: true, reward: None });
         let end = rmc_engine::policy::run(&mut sim, plan.seed, &mut PlanPolicy::new(plan, &sc));
         assert_eq!(end, Ok(EndReason::TargetReached), "{name}");
