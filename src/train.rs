@@ -65,14 +65,23 @@ pub struct EvalArgs {
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
-    /// Search mode, reported apart from the policy: sample N rollouts of the stochastic learned
-    /// policy on episode seed 1 and keep the shortest schedule.
-    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
-    pub search: Option<u64>,
-    /// With --search: the sampling temperature (1: the learned probabilities; lower: closer to
+    /// Search mode, reported apart from the policy, on episode seed 1: N samples N rollouts of
+    /// the stochastic learned policy and keeps the shortest schedule; `pilot` walks the best
+    /// schedule known from the policy's own and, at each decision, completes every other option
+    /// with the policy's most probable actions, keeping any that finishes sooner.
+    #[arg(long, value_name = "N|pilot", value_parser = crate::search::parse_mode)]
+    pub search: Option<crate::search::SearchMode>,
+    /// With --search N: the sampling temperature (1: the learned probabilities; lower: closer to
     /// the most probable action).
     #[arg(long, default_value_t = 0.3, requires = "search", value_parser = parse_temperature)]
     pub temperature: f32,
+    /// With --search pilot: the most rollouts (completions) to simulate [default: 20000].
+    #[arg(long, value_name = "N", requires = "search", value_parser = clap::value_parser!(u64).range(1..=1_000_000_000))]
+    pub budget: Option<u64>,
+    /// With --search pilot: the moves tried per decision, the policy's most probable first
+    /// [default: every feasible move].
+    #[arg(long, value_name = "K", requires = "search", value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+    pub width: Option<u64>,
     /// With --search: write the best schedule found as a plan (JSON).
     #[arg(long, value_name = "FILE", requires = "search")]
     pub plan: Option<PathBuf>,
@@ -635,10 +644,27 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
     let reference = crate::reference::lookup(&sc_path, &sc)?;
     let best = reference.as_ref().map(|r| rmc_engine::time::ticks_to_seconds(r.best));
     let gap = |m: Option<f64>| Some(crate::reference::gap(m?, best?));
-    let search = match args.search {
-        Some(n) => Some(crate::search::run(&policy, &sc, n, args.temperature, args.plan.as_deref())?),
-        None => None,
+    let pilot_cfg = rmc_learners::search::PilotConfig {
+        budget: args.budget.unwrap_or(rmc_learners::search::PilotConfig::default().budget),
+        width: args.width.map(|w| w as usize),
+        wait: true,
     };
+    let (mut search, mut pilot) = (None, None);
+    match args.search {
+        Some(crate::search::SearchMode::Sample(n)) => {
+            if args.budget.is_some() || args.width.is_some() {
+                return Err(InvalidInput(
+                    "--budget and --width go with --search pilot, not a number of samples".into(),
+                )
+                .into());
+            }
+            search = Some(crate::search::run(&policy, &sc, n, args.temperature, args.plan.as_deref())?);
+        }
+        Some(crate::search::SearchMode::Pilot) => {
+            pilot = Some(crate::search::run_pilot(&policy, &sc, pilot_cfg, args.plan.as_deref())?);
+        }
+        None => {}
+    }
     if args.json {
         let v: Vec<_> = rows
             .iter()
@@ -650,7 +676,11 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
                 "scenario": sc.name,
                 "results": v,
                 "reference": reference.as_ref().map(crate::reference::json),
-                "search": search.as_ref().map(|r| crate::search::to_json(r, args.temperature)),
+                "search": match (&search, &pilot) {
+                    (Some(r), _) => Some(crate::search::to_json(r, args.temperature)),
+                    (_, Some(r)) => Some(crate::search::pilot_json(r, pilot_cfg)),
+                    _ => None,
+                },
             }))?
         );
         return Ok(());
@@ -702,6 +732,9 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
     }
     if let Some(r) = &search {
         outln!("\n{}", crate::search::to_text(r, args.temperature));
+    }
+    if let Some(r) = &pilot {
+        outln!("\n{}", crate::search::pilot_text(r));
     }
     Ok(())
 }

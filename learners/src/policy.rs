@@ -94,6 +94,24 @@ impl LearnedPolicy {
     pub fn set_sampling(&mut self, rng: ChaCha8Rng, temperature: f32) {
         self.sampler = Some((rng, temperature));
     }
+
+    /// Every action the engine allows at `point` (its feasible moves, and `Wait` where
+    /// allowed), the most probable under the policy first (ties: the lower index first). The
+    /// probabilities are the networks' over exactly these actions, without the policy's wait
+    /// rule: what a search on top of the policy ranks its options by.
+    pub fn ranked(&mut self, sim: &Sim, point: &DecisionPoint) -> Vec<Action> {
+        let a = match self.mode {
+            AgentsMode::Distributed => point.robot.index(),
+            AgentsMode::Central => 0,
+        };
+        let agent = &self.agents[a];
+        observe(sim, &self.layout, self.mode, agent.n_actions, &mut self.obs, &mut self.mask);
+        let mut allowed: Vec<usize> = (0..agent.n_actions).filter(|&i| self.mask[i] == 0.0).collect();
+        if let Ok((logp, _)) = agent.act(&self.obs, &self.mask, 1) {
+            allowed.sort_by(|x, y| logp[*y].total_cmp(&logp[*x]).then(x.cmp(y)));
+        }
+        allowed.into_iter().map(|i| to_action(i as u32, agent.n_actions)).collect()
+    }
 }
 
 impl Controller for LearnedPolicy {

@@ -1,8 +1,14 @@
-//! Search on top of a learned policy, a mode of its own at evaluation: sample rollouts of the
-//! stochastic policy on one episode of a cell, keep the shortest schedule, and give it as a plan
-//! (the `rmc-plan` format: per robot, the instants it moves and the move; `Wait` in between).
+//! Search on top of a learned policy, a mode of its own at evaluation, on one episode of a cell;
+//! the best schedule is given as a plan (the `rmc-plan` format: per robot, the instants it
+//! moves and the move; `Wait` in between). Two searches:
 //!
-//! What it finds is the search's result, not the policy's: the online policy acts on its most
+//! - [`search`]: sample rollouts of the stochastic policy and keep the shortest;
+//! - [`pilot`]: the pilot method (a rollout algorithm with the policy as its base policy):
+//!   walk the best schedule known, and at each of its decisions complete every alternative
+//!   with the policy's most probable actions; a completion that finishes sooner becomes the
+//!   best schedule. It starts from the policy's own schedule, so it never ends worse.
+//!
+//! What they find is the search's result, not the policy's: the online policy acts on its most
 //! probable action, and its makespan is reported apart.
 
 use std::sync::Arc;
@@ -10,7 +16,7 @@ use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 
 use rmc_engine::{
-    policy, Action, Controller, DecisionPoint, EndReason, RobotId, Scenario, Sim, SimConfig, Tick,
+    policy, Action, Controller, DecisionPoint, EndReason, RobotId, Scenario, Sim, SimConfig, Status, Tick,
 };
 
 use crate::policy::LearnedPolicy;
@@ -168,5 +174,152 @@ pub fn search(
         );
         (k, m, plan_of(sc, seed, &moves, Some(m), &source))
     });
+    Ok(out)
+}
+
+/// How the pilot search looks ahead.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PilotConfig {
+    /// Completions to simulate at most (each is the rest of an episode under the policy).
+    pub budget: u64,
+    /// Moves tried at a decision besides the best schedule's own, the policy's most probable
+    /// first; `None`: every feasible move.
+    pub width: Option<usize>,
+    /// Also try `Wait` where the engine allows it.
+    pub wait: bool,
+}
+
+impl Default for PilotConfig {
+    fn default() -> Self {
+        PilotConfig { budget: 20_000, width: None, wait: true }
+    }
+}
+
+/// What a pilot search found.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PilotResult {
+    /// Completions simulated.
+    pub rollouts: u64,
+    /// Walks along the best schedule (a walk that improves nothing ends the search).
+    pub passes: u32,
+    /// The policy's own episode (its most probable action at every decision).
+    pub base: (EndReason, Tick),
+    /// The shortest schedule that reached the target: makespan (ticks) and plan.
+    pub best: Option<(Tick, Plan)>,
+    /// Each improvement of the best schedule: `(rollouts so far, makespan)`.
+    pub improvements: Vec<(u64, Tick)>,
+}
+
+/// Steps `sim` from `status` to the end of the episode under `ctl`, noting every action.
+fn complete(
+    sim: &mut Sim,
+    mut status: Status,
+    ctl: &mut LearnedPolicy,
+    acts: &mut Vec<Action>,
+) -> Result<(EndReason, Tick), LearnError> {
+    loop {
+        match status {
+            Status::Done(end) => return Ok((end, sim.now())),
+            Status::Decide(dp) => {
+                let a = ctl.decide(sim, &dp);
+                acts.push(a);
+                status = sim.step(a).map_err(|e| LearnError::Engine(e.to_string()))?.status;
+            }
+        }
+    }
+}
+
+fn finished((end, t): (EndReason, Tick)) -> Option<Tick> {
+    (end == EndReason::TargetReached).then_some(t)
+}
+
+/// The pilot method on episode `seed` of `sc` with `policy` as the base policy (see the module
+/// documentation). The best schedule is a list of actions, one per decision from the start;
+/// a walk replays it on one simulation, and at decision `d` tries, on copies, the options the
+/// schedule does not take there: the policy's `width` most probable feasible moves and `Wait`
+/// (where allowed and `config.wait`), each completed by the policy. A completion that reaches
+/// the target sooner than the best schedule replaces the schedule's actions from `d` on; the
+/// walk goes on along the new schedule. Walks repeat while they improve and the budget lasts.
+/// No randomness: the same inputs give the same result.
+pub fn pilot(
+    policy: &PolicyFile,
+    sc: &Arc<Scenario>,
+    seed: u64,
+    config: PilotConfig,
+) -> Result<PilotResult, LearnError> {
+    let engine = |e: rmc_engine::ActionError| LearnError::Engine(e.to_string());
+    let mut ctl = LearnedPolicy::new(policy, sc)?;
+    let mut root = Sim::new(Arc::clone(sc), SimConfig::default());
+    let start = root.reset(seed).status;
+    let mut best_acts = Vec::new();
+    let base = complete(&mut root.clone(), start, &mut ctl, &mut best_acts)?;
+    let mut best = finished(base);
+    let mut out = PilotResult { rollouts: 0, passes: 0, base, best: None, improvements: Vec::new() };
+    while out.rollouts < config.budget {
+        out.passes += 1;
+        let mut improved = false;
+        let mut sim = root.clone();
+        let mut status = start;
+        let mut d = 0;
+        while let Status::Decide(dp) = status {
+            let own = best_acts[d];
+            let ranked = ctl.ranked(&sim, &dp);
+            let moves = ranked.iter().filter(|a| matches!(a, Action::Move(_)));
+            let mut options: Vec<Action> = moves.take(config.width.unwrap_or(usize::MAX)).copied().collect();
+            if config.wait && ranked.contains(&Action::Wait) {
+                options.push(Action::Wait);
+            }
+            for a in options.into_iter().filter(|&a| a != own) {
+                if out.rollouts >= config.budget {
+                    break;
+                }
+                out.rollouts += 1;
+                let mut copy = sim.clone();
+                let mut acts = vec![a];
+                let next = copy.step(a).map_err(engine)?.status;
+                let Some(m) = finished(complete(&mut copy, next, &mut ctl, &mut acts)?) else { continue };
+                if best.is_none_or(|b| m < b) {
+                    best = Some(m);
+                    best_acts.truncate(d);
+                    best_acts.extend(acts);
+                    out.improvements.push((out.rollouts, m));
+                    improved = true;
+                }
+            }
+            status = sim.step(best_acts[d]).map_err(engine)?.status;
+            d += 1;
+        }
+        if !improved {
+            break;
+        }
+    }
+    if let Some(m) = best {
+        // The schedule's moves, from one more replay of its actions.
+        let mut sim = root.clone();
+        let mut status = start;
+        let mut moves = Moves::new();
+        for &a in &best_acts {
+            let Status::Decide(dp) = status else { break };
+            if let Action::Move(i) = a {
+                moves.push((dp.robot, sim.now(), i));
+            }
+            status = sim.step(a).map_err(engine)?.status;
+        }
+        if status != Status::Done(EndReason::TargetReached) || sim.now() != m {
+            return Err(LearnError::Engine(format!(
+                "the pilot search's schedule does not replay to {m} ticks"
+            )));
+        }
+        let width = config.width.map_or(String::new(), |w| format!(" --width {w}"));
+        let source = format!(
+            "rmc eval --search pilot --budget {}{width}{}: pilot method on the learned policy, \
+             {} rollouts in {} passes",
+            config.budget,
+            if config.wait { "" } else { " (no wait)" },
+            out.rollouts,
+            out.passes
+        );
+        out.best = Some((m, plan_of(sc, seed, &moves, Some(m), &source)));
+    }
     Ok(out)
 }

@@ -1,11 +1,12 @@
-//! The search mode on top of a learned policy: the same inputs give the same schedule, and the
-//! plan it writes replays through the engine to the makespan it reports.
+//! The search modes on top of a learned policy (sampling, the pilot method): the same inputs
+//! give the same schedule, and the plan each writes replays through the engine to the makespan
+//! it reports; the pilot method never ends worse than the policy and keeps to its budget.
 
 use std::collections::VecDeque;
 use std::sync::Arc;
 
 use rmc_engine::{policy, Action, Controller, DecisionPoint, EndReason, Scenario, Sim, SimConfig, Tick};
-use rmc_learners::search::{search, Plan};
+use rmc_learners::search::{pilot, search, PilotConfig, Plan};
 use rmc_learners::{PolicyFile, TrainConfig, Trainer};
 
 use crate::root;
@@ -112,4 +113,46 @@ fn search_is_deterministic_and_its_plan_replays_to_its_makespan() {
     assert_eq!(end, EndReason::TargetReached);
     assert_eq!(sim.metrics().makespan, makespan);
     assert!(replay.moves.iter().all(VecDeque::is_empty), "moves left at the end");
+}
+
+/// Replays an `exact` plan through the engine: its makespan, and no move left over.
+fn replayed(plan: &Plan, sc: &Arc<Scenario>) -> Tick {
+    let plan: Plan = serde_json::from_str(&serde_json::to_string(plan).unwrap()).unwrap();
+    let mut replay = Replay::new(&plan, sc);
+    let mut sim = Sim::new(Arc::clone(sc), SimConfig::default());
+    let end = policy::run(&mut sim, plan.seed, &mut replay).unwrap();
+    assert_eq!(end, EndReason::TargetReached);
+    assert!(replay.moves.iter().all(VecDeque::is_empty), "moves left at the end");
+    sim.metrics().makespan
+}
+
+#[test]
+fn the_pilot_search_is_deterministic_never_worse_than_the_policy_and_its_plan_replays() {
+    let (policy, sc) = trained();
+    let cfg = PilotConfig { budget: 400, width: None, wait: true };
+    let a = pilot(&policy, &sc, 1, cfg).unwrap();
+    assert_eq!(a, pilot(&policy, &sc, 1, cfg).unwrap(), "two pilot searches with the same inputs differ");
+    assert!(a.rollouts <= cfg.budget && a.rollouts > 0, "{} rollouts", a.rollouts);
+    // The policy's own episode is the search's start: what it found is no longer.
+    let (end, own) = a.base;
+    let mut sim = Sim::new(Arc::clone(&sc), SimConfig::default());
+    let mut ctl = rmc_learners::LearnedPolicy::new(&policy, &sc).unwrap();
+    assert_eq!(policy::run(&mut sim, 1, &mut ctl), Ok(end));
+    assert_eq!(sim.metrics().makespan, own);
+    let (best, plan) = a.best.clone().expect("the pilot search found no schedule");
+    if end == EndReason::TargetReached {
+        assert!(best <= own, "the search's {best} is longer than the policy's own {own}");
+    }
+    // Each improvement is shorter than the one before; the last is the best.
+    assert!(a.improvements.windows(2).all(|w| w[1].1 < w[0].1 && w[1].0 > w[0].0), "{:?}", a.improvements);
+    assert_eq!(a.improvements.last().map_or(own, |i| i.1), best);
+    assert_eq!(plan.makespan, Some(best));
+    assert_eq!(replayed(&plan, &sc), best);
+
+    // A budget of one rollout tries exactly one option.
+    let one = pilot(&policy, &sc, 1, PilotConfig { budget: 1, ..cfg }).unwrap();
+    assert_eq!((one.rollouts, one.passes), (1, 1));
+    if end == EndReason::TargetReached {
+        assert!(one.best.is_some_and(|(m, _)| m <= own));
+    }
 }
