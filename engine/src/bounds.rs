@@ -28,7 +28,7 @@
 //! `docs/plans.md` summarise them. Sums are taken in `u128` and a bound above `Tick::MAX` is
 //! clamped to it (still a lower bound: the true value is larger).
 
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet};
 
 use crate::cell::StationKind;
 use crate::rng::Dist;
@@ -653,27 +653,28 @@ fn pair_bounds(c: &Tables, f: &[Flow], out: &mut Vec<Bound>) {
             (0..c.links.len()).filter(|&l| c.links[l].from == a && c.usable(t, i, l)).collect();
         !out.is_empty() && out.iter().all(|&l| c.links[l].to == b)
     };
-    let crossings = |a: usize, b: usize| -> Vec<Visit> {
-        (0..c.types.len())
-            .flat_map(|t| (1..c.types[t].stages.len() - 2).map(move |i| Visit { t, i }))
-            .filter(|v| direct(v.t, v.i, a, b) && c.kind[b] == StationKind::Machine)
-            .collect()
-    };
-    for m1 in 0..c.n() {
-        for m2 in m1 + 1..c.n() {
-            let (fwd, back) = (crossings(m1, m2), crossings(m2, m1));
-            if fwd.is_empty() || back.is_empty() {
-                continue;
+    let mut crossings: BTreeMap<(usize, usize), Vec<Visit>> = BTreeMap::new();
+    for (t, ty) in c.types.iter().enumerate() {
+        for i in 1..ty.stages.len() - 2 {
+            let ([a], [b]) = (&ty.stages[i][..], &ty.stages[i + 1][..]) else { continue };
+            if c.kind[*b] == StationKind::Machine && direct(t, i, *a, *b) {
+                crossings.entry((*a, *b)).or_default().push(Visit { t, i });
             }
-            let types_f: BTreeSet<usize> = fwd.iter().map(|v| v.t).collect();
-            if back.iter().any(|v| types_f.contains(&v.t)) {
-                continue;
-            }
-            let (ua, ha, ta) = union_bound(c, f, &fwd, m1, m2);
-            let (ub, hb, tb) = union_bound(c, f, &back, m2, m1);
-            let name = format!("deadlock pair {}/{}", c.names[m1], c.names[m2]);
-            push(out, name, sum3(ha.min(hb), ua.saturating_add(ub), ta.min(tb)));
         }
+    }
+    for (&(m1, m2), fwd) in &crossings {
+        let Some(back) = crossings.get(&(m2, m1)) else { continue };
+        if m1 >= m2 {
+            continue;
+        }
+        let types_f: BTreeSet<usize> = fwd.iter().map(|v| v.t).collect();
+        if back.iter().any(|v| types_f.contains(&v.t)) {
+            continue;
+        }
+        let (ua, ha, ta) = union_bound(c, f, fwd, m1, m2);
+        let (ub, hb, tb) = union_bound(c, f, back, m2, m1);
+        let name = format!("deadlock pair {}/{}", c.names[m1], c.names[m2]);
+        push(out, name, sum3(ha.min(hb), ua.saturating_add(ub), ta.min(tb)));
     }
 }
 

@@ -494,6 +494,56 @@ fn eval_search_reports_apart_and_writes_a_plan() {
     // --plan needs --search.
     let o = rmc(&["eval", out.to_str().unwrap(), "--plan", plan.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));
+
+    // The pilot method: budgeted, never worse than the policy, its plan replays through the
+    // engine to its makespan.
+    let pilot = out.join("pilot.plan.json");
+    let args = [
+        "eval",
+        out.to_str().unwrap(),
+        "--episodes",
+        "1",
+        "--search",
+        "pilot",
+        "--budget",
+        "200",
+        "--plan",
+        pilot.to_str().unwrap(),
+        "--json",
+    ];
+    let o = rmc(&args);
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let search = &v["search"];
+    assert_eq!(search["mode"], "search: pilot method, the learned policy as base policy", "{v}");
+    assert!(search["rollouts"].as_u64().unwrap() <= 200, "{v}");
+    let best = search["best_makespan_s"].as_f64().unwrap();
+    if let Some(own) = search["policy_makespan_s"].as_f64() {
+        assert!(best <= own, "{v}");
+    }
+    let p: serde_json::Value = serde_json::from_str(&read(&pilot)).unwrap();
+    assert_eq!(p["makespan"].as_u64(), Some((best * 1000.0).round() as u64));
+    let scenario = out.join("scenario.ron");
+    let o = rmc(&[
+        "simulate",
+        scenario.to_str().unwrap(),
+        "--policy",
+        &format!("plan:{}", pilot.to_str().unwrap()),
+        "--json",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    let sim: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(sim["episodes"][0]["metrics"]["makespan"].as_u64(), p["makespan"].as_u64(), "{sim}");
+    // Misuse: an unknown mode, and the pilot's options with a number of samples.
+    let o = rmc(&["eval", out.to_str().unwrap(), "--search", "fast"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("\"fast\" is neither a number of samples"));
+    let o = rmc(&["eval", out.to_str().unwrap(), "--search", "8", "--budget", "10"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(
+        String::from_utf8_lossy(&o.stderr).trim(),
+        "error: --budget and --width go with --search pilot, not a number of samples"
+    );
     std::fs::remove_dir_all(&out).unwrap();
 }
 
