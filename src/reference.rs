@@ -35,11 +35,13 @@ pub struct Reference {
     pub lower_bound: Tick,
     /// Whether `best` is proven optimal (`best == lower_bound`).
     pub optimal: bool,
-    /// The solver's status (`OPTIMAL`, `FEASIBLE`).
+    /// The solver's status (`OPTIMAL`, `FEASIBLE`), or `none: pilot search` for a plan that
+    /// the search mode found (`rmc eval RUN --search pilot`; `command` says how).
     pub status: String,
-    /// The solver's raw objective (before the engine replayed the schedule), in ticks.
+    /// The solver's raw objective (before the engine replayed the schedule), in ticks; a
+    /// search's plan is the engine's own, so this is its makespan.
     pub solver_makespan: Tick,
-    /// Wall-clock seconds the solver ran (on a shared machine).
+    /// Wall-clock seconds the solver (or the search) ran, on a shared machine.
     pub solver_time_s: f64,
     /// The plan file, relative to the index.
     pub plan: String,
