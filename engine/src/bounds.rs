@@ -16,15 +16,15 @@
 //! fall between the earliest instant the first can begin (`head`) and the last instant the last
 //! can end (the makespan less the least time still needed after it, `tail`):
 //!
-//! - [machine occupancy](machine_bounds): the occupations of one machine are disjoint;
-//! - [alternative machines](group_bounds): the steps that can only use a set of machines share
+//! - machine occupancy (`machine_bounds`): the occupations of one machine are disjoint;
+//! - alternative machines (`group_bounds`): the steps that can only use a set of machines share
 //!   its capacity;
-//! - [robot workload](robot_bounds): the transfers a robot alone can make are disjoint;
-//! - [the last part's route](route_bounds): it is released last and still has its whole route;
-//! - [deadlock pairs](pair_bounds): two machines that two types cross in opposite directions
+//! - robot workload (`robot_bounds`): the transfers a robot alone can make are disjoint;
+//! - the last part's route (`route_bounds`): it is released last and still has its whole route;
+//! - deadlock pairs (`pair_bounds`): two machines that two types cross in opposite directions
 //!   are crossed by one direction at a time.
 //!
-//! The argument of each is in its function's documentation; ARCHITECTURE.md and
+//! The argument of each is in its function's documentation (in the source); ARCHITECTURE.md and
 //! `docs/plans.md` summarise them. Sums are taken in `u128` and a bound above `Tick::MAX` is
 //! clamped to it (still a lower bound: the true value is larger).
 
@@ -264,8 +264,9 @@ impl Tables {
                 break;
             }
             done[u] = true;
-            for v in 0..n {
-                dist[v] = dist[v].min(dist[u] + rb.travel[u][v]);
+            let du = dist[u];
+            for (d, &leg) in dist.iter_mut().zip(&rb.travel[u]) {
+                *d = (*d).min(du + leg);
             }
             for &(li, loaded) in &rb.serves {
                 let l = &self.links[li];
