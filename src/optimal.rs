@@ -371,7 +371,7 @@ fn bounds_only(args: &OptimalArgs, sc: &Scenario) -> Result<()> {
     }
     let bounds = reference::named_bounds(sc);
     let secs = |t: Tick| ticks_to_seconds(t);
-    println!("scenario      {}", sc.name);
+    println!("scenario      {}", sc.name());
     for b in &bounds {
         println!("bound         {:.3} s  {}", secs(b.ticks), b.name);
     }
@@ -381,11 +381,11 @@ fn bounds_only(args: &OptimalArgs, sc: &Scenario) -> Result<()> {
     check_writable(index)?;
     let mut idx = reference::parse_index(&crate::output::read_text(index)?, &index.display().to_string())?;
     let fp = reference::fingerprint(sc);
-    let Some(entry) = idx.cells.iter_mut().find(|r| r.scenario == sc.name && r.fingerprint == fp) else {
+    let Some(entry) = idx.cells.iter_mut().find(|r| r.scenario == sc.name() && r.fingerprint == fp) else {
         return Err(InvalidInput(format!(
             "{}: no reference for this cell ({}, {fp}); run rmc optimal with --plan first",
             index.display(),
-            sc.name
+            sc.name()
         ))
         .into());
     };

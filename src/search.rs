@@ -81,7 +81,7 @@ pub fn pilot_text(r: &PilotResult) -> String {
     let base = if r.base.0 == rmc_engine::EndReason::TargetReached {
         format!("{:.3} s", secs(r.base.1))
     } else {
-        r.base.0.as_str().to_string()
+        r.base.0.to_string()
     };
     match &r.best {
         Some((m, _)) => format!(

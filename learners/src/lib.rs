@@ -40,6 +40,9 @@ pub enum LearnError {
     Replay(#[source] rmc_engine::ActionError),
     #[error("engine refused an action")]
     Engine(#[from] rmc_engine::ActionError),
+    /// A search's best schedule did not replay to what the search measured.
+    #[error("search: {0}")]
+    Search(String),
     /// An episode ended at its reset, before any robot was asked.
     #[error("engine refused an action: an episode ended before its first decision")]
     NoDecision,

@@ -223,7 +223,7 @@ fn complete(
             Status::Decide(dp) => {
                 let a = ctl.decide(sim, &dp);
                 acts.push(a);
-                status = sim.step(a).map_err(|e| LearnError::Engine(e.to_string()))?.status;
+                status = sim.step(a)?.status;
             }
         }
     }
@@ -247,7 +247,6 @@ pub fn pilot(
     seed: u64,
     config: PilotConfig,
 ) -> Result<PilotResult, LearnError> {
-    let engine = |e: rmc_engine::ActionError| LearnError::Engine(e.to_string());
     let mut ctl = LearnedPolicy::new(policy, sc)?;
     let mut root = Sim::new(Arc::clone(sc), SimConfig::default());
     let start = root.reset(seed).status;
@@ -276,7 +275,7 @@ pub fn pilot(
                 out.rollouts += 1;
                 let mut copy = sim.clone();
                 let mut acts = vec![a];
-                let next = copy.step(a).map_err(engine)?.status;
+                let next = copy.step(a)?.status;
                 let Some(m) = finished(complete(&mut copy, next, &mut ctl, &mut acts)?) else { continue };
                 if best.is_none_or(|b| m < b) {
                     best = Some(m);
@@ -286,7 +285,7 @@ pub fn pilot(
                     improved = true;
                 }
             }
-            status = sim.step(best_acts[d]).map_err(engine)?.status;
+            status = sim.step(best_acts[d])?.status;
             d += 1;
         }
         if !improved {
@@ -303,10 +302,10 @@ pub fn pilot(
             if let Action::Move(i) = a {
                 moves.push((dp.robot, sim.now(), i));
             }
-            status = sim.step(a).map_err(engine)?.status;
+            status = sim.step(a)?.status;
         }
         if status != Status::Done(EndReason::TargetReached) || sim.now() != m {
-            return Err(LearnError::Engine(format!(
+            return Err(LearnError::Search(format!(
                 "the pilot search's schedule does not replay to {m} ticks"
             )));
         }

@@ -37,7 +37,7 @@ proptest! {
         }
         for (k, wait) in [(0, 0), (1, 2), (2, 5)] {
             let (_, sim) = checked_episode(&sc, seed + k, wait, false)?;
-            if sim.metrics().outcome == EndReason::TargetReached {
+            if sim.metrics().outcome == Some(EndReason::TargetReached) {
                 makespans.push((format!("random, wait {wait}/8"), sim.metrics().makespan));
             }
         }
