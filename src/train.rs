@@ -534,6 +534,7 @@ pub fn train(args: &TrainArgs) -> Result<()> {
         "best_eval": trainer.best_eval(),
         "last_eval": trainer.last_eval(),
         "reference_seconds": trainer.reference_seconds(),
+        "imitation": trainer.imitation(),
     });
     write_atomic(&dir.join("summary.json"), serde_json::to_string_pretty(&summary)?.as_bytes())?;
     if !args.no_plots {

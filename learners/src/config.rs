@@ -209,8 +209,10 @@ pub struct TrainConfig {
     /// say gets `Safe`; the paper's experiments say `Always`.
     #[serde(default = "default_wait")]
     pub wait: WaitRule,
-    /// Warm start: fit the actors to `greedy`'s decisions first; absent: none.
-    #[serde(default)]
+    /// Warm start: fit the actors to an expert's decisions first (behaviour cloning, then
+    /// DAgger rounds). A config that does not say gets `imitate: ()` (the `rollout` baseline
+    /// as the expert); the paper's experiments say `imitate: None`.
+    #[serde(default = "default_imitate")]
     pub imitate: Option<ImitateConfig>,
     /// Keep the best policy seen (on unless `keep_best: None`).
     #[serde(default = "default_keep_best")]
@@ -223,6 +225,9 @@ pub struct TrainConfig {
     pub checkpoint_every: u64,
 }
 
+fn default_imitate() -> Option<ImitateConfig> {
+    Some(ImitateConfig::default())
+}
 fn default_wait() -> WaitRule {
     WaitRule::Safe
 }
@@ -244,6 +249,8 @@ const CONFIG_WORDS: &syntax::Words = &[
     ("IcmConfig", "`icm`"),
     ("GmConfig", "`gm`"),
     ("CurriculumConfig", "`curriculum`"),
+    ("ImitateConfig", "`imitate`"),
+    ("Expert", "imitate expert"),
     ("AgentsMode", "agents mode"),
     ("OptimizerSpec", "optimizer"),
     ("GmVariant", "gm variant"),
@@ -522,6 +529,11 @@ impl TrainConfig {
                 (1..=1000).contains(&im.episodes),
                 vec![F("imitate"), F("episodes")],
                 format!("imitate.episodes is {}; it must be in 1..=1000", im.episodes),
+            );
+            need(
+                im.rounds <= 100,
+                vec![F("imitate"), F("rounds")],
+                format!("imitate.rounds is {}; it must be at most 100", im.rounds),
             );
             need(
                 im.epochs <= 100_000,

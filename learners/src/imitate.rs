@@ -1,26 +1,57 @@
-//! Warm start by imitation (an option, off by default): before training, each agent's actor is
-//! fitted to the decisions `greedy` takes on the cell (behaviour cloning), so that learning
-//! starts from the baseline it must beat instead of from chance.
+//! Warm start by imitation: before training, each agent's actor is fitted to the decisions of
+//! an expert (`greedy`, the `rollout` baseline, or the best baseline on the cell), first on
+//! the expert's own episodes (behaviour cloning), then for a few DAgger rounds on the
+//! learner's own episodes labelled by the expert, so that learning starts from the baseline it
+//! must beat instead of from chance.
+//!
+//! The expert decides within the learner's action mask (the wait rule applied), so every
+//! label is an action the learner may take: `rollout` scores only the allowed options, and a
+//! rule whose choice is masked gives way to `greedy`'s, then to the first allowed action.
 
 use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
-use rmc_engine::{policy, Action, Baseline, Controller, DecisionPoint, ObsLayout, Scenario, Sim, SimConfig};
+use rmc_engine::policy::{GreedyPolicy, RolloutPolicy, Rule, SafetyCheck};
+use rmc_engine::{policy, Action, Baseline, Controller, DecisionPoint, EndReason, ObsLayout, Scenario, Sim, SimConfig};
 
 use crate::agent::Agent;
-use crate::config::AgentsMode;
+use crate::best;
+use crate::config::{AgentsMode, WaitRule};
 use crate::nn::{self, Batch, Group, LossCoefs, Optimizer, OptimizerSpec, Result};
-use crate::train::{agent_of, observe};
+use crate::train::{agent_of, episode_seed, observe, restrict_wait, to_action};
 use crate::LearnError;
 
-/// Behaviour cloning of `greedy`.
+/// Whose decisions the agents imitate.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Expert {
+    /// The `greedy` heuristic.
+    Greedy,
+    /// The `rollout` baseline (every allowed option finished under `greedy`, the best taken; on
+    /// a stochastic cell each scored over reseeded futures).
+    #[default]
+    Rollout,
+    /// Whichever of `greedy`, the dispatching rules and `rollout` has the best evaluation on the
+    /// cell when the run starts (the `keep_best` seeds; `rollout` wins ties).
+    Best,
+}
+
+/// Imitation of an expert: behaviour cloning, then DAgger rounds.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ImitateConfig {
-    /// Episodes of `greedy` recorded (seeds `1..=episodes`).
+    /// Whose decisions are imitated.
+    pub expert: Expert,
+    /// Episodes recorded per round on a stochastic cell (their seeds come from the run seed,
+    /// apart from the evaluation seeds); a deterministic cell records one, every episode
+    /// being the same.
     pub episodes: u64,
-    /// Full-batch passes over the recorded decisions.
+    /// DAgger rounds after the cloning, at most: the learner drives, the expert labels its
+    /// states, and the actors are fitted again on every label so far. A round in which the
+    /// learner took every labelled action ends the imitation without a new fit, so on a
+    /// deterministic cell the imitated policy then makes the expert's schedule exactly.
+    pub rounds: u64,
+    /// Full-batch passes over the recorded decisions, per round.
     pub epochs: usize,
     /// Learning rate of the imitation's own Adam optimizer.
     pub lr: f32,
@@ -28,7 +59,111 @@ pub struct ImitateConfig {
 
 impl Default for ImitateConfig {
     fn default() -> Self {
-        ImitateConfig { episodes: 2, epochs: 300, lr: 3e-3 }
+        ImitateConfig { expert: Expert::Rollout, episodes: 16, rounds: 4, epochs: 300, lr: 3e-3 }
+    }
+}
+
+/// What the imitation did, per round (round 0 is the expert's own episodes).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Imitation {
+    /// The expert used (its baseline name: `greedy`, `rollout`, a rule).
+    pub expert: String,
+    pub rounds: Vec<RoundStats>,
+    /// Each agent's cross-entropy after the last fit.
+    pub losses: Vec<f32>,
+}
+
+/// One round of recording.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RoundStats {
+    /// Decisions labelled, and how many of them the driver took differently from the label.
+    pub decisions: u64,
+    pub disagreements: u64,
+    /// Episodes that reached the target, and their mean makespan in seconds.
+    pub reached: u64,
+    pub mean_makespan_s: Option<f64>,
+}
+
+/// The expert as the learner sees it: labels within the learner's mask.
+struct Teacher {
+    kind: TeacherKind,
+    layout: ObsLayout,
+    mode: AgentsMode,
+    wait: WaitRule,
+    n_actions: Vec<usize>,
+    check: SafetyCheck,
+    obs: Vec<f32>,
+    mask: Vec<f32>,
+}
+
+enum TeacherKind {
+    Rollout(RolloutPolicy),
+    Other(Box<dyn Controller + Send>),
+}
+
+impl Teacher {
+    fn new(expert: Baseline, sc: &Scenario, mode: AgentsMode, wait: WaitRule, n_actions: Vec<usize>) -> Teacher {
+        let kind = match expert {
+            Baseline::Rollout => TeacherKind::Rollout(RolloutPolicy::default()),
+            other => TeacherKind::Other(other.controller()),
+        };
+        Teacher {
+            kind,
+            layout: ObsLayout::new(sc),
+            mode,
+            wait,
+            n_actions,
+            check: SafetyCheck::default(),
+            obs: Vec::new(),
+            mask: Vec::new(),
+        }
+    }
+
+    /// The acting agent, and the expert's action index at `sim`'s pending decision, with the
+    /// learner's observation and mask left in `self.obs` and `self.mask`; `None` as the index
+    /// when the mask allows nothing.
+    fn label(&mut self, sim: &Sim, point: &DecisionPoint) -> (usize, Option<u32>) {
+        let a = agent_of(self.mode, point.robot);
+        let n = self.n_actions[a];
+        observe(sim, &self.layout, self.mode, n, &mut self.obs, &mut self.mask);
+        restrict_wait(self.wait, sim, &mut self.check, &mut self.mask);
+        let allowed: Vec<u32> = (0..n as u32).filter(|&i| self.mask[i as usize] == 0.0).collect();
+        let index = |act: Action| match act {
+            Action::Move(i) => i as u32,
+            Action::Wait => n as u32 - 1,
+        };
+        let own = index(GreedyPolicy::default().decide(sim, point));
+        let choice = match &mut self.kind {
+            TeacherKind::Rollout(r) => {
+                let mut options: Vec<Action> = Vec::with_capacity(allowed.len());
+                if allowed.contains(&own) {
+                    options.push(to_action(own, n));
+                }
+                options.extend(allowed.iter().filter(|&&i| i != own).map(|&i| to_action(i, n)));
+                r.best_of(sim, &options).map(index)
+            }
+            TeacherKind::Other(c) => {
+                let pick = index(c.decide(sim, point));
+                [pick, own].into_iter().find(|i| allowed.contains(i)).or(allowed.first().copied())
+            }
+        };
+        (a, choice)
+    }
+}
+
+impl Controller for Teacher {
+    fn begin(&mut self, sim: &Sim, seed: u64) {
+        if let TeacherKind::Other(c) = &mut self.kind {
+            c.begin(sim, seed);
+        }
+    }
+
+    fn decide(&mut self, sim: &Sim, point: &DecisionPoint) -> Action {
+        let (a, choice) = self.label(sim, point);
+        match choice {
+            Some(i) => to_action(i, self.n_actions[a]),
+            None => sim.mask().iter().position(|&f| f).map_or(Action::Wait, Action::Move),
+        }
     }
 }
 
@@ -40,92 +175,183 @@ struct Demo {
     actions: Vec<u32>,
 }
 
-/// Notes what `greedy` decides, in each agent's own observation and action indices.
+/// Runs episodes with the teacher labelling every decision; the learner (`agents`) drives
+/// when given, the teacher otherwise.
 struct Recording<'a> {
-    inner: Box<dyn Controller + Send>,
-    layout: &'a ObsLayout,
-    mode: AgentsMode,
-    n_actions: Vec<usize>,
-    demos: Vec<Demo>,
+    teacher: &'a mut Teacher,
+    driver: Option<&'a [Agent]>,
+    demos: &'a mut [Demo],
+    decisions: u64,
+    disagreements: u64,
+}
+
+/// The most probable allowed action of `agent` (ties to the lower index), as `LearnedPolicy`
+/// takes it.
+fn most_probable(agent: &Agent, obs: &[f32], mask: &[f32]) -> Option<u32> {
+    let (logp, _) = agent.act(obs, mask, 1).ok()?;
+    logp.iter()
+        .enumerate()
+        .filter(|(i, _)| mask[*i] == 0.0)
+        .max_by(|x, y| x.1.total_cmp(y.1).then(y.0.cmp(&x.0)))
+        .map(|(i, _)| i as u32)
 }
 
 impl Controller for Recording<'_> {
     fn begin(&mut self, sim: &Sim, seed: u64) {
-        self.inner.begin(sim, seed);
+        self.teacher.begin(sim, seed);
     }
 
     fn decide(&mut self, sim: &Sim, point: &DecisionPoint) -> Action {
-        let action = self.inner.decide(sim, point);
-        let a = agent_of(self.mode, point.robot);
-        let n = self.n_actions[a];
-        let (mut obs, mut mask) = (Vec::new(), Vec::new());
-        observe(sim, self.layout, self.mode, n, &mut obs, &mut mask);
-        let index = match action {
-            Action::Move(i) => i as u32,
-            Action::Wait => n as u32 - 1,
+        let (a, label) = self.teacher.label(sim, point);
+        let n = self.teacher.n_actions[a];
+        let Some(label) = label else {
+            return sim.mask().iter().position(|&f| f).map_or(Action::Wait, Action::Move);
         };
         let d = &mut self.demos[a];
-        d.obs.extend(obs);
-        d.mask.extend(mask);
-        d.actions.push(index);
-        action
+        d.obs.extend_from_slice(&self.teacher.obs);
+        d.mask.extend_from_slice(&self.teacher.mask);
+        d.actions.push(label);
+        self.decisions += 1;
+        let taken = match self.driver {
+            Some(agents) => most_probable(&agents[a], &self.teacher.obs, &self.teacher.mask).unwrap_or(label),
+            None => label,
+        };
+        if taken != label {
+            self.disagreements += 1;
+        }
+        to_action(taken, n)
     }
 }
 
-/// Fits every agent's actor to `greedy`'s decisions on `sc`; returns each agent's final
-/// cross-entropy. Deterministic: full batches, no random draw.
+/// The expert `choice` stands for on `sc`: with [`Expert::Best`], the baseline with the best
+/// evaluation over the evaluation seeds, each deciding within the learner's mask.
+fn resolve(
+    choice: Expert,
+    sc: &Arc<Scenario>,
+    mode: AgentsMode,
+    wait: WaitRule,
+    n_actions: &[usize],
+    seeds: u64,
+) -> Result<Baseline> {
+    let candidates: Vec<Baseline> = match choice {
+        Expert::Greedy => return Ok(Baseline::Greedy),
+        Expert::Rollout => return Ok(Baseline::Rollout),
+        Expert::Best => std::iter::once(Baseline::Rollout)
+            .chain(std::iter::once(Baseline::Greedy))
+            .chain(Rule::ALL.into_iter().map(Baseline::Rule))
+            .collect(),
+    };
+    let mut sim = Sim::new(Arc::clone(sc), SimConfig::default());
+    let mut best: Option<(Baseline, u64, f64)> = None;
+    for b in candidates {
+        let mut t = Teacher::new(b, sc, mode, wait, n_actions.to_vec());
+        let (mut reached, mut total) = (0u64, 0.0);
+        for seed in 1..=best::eval_seeds(sc, seeds) {
+            let end = policy::run(&mut sim, seed, &mut t).map_err(|e| LearnError::Engine(e.to_string()))?;
+            if end == EndReason::TargetReached {
+                reached += 1;
+                total += rmc_engine::time::ticks_to_seconds(sim.metrics().makespan);
+            }
+        }
+        let mean = if reached > 0 { total / reached as f64 } else { f64::INFINITY };
+        if best.is_none_or(|(_, r, m)| reached > r || (reached == r && mean < m)) {
+            best = Some((b, reached, mean));
+        }
+    }
+    Ok(best.map_or(Baseline::Rollout, |(b, _, _)| b))
+}
+
+/// Fits every agent's actor to the expert's decisions on `sc` (the final target), with the
+/// learner's wait rule applied; `seed` is the run's seed and `eval_seeds` the `keep_best` seeds
+/// (for [`Expert::Best`]). Deterministic: full batches, no random draw.
+#[allow(clippy::too_many_arguments)]
 pub fn imitate(
     agents: &mut [Agent],
     sc: &Arc<Scenario>,
-    layout: &ObsLayout,
     mode: AgentsMode,
+    wait: WaitRule,
     cfg: &ImitateConfig,
-) -> Result<Vec<f32>> {
-    let mut rec = Recording {
-        inner: Baseline::Greedy.controller(),
-        layout,
-        mode,
-        n_actions: agents.iter().map(|a| a.n_actions).collect(),
-        demos: agents.iter().map(|_| Demo::default()).collect(),
-    };
+    seed: u64,
+    eval_seeds: u64,
+) -> Result<Imitation> {
+    let n_actions: Vec<usize> = agents.iter().map(|a| a.n_actions).collect();
+    let expert = resolve(cfg.expert, sc, mode, wait, &n_actions, eval_seeds)?;
+    let mut teacher = Teacher::new(expert, sc, mode, wait, n_actions);
+    let mut demos: Vec<Demo> = agents.iter().map(|_| Demo::default()).collect();
+    let mut opts: Vec<Optimizer> = agents
+        .iter()
+        .map(|_| Optimizer::new(OptimizerSpec::Adam { beta1: 0.9, beta2: 0.999, eps: 1e-8 }, cfg.lr))
+        .collect();
     let mut sim = Sim::new(Arc::clone(sc), SimConfig::default());
-    for seed in 1..=cfg.episodes {
-        policy::run(&mut sim, seed, &mut rec).map_err(|e| LearnError::Engine(e.to_string()))?;
-    }
-    let mut losses = Vec::with_capacity(agents.len());
-    for (agent, demo) in agents.iter_mut().zip(&rec.demos) {
-        let n = demo.actions.len();
-        if n == 0 {
-            losses.push(0.0);
-            continue;
-        }
-        let ones = vec![1.0f32; n];
-        let zeros = vec![0.0f32; n];
-        let batch = Batch {
-            n,
-            obs_dim: agent.obs_dim,
-            n_actions: agent.n_actions,
-            obs: &demo.obs,
-            next_obs: &demo.obs,
-            actions: &demo.actions,
-            mask_add: &demo.mask,
-            advantages: &ones,
-            returns: &zeros,
+    let mut rounds = Vec::new();
+    let mut losses = vec![0.0; agents.len()];
+    for round in 0..=cfg.rounds {
+        let mut rec = Recording {
+            teacher: &mut teacher,
+            driver: (round > 0).then_some(&*agents),
+            demos: &mut demos,
+            decisions: 0,
+            disagreements: 0,
         };
-        // With every advantage 1 and no entropy or value term, the policy loss is the
-        // cross-entropy of greedy's actions.
-        let coefs = LossCoefs { ent_coef: 0.0, vf_coef: 0.0, lambda: 1.0, beta: 0.0 };
-        let mut opt = Optimizer::new(OptimizerSpec::Adam { beta1: 0.9, beta2: 0.999, eps: 1e-8 }, cfg.lr);
-        let mut last = 0.0;
-        for _ in 0..cfg.epochs {
-            let out = nn::losses(&agent.actor, &agent.critic, None, &batch, coefs)?;
-            last = out.policy;
-            let group = Group { nets: vec![&agent.actor, &agent.critic] };
-            let mut values = group.values()?;
-            opt.step(&mut values, &out.ac_grads);
-            group.set(&values)?;
+        let (mut reached, mut total) = (0u64, 0.0);
+        let episodes = if sc.is_stochastic() { cfg.episodes } else { 1 };
+        for k in 0..episodes {
+            // Seeds of their own: an environment index no training environment has.
+            let s = episode_seed(seed, usize::MAX - round as usize, k);
+            let end = policy::run(&mut sim, s, &mut rec).map_err(|e| LearnError::Engine(e.to_string()))?;
+            if end == EndReason::TargetReached {
+                reached += 1;
+                total += rmc_engine::time::ticks_to_seconds(sim.metrics().makespan);
+            }
         }
-        losses.push(last);
+        let agreed = round > 0 && rec.disagreements == 0;
+        rounds.push(RoundStats {
+            decisions: rec.decisions,
+            disagreements: rec.disagreements,
+            reached,
+            mean_makespan_s: (reached > 0).then(|| total / reached as f64),
+        });
+        if agreed {
+            break;
+        }
+        for ((agent, demo), (opt, loss)) in agents.iter_mut().zip(&demos).zip(opts.iter_mut().zip(&mut losses)) {
+            *loss = fit(agent, demo, opt, cfg.epochs)?;
+        }
     }
-    Ok(losses)
+    Ok(Imitation { expert: expert.name().into(), rounds, losses })
+}
+
+/// `epochs` full-batch steps of the actor on the cross-entropy of the demo's actions; returns
+/// the last loss (0 without decisions).
+fn fit(agent: &mut Agent, demo: &Demo, opt: &mut Optimizer, epochs: usize) -> Result<f32> {
+    let n = demo.actions.len();
+    if n == 0 {
+        return Ok(0.0);
+    }
+    let ones = vec![1.0f32; n];
+    let zeros = vec![0.0f32; n];
+    let batch = Batch {
+        n,
+        obs_dim: agent.obs_dim,
+        n_actions: agent.n_actions,
+        obs: &demo.obs,
+        next_obs: &demo.obs,
+        actions: &demo.actions,
+        mask_add: &demo.mask,
+        advantages: &ones,
+        returns: &zeros,
+    };
+    // With every advantage 1 and no entropy or value term, the policy loss is the
+    // cross-entropy of the expert's actions.
+    let coefs = LossCoefs { ent_coef: 0.0, vf_coef: 0.0, lambda: 1.0, beta: 0.0 };
+    let mut last = 0.0;
+    for _ in 0..epochs {
+        let out = nn::losses(&agent.actor, &agent.critic, None, &batch, coefs)?;
+        last = out.policy;
+        let group = Group { nets: vec![&agent.actor, &agent.critic] };
+        let mut values = group.values()?;
+        opt.step(&mut values, &out.ac_grads);
+        group.set(&values)?;
+    }
+    Ok(last)
 }

@@ -16,6 +16,7 @@ use rmc_engine::{Action, DecisionPoint, EndReason, ObsLayout, RobotId, Scenario,
 use crate::agent::{Agent, AgentState, Transition, UpdateStats, MASKED};
 use crate::best::{self, Best, Evaluation};
 use crate::config::{AgentsMode, TrainConfig, WaitRule};
+use crate::imitate::Imitation;
 use crate::nn::Result;
 use crate::LearnError;
 
@@ -155,6 +156,9 @@ pub struct Checkpoint {
     end_eval: Option<Evaluation>,
     #[serde(default)]
     next_eval: u64,
+    /// What the warm start by imitation did, if there was one.
+    #[serde(default)]
+    pub imitation: Option<Imitation>,
     /// Byte lengths of the run's metric files when the checkpoint was taken.
     pub file_lengths: BTreeMap<String, u64>,
     /// Wall-clock seconds spent training up to this checkpoint, over every segment of the run
@@ -339,6 +343,8 @@ pub struct Trainer {
     /// choice of the run's policy without changing what a continued run keeps.
     end_eval: Option<Evaluation>,
     next_eval: u64,
+    /// What the warm start by imitation did, if there was one.
+    imitation: Option<Imitation>,
 }
 
 impl std::fmt::Debug for Trainer {
@@ -485,9 +491,13 @@ impl Trainer {
             .iter()
             .map(|&n| Agent::new(obs_dim, n, &cfg.a2c, cfg.icm.as_ref(), cfg.gm.as_ref(), &mut init))
             .collect::<Result<Vec<_>>>()?;
-        if let Some(im) = &cfg.imitate {
-            crate::imitate::imitate(&mut agents, &stages[stages.len() - 1], &layout, cfg.agents, im)?;
-        }
+        let imitation = match &cfg.imitate {
+            Some(im) => {
+                let sc = &stages[stages.len() - 1];
+                Some(crate::imitate::imitate(&mut agents, sc, cfg.agents, cfg.wait, im, cfg.seed, eval_seeds)?)
+            }
+            None => None,
+        };
         let n_agents = agents.len();
         let envs = (0..cfg.n_envs)
             .map(|i| EnvState {
@@ -524,6 +534,7 @@ impl Trainer {
             last_eval: None,
             end_eval: None,
             next_eval,
+            imitation,
         };
         t.envs = t.build_envs(envs)?;
         if t.cfg.imitate.is_some() {
@@ -547,7 +558,12 @@ impl Trainer {
                 ck.scenario_name, scenario.name
             )));
         }
-        let mut t = Trainer::new(ck.config.clone(), scenario)?;
+        // The networks come from the checkpoint: the warm start is not run again.
+        let mut cfg = ck.config.clone();
+        let imitate = cfg.imitate.take();
+        let mut t = Trainer::new(cfg, scenario)?;
+        t.cfg.imitate = imitate;
+        t.imitation = ck.imitation;
         t.agents = ck.agents.iter().map(Agent::from_state).collect::<Result<Vec<_>>>()?;
         t.buffers = ck.buffers;
         t.rewems = ck.rewems;
@@ -631,6 +647,7 @@ impl Trainer {
             last_eval: self.last_eval.clone(),
             end_eval: self.end_eval.clone(),
             next_eval: self.next_eval,
+            imitation: self.imitation.clone(),
             file_lengths,
             wall_seconds: 0.0,
             wall_seconds_to_first_success: None,
@@ -679,6 +696,11 @@ impl Trainer {
         } else {
             self.end_eval.as_ref()
         }
+    }
+
+    /// What the warm start by imitation did (expert, rounds, losses), if there was one.
+    pub fn imitation(&self) -> Option<&Imitation> {
+        self.imitation.as_ref()
     }
 
     /// The latest evaluation of the current policy, if any.

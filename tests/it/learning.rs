@@ -3,6 +3,8 @@
 
 use std::sync::Arc;
 
+use rmc_learners::config::WaitRule;
+use rmc_learners::imitate::{Expert, ImitateConfig};
 use rmc_learners::{EpisodeRecord, LearnError, Recorder, TrainConfig, Trainer, UpdateRecord};
 
 use crate::{rel, root, scenario};
@@ -268,7 +270,7 @@ fn imitation_starts_from_greedy_and_is_the_first_kept_policy() {
         scenario: "grmc3.ron".into(),
         episodes: 4,
         n_envs: 2,
-        imitate: Some(Default::default()),
+        imitate: Some(ImitateConfig { expert: Expert::Greedy, ..Default::default() }),
         ..TrainConfig::default_srmc()
     };
     let t = Trainer::new(cfg.clone(), Arc::clone(&sc)).unwrap();
@@ -278,4 +280,93 @@ fn imitation_starts_from_greedy_and_is_the_first_kept_policy() {
     // Without imitation nothing is evaluated before training.
     let plain = Trainer::new(TrainConfig { imitate: None, ..cfg }, Arc::clone(&sc)).unwrap();
     assert!(plain.best_eval().is_none());
+}
+
+/// A baseline's makespan on a deterministic cell, seconds.
+fn baseline_seconds(sc: &Arc<rmc_engine::Scenario>, b: rmc_engine::Baseline) -> f64 {
+    let mut sim = rmc_engine::Sim::new(Arc::clone(sc), rmc_engine::SimConfig::default());
+    let end = rmc_engine::policy::run(&mut sim, 1, b.controller().as_mut()).unwrap();
+    assert_eq!(end, rmc_engine::EndReason::TargetReached, "{} did not finish", b.name());
+    rmc_engine::time::ticks_to_seconds(sim.metrics().makespan)
+}
+
+#[test]
+fn imitating_the_rollout_is_deterministic_and_dagger_stops_once_the_learner_agrees() {
+    let sc = scenario("tests/data/cells/grmc3.ron");
+    let cfg = TrainConfig {
+        scenario: "grmc3.ron".into(),
+        episodes: 8,
+        n_envs: 2,
+        wait: WaitRule::Always,
+        imitate: Some(ImitateConfig { epochs: 200, ..Default::default() }),
+        ..TrainConfig::default_srmc()
+    };
+    let run = |cfg: TrainConfig| {
+        let mut t = Trainer::new(cfg, Arc::clone(&sc)).unwrap();
+        let imitation = t.imitation().expect("no imitation ran").clone();
+        let mut m = Mem::default();
+        while !t.finished() {
+            t.tick(&mut m).unwrap();
+        }
+        (imitation, m.lines, serde_json::to_string(&t.policy().unwrap()).unwrap())
+    };
+    let (ia, la, pa) = run(cfg.clone());
+    let (ib, lb, pb) = run(cfg.clone());
+    assert_eq!(ia, ib, "two imitations differ");
+    assert_eq!(la, lb, "two training curves after the same imitation differ");
+    assert_eq!(pa, pb);
+    assert_eq!(ia.expert, "rollout");
+    // Round 0 is the expert's own episode: the rollout baseline's makespan.
+    let rollout_s = baseline_seconds(&sc, rmc_engine::Baseline::Rollout);
+    assert_eq!(ia.rounds[0].mean_makespan_s, Some(rollout_s));
+    assert_eq!(ia.rounds[0].disagreements, 0);
+    // The last round is the learner's own, with every labelled action taken: the cloned
+    // policy makes the expert's schedule, and it is the first kept candidate.
+    let last = ia.rounds.last().unwrap();
+    assert!(ia.rounds.len() >= 2, "{ia:?}");
+    assert_eq!((last.disagreements, last.mean_makespan_s), (0, Some(rollout_s)), "{ia:?}");
+    let t = Trainer::new(cfg.clone(), Arc::clone(&sc)).unwrap();
+    assert_eq!(t.best_eval().unwrap().mean_makespan_s, Some(rollout_s));
+    // Another seed initialises other networks: another imitation, the same schedule.
+    let (ic, lc, _) = run(TrainConfig { seed: 9, ..cfg });
+    assert_ne!(la, lc);
+    assert_eq!(ic.rounds.last().unwrap().mean_makespan_s, Some(rollout_s));
+}
+
+#[test]
+fn the_minimal_config_is_no_worse_than_greedy_on_a_small_cell() {
+    // The minimal config as a user writes it, on the gRMC with 3 of each type.
+    let text = r#"Train(scenario: "grmc3.ron", episodes: 16, n_envs: 2, icm: (), gm: ())"#;
+    let cfg = TrainConfig::from_ron(text, "minimal.ron").unwrap();
+    assert!(cfg.imitate.is_some(), "the minimal config does not imitate");
+    let sc = scenario("tests/data/cells/grmc3.ron");
+    let greedy_s = baseline_seconds(&sc, rmc_engine::Baseline::Greedy);
+    let mut t = Trainer::new(cfg, Arc::clone(&sc)).unwrap();
+    let mut m = Mem::default();
+    while !t.finished() {
+        t.tick(&mut m).unwrap();
+    }
+    let kept = t.best_eval().expect("nothing was evaluated").clone();
+    let learned = kept.mean_makespan_s.expect("the kept policy does not finish");
+    assert!(learned <= greedy_s, "learned {learned} s, greedy {greedy_s} s");
+    // The policy file acts as evaluated.
+    let e = rmc_learners::best::evaluate(&t.policy().unwrap(), &sc, 1, 0).unwrap();
+    assert_eq!(e.mean_makespan_s, Some(learned));
+}
+
+#[test]
+fn the_learned_grmc_schedule_replays_through_the_engine_and_passes_the_physics_checker() {
+    // The schedule of a learned policy (RESULTS.md, "Makespan"), shorter than the reference's.
+    let sc = scenario("scenarios/grmc.ron");
+    let text = std::fs::read_to_string(root().join("docs/results/grmc-learned.plan.json")).unwrap();
+    let plan = rmc_engine::Plan::from_json(&text, "grmc-learned.plan.json", &sc).unwrap();
+    assert_eq!(plan.makespan, Some(745_254));
+    let seed = plan.seed;
+    let mut sim = rmc_engine::Sim::new(Arc::clone(&sc), rmc_engine::SimConfig { trace: true, reward: None });
+    let mut ctl = rmc_engine::PlanPolicy::new(plan, &sc);
+    let end = rmc_engine::policy::run(&mut sim, seed, &mut ctl).unwrap();
+    assert_eq!(end, rmc_engine::EndReason::TargetReached);
+    assert_eq!(sim.metrics().makespan, 745_254);
+    let jsonl = rmc_engine::trace::to_jsonl(&sc, seed, sim.trace());
+    crate::physics::check_trace(&sc, &jsonl).unwrap();
 }

@@ -331,7 +331,7 @@ fn summaries_report_each_types_target() {
     std::fs::write(d.join("cell.ron"), cell).unwrap();
     std::fs::write(
         d.join("cfg.ron"),
-        "Train(scenario: \"cell.ron\", seed: 2, episodes: 4, n_envs: 2, icm: (), gm: ())\n",
+        "Train(scenario: \"cell.ron\", seed: 2, episodes: 4, n_envs: 2, icm: (), gm: (), imitate: None)\n",
     )
     .unwrap();
     let out = d.join("run");

@@ -58,6 +58,25 @@ impl RolloutPolicy {
         RolloutPolicy { config, ..RolloutPolicy::default() }
     }
 
+    /// The best of `options` at `sim`'s pending decision, each scored as [`Controller::decide`]
+    /// scores its own; ties go to the earlier option (`None` if there is none). A caller that
+    /// may take only some of the feasible actions (a learner under a mask) passes those, its
+    /// preferred one first.
+    pub fn best_of(&mut self, sim: &Sim, options: &[Action]) -> Option<Action> {
+        let (&first, rest) = options.split_first()?;
+        if rest.is_empty() {
+            return Some(first);
+        }
+        let mut best = (first, self.score(sim, first));
+        for &a in rest {
+            let s = self.score(sim, a);
+            if s < best.1 {
+                best = (a, s);
+            }
+        }
+        Some(best.0)
+    }
+
     /// Rollouts simulated since the policy was made.
     pub fn rollouts(&self) -> u64 {
         self.rollouts
@@ -121,16 +140,6 @@ impl Controller for RolloutPolicy {
         if self.config.wait && point.wait_allowed && own != Action::Wait {
             options.push(Action::Wait);
         }
-        if options.len() == 1 {
-            return own;
-        }
-        let mut best = (own, self.score(sim, own));
-        for &a in &options[1..] {
-            let s = self.score(sim, a);
-            if s < best.1 {
-                best = (a, s);
-            }
-        }
-        best.0
+        self.best_of(sim, &options).unwrap_or(own)
     }
 }
