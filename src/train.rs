@@ -27,6 +27,8 @@ use crate::{plots, InvalidInput};
 #[derive(Debug, clap::Args)]
 pub struct TrainArgs {
     /// Training config (.ron); without it, the built-in sRMC run with ICM and gradient monitoring.
+    /// A config that leaves out `wait` and `imitate` gets the deadlock-safety check and a warm
+    /// start imitating the rollout baseline (scenarios/train/README.md).
     pub config: Option<PathBuf>,
     /// Override the config's seed.
     #[arg(long)]

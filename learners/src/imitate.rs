@@ -13,7 +13,9 @@ use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 
 use rmc_engine::policy::{GreedyPolicy, RolloutPolicy, Rule, SafetyCheck};
-use rmc_engine::{policy, Action, Baseline, Controller, DecisionPoint, EndReason, ObsLayout, Scenario, Sim, SimConfig};
+use rmc_engine::{
+    policy, Action, Baseline, Controller, DecisionPoint, EndReason, ObsLayout, Scenario, Sim, SimConfig,
+};
 
 use crate::agent::Agent;
 use crate::best;
@@ -102,7 +104,13 @@ enum TeacherKind {
 }
 
 impl Teacher {
-    fn new(expert: Baseline, sc: &Scenario, mode: AgentsMode, wait: WaitRule, n_actions: Vec<usize>) -> Teacher {
+    fn new(
+        expert: Baseline,
+        sc: &Scenario,
+        mode: AgentsMode,
+        wait: WaitRule,
+        n_actions: Vec<usize>,
+    ) -> Teacher {
         let kind = match expert {
             Baseline::Rollout => TeacherKind::Rollout(RolloutPolicy::default()),
             other => TeacherKind::Other(other.controller()),
@@ -264,7 +272,6 @@ fn resolve(
 /// Fits every agent's actor to the expert's decisions on `sc` (the final target), with the
 /// learner's wait rule applied; `seed` is the run's seed and `eval_seeds` the `keep_best` seeds
 /// (for [`Expert::Best`]). Deterministic: full batches, no random draw.
-#[allow(clippy::too_many_arguments)]
 pub fn imitate(
     agents: &mut [Agent],
     sc: &Arc<Scenario>,
@@ -314,7 +321,9 @@ pub fn imitate(
         if agreed {
             break;
         }
-        for ((agent, demo), (opt, loss)) in agents.iter_mut().zip(&demos).zip(opts.iter_mut().zip(&mut losses)) {
+        for ((agent, demo), (opt, loss)) in
+            agents.iter_mut().zip(&demos).zip(opts.iter_mut().zip(&mut losses))
+        {
             *loss = fit(agent, demo, opt, cfg.epochs)?;
         }
     }

@@ -4,6 +4,11 @@
 //! reward, gradient monitoring (GM) and a curriculum over targets (LEARNERS.md). The learners
 //! reach the engine only through its stepping API, observation layout and action mask. Networks
 //! run on candle, confined to [`nn`].
+//!
+//! Beyond the paper, for the makespan: a warm start by imitating a baseline ([`imitate`]:
+//! behaviour cloning, then DAgger rounds; on unless a config says `imitate: None`), the
+//! deadlock-safety mask ([`shield`]), and the best policy of periodic greedy evaluations kept
+//! ([`best`]).
 
 pub mod a2c;
 pub mod agent;

@@ -494,7 +494,15 @@ impl Trainer {
         let imitation = match &cfg.imitate {
             Some(im) => {
                 let sc = &stages[stages.len() - 1];
-                Some(crate::imitate::imitate(&mut agents, sc, cfg.agents, cfg.wait, im, cfg.seed, eval_seeds)?)
+                Some(crate::imitate::imitate(
+                    &mut agents,
+                    sc,
+                    cfg.agents,
+                    cfg.wait,
+                    im,
+                    cfg.seed,
+                    eval_seeds,
+                )?)
             }
             None => None,
         };
