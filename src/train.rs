@@ -27,6 +27,8 @@ use crate::{plots, InvalidInput};
 #[derive(Debug, clap::Args)]
 pub struct TrainArgs {
     /// Training config (.ron); without it, the built-in sRMC run with ICM and gradient monitoring.
+    /// A config that leaves out `wait` and `imitate` gets the deadlock-safety check and a warm
+    /// start imitating the rollout baseline (scenarios/train/README.md).
     pub config: Option<PathBuf>,
     /// Override the config's seed.
     #[arg(long)]
@@ -543,6 +545,7 @@ pub fn train(args: &TrainArgs) -> Result<()> {
         "best_eval": trainer.best_eval(),
         "last_eval": trainer.last_eval(),
         "reference_seconds": trainer.reference_seconds(),
+        "imitation": trainer.imitation(),
     });
     write_atomic(&dir.join("summary.json"), serde_json::to_string_pretty(&summary)?.as_bytes())?;
     if !args.no_plots {

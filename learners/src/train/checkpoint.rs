@@ -146,7 +146,11 @@ impl Trainer {
                 scenario.name()
             )));
         }
-        let mut t = Trainer::new(ck.config.clone(), scenario)?;
+        // The networks come from the checkpoint: the warm start is not run again.
+        let mut cfg = ck.config.clone();
+        let imitate = cfg.imitate.take();
+        let mut t = Trainer::new(cfg, scenario)?;
+        t.cfg.imitate = imitate;
         t.agents = ck.agents.iter().map(Agent::from_state).collect::<Result<Vec<_>>>()?;
         // Without `keep_best` the next evaluation stays never due, whatever the checkpoint says.
         let next_eval = t.run.next_eval;

@@ -27,6 +27,7 @@ pub use env::{episode_seed, observe, restrict_wait, to_action};
 use crate::agent::{Agent, Transition, UpdateStats};
 use crate::best::{self, Best, Evaluation};
 use crate::config::TrainConfig;
+use crate::imitate::Imitation;
 use crate::nn::Result;
 use crate::LearnError;
 use curriculum::stages;
@@ -140,6 +141,9 @@ struct RunState {
     end_eval: Option<Evaluation>,
     #[serde(default)]
     next_eval: u64,
+    /// What the warm start by imitation did, if there was one.
+    #[serde(default)]
+    imitation: Option<Imitation>,
 }
 
 /// A map saved as a list of `(key, value)` pairs (JSON keys must be strings).
@@ -263,9 +267,21 @@ impl Trainer {
             .iter()
             .map(|&n| Agent::new(obs_dim, n, &cfg.a2c, cfg.icm.as_ref(), cfg.gm.as_ref(), &mut init))
             .collect::<Result<Vec<_>>>()?;
-        if let Some(im) = &cfg.imitate {
-            crate::imitate::imitate(&mut agents, &stages[stages.len() - 1], &layout, cfg.agents, im)?;
-        }
+        let imitation = match &cfg.imitate {
+            Some(im) => {
+                let sc = &stages[stages.len() - 1];
+                Some(crate::imitate::imitate(
+                    &mut agents,
+                    sc,
+                    cfg.agents,
+                    cfg.wait,
+                    im,
+                    cfg.seed,
+                    eval_seeds,
+                )?)
+            }
+            None => None,
+        };
         let n_agents = agents.len();
         let envs = (0..cfg.n_envs)
             .map(|i| EnvState {
@@ -297,6 +313,7 @@ impl Trainer {
                 last_eval: None,
                 end_eval: None,
                 next_eval,
+                imitation,
             },
             cfg,
             stages,
@@ -320,6 +337,11 @@ impl Trainer {
         } else {
             self.run.end_eval.as_ref()
         }
+    }
+
+    /// What the warm start by imitation did (expert, rounds, losses), if there was one.
+    pub fn imitation(&self) -> Option<&Imitation> {
+        self.run.imitation.as_ref()
     }
 
     /// The latest evaluation of the current policy, if any.
