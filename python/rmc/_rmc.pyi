@@ -104,13 +104,16 @@ class VecSim:
     @property
     def n_actions(self) -> int: ...
     def reset(
-        self, seeds: list[Optional[int]], obs: npt.NDArray[np.float32], mask: npt.NDArray[np.bool_]
+        self, seeds: list[Optional[int]], obs: npt.NDArray[np.float32], mask: npt.NDArray[np.int8]
     ) -> None: ...
+    def seed_sampler(self, seed: int) -> None: ...
+    def sample(self, out: npt.NDArray[np.int64]) -> None:
+        """A uniformly random valid action per environment into ``out`` (0 where it autoresets)."""
     def step(
         self,
         actions: npt.NDArray[np.int64],
         obs: npt.NDArray[np.float32],
-        mask: npt.NDArray[np.bool_],
+        mask: npt.NDArray[np.int8],
         rewards: npt.NDArray[np.float64],
         terminated: npt.NDArray[np.bool_],
         truncated: npt.NDArray[np.bool_],

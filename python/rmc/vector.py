@@ -4,6 +4,11 @@ It behaves as ``gymnasium.vector.SyncVectorEnv`` over :class:`rmc.gym.CellEnv` w
 autoreset: an environment whose episode ended on the previous step ignores its action, resets
 (without a seed: the next seed of its sequence) and reports reward 0, neither terminated nor
 truncated. ``reset(seed=s)`` seeds environment ``i`` with ``s + i``, as ``SyncVectorEnv`` does.
+
+With ``copy=True`` (the default, as ``SyncVectorEnv``'s) every call returns new arrays; with
+``copy=False`` it returns the env's own buffers, which the next ``step`` or ``reset``
+overwrites in place (no allocation per step). :meth:`sample_valid_actions` draws a uniformly
+random valid action for every environment inside Rust.
 """
 
 from __future__ import annotations
@@ -22,7 +27,16 @@ from rmc.gym import RewardLike, ScenarioLike, load_scenario
 class VectorCellEnv(VectorEnv):
     """``num_envs`` cells of one scenario; observations ``(num_envs, obs)`` float32,
     actions an integer array of ``num_envs`` flat actions, masks in ``info["action_mask"]``
-    (int8) and :meth:`action_masks` (bool)."""
+    (int8) and :meth:`action_masks` (bool).
+
+    Args:
+        scenario: a path to a ``.ron`` scenario, or an :class:`rmc.Scenario`.
+        num_envs: the number of environments.
+        reward: as for ``rmc/Cell-v0``.
+        target: every type's target quantity, overriding the scenario's.
+        copy: return new arrays from every call (``True``) or the env's own buffers, overwritten
+            by the next call (``False``).
+    """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
@@ -32,6 +46,7 @@ class VectorCellEnv(VectorEnv):
         num_envs: int,
         reward: RewardLike = None,
         target: Optional[int] = None,
+        copy: bool = True,
         **_ignored: Any,
     ):
         self.scenario = load_scenario(scenario, target)
@@ -42,7 +57,14 @@ class VectorCellEnv(VectorEnv):
         self.single_action_space = spaces.Discrete(n)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
-        self._mask = np.zeros((num_envs, n), dtype=np.bool_)
+        self.copy = copy
+        self._obs = np.zeros((num_envs, d), dtype=np.float32)
+        self._mask = np.zeros((num_envs, n), dtype=np.int8)
+        self._rewards = np.zeros(num_envs, dtype=np.float64)
+        self._terminated = np.zeros(num_envs, dtype=np.bool_)
+        self._truncated = np.zeros(num_envs, dtype=np.bool_)
+        self._present = np.ones(num_envs, dtype=np.bool_)
+        self._actions = np.zeros(num_envs, dtype=np.int64)
         self._seeded = False
 
     def reset(
@@ -63,30 +85,45 @@ class VectorCellEnv(VectorEnv):
         if not self._seeded:
             # A first reset without a seed draws the environments' seeds from np_random.
             seeds = [int(self.np_random.integers(0, 2**63)) if s is None else s for s in seeds]
+        if seed is not None or not self._seeded:
+            # The random valid action source follows the seeding, as the action space would.
+            self._vec.seed_sampler(int(self.np_random.integers(0, 2**63)))
         self._seeded = True
         seeds = [None if s is None else s % 2**64 for s in seeds]
-        obs = np.empty((self.num_envs, self._vec.obs_len), dtype=np.float32)
-        mask = np.empty_like(self._mask)
+        obs, mask = (np.empty_like(self._obs), np.empty_like(self._mask)) if self.copy else (self._obs, self._mask)
         self._vec.reset(seeds, obs, mask)
-        self._mask = mask
-        return obs, self._info(mask)
+        self._obs, self._mask = obs, mask
+        return obs, self._info()
 
     def step(self, actions):
         if not self._seeded:
             raise RuntimeError("cannot call step before reset")
         acts = np.ascontiguousarray(actions, dtype=np.int64).reshape(self.num_envs)
-        obs = np.empty((self.num_envs, self._vec.obs_len), dtype=np.float32)
-        mask = np.empty_like(self._mask)
-        rewards = np.empty(self.num_envs, dtype=np.float64)
-        terminated = np.empty(self.num_envs, dtype=np.bool_)
-        truncated = np.empty(self.num_envs, dtype=np.bool_)
-        self._vec.step(acts, obs, mask, rewards, terminated, truncated)
-        self._mask = mask
-        return obs, rewards, terminated, truncated, self._info(mask)
+        if self.copy:
+            out = (np.empty_like(self._obs), np.empty_like(self._mask), np.empty_like(self._rewards),
+                   np.empty_like(self._terminated), np.empty_like(self._truncated))
+        else:
+            out = (self._obs, self._mask, self._rewards, self._terminated, self._truncated)
+        # A refused action raises here, before any environment or buffer changed.
+        self._vec.step(acts, *out)
+        self._obs, self._mask, self._rewards, self._terminated, self._truncated = out
+        return (*out[:1], *out[2:], self._info())
+
+    def sample_valid_actions(self) -> np.ndarray:
+        """A uniformly random valid action of each environment's pending decision (``int64``,
+        0 for an environment that autoresets on the next step), drawn in Rust; deterministic
+        from the seed of the last seeded :meth:`reset`. With ``copy=False``, the env's own
+        array, overwritten by the next call."""
+        if not self._seeded:
+            raise RuntimeError("cannot sample actions before reset")
+        out = np.empty_like(self._actions) if self.copy else self._actions
+        self._vec.sample(out)
+        return out
 
     def action_masks(self) -> np.ndarray:
         """The feasible actions of each environment's pending decision, ``(num_envs, n_actions)``."""
-        return self._mask.copy()
+        return self._mask.astype(np.bool_)
 
-    def _info(self, mask: np.ndarray) -> dict:
-        return {"action_mask": mask.astype(np.int8), "_action_mask": np.ones(self.num_envs, dtype=np.bool_)}
+    def _info(self) -> dict:
+        present = np.ones_like(self._present) if self.copy else self._present
+        return {"action_mask": self._mask, "_action_mask": present}
