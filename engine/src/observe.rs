@@ -34,11 +34,20 @@ enum Feature {
     AtSource(WpType),
 }
 
+/// How `write` fills the vector: one feature, or a robot's position one-hot over every
+/// station (the `RobotAt` features of one robot, stations in index order) at once.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Op {
+    One(Feature),
+    RobotAt(RobotId, usize),
+}
+
 /// The observation vector's layout for one scenario.
 #[derive(Clone, Debug)]
 pub struct ObsLayout {
     features: Vec<Feature>,
     names: Vec<String>,
+    ops: Vec<Op>,
 }
 
 impl ObsLayout {
@@ -101,7 +110,8 @@ impl ObsLayout {
             push(Feature::Completed(t), format!("type.{}.completed", ty_name(t)));
             push(Feature::AtSource(t), format!("type.{}.at_source", ty_name(t)));
         }
-        ObsLayout { features, names }
+        let ops = ops(&features);
+        ObsLayout { features, names, ops }
     }
 
     pub fn len(&self) -> usize {
@@ -119,27 +129,39 @@ impl ObsLayout {
 
     /// Writes the observation of `sim` into `out` (`out.len() == self.len()`).
     pub fn write(&self, sim: &Sim, out: &mut [f32]) {
-        let sc = sim.scenario();
-        let frac = |a: u64, b: u64| if b == 0 { 0.0 } else { a as f32 / b as f32 };
-        for (o, f) in out.iter_mut().zip(&self.features) {
-            *o = match *f {
-                Feature::SourceWaiting(_, t) => frac(sim.waiting_at_source(t), sc.wp_type(t).quantity),
-                Feature::InProcess(s, t) => f32::from(sim.machine_content(s) == Some((t, false))),
-                Feature::Finished(s, t) => f32::from(sim.machine_content(s) == Some((t, true))),
-                Feature::BufferCount(s, t) => {
-                    frac(sim.buffer_count(s, t) as u64, u64::from(sc.station(s).capacity))
+        let out = &mut out[..self.features.len()];
+        // Each robot's state, read once for its run of features (they are contiguous).
+        let mut robot: Option<(RobotId, RobotView)> = None;
+        let mut state = |r: RobotId| match robot {
+            Some((id, st)) if id == r => st,
+            _ => {
+                let st = sim.robot_state(r);
+                robot = Some((r, st));
+                st
+            }
+        };
+        let mut i = 0;
+        for op in &self.ops {
+            match *op {
+                Op::RobotAt(r, n) => {
+                    let block = &mut out[i..i + n];
+                    block.fill(0.0);
+                    if let Some(o) = block.get_mut(state(r).0.index()) {
+                        *o = 1.0;
+                    }
+                    i += n;
                 }
-                Feature::Remaining(s) => sim.machine_remaining(s),
-                Feature::Reserved(s) => {
-                    frac(u64::from(sim.reserved_in(s)), u64::from(sc.station(s).capacity))
+                Op::One(f) => {
+                    out[i] = match f {
+                        Feature::RobotAt(r, s) => f32::from(state(r).0 == s),
+                        Feature::RobotBusy(r) => f32::from(state(r).2.is_some()),
+                        Feature::RobotCarries(r, t) => f32::from(state(r).1 == Some(t)),
+                        Feature::RobotRemaining(r) => state(r).2.unwrap_or(0.0),
+                        f => value(f, sim),
+                    };
+                    i += 1;
                 }
-                Feature::RobotAt(r, s) => f32::from(sim.robot_state(r).0 == s),
-                Feature::RobotBusy(r) => f32::from(sim.robot_state(r).2.is_some()),
-                Feature::RobotCarries(r, t) => f32::from(sim.robot_state(r).1 == Some(t)),
-                Feature::RobotRemaining(r) => sim.robot_state(r).2.unwrap_or(0.0),
-                Feature::Completed(t) => frac(sim.completed()[t.index()], sc.wp_type(t).quantity),
-                Feature::AtSource(t) => frac(sim.left_at_source(t), sc.wp_type(t).quantity),
-            };
+            }
         }
     }
 
@@ -148,6 +170,55 @@ impl ObsLayout {
         let mut v = vec![0.0; self.len()];
         self.write(sim, &mut v);
         v
+    }
+}
+
+/// What `Sim::robot_state` returns.
+type RobotView = (StationId, Option<WpType>, Option<f32>);
+
+/// The ops of a layout: each robot's `RobotAt` run over every station (0, 1, …) as one op.
+fn ops(features: &[Feature]) -> Vec<Op> {
+    let mut ops = Vec::new();
+    let mut k = 0;
+    while k < features.len() {
+        let run = match features[k] {
+            Feature::RobotAt(r, s) if s.index() == 0 => features[k..]
+                .iter()
+                .enumerate()
+                .take_while(|&(j, f)| matches!(*f, Feature::RobotAt(q, s) if q == r && s.index() == j))
+                .count(),
+            _ => 0,
+        };
+        if run > 1 {
+            if let Feature::RobotAt(r, _) = features[k] {
+                ops.push(Op::RobotAt(r, run));
+            }
+            k += run;
+        } else {
+            ops.push(Op::One(features[k]));
+            k += 1;
+        }
+    }
+    ops
+}
+
+/// One feature's value, read on its own.
+fn value(f: Feature, sim: &Sim) -> f32 {
+    let sc = sim.scenario();
+    let frac = |a: u64, b: u64| if b == 0 { 0.0 } else { a as f32 / b as f32 };
+    match f {
+        Feature::SourceWaiting(_, t) => frac(sim.waiting_at_source(t), sc.wp_type(t).quantity),
+        Feature::InProcess(s, t) => f32::from(sim.machine_content(s) == Some((t, false))),
+        Feature::Finished(s, t) => f32::from(sim.machine_content(s) == Some((t, true))),
+        Feature::BufferCount(s, t) => frac(sim.buffer_count(s, t) as u64, u64::from(sc.station(s).capacity)),
+        Feature::Remaining(s) => sim.machine_remaining(s),
+        Feature::Reserved(s) => frac(u64::from(sim.reserved_in(s)), u64::from(sc.station(s).capacity)),
+        Feature::RobotAt(r, s) => f32::from(sim.robot_state(r).0 == s),
+        Feature::RobotBusy(r) => f32::from(sim.robot_state(r).2.is_some()),
+        Feature::RobotCarries(r, t) => f32::from(sim.robot_state(r).1 == Some(t)),
+        Feature::RobotRemaining(r) => sim.robot_state(r).2.unwrap_or(0.0),
+        Feature::Completed(t) => frac(sim.completed()[t.index()], sc.wp_type(t).quantity),
+        Feature::AtSource(t) => frac(sim.left_at_source(t), sc.wp_type(t).quantity),
     }
 }
 
@@ -215,5 +286,53 @@ impl GraphObs {
             robots.push(at.0 as f32);
         }
         GraphObs { nodes, node_width, edges, robots, robot_width }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Arc;
+
+    use super::*;
+    use crate::{Action, SimConfig};
+
+    /// `write` (robot states read once, position one-hots as blocks) gives every feature's own
+    /// value, at every decision of twenty episodes whose k-th decision takes the
+    /// `(7k + episode)`-th of its feasible moves and wait (modulo their number).
+    #[test]
+    fn write_equals_each_features_own_value() {
+        for (name, src) in [
+            ("srmc.ron", include_str!("../../scenarios/srmc.ron")),
+            ("grmc.ron", include_str!("../../scenarios/grmc.ron")),
+            ("flex.ron", include_str!("../../scenarios/flex.ron")),
+        ] {
+            let sc = Arc::new(Scenario::from_ron(src, name).unwrap());
+            let layout = ObsLayout::new(&sc);
+            assert!(layout.ops.iter().any(|op| matches!(op, Op::RobotAt(..))), "{name}: no one-hot block");
+            let mut out = vec![f32::NAN; layout.len()];
+            let mut checked = 0;
+            let mut sim = Sim::new(Arc::clone(&sc), SimConfig::default());
+            for episode in 0..20 {
+                sim.reset(episode);
+                let mut k = 0;
+                while sim.decision().is_some() {
+                    layout.write(&sim, &mut out);
+                    for (i, (&got, &f)) in out.iter().zip(&layout.features).enumerate() {
+                        assert_eq!(got.to_bits(), value(f, &sim).to_bits(), "{name}: feature {}", layout.names[i]);
+                    }
+                    checked += 1;
+                    let wait = sim.decision().is_some_and(|dp| dp.wait_allowed);
+                    let mut options: Vec<Action> =
+                        sim.mask().iter().enumerate().filter(|&(_, &f)| f).map(|(i, _)| Action::Move(i)).collect();
+                    if wait {
+                        options.push(Action::Wait);
+                    }
+                    let act = options[(7 * k + episode as usize) % options.len()];
+                    sim.step(act).unwrap();
+                    k += 1;
+                }
+            }
+            assert!(checked > 50, "{name}: only {checked} decisions checked");
+        }
     }
 }

@@ -264,7 +264,8 @@ def train_table(path: str, rounds: int, steps: int) -> str:
     lines = [table("Training, env steps", res, {})]
     a, b = res.keys()
     lines.append(f"- rmc's trainer is {med[a] / med[b]:.1f}× SB3's env steps/s "
-                 f"(torch {torch.__version__}, 1 thread; candle on 1 thread)")
+                 f"(torch {torch.__version__} on {torch.get_num_threads()} thread, candle on "
+                 f"RAYON_NUM_THREADS={os.environ.get('RAYON_NUM_THREADS')})")
     return "\n".join(lines)
 
 
@@ -303,6 +304,9 @@ def main() -> None:
     args = ap.parse_args()
     if not (args.env or args.train or args.all):
         ap.error("choose --env, --train or --all")
+    # One thread each side: candle's matrix kernels (rayon) read this when first used, torch
+    # is set in train_table; rmc's trainer steps its environments on one thread too.
+    os.environ.setdefault("RAYON_NUM_THREADS", "1")
     print(f"python {platform.python_version()}, numpy {np.__version__}, gymnasium {gym.__version__}, "
           f"rmc {rmc.__version__}; {os.cpu_count()} cpus; load before: {os.getloadavg()}")
     if args.env or args.all:
