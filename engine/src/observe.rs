@@ -34,12 +34,30 @@ enum Feature {
     AtSource(WpType),
 }
 
-/// How `write` fills the vector: one feature, or a robot's position one-hot over every
-/// station (the `RobotAt` features of one robot, stations in index order) at once.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Op {
-    One(Feature),
-    RobotAt(RobotId, usize),
+/// How `write` fills the vector: the features grouped by kind, each with its position, so that
+/// each kind is one tight loop; a robot's state is read once for all its features, and its
+/// position one-hot over every station (stations in index order) is written as a block.
+#[derive(Clone, Debug, Default, PartialEq)]
+struct Plan {
+    waiting: Vec<(usize, WpType)>,
+    content: Vec<(usize, StationId, WpType, bool)>,
+    buffer: Vec<(usize, StationId, WpType)>,
+    remaining: Vec<(usize, StationId)>,
+    reserved: Vec<(usize, StationId)>,
+    robots: Vec<RobotPlan>,
+    completed: Vec<(usize, WpType)>,
+    at_source: Vec<(usize, WpType)>,
+}
+
+/// One robot's features: `at_block` is `(first position, stations)` of a full one-hot run.
+#[derive(Clone, Debug, PartialEq)]
+struct RobotPlan {
+    robot: RobotId,
+    at_block: Option<(usize, usize)>,
+    at: Vec<(usize, StationId)>,
+    busy: Vec<usize>,
+    carries: Vec<(usize, WpType)>,
+    remaining: Vec<usize>,
 }
 
 /// The observation vector's layout for one scenario.
@@ -47,7 +65,7 @@ enum Op {
 pub struct ObsLayout {
     features: Vec<Feature>,
     names: Vec<String>,
-    ops: Vec<Op>,
+    plan: Plan,
 }
 
 impl ObsLayout {
@@ -110,8 +128,8 @@ impl ObsLayout {
             push(Feature::Completed(t), format!("type.{}.completed", ty_name(t)));
             push(Feature::AtSource(t), format!("type.{}.at_source", ty_name(t)));
         }
-        let ops = ops(&features);
-        ObsLayout { features, names, ops }
+        let plan = plan(&features);
+        ObsLayout { features, names, plan }
     }
 
     pub fn len(&self) -> usize {
@@ -130,38 +148,51 @@ impl ObsLayout {
     /// Writes the observation of `sim` into `out` (`out.len() == self.len()`).
     pub fn write(&self, sim: &Sim, out: &mut [f32]) {
         let out = &mut out[..self.features.len()];
-        // Each robot's state, read once for its run of features (they are contiguous).
-        let mut robot: Option<(RobotId, RobotView)> = None;
-        let mut state = |r: RobotId| match robot {
-            Some((id, st)) if id == r => st,
-            _ => {
-                let st = sim.robot_state(r);
-                robot = Some((r, st));
-                st
-            }
-        };
-        let mut i = 0;
-        for op in &self.ops {
-            match *op {
-                Op::RobotAt(r, n) => {
-                    let block = &mut out[i..i + n];
-                    block.fill(0.0);
-                    if let Some(o) = block.get_mut(state(r).0.index()) {
-                        *o = 1.0;
-                    }
-                    i += n;
-                }
-                Op::One(f) => {
-                    out[i] = match f {
-                        Feature::RobotAt(r, s) => f32::from(state(r).0 == s),
-                        Feature::RobotBusy(r) => f32::from(state(r).2.is_some()),
-                        Feature::RobotCarries(r, t) => f32::from(state(r).1 == Some(t)),
-                        Feature::RobotRemaining(r) => state(r).2.unwrap_or(0.0),
-                        f => value(f, sim),
-                    };
-                    i += 1;
+        let sc = sim.scenario();
+        let p = &self.plan;
+        let frac = |a: u64, b: u64| if b == 0 { 0.0 } else { a as f32 / b as f32 };
+        for &(i, t) in &p.waiting {
+            out[i] = frac(sim.waiting_at_source(t), sc.wp_type(t).quantity);
+        }
+        for &(i, s, t, finished) in &p.content {
+            out[i] = f32::from(sim.machine_content(s) == Some((t, finished)));
+        }
+        for &(i, s, t) in &p.buffer {
+            out[i] = frac(sim.buffer_count(s, t) as u64, u64::from(sc.station(s).capacity));
+        }
+        for &(i, s) in &p.remaining {
+            out[i] = sim.machine_remaining(s);
+        }
+        for &(i, s) in &p.reserved {
+            out[i] = frac(u64::from(sim.reserved_in(s)), u64::from(sc.station(s).capacity));
+        }
+        for rp in &p.robots {
+            let (at, carried, task) = sim.robot_state(rp.robot);
+            if let Some((i, n)) = rp.at_block {
+                let block = &mut out[i..i + n];
+                block.fill(0.0);
+                if let Some(o) = block.get_mut(at.index()) {
+                    *o = 1.0;
                 }
             }
+            for &(i, s) in &rp.at {
+                out[i] = f32::from(at == s);
+            }
+            for &i in &rp.busy {
+                out[i] = f32::from(task.is_some());
+            }
+            for &(i, t) in &rp.carries {
+                out[i] = f32::from(carried == Some(t));
+            }
+            for &i in &rp.remaining {
+                out[i] = task.unwrap_or(0.0);
+            }
+        }
+        for &(i, t) in &p.completed {
+            out[i] = frac(sim.completed()[t.index()], sc.wp_type(t).quantity);
+        }
+        for &(i, t) in &p.at_source {
+            out[i] = frac(sim.left_at_source(t), sc.wp_type(t).quantity);
         }
     }
 
@@ -173,33 +204,68 @@ impl ObsLayout {
     }
 }
 
-/// What `Sim::robot_state` returns.
-type RobotView = (StationId, Option<WpType>, Option<f32>);
-
-/// The ops of a layout: each robot's `RobotAt` run over every station (0, 1, …) as one op.
-fn ops(features: &[Feature]) -> Vec<Op> {
-    let mut ops = Vec::new();
-    let mut k = 0;
-    while k < features.len() {
-        let run = match features[k] {
-            Feature::RobotAt(r, s) if s.index() == 0 => features[k..]
-                .iter()
-                .enumerate()
-                .take_while(|&(j, f)| matches!(*f, Feature::RobotAt(q, s) if q == r && s.index() == j))
-                .count(),
-            _ => 0,
-        };
-        if run > 1 {
-            if let Feature::RobotAt(r, _) = features[k] {
-                ops.push(Op::RobotAt(r, run));
+/// The write plan of a layout's features.
+fn plan(features: &[Feature]) -> Plan {
+    let mut p = Plan::default();
+    fn robot(p: &mut Plan, r: RobotId) -> usize {
+        match p.robots.iter().position(|rp| rp.robot == r) {
+            Some(k) => k,
+            None => {
+                p.robots.push(RobotPlan {
+                    robot: r,
+                    at_block: None,
+                    at: Vec::new(),
+                    busy: Vec::new(),
+                    carries: Vec::new(),
+                    remaining: Vec::new(),
+                });
+                p.robots.len() - 1
             }
-            k += run;
-        } else {
-            ops.push(Op::One(features[k]));
-            k += 1;
         }
     }
-    ops
+    let mut k = 0;
+    while k < features.len() {
+        let i = k;
+        k += 1;
+        match features[i] {
+            Feature::SourceWaiting(_, t) => p.waiting.push((i, t)),
+            Feature::InProcess(s, t) => p.content.push((i, s, t, false)),
+            Feature::Finished(s, t) => p.content.push((i, s, t, true)),
+            Feature::BufferCount(s, t) => p.buffer.push((i, s, t)),
+            Feature::Remaining(s) => p.remaining.push((i, s)),
+            Feature::Reserved(s) => p.reserved.push((i, s)),
+            Feature::RobotAt(r, s) => {
+                let rp = robot(&mut p, r);
+                // A run RobotAt(r, 0), RobotAt(r, 1), … is written as one block.
+                let run = features[i..]
+                    .iter()
+                    .enumerate()
+                    .take_while(|&(j, f)| matches!(*f, Feature::RobotAt(q, st) if q == r && st.index() == j))
+                    .count();
+                if s.index() == 0 && run > 1 && p.robots[rp].at_block.is_none() {
+                    p.robots[rp].at_block = Some((i, run));
+                    k = i + run;
+                } else {
+                    p.robots[rp].at.push((i, s));
+                }
+            }
+            Feature::RobotBusy(r) => {
+                let rp = robot(&mut p, r);
+                p.robots[rp].busy.push(i);
+            }
+            Feature::RobotCarries(r, t) => {
+                let rp = robot(&mut p, r);
+                p.robots[rp].carries.push((i, t));
+            }
+            Feature::RobotRemaining(r) => {
+                let rp = robot(&mut p, r);
+                p.robots[rp].remaining.push(i);
+            }
+            Feature::Completed(t) => p.completed.push((i, t)),
+            Feature::AtSource(t) => p.at_source.push((i, t)),
+        }
+    }
+    p
 }
 
 /// One feature's value, read on its own.
@@ -296,9 +362,10 @@ mod tests {
     use super::*;
     use crate::{Action, SimConfig};
 
-    /// `write` (robot states read once, position one-hots as blocks) gives every feature's own
-    /// value, at every decision of twenty episodes whose k-th decision takes the
-    /// `(7k + episode)`-th of its feasible moves and wait (modulo their number).
+    /// `write` (features grouped by kind, robot states read once, position one-hots as blocks)
+    /// gives every feature's own value, at every decision of twenty episodes whose k-th
+    /// decision takes the `(7k + episode)`-th of its feasible moves and wait (modulo their
+    /// number).
     #[test]
     fn write_equals_each_features_own_value() {
         for (name, src) in [
@@ -308,7 +375,7 @@ mod tests {
         ] {
             let sc = Arc::new(Scenario::from_ron(src, name).unwrap());
             let layout = ObsLayout::new(&sc);
-            assert!(layout.ops.iter().any(|op| matches!(op, Op::RobotAt(..))), "{name}: no one-hot block");
+            assert!(layout.plan.robots.iter().all(|rp| rp.at_block.is_some()), "{name}: no one-hot block");
             let mut out = vec![f32::NAN; layout.len()];
             let mut checked = 0;
             let mut sim = Sim::new(Arc::clone(&sc), SimConfig::default());
@@ -318,12 +385,22 @@ mod tests {
                 while sim.decision().is_some() {
                     layout.write(&sim, &mut out);
                     for (i, (&got, &f)) in out.iter().zip(&layout.features).enumerate() {
-                        assert_eq!(got.to_bits(), value(f, &sim).to_bits(), "{name}: feature {}", layout.names[i]);
+                        assert_eq!(
+                            got.to_bits(),
+                            value(f, &sim).to_bits(),
+                            "{name}: feature {}",
+                            layout.names[i]
+                        );
                     }
                     checked += 1;
                     let wait = sim.decision().is_some_and(|dp| dp.wait_allowed);
-                    let mut options: Vec<Action> =
-                        sim.mask().iter().enumerate().filter(|&(_, &f)| f).map(|(i, _)| Action::Move(i)).collect();
+                    let mut options: Vec<Action> = sim
+                        .mask()
+                        .iter()
+                        .enumerate()
+                        .filter(|&(_, &f)| f)
+                        .map(|(i, _)| Action::Move(i))
+                        .collect();
                     if wait {
                         options.push(Action::Wait);
                     }

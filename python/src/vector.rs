@@ -80,7 +80,14 @@ impl PyVecSim {
             (0..num_envs).map(|_| Core::new(scenario.inner.clone(), false, reward.clone())).collect();
         let obs_len = envs[0].obs_len(true);
         let n_actions = envs[0].n_actions;
-        Ok(PyVecSim { envs, needs_reset: vec![false; num_envs], obs_len, n_actions, draw: 0, checked: Vec::with_capacity(num_envs) })
+        Ok(PyVecSim {
+            envs,
+            needs_reset: vec![false; num_envs],
+            obs_len,
+            n_actions,
+            draw: 0,
+            checked: Vec::with_capacity(num_envs),
+        })
     }
 
     #[getter]
