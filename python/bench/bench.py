@@ -252,20 +252,25 @@ def train_table(path: str, rounds: int, steps: int) -> str:
                 seed=1, device="cpu")
     model.learn(total_timesteps=200 * n_envs)  # warm-up, as the native side's 200 ticks
 
-    sb3, ours = [], []
+    sb3, dist, cent = [], [], []
+    ticks = max(1, 4 * steps // n_envs)
     for _ in range(rounds):
         t = time.perf_counter()
         model.learn(total_timesteps=steps, reset_num_timesteps=False)
         sb3.append((time.perf_counter() - t) / steps)
-        s, secs, _ = _native_train(cfg, str(cfg_path), sc, max(1, 4 * steps // n_envs))
-        ours.append(secs / s)
-    res = {"SB3 A2C on rmc/Cell-v0 (8 envs, DummyVecEnv)": sb3, "rmc's A2C (srmc-shaped.ron, 8 envs)": ours}
+        s, secs, _ = _native_train(cfg, str(cfg_path), sc, ticks, central=True)
+        cent.append(secs / s)
+        s, secs, _ = _native_train(cfg, str(cfg_path), sc, ticks)
+        dist.append(secs / s)
+    names = ["SB3 A2C on rmc/Cell-v0 (8 envs, DummyVecEnv)", "rmc's A2C, one agent (srmc-shaped.ron, agents: Central)",
+             "rmc's A2C, an agent per robot (srmc-shaped.ron as it is)"]
+    res = dict(zip(names, (sb3, cent, dist)))
     med = {k: statistics.median(v) for k, v in res.items()}
     lines = [table("Training, env steps", res, {})]
-    a, b = res.keys()
-    lines.append(f"- rmc's trainer is {med[a] / med[b]:.1f}× SB3's env steps/s "
-                 f"(torch {torch.__version__} on {torch.get_num_threads()} thread, candle on "
-                 f"RAYON_NUM_THREADS={os.environ.get('RAYON_NUM_THREADS')})")
+    for k in names[1:]:
+        lines.append(f"- {k}: {med[names[0]] / med[k]:.1f}× SB3's env steps/s")
+    lines.append(f"- torch {torch.__version__} on {torch.get_num_threads()} thread, candle with "
+                 f"RAYON_NUM_THREADS={os.environ.get('RAYON_NUM_THREADS')}")
     return "\n".join(lines)
 
 

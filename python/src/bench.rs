@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
-use rmc_learners::{EpisodeRecord, LearnError, Recorder, TrainConfig, Trainer, UpdateRecord};
+use rmc_learners::{AgentsMode, EpisodeRecord, LearnError, Recorder, TrainConfig, Trainer, UpdateRecord};
 
 use crate::core::Core;
 use crate::guard;
@@ -67,9 +67,10 @@ impl Recorder for Null {
 /// Runs rmc's own trainer on the config `config` (RON text; `name` for its errors) and the cell
 /// `scenario` for `ticks` ticks after `warm` ticks (one tick is one decision in each of the
 /// config's environments), on one thread and without the periodic evaluations (the training
-/// alone, as `cargo bench --bench training` measures it); returns `(env steps, seconds, updates)`.
+/// alone, as `cargo bench --bench training` measures it), with one agent for every robot when
+/// `central`; returns `(env steps, seconds, updates)`.
 #[pyfunction]
-#[pyo3(signature = (config, name, scenario, ticks, warm = 200))]
+#[pyo3(signature = (config, name, scenario, ticks, warm = 200, central = false))]
 pub fn _native_train(
     py: Python<'_>,
     config: String,
@@ -77,9 +78,11 @@ pub fn _native_train(
     scenario: PyScenario,
     ticks: u64,
     warm: u64,
+    central: bool,
 ) -> PyResult<(u64, f64, u64)> {
     let cfg = TrainConfig::from_ron(&config, &name).map_err(|e| PyValueError::new_err(e.to_string()))?;
-    let cfg = TrainConfig { episodes: u64::MAX, keep_best: None, threads: 1, ..cfg };
+    let agents = if central { AgentsMode::Central } else { cfg.agents };
+    let cfg = TrainConfig { episodes: u64::MAX, keep_best: None, threads: 1, agents, ..cfg };
     let n_envs = cfg.n_envs as u64;
     py.detach(|| {
         guard(|| {

@@ -69,6 +69,13 @@ def test_simpy_env_refuses_a_masked_action(simpy_env):
 def test_native_train_counts_env_steps_and_updates():
     cfg = ROOT / "scenarios" / "train" / "srmc-shaped.ron"
     sc = rmc.Scenario.from_file(str(SCENARIOS / "srmc.ron"))
-    steps, secs, updates = rmc._rmc._native_train(cfg.read_text(), str(cfg), sc, 20, warm=0)
-    # 8 environments, one decision each per tick; an update every 5 steps of each agent.
-    assert steps == 160 and secs > 0.0 and updates > 0
+    for central in (False, True):
+        steps, secs, updates = rmc._rmc._native_train(cfg.read_text(), str(cfg), sc, 20, warm=0, central=central)
+        # 8 environments, one decision each per tick; an agent updates every 5 of its steps.
+        assert steps == 160 and secs > 0.0 and updates > 0, (central, steps, updates)
+
+
+def test_native_train_reports_a_bad_config():
+    sc = rmc.Scenario.from_file(str(SCENARIOS / "srmc.ron"))
+    with pytest.raises(ValueError, match=r"bad\.ron:1:"):
+        rmc._rmc._native_train("Train(episodes: -1)", "bad.ron", sc, 1)
