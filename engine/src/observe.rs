@@ -268,26 +268,6 @@ fn plan(features: &[Feature]) -> Plan {
     p
 }
 
-/// One feature's value, read on its own.
-fn value(f: Feature, sim: &Sim) -> f32 {
-    let sc = sim.scenario();
-    let frac = |a: u64, b: u64| if b == 0 { 0.0 } else { a as f32 / b as f32 };
-    match f {
-        Feature::SourceWaiting(_, t) => frac(sim.waiting_at_source(t), sc.wp_type(t).quantity),
-        Feature::InProcess(s, t) => f32::from(sim.machine_content(s) == Some((t, false))),
-        Feature::Finished(s, t) => f32::from(sim.machine_content(s) == Some((t, true))),
-        Feature::BufferCount(s, t) => frac(sim.buffer_count(s, t) as u64, u64::from(sc.station(s).capacity)),
-        Feature::Remaining(s) => sim.machine_remaining(s),
-        Feature::Reserved(s) => frac(u64::from(sim.reserved_in(s)), u64::from(sc.station(s).capacity)),
-        Feature::RobotAt(r, s) => f32::from(sim.robot_state(r).0 == s),
-        Feature::RobotBusy(r) => f32::from(sim.robot_state(r).2.is_some()),
-        Feature::RobotCarries(r, t) => f32::from(sim.robot_state(r).1 == Some(t)),
-        Feature::RobotRemaining(r) => sim.robot_state(r).2.unwrap_or(0.0),
-        Feature::Completed(t) => frac(sim.completed()[t.index()], sc.wp_type(t).quantity),
-        Feature::AtSource(t) => frac(sim.left_at_source(t), sc.wp_type(t).quantity),
-    }
-}
-
 /// Names of the per-node features of [`GraphObs`], before the per-type counts.
 pub const NODE_FEATURES: [&str; 8] =
     ["is_source", "is_machine", "is_buffer", "is_sink", "fill", "reserved", "remaining", "finished"];
@@ -361,6 +341,28 @@ mod tests {
 
     use super::*;
     use crate::{Action, SimConfig};
+
+    /// One feature's value, read on its own: what `write` must give, feature by feature.
+    fn value(f: Feature, sim: &Sim) -> f32 {
+        let sc = sim.scenario();
+        let frac = |a: u64, b: u64| if b == 0 { 0.0 } else { a as f32 / b as f32 };
+        match f {
+            Feature::SourceWaiting(_, t) => frac(sim.waiting_at_source(t), sc.wp_type(t).quantity),
+            Feature::InProcess(s, t) => f32::from(sim.machine_content(s) == Some((t, false))),
+            Feature::Finished(s, t) => f32::from(sim.machine_content(s) == Some((t, true))),
+            Feature::BufferCount(s, t) => {
+                frac(sim.buffer_count(s, t) as u64, u64::from(sc.station(s).capacity))
+            }
+            Feature::Remaining(s) => sim.machine_remaining(s),
+            Feature::Reserved(s) => frac(u64::from(sim.reserved_in(s)), u64::from(sc.station(s).capacity)),
+            Feature::RobotAt(r, s) => f32::from(sim.robot_state(r).0 == s),
+            Feature::RobotBusy(r) => f32::from(sim.robot_state(r).2.is_some()),
+            Feature::RobotCarries(r, t) => f32::from(sim.robot_state(r).1 == Some(t)),
+            Feature::RobotRemaining(r) => sim.robot_state(r).2.unwrap_or(0.0),
+            Feature::Completed(t) => frac(sim.completed()[t.index()], sc.wp_type(t).quantity),
+            Feature::AtSource(t) => frac(sim.left_at_source(t), sc.wp_type(t).quantity),
+        }
+    }
 
     /// `write` (features grouped by kind, robot states read once, position one-hots as blocks)
     /// gives every feature's own value, at every decision of twenty episodes whose k-th
