@@ -98,16 +98,18 @@ class VectorCellEnv(VectorEnv):
     def step(self, actions):
         if not self._seeded:
             raise RuntimeError("cannot call step before reset")
-        acts = np.ascontiguousarray(actions, dtype=np.int64).reshape(self.num_envs)
+        # The array sample_valid_actions returned goes through as it is.
+        acts = actions if actions is self._actions else np.ascontiguousarray(actions, dtype=np.int64).reshape(self.num_envs)
         if self.copy:
-            out = (np.empty_like(self._obs), np.empty_like(self._mask), np.empty_like(self._rewards),
-                   np.empty_like(self._terminated), np.empty_like(self._truncated))
-        else:
-            out = (self._obs, self._mask, self._rewards, self._terminated, self._truncated)
-        # A refused action raises here, before any environment or buffer changed.
-        self._vec.step(acts, *out)
-        self._obs, self._mask, self._rewards, self._terminated, self._truncated = out
-        return (*out[:1], *out[2:], self._info())
+            obs, mask, rew = np.empty_like(self._obs), np.empty_like(self._mask), np.empty_like(self._rewards)
+            term, trunc = np.empty_like(self._terminated), np.empty_like(self._truncated)
+            # A refused action raises here, before any environment or buffer changed.
+            self._vec.step(acts, obs, mask, rew, term, trunc)
+            self._obs, self._mask, self._rewards, self._terminated, self._truncated = obs, mask, rew, term, trunc
+            return obs, rew, term, trunc, {"action_mask": mask, "_action_mask": np.ones_like(self._present)}
+        self._vec.step(acts, self._obs, self._mask, self._rewards, self._terminated, self._truncated)
+        return self._obs, self._rewards, self._terminated, self._truncated, {
+            "action_mask": self._mask, "_action_mask": self._present}
 
     def sample_valid_actions(self) -> np.ndarray:
         """A uniformly random valid action of each environment's pending decision (``int64``,
@@ -116,9 +118,12 @@ class VectorCellEnv(VectorEnv):
         array, overwritten by the next call."""
         if not self._seeded:
             raise RuntimeError("cannot sample actions before reset")
-        out = np.empty_like(self._actions) if self.copy else self._actions
-        self._vec.sample(out)
-        return out
+        if self.copy:
+            out = np.empty_like(self._actions)
+            self._vec.sample(out)
+            return out
+        self._vec.sample(self._actions)
+        return self._actions
 
     def action_masks(self) -> np.ndarray:
         """The feasible actions of each environment's pending decision, ``(num_envs, n_actions)``."""
