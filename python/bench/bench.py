@@ -105,7 +105,7 @@ def table(title: str, res: dict[str, list[float]], base: dict[str, str]) -> str:
 
 
 def env_tables(path: str, rounds: int, seconds: float) -> str:
-    import simpy_env  # noqa: F401  (registers rmcbench/SimPyCell-v0)
+    import simpy_env  # python/bench/simpy_env.py: registers rmcbench/SimPyCell-v0
 
     sc = rmc.Scenario.from_file(path)
     acts = recorded(sc, 1)

@@ -4,6 +4,7 @@ the same work; and rmc's trainer ticked natively (`_native_train`) counts its en
 
 from __future__ import annotations
 
+import os
 import sys
 
 import gymnasium as gym
@@ -18,8 +19,6 @@ sys.path.insert(0, str(ROOT / "python" / "bench"))
 
 @pytest.fixture(scope="module")
 def simpy_env(rmc_bin):
-    import os
-
     os.environ.setdefault("RMC_BIN", str(rmc_bin))
     import simpy_env
 
@@ -28,8 +27,7 @@ def simpy_env(rmc_bin):
 
 @pytest.mark.parametrize("name", ["srmc", "grmc"])
 def test_simpy_env_agrees_with_rmc_step_for_step(simpy_env, name):
-    path = str(SCENARIOS / name)
-    path += ".ron"
+    path = str(SCENARIOS / f"{name}.ron")
     cell, names = simpy_env.cell_docs(path)
     ours = gym.make("rmc/Cell-v0", scenario=path, reward="sparse", target=3)
     theirs = gym.make("rmcbench/SimPyCell-v0", cell=cell, names=names, target=3)
