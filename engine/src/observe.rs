@@ -34,11 +34,38 @@ enum Feature {
     AtSource(WpType),
 }
 
+/// How `write` fills the vector: the features grouped by kind, each with its position, so that
+/// each kind is one tight loop; a robot's state is read once for all its features, and its
+/// position one-hot over every station (stations in index order) is written as a block.
+#[derive(Clone, Debug, Default, PartialEq)]
+struct Plan {
+    waiting: Vec<(usize, WpType)>,
+    content: Vec<(usize, StationId, WpType, bool)>,
+    buffer: Vec<(usize, StationId, WpType)>,
+    remaining: Vec<(usize, StationId)>,
+    reserved: Vec<(usize, StationId)>,
+    robots: Vec<RobotPlan>,
+    completed: Vec<(usize, WpType)>,
+    at_source: Vec<(usize, WpType)>,
+}
+
+/// One robot's features: `at_block` is `(first position, stations)` of a full one-hot run.
+#[derive(Clone, Debug, PartialEq)]
+struct RobotPlan {
+    robot: RobotId,
+    at_block: Option<(usize, usize)>,
+    at: Vec<(usize, StationId)>,
+    busy: Vec<usize>,
+    carries: Vec<(usize, WpType)>,
+    remaining: Vec<usize>,
+}
+
 /// The observation vector's layout for one scenario.
 #[derive(Clone, Debug)]
 pub struct ObsLayout {
     features: Vec<Feature>,
     names: Vec<String>,
+    plan: Plan,
 }
 
 impl ObsLayout {
@@ -101,7 +128,8 @@ impl ObsLayout {
             push(Feature::Completed(t), format!("type.{}.completed", ty_name(t)));
             push(Feature::AtSource(t), format!("type.{}.at_source", ty_name(t)));
         }
-        ObsLayout { features, names }
+        let plan = plan(&features);
+        ObsLayout { features, names, plan }
     }
 
     pub fn len(&self) -> usize {
@@ -119,27 +147,52 @@ impl ObsLayout {
 
     /// Writes the observation of `sim` into `out` (`out.len() == self.len()`).
     pub fn write(&self, sim: &Sim, out: &mut [f32]) {
+        let out = &mut out[..self.features.len()];
         let sc = sim.scenario();
+        let p = &self.plan;
         let frac = |a: u64, b: u64| if b == 0 { 0.0 } else { a as f32 / b as f32 };
-        for (o, f) in out.iter_mut().zip(&self.features) {
-            *o = match *f {
-                Feature::SourceWaiting(_, t) => frac(sim.waiting_at_source(t), sc.wp_type(t).quantity),
-                Feature::InProcess(s, t) => f32::from(sim.machine_content(s) == Some((t, false))),
-                Feature::Finished(s, t) => f32::from(sim.machine_content(s) == Some((t, true))),
-                Feature::BufferCount(s, t) => {
-                    frac(sim.buffer_count(s, t) as u64, u64::from(sc.station(s).capacity))
+        for &(i, t) in &p.waiting {
+            out[i] = frac(sim.waiting_at_source(t), sc.wp_type(t).quantity);
+        }
+        for &(i, s, t, finished) in &p.content {
+            out[i] = f32::from(sim.machine_content(s) == Some((t, finished)));
+        }
+        for &(i, s, t) in &p.buffer {
+            out[i] = frac(sim.buffer_count(s, t) as u64, u64::from(sc.station(s).capacity));
+        }
+        for &(i, s) in &p.remaining {
+            out[i] = sim.machine_remaining(s);
+        }
+        for &(i, s) in &p.reserved {
+            out[i] = frac(u64::from(sim.reserved_in(s)), u64::from(sc.station(s).capacity));
+        }
+        for rp in &p.robots {
+            let (at, carried, task) = sim.robot_state(rp.robot);
+            if let Some((i, n)) = rp.at_block {
+                let block = &mut out[i..i + n];
+                block.fill(0.0);
+                if let Some(o) = block.get_mut(at.index()) {
+                    *o = 1.0;
                 }
-                Feature::Remaining(s) => sim.machine_remaining(s),
-                Feature::Reserved(s) => {
-                    frac(u64::from(sim.reserved_in(s)), u64::from(sc.station(s).capacity))
-                }
-                Feature::RobotAt(r, s) => f32::from(sim.robot_state(r).0 == s),
-                Feature::RobotBusy(r) => f32::from(sim.robot_state(r).2.is_some()),
-                Feature::RobotCarries(r, t) => f32::from(sim.robot_state(r).1 == Some(t)),
-                Feature::RobotRemaining(r) => sim.robot_state(r).2.unwrap_or(0.0),
-                Feature::Completed(t) => frac(sim.completed()[t.index()], sc.wp_type(t).quantity),
-                Feature::AtSource(t) => frac(sim.left_at_source(t), sc.wp_type(t).quantity),
-            };
+            }
+            for &(i, s) in &rp.at {
+                out[i] = f32::from(at == s);
+            }
+            for &i in &rp.busy {
+                out[i] = f32::from(task.is_some());
+            }
+            for &(i, t) in &rp.carries {
+                out[i] = f32::from(carried == Some(t));
+            }
+            for &i in &rp.remaining {
+                out[i] = task.unwrap_or(0.0);
+            }
+        }
+        for &(i, t) in &p.completed {
+            out[i] = frac(sim.completed()[t.index()], sc.wp_type(t).quantity);
+        }
+        for &(i, t) in &p.at_source {
+            out[i] = frac(sim.left_at_source(t), sc.wp_type(t).quantity);
         }
     }
 
@@ -149,6 +202,70 @@ impl ObsLayout {
         self.write(sim, &mut v);
         v
     }
+}
+
+/// The write plan of a layout's features.
+fn plan(features: &[Feature]) -> Plan {
+    let mut p = Plan::default();
+    fn robot(p: &mut Plan, r: RobotId) -> usize {
+        match p.robots.iter().position(|rp| rp.robot == r) {
+            Some(k) => k,
+            None => {
+                p.robots.push(RobotPlan {
+                    robot: r,
+                    at_block: None,
+                    at: Vec::new(),
+                    busy: Vec::new(),
+                    carries: Vec::new(),
+                    remaining: Vec::new(),
+                });
+                p.robots.len() - 1
+            }
+        }
+    }
+    let mut k = 0;
+    while k < features.len() {
+        let i = k;
+        k += 1;
+        match features[i] {
+            Feature::SourceWaiting(_, t) => p.waiting.push((i, t)),
+            Feature::InProcess(s, t) => p.content.push((i, s, t, false)),
+            Feature::Finished(s, t) => p.content.push((i, s, t, true)),
+            Feature::BufferCount(s, t) => p.buffer.push((i, s, t)),
+            Feature::Remaining(s) => p.remaining.push((i, s)),
+            Feature::Reserved(s) => p.reserved.push((i, s)),
+            Feature::RobotAt(r, s) => {
+                let rp = robot(&mut p, r);
+                // A run RobotAt(r, 0), RobotAt(r, 1), … is written as one block.
+                let run = features[i..]
+                    .iter()
+                    .enumerate()
+                    .take_while(|&(j, f)| matches!(*f, Feature::RobotAt(q, st) if q == r && st.index() == j))
+                    .count();
+                if s.index() == 0 && run > 1 && p.robots[rp].at_block.is_none() {
+                    p.robots[rp].at_block = Some((i, run));
+                    k = i + run;
+                } else {
+                    p.robots[rp].at.push((i, s));
+                }
+            }
+            Feature::RobotBusy(r) => {
+                let rp = robot(&mut p, r);
+                p.robots[rp].busy.push(i);
+            }
+            Feature::RobotCarries(r, t) => {
+                let rp = robot(&mut p, r);
+                p.robots[rp].carries.push((i, t));
+            }
+            Feature::RobotRemaining(r) => {
+                let rp = robot(&mut p, r);
+                p.robots[rp].remaining.push(i);
+            }
+            Feature::Completed(t) => p.completed.push((i, t)),
+            Feature::AtSource(t) => p.at_source.push((i, t)),
+        }
+    }
+    p
 }
 
 /// Names of the per-node features of [`GraphObs`], before the per-type counts.
@@ -215,5 +332,86 @@ impl GraphObs {
             robots.push(at.0 as f32);
         }
         GraphObs { nodes, node_width, edges, robots, robot_width }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Arc;
+
+    use super::*;
+    use crate::{Action, SimConfig};
+
+    /// One feature's value, read on its own: what `write` must give, feature by feature.
+    fn value(f: Feature, sim: &Sim) -> f32 {
+        let sc = sim.scenario();
+        let frac = |a: u64, b: u64| if b == 0 { 0.0 } else { a as f32 / b as f32 };
+        match f {
+            Feature::SourceWaiting(_, t) => frac(sim.waiting_at_source(t), sc.wp_type(t).quantity),
+            Feature::InProcess(s, t) => f32::from(sim.machine_content(s) == Some((t, false))),
+            Feature::Finished(s, t) => f32::from(sim.machine_content(s) == Some((t, true))),
+            Feature::BufferCount(s, t) => {
+                frac(sim.buffer_count(s, t) as u64, u64::from(sc.station(s).capacity))
+            }
+            Feature::Remaining(s) => sim.machine_remaining(s),
+            Feature::Reserved(s) => frac(u64::from(sim.reserved_in(s)), u64::from(sc.station(s).capacity)),
+            Feature::RobotAt(r, s) => f32::from(sim.robot_state(r).0 == s),
+            Feature::RobotBusy(r) => f32::from(sim.robot_state(r).2.is_some()),
+            Feature::RobotCarries(r, t) => f32::from(sim.robot_state(r).1 == Some(t)),
+            Feature::RobotRemaining(r) => sim.robot_state(r).2.unwrap_or(0.0),
+            Feature::Completed(t) => frac(sim.completed()[t.index()], sc.wp_type(t).quantity),
+            Feature::AtSource(t) => frac(sim.left_at_source(t), sc.wp_type(t).quantity),
+        }
+    }
+
+    /// `write` (features grouped by kind, robot states read once, position one-hots as blocks)
+    /// gives every feature's own value, at every decision of twenty episodes whose k-th
+    /// decision takes the `(7k + episode)`-th of its feasible moves and wait (modulo their
+    /// number).
+    #[test]
+    fn write_equals_each_features_own_value() {
+        for (name, src) in [
+            ("srmc.ron", include_str!("../../scenarios/srmc.ron")),
+            ("grmc.ron", include_str!("../../scenarios/grmc.ron")),
+            ("flex.ron", include_str!("../../scenarios/flex.ron")),
+        ] {
+            let sc = Arc::new(Scenario::from_ron(src, name).unwrap());
+            let layout = ObsLayout::new(&sc);
+            assert!(layout.plan.robots.iter().all(|rp| rp.at_block.is_some()), "{name}: no one-hot block");
+            let mut out = vec![f32::NAN; layout.len()];
+            let mut checked = 0;
+            let mut sim = Sim::new(Arc::clone(&sc), SimConfig::default());
+            for episode in 0..20 {
+                sim.reset(episode);
+                let mut k = 0;
+                while sim.decision().is_some() {
+                    layout.write(&sim, &mut out);
+                    for (i, (&got, &f)) in out.iter().zip(&layout.features).enumerate() {
+                        assert_eq!(
+                            got.to_bits(),
+                            value(f, &sim).to_bits(),
+                            "{name}: feature {}",
+                            layout.names[i]
+                        );
+                    }
+                    checked += 1;
+                    let wait = sim.decision().is_some_and(|dp| dp.wait_allowed);
+                    let mut options: Vec<Action> = sim
+                        .mask()
+                        .iter()
+                        .enumerate()
+                        .filter(|&(_, &f)| f)
+                        .map(|(i, _)| Action::Move(i))
+                        .collect();
+                    if wait {
+                        options.push(Action::Wait);
+                    }
+                    let act = options[(7 * k + episode as usize) % options.len()];
+                    sim.step(act).unwrap();
+                    k += 1;
+                }
+            }
+            assert!(checked > 50, "{name}: only {checked} decisions checked");
+        }
     }
 }
