@@ -7,7 +7,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 runs=${1:-10}
-cargo build --release --quiet --example profile
+cargo build --release --quiet -p rmc-engine --example profile
 bin=target/release/examples/profile
 small=() large=()
 for _ in $(seq "$runs"); do

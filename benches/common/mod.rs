@@ -6,7 +6,7 @@
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 use std::fmt::Write as _;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use rmc_engine::policy::{run, Controller};
@@ -26,7 +26,12 @@ pub fn quick() -> criterion::Criterion {
 
 /// Every scenario in `scenarios/`, by file stem, in file-name order.
 pub fn shipped() -> Vec<(String, Arc<Scenario>)> {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenarios");
+    // The root package's benches and the engine's profiling example share this module.
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .ancestors()
+        .map(|d| d.join("scenarios"))
+        .find(|d| d.is_dir())
+        .expect("scenarios/ beside the package or its workspace");
     let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
         .expect("scenarios/ is readable")
         .map(|e| e.expect("directory entry").path())

@@ -1,9 +1,14 @@
-//! Runs episodes of a shipped scenario or a generated scaling cell under `fifo` outside
-//! criterion, for profilers: `profile grmc 2000` (2,000 episodes of scenarios/grmc.ron),
-//! `profile 10000 1` (one episode of the 10,000-station cell), and a trailing `heap` for the
-//! bare-heap hold loop of the same pending count and events instead.
+//! Runs episodes of a shipped scenario or a generated scaling cell outside criterion, for
+//! profilers: `profile grmc 2000` (2,000 episodes of scenarios/grmc.ron under `fifo`),
+//! `profile grmc 200 greedy` (another baseline), `profile 10000 1` (one episode of the
+//! 10,000-station cell), and a trailing `heap` for the bare-heap hold loop of the same pending
+//! count and events instead.
+//!
+//! It lives in the engine's package so that it measures the engine as shipped: the root
+//! package's test build turns on the `recheck` feature, which every example and bench of that
+//! package would inherit.
 
-#[path = "../benches/common/mod.rs"]
+#[path = "../../benches/common/mod.rs"]
 mod common;
 
 use rmc_engine::policy::Baseline;
@@ -12,7 +17,7 @@ use rmc_engine::Sim;
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let (Some(cell), Some(episodes)) = (args.first(), args.get(1).and_then(|n| n.parse::<u64>().ok())) else {
-        eprintln!("usage: profile <scenario name | stations> <episodes> [heap]");
+        eprintln!("usage: profile <scenario name | stations> <episodes> [policy] [heap]");
         std::process::exit(2);
     };
     let sc = match cell.parse::<usize>() {
@@ -25,9 +30,21 @@ fn main() {
             }
         },
     };
-    let p = common::profile(&sc, Baseline::Fifo.controller().as_mut(), common::SEED);
+    let rest = &args[2..];
+    let heap = rest.iter().any(|a| a == "heap");
+    let policy = match rest.iter().find(|a| *a != "heap") {
+        Some(name) => match Baseline::from_name(name) {
+            Some(b) => b,
+            None => {
+                eprintln!("no baseline policy {name:?}");
+                std::process::exit(2);
+            }
+        },
+        None => Baseline::Fifo,
+    };
+    let p = common::profile(&sc, policy.controller().as_mut(), common::SEED);
     let start = std::time::Instant::now();
-    if args.get(2).is_some_and(|a| a == "heap") {
+    if heap {
         let mut hold = common::Hold::new(common::SEED);
         let mut sum = 0u64;
         for _ in 0..episodes {
@@ -36,7 +53,7 @@ fn main() {
         std::hint::black_box(sum);
     } else {
         let mut sim = Sim::new(sc, Default::default());
-        let mut ctl = Baseline::Fifo.controller();
+        let mut ctl = policy.controller();
         for _ in 0..episodes {
             common::episode(&mut sim, ctl.as_mut(), common::SEED);
         }
