@@ -4,7 +4,13 @@
 //! Keys are unique (no two events share a `seq`), so the order is total and the queue's
 //! internal layout can never leak into the event order.
 //!
-//! Two levels, so that the cost of an event does not grow with the number pending:
+//! In front, the earliest few pending events (at most [`FRONT`]) sit in a short array sorted
+//! latest first, so that the next event is its last entry: a cell with a handful of events
+//! pending (the usual one to four) pushes by shifting a few entries and pops by taking the
+//! last, and never touches the levels behind. Every event in the array comes before every
+//! event behind it; a push that would overfill it moves its latest entry back.
+//!
+//! Behind it, two levels, so that the cost of an event does not grow with the number pending:
 //!
 //! - Time is cut into *epochs* of [`EPOCH_TICKS`] ticks. The `priority-queue` crate orders the
 //!   epochs that hold pending events (a few dozen in a large cell: the horizon of the pending
@@ -16,8 +22,9 @@
 //!   to theirs (when no listed epoch lies before), so a small cell never touches the index.
 //!
 //! Every event in the heap belongs to an epoch at or before the current one, and every listed
-//! event to a later one, so popping the heap's minimum pops the queue's. Lists keep their
-//! allocations between epochs and episodes: a steady-state step allocates nothing.
+//! event to a later one, so popping the heap's minimum pops the levels' minimum. The array and
+//! the lists keep their allocations between epochs and episodes: a steady-state step allocates
+//! nothing.
 
 use std::cmp::{Ordering, Reverse};
 use std::collections::BinaryHeap;
@@ -32,6 +39,9 @@ const EPOCH_TICKS: Tick = 1 << 11;
 
 /// Up to this many events, the heap takes events of any epoch before the first listed one.
 const SMALL_HEAP: usize = 64;
+
+/// The most events the front array holds.
+const FRONT: usize = 8;
 
 /// A multiplicative hash of an epoch number.
 #[derive(Default, Clone, Copy, Debug)]
@@ -111,8 +121,110 @@ impl std::borrow::Borrow<u64> for Epoch {
 }
 
 /// Pending events, popped in ascending `(time, seq)`.
-#[derive(Clone, Debug)]
+#[derive(Debug)]
 pub struct EventQueue<E> {
+    /// The earliest pending events, latest first (at most `FRONT`); each before every event of
+    /// `back`.
+    front: Vec<Entry<E>>,
+    /// The other pending events.
+    back: Levels<E>,
+    seq: u64,
+}
+
+impl<E> Default for EventQueue<E> {
+    fn default() -> Self {
+        EventQueue { front: Vec::with_capacity(FRONT), back: Levels::default(), seq: 0 }
+    }
+}
+
+impl<E: Clone> Clone for EventQueue<E> {
+    /// A clone keeps the front's full capacity, so that it does not allocate when it fills up.
+    fn clone(&self) -> Self {
+        let mut front = Vec::with_capacity(FRONT);
+        front.extend_from_slice(&self.front);
+        EventQueue { front, back: self.back.clone(), seq: self.seq }
+    }
+}
+
+impl<E: Copy> EventQueue<E> {
+    /// Schedules `ev` at time `t`.
+    #[inline]
+    pub fn push(&mut self, t: Tick, ev: E) {
+        let entry = Entry { t, seq: self.seq, ev };
+        self.seq += 1;
+        // The new event has the largest `seq` so far: it comes before a pending one exactly
+        // when its time is earlier.
+        if self.back.peek_time().is_some_and(|b| b <= t) {
+            self.back.push(entry);
+            return;
+        }
+        let front = &mut self.front;
+        // Latest first: the new event goes after every entry later than it.
+        let mut i = 0;
+        while i < front.len() && front[i].t > t {
+            i += 1;
+        }
+        if front.len() == FRONT {
+            if i == 0 {
+                // Later than every entry: it is the one that goes back.
+                self.back.push(entry);
+                return;
+            }
+            // The front's latest entry goes back (it stays before everything there).
+            let latest = front.remove(0);
+            self.back.push(latest);
+            i -= 1;
+        }
+        front.insert(i, entry);
+    }
+
+    /// The time of the next event.
+    #[inline]
+    pub fn peek_time(&self) -> Option<Tick> {
+        match self.front.last() {
+            Some(e) => Some(e.t),
+            None => self.back.peek_time(),
+        }
+    }
+
+    /// Removes and returns the next event.
+    #[inline]
+    pub fn pop(&mut self) -> Option<(Tick, E)> {
+        match self.front.pop() {
+            Some(e) => Some((e.t, e.ev)),
+            None => self.back.pop().map(|e| (e.t, e.ev)),
+        }
+    }
+
+    /// Removes and returns the next event if it is at time `t`.
+    #[inline]
+    pub fn pop_at(&mut self, t: Tick) -> Option<E> {
+        if self.peek_time() == Some(t) {
+            self.pop().map(|(_, e)| e)
+        } else {
+            None
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.front.len() + self.back.len
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.front.is_empty() && self.back.len == 0
+    }
+
+    /// Empties the queue and restarts the sequence counter; keeps the allocations.
+    pub fn clear(&mut self) {
+        self.front.clear();
+        self.back.clear();
+        self.seq = 0;
+    }
+}
+
+/// The events behind the front array: the current epoch's heap and the later epochs' lists.
+#[derive(Clone, Debug)]
+struct Levels<E> {
     /// The current epoch's events (and any scheduled before it).
     heap: BinaryHeap<Reverse<Entry<E>>>,
     /// The current epoch: every event in `heap` is in it or earlier.
@@ -123,30 +235,25 @@ pub struct EventQueue<E> {
     lists: Vec<Vec<Entry<E>>>,
     free: Vec<u32>,
     len: usize,
-    seq: u64,
 }
 
-impl<E> Default for EventQueue<E> {
+impl<E> Default for Levels<E> {
     fn default() -> Self {
-        EventQueue {
+        Levels {
             heap: BinaryHeap::new(),
             current: 0,
             epochs: PriorityQueue::with_default_hasher(),
             lists: Vec::new(),
             free: Vec::new(),
             len: 0,
-            seq: 0,
         }
     }
 }
 
-impl<E: Copy> EventQueue<E> {
-    /// Schedules `ev` at time `t`.
+impl<E: Copy> Levels<E> {
     #[inline]
-    pub fn push(&mut self, t: Tick, ev: E) {
-        let entry = Entry { t, seq: self.seq, ev };
-        self.seq += 1;
-        let n = t / EPOCH_TICKS;
+    fn push(&mut self, entry: Entry<E>) {
+        let n = entry.t / EPOCH_TICKS;
         if self.len == 0 {
             self.current = n;
         }
@@ -176,21 +283,19 @@ impl<E: Copy> EventQueue<E> {
         self.lists[list as usize].push(entry);
     }
 
-    /// The time of the next event.
     #[inline]
-    pub fn peek_time(&self) -> Option<Tick> {
+    fn peek_time(&self) -> Option<Tick> {
         self.heap.peek().map(|e| e.0.t)
     }
 
-    /// Removes and returns the next event.
     #[inline]
-    pub fn pop(&mut self) -> Option<(Tick, E)> {
+    fn pop(&mut self) -> Option<Entry<E>> {
         let Reverse(e) = self.heap.pop()?;
         self.len -= 1;
         if self.heap.is_empty() {
             self.promote();
         }
-        Some((e.t, e.ev))
+        Some(e)
     }
 
     /// Makes the earliest listed epoch the current one (the heap is empty).
@@ -204,26 +309,7 @@ impl<E: Copy> EventQueue<E> {
         self.free.push(epoch.list);
     }
 
-    /// Removes and returns the next event if it is at time `t`.
-    #[inline]
-    pub fn pop_at(&mut self, t: Tick) -> Option<E> {
-        if self.peek_time() == Some(t) {
-            self.pop().map(|(_, e)| e)
-        } else {
-            None
-        }
-    }
-
-    pub fn len(&self) -> usize {
-        self.len
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.len == 0
-    }
-
-    /// Empties the queue and restarts the sequence counter; keeps the allocations.
-    pub fn clear(&mut self) {
+    fn clear(&mut self) {
         self.heap.clear();
         self.epochs.clear();
         for list in &mut self.lists {
@@ -233,7 +319,6 @@ impl<E: Copy> EventQueue<E> {
         self.free.extend((0..self.lists.len() as u32).rev());
         self.current = 0;
         self.len = 0;
-        self.seq = 0;
     }
 }
 
@@ -276,6 +361,28 @@ mod tests {
         }
     }
 
+    #[test]
+    fn ties_keep_insertion_order_when_the_front_overflows() {
+        let mut q = EventQueue::default();
+        // Twice the front's size at one tick, then earlier events that push the front's
+        // latest entries back, then more at the first tick.
+        let mut want = Vec::new();
+        for v in 0..2 * FRONT as u32 {
+            q.push(10, v);
+        }
+        for v in 100..100 + FRONT as u32 {
+            q.push(5, v);
+        }
+        for v in 200..203 {
+            q.push(10, v);
+        }
+        want.extend((100..100 + FRONT as u32).map(|v| (5, v)));
+        want.extend((0..2 * FRONT as u32).chain(200..203).map(|v| (10, v)));
+        assert_eq!(q.len(), want.len());
+        let order: Vec<_> = std::iter::from_fn(|| q.pop()).collect();
+        assert_eq!(order, want);
+    }
+
     /// Against a reference heap on `(time, seq)`, in the engine's pattern: pop the earliest,
     /// schedule at or after it (same tick, same epoch, or up to a few epochs later).
     #[test]
@@ -292,8 +399,9 @@ mod tests {
         };
         let mut now = 0;
         for i in 0..40_000u32 {
-            // Alternately few and many pending: the small-heap path and the epoch lists.
-            let target = if (i / 5_000) % 2 == 0 { 20 } else { 600 };
+            // In turn a few, about the front's size, a small heap, and many pending: the front
+            // alone, the front overflowing, the small-heap path and the epoch lists.
+            let target = [3, FRONT + 1, 20, 600][(i / 5_000) as usize % 4];
             let pushes = if reference.len() < target { 2 } else { (next() % 2) as u32 };
             for _ in 0..pushes {
                 let dt = match next() % 4 {
