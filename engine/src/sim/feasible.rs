@@ -43,7 +43,7 @@ impl Sim {
 
     /// The workpiece a move would take from `a` for type `ty`, as `(slot or None for a source
     /// workpiece not yet created, step, ready)`.
-    #[inline]
+    #[inline(always)]
     pub(super) fn available(&self, a: StationId, ty: WpType) -> Option<(Option<u32>, u32, Tick)> {
         match self.hot.kind[a.index()] {
             StationKind::Source => {
@@ -85,8 +85,9 @@ impl Sim {
     }
 
     /// Whether move `act` is feasible for an idle robot now; returns the workpiece's step and
-    /// ready time.
-    #[inline]
+    /// ready time. Inlined into `refresh`, its one caller on the hot path, where the answer
+    /// is read at once instead of passing through memory.
+    #[inline(always)]
     pub(super) fn check_move(&self, act: &Act) -> Option<(Option<u32>, u32, Tick)> {
         let b = act.to.index();
         let f = &self.fill[b];
@@ -119,8 +120,9 @@ impl Sim {
             if self.stale[i] {
                 let act = &self.acts[i];
                 let f = self.check_move(act);
-                // Moves from a source never leave the stale set (see `Act::from_source`).
-                self.stale[i] = act.from_source;
+                // Moves from a wide source never leave the stale set (see
+                // `Act::from_wide_source`).
+                self.stale[i] = act.from_wide_source;
                 if let Some((slot, _, _)) = f {
                     self.acts[i].slot = slot.unwrap_or(SLOT_SOURCE);
                 }
@@ -139,12 +141,12 @@ impl Sim {
         any
     }
 
-    /// Station `s` changed: every action from or to it must be checked again. Moves from a
-    /// source are checked every time anyway, and nothing feasible depends on a sink's state
-    /// (unbounded, and no link leaves it), so those two are skipped.
+    /// Station `s` changed: every action from or to it must be checked again (but the moves
+    /// from a wide source, which are checked every time anyway). Nothing feasible depends on
+    /// a sink's state (unbounded, and no link leaves it), so a sink is skipped.
     #[inline]
     pub(super) fn touch(&mut self, s: StationId) {
-        if !self.hot.bounded(s) {
+        if self.hot.kind[s.index()] == StationKind::Sink {
             return;
         }
         for &i in self.hot.acts_at(s) {

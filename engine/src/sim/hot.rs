@@ -19,6 +19,10 @@ pub(super) const STEP_NEVER: u32 = u32::MAX;
 /// `Act::step` when the machine `to` is in several steps of the route: ask the scenario.
 pub(super) const STEP_SEVERAL: u32 = u32::MAX - 1;
 
+/// A source with more moves from it than this is *wide*: its moves stay stale (see
+/// `Act::from_wide_source`) instead of being marked on every release and take.
+pub(super) const WIDE_SOURCE: usize = 64;
+
 /// One entry of a robot's action list: what the feasibility check reads, and the workpiece it
 /// last found, in one 32-byte record (two to a cache line), so that re-checking a robot's
 /// moves reads one short run of memory.
@@ -31,10 +35,11 @@ pub(super) struct Act {
     /// For a machine `to`: the one route step of `mv.ty` it is in, or `STEP_NEVER` or
     /// `STEP_SEVERAL`.
     pub(super) step: u32,
-    /// `from` is a source. Such a move is checked afresh each time (an O(1) check): a source
-    /// feeds every line of a large cell, so invalidating all its moves on each take would cost
-    /// as much as the cell is wide.
-    pub(super) from_source: bool,
+    /// `from` is a wide source (more than `WIDE_SOURCE` moves from it). Such a move is checked
+    /// afresh each time (an O(1) check): a source that feeds every line of a large cell would
+    /// otherwise mark as many moves stale on each take as the cell is wide. The moves from any
+    /// other source are marked stale, like those of a machine or buffer, when it changes.
+    pub(super) from_wide_source: bool,
     /// Where the move is feasible (`Sim::feasible`), the workpiece it would take, as
     /// [`Sim::available`] says (`SLOT_SOURCE` for one not yet created); its step and ready
     /// time are read from it when needed ([`Sim::found`]).
@@ -77,7 +82,7 @@ pub(super) struct Hot {
     pub(super) st_at: Vec<StRanges>,
     /// The robots serving a link at each station, ascending.
     pub(super) st_robots: Vec<RobotId>,
-    /// The actions from or to each station.
+    /// The actions from or to each station (but the moves from a wide source).
     pub(super) st_acts: Vec<u32>,
     pub(super) speed: Vec<f64>,
     pub(super) pick: Vec<Tick>,
@@ -107,16 +112,27 @@ impl Hot {
                     from: link.from,
                     to: link.to,
                     step,
-                    from_source: sc.station(link.from).kind == StationKind::Source,
+                    from_wide_source: false,
                     slot: SLOT_SOURCE,
                 });
                 loaded.push(sc.link_travel(r, mv.link));
             }
             act_at.push(acts.len() as u32);
         }
+        let mut moves_from = vec![0usize; sc.cell.station_count()];
+        for a in &acts {
+            moves_from[a.from.index()] += 1;
+        }
+        for a in &mut acts {
+            a.from_wide_source =
+                sc.station(a.from).kind == StationKind::Source && moves_from[a.from.index()] > WIDE_SOURCE;
+        }
         let mut by_station = vec![Vec::new(); sc.cell.station_count()];
         for (i, a) in acts.iter().enumerate() {
-            by_station[a.from.index()].push(i as u32);
+            // A wide source's moves are not listed at it: they are never marked.
+            if !a.from_wide_source {
+                by_station[a.from.index()].push(i as u32);
+            }
             if a.to != a.from {
                 by_station[a.to.index()].push(i as u32);
             }
