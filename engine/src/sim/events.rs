@@ -73,7 +73,8 @@ impl Sim {
                         self.record(TraceKind::Release { wp: WpRef { ty, k }, station: def.source });
                     }
                 }
-                self.touch(def.source);
+                // More released: the moves from the source.
+                self.touch_from(def.source);
                 self.mark_station(def.source);
             }
             Event::Pick(r) => {
@@ -107,7 +108,10 @@ impl Sim {
                     // Only when recording: the workpiece is not otherwise read here.
                     self.record(TraceKind::Pick { robot: r, wp: self.wp_ref(task.wp), station: a });
                 }
-                self.touch(a);
+                // A place freed at `a`. The moves from it are as they were: the workpiece
+                // taken was reserved, so no move could take it, and what the next one would
+                // take was marked when it was reserved.
+                self.touch_to(a);
                 if self.hot.bounded(a) {
                     self.mark_station(a);
                 }
@@ -171,7 +175,13 @@ impl Sim {
                     }
                     StationKind::Source => {}
                 }
-                self.touch(b);
+                // Contents plus reservations at `b` are as they were (one reservation became
+                // one workpiece), so the moves to it are too. A workpiece in a buffer can be
+                // taken on (the moves from it); one on a machine only once processed, which
+                // its process end marks.
+                if self.hot.kind[b.index()] == StationKind::Buffer {
+                    self.touch_from(b);
+                }
                 if self.hot.kind[b.index()] != StationKind::Sink {
                     self.mark_station(b);
                 }
@@ -185,7 +195,9 @@ impl Sim {
                 wp.ready = self.now;
                 self.set_machine_phase(s, MachinePhase::Blocked);
                 self.record(TraceKind::ProcessEnd { station: s, wp: self.wp_ref(w) });
-                self.touch(s);
+                // The workpiece can be taken: the moves from the machine (its contents, and so
+                // the moves to it, are as they were).
+                self.touch_from(s);
                 self.mark_station(s);
             }
         }
@@ -224,8 +236,10 @@ impl Sim {
         if self.hot.bounded(b) {
             self.fill[b.index()].reserved += 1;
         }
-        self.touch(a);
-        self.touch(b);
+        // The workpiece is reserved: the moves from `a` (what they would take); `b` has one
+        // place less: the moves to it. `a`'s contents and `b`'s workpieces are as they were.
+        self.touch_from(a);
+        self.touch_to(b);
         let (pick_at, end) = self.plan(r, act_index);
         self.robots[r.index()].set_task(Some(Task {
             wp: w,

@@ -1,7 +1,9 @@
 //! Feasibility, kept incrementally: which workpiece a move would take, whether it may take it
-//! now, and the marking that keeps the checks few. An event marks the actions from or to the
-//! stations it touched as *stale* and the robots serving them as *dirty*; a decision round
-//! re-checks only the stale actions of the dirty robots.
+//! now, and the marking that keeps the checks few. A move's check reads two things: what its
+//! `from` holds (the workpiece it would take) and its `to`'s free capacity. An event marks as
+//! *stale* the moves from a station whose workpieces it changed and the moves to one whose
+//! contents plus reservations it changed, and the robots serving the stations it touched as
+//! *dirty*; a decision round re-checks only the stale actions of the dirty robots.
 
 use super::hot::{Act, Found, SLOT_SOURCE, STEP_NEVER, STEP_SEVERAL};
 use super::state::MachinePhase;
@@ -141,15 +143,25 @@ impl Sim {
         any
     }
 
-    /// Station `s` changed: every action from or to it must be checked again (but the moves
-    /// from a wide source, which are checked every time anyway). Nothing feasible depends on
-    /// a sink's state (unbounded, and no link leaves it), so a sink is skipped.
+    /// What station `s` holds for the moves from it changed (which workpiece a move would
+    /// take, or whether there is one): those moves must be checked again (but the moves from a
+    /// wide source, which are checked every time anyway).
     #[inline]
-    pub(super) fn touch(&mut self, s: StationId) {
-        if self.hot.kind[s.index()] == StationKind::Sink {
+    pub(super) fn touch_from(&mut self, s: StationId) {
+        for &i in self.hot.acts_from(s) {
+            self.stale[i as usize] = true;
+        }
+    }
+
+    /// Station `s`'s contents plus reservations changed (the free capacity the moves to it
+    /// need): those moves must be checked again. Nothing feasible depends on an unbounded
+    /// station's capacity, so a source or sink is skipped.
+    #[inline]
+    pub(super) fn touch_to(&mut self, s: StationId) {
+        if !self.hot.bounded(s) {
             return;
         }
-        for &i in self.hot.acts_at(s) {
+        for &i in self.hot.acts_to(s) {
             self.stale[i as usize] = true;
         }
     }

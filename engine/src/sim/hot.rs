@@ -56,12 +56,14 @@ impl Act {
     }
 }
 
-/// A station's runs of `Hot::st_robots` and `Hot::st_acts`.
+/// A station's runs of `Hot::st_robots` and `Hot::st_acts`: its robots, the actions from it
+/// (`acts..acts_to`) and the actions to it (`acts_to..acts_end`).
 #[derive(Clone, Copy, Debug)]
 pub(super) struct StRanges {
     pub(super) robots: u32,
     pub(super) robots_end: u32,
     pub(super) acts: u32,
+    pub(super) acts_to: u32,
     pub(super) acts_end: u32,
 }
 
@@ -82,7 +84,8 @@ pub(super) struct Hot {
     pub(super) st_at: Vec<StRanges>,
     /// The robots serving a link at each station, ascending.
     pub(super) st_robots: Vec<RobotId>,
-    /// The actions from or to each station (but the moves from a wide source).
+    /// The actions from each station (but the moves from a wide source), then the actions to
+    /// it.
     pub(super) st_acts: Vec<u32>,
     pub(super) speed: Vec<f64>,
     pub(super) pick: Vec<Tick>,
@@ -127,27 +130,29 @@ impl Hot {
             a.from_wide_source =
                 sc.station(a.from).kind == StationKind::Source && moves_from[a.from.index()] > WIDE_SOURCE;
         }
-        let mut by_station = vec![Vec::new(); sc.cell.station_count()];
+        let (mut from_station, mut to_station) =
+            (vec![Vec::new(); sc.cell.station_count()], vec![Vec::new(); sc.cell.station_count()]);
         for (i, a) in acts.iter().enumerate() {
             // A wide source's moves are not listed at it: they are never marked.
             if !a.from_wide_source {
-                by_station[a.from.index()].push(i as u32);
+                from_station[a.from.index()].push(i as u32);
             }
-            if a.to != a.from {
-                by_station[a.to.index()].push(i as u32);
-            }
+            to_station[a.to.index()].push(i as u32);
         }
         let mut st_robots = Vec::new();
         let mut st_acts = Vec::new();
         let mut st_at = Vec::new();
-        for (s, v) in sc.cell.station_ids().zip(&by_station) {
+        for ((s, from), to) in sc.cell.station_ids().zip(&from_station).zip(&to_station) {
             let (robots, acts) = (st_robots.len() as u32, st_acts.len() as u32);
             st_robots.extend_from_slice(sc.robots_at(s));
-            st_acts.extend_from_slice(v);
+            st_acts.extend_from_slice(from);
+            let acts_to = st_acts.len() as u32;
+            st_acts.extend_from_slice(to);
             st_at.push(StRanges {
                 robots,
                 robots_end: st_robots.len() as u32,
                 acts,
+                acts_to,
                 acts_end: st_acts.len() as u32,
             });
         }
@@ -178,10 +183,18 @@ impl Hot {
         matches!(self.kind[s.index()], StationKind::Machine | StationKind::Buffer)
     }
 
+    /// The actions from station `s` (none listed for a wide source).
     #[inline]
-    pub(super) fn acts_at(&self, s: StationId) -> &[u32] {
+    pub(super) fn acts_from(&self, s: StationId) -> &[u32] {
         let r = &self.st_at[s.index()];
-        &self.st_acts[r.acts as usize..r.acts_end as usize]
+        &self.st_acts[r.acts as usize..r.acts_to as usize]
+    }
+
+    /// The actions to station `s`.
+    #[inline]
+    pub(super) fn acts_to(&self, s: StationId) -> &[u32] {
+        let r = &self.st_at[s.index()];
+        &self.st_acts[r.acts_to as usize..r.acts_end as usize]
     }
 
     #[inline]
