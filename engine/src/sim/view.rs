@@ -78,8 +78,8 @@ impl Sim {
     /// The feasible moves of the deciding robot, with what a policy needs to rank them.
     pub fn candidates(&self) -> impl Iterator<Item = Candidate> + '_ {
         let range = self.current.map_or(0..0, |dp| self.hot.range(dp.robot));
-        let start = range.start;
-        self.acts[range].iter().enumerate().filter(move |(i, _)| self.feasible[start + i]).map(|(i, act)| {
+        let feasible = &self.feasible[range.clone()];
+        self.acts[range].iter().zip(feasible).enumerate().filter(|(_, (_, &f))| f).map(|(i, (act, _))| {
             let (w, step, ready) = self.found(act);
             let came_from = w.and_then(|w| self.wps[w as usize].came_from());
             Candidate { action: i, mv: act.mv, from: act.from, to: act.to, ready, step, came_from }
