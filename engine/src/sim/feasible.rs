@@ -1,7 +1,9 @@
 //! Feasibility, kept incrementally: which workpiece a move would take, whether it may take it
-//! now, and the marking that keeps the checks few. An event marks the actions from or to the
-//! stations it touched as *stale* and the robots serving them as *dirty*; a decision round
-//! re-checks only the stale actions of the dirty robots.
+//! now, and the marking that keeps the checks few. A move's check reads two things: what its
+//! `from` holds (the workpiece it would take) and its `to`'s free capacity. An event marks as
+//! *stale* the moves from a station whose workpieces it changed and the moves to one whose
+//! contents plus reservations it changed, and the robots serving the stations it touched as
+//! *dirty*; a decision round re-checks only the stale actions of the dirty robots.
 
 use super::hot::{Act, Found, SLOT_SOURCE, STEP_NEVER, STEP_SEVERAL};
 use super::state::MachinePhase;
@@ -70,7 +72,7 @@ impl Sim {
 
     /// The workpiece a move would take from `a` for type `ty`, as `(slot or None for a source
     /// workpiece not yet created, step, ready)`.
-    #[inline]
+    #[inline(always)]
     pub(super) fn available(&self, a: StationId, ty: WpType) -> Option<(Option<u32>, u32, Tick)> {
         match self.hot.kind[a.index()] {
             StationKind::Source => {
@@ -112,8 +114,9 @@ impl Sim {
     }
 
     /// Whether move `act` is feasible for an idle robot now; returns the workpiece's step and
-    /// ready time.
-    #[inline]
+    /// ready time. Inlined into `refresh`, its one caller on the hot path, where the answer
+    /// is read at once instead of passing through memory.
+    #[inline(always)]
     pub(super) fn check_move(&self, act: &Act) -> Option<(Option<u32>, u32, Tick)> {
         let b = act.to.index();
         let f = &self.fill[b];
@@ -140,8 +143,9 @@ impl Sim {
             if self.stale[i] {
                 let act = &self.acts[i];
                 let f = self.check_move(act);
-                // Moves from a source never leave the stale set (see `Act::from_source`).
-                self.stale[i] = act.from_source;
+                // Moves from a wide source never leave the stale set (see
+                // `Act::from_wide_source`).
+                self.stale[i] = act.from_wide_source;
                 if let Some((slot, _, _)) = f {
                     self.acts[i].slot = slot.unwrap_or(SLOT_SOURCE);
                 }
@@ -160,15 +164,25 @@ impl Sim {
         any
     }
 
-    /// Station `s` changed: every action from or to it must be checked again. Moves from a
-    /// source are checked every time anyway, and nothing feasible depends on a sink's state
-    /// (unbounded, and no link leaves it), so those two are skipped.
+    /// What station `s` holds for the moves from it changed (which workpiece a move would
+    /// take, or whether there is one): those moves must be checked again (but the moves from a
+    /// wide source, which are checked every time anyway).
     #[inline]
-    pub(super) fn touch(&mut self, s: StationId) {
+    pub(super) fn touch_from(&mut self, s: StationId) {
+        for &i in self.hot.acts_from(s) {
+            self.stale[i as usize] = true;
+        }
+    }
+
+    /// Station `s`'s contents plus reservations changed (the free capacity the moves to it
+    /// need): those moves must be checked again. Nothing feasible depends on an unbounded
+    /// station's capacity, so a source or sink is skipped.
+    #[inline]
+    pub(super) fn touch_to(&mut self, s: StationId) {
         if !self.hot.bounded(s) {
             return;
         }
-        for &i in self.hot.acts_at(s) {
+        for &i in self.hot.acts_to(s) {
             self.stale[i as usize] = true;
         }
     }
