@@ -37,7 +37,7 @@ fn wide_sources_agree_with_a_full_check() {
             .sum::<usize>()
     };
     let widest =
-        sc.cell.station_ids().filter(|&s| sc.station(s).kind == StationKind::Source).map(moves_from).max();
+        sc.cell().station_ids().filter(|&s| sc.station(s).kind == StationKind::Source).map(moves_from).max();
     assert!(widest.is_some_and(|n| n > 64), "moves from the widest source: {widest:?}");
     let mut sim = Sim::new(Arc::clone(&sc), SimConfig::default());
     for policy in [Baseline::Fifo, Baseline::Random] {

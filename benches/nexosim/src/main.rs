@@ -177,7 +177,7 @@ fn bench(file: &Path, policy: &str, episodes: u64, rounds: usize, target: Option
     println!(
         "{}\t{policy}{}\t{episodes} x {rounds}\t{per_episode}\trmc {r:.4e} ({:.3e} - {:.3e})\t\
          nexosim {n:.4e} ({:.3e} - {:.3e})\trun only {nr:.4e}\tratio {:.1}x\trun only {:.1}x",
-        sc.name,
+        sc.name(),
         target.map_or(String::new(), |n| format!(" --target {n}")),
         rmc_rates[0],
         rmc_rates[rounds - 1],

@@ -59,7 +59,7 @@ pub struct Tables {
 
 impl Tables {
     pub fn new(sc: Arc<Scenario>) -> Result<Tables> {
-        let station_ids: Vec<StationId> = sc.cell.station_ids().collect();
+        let station_ids: Vec<StationId> = sc.cell().station_ids().collect();
         let type_ids: Vec<WpType> = sc.type_ids().collect();
         let robot_ids: Vec<RobotId> = sc.robot_ids().collect();
         let n = station_ids.len();
@@ -133,8 +133,8 @@ impl Tables {
             interval: type_ids.iter().map(|&t| sc.wp_type(t).interval).collect(),
             random: process.iter().map(|row| row.iter().flatten().any(|d| d.is_random())).collect(),
             process,
-            limit_time: sc.limits.time,
-            limit_decisions: sc.limits.decisions,
+            limit_time: sc.limits().time,
+            limit_decisions: sc.limits().decisions,
             has_hops,
             kind,
             station_ids,
