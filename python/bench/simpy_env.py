@@ -53,6 +53,18 @@ def cell_docs(path: str) -> tuple[dict, list[str]]:
     return run("--json"), run("--obs", "--json")
 
 
+class _Starts(list):
+    """A machine's processing end per station, recording the instant each was set (its start)."""
+
+    def __init__(self, items, env, starts):
+        super().__init__(items)
+        self.env, self.starts = env, starts
+
+    def __setitem__(self, m, until):
+        self.starts[m] = self.env.now
+        super().__setitem__(m, until)
+
+
 class StepEpisode(model.Episode):
     """`model.Episode` whose decision rounds pause for the agent instead of calling a policy.
 
@@ -63,14 +75,12 @@ class StepEpisode(model.Episode):
         super().__init__(cell, None, seed)
         n = len(cell.st_names)
         self.m_start = [0] * n
-        self.m_until = [0] * n
+        # The model sets `until[m]` when a workpiece is placed into machine m (its processing
+        # starts then): the list records that instant too, for the `remaining` feature.
+        self.until = _Starts(self.until, self.env, self.m_start)
+        self.m_until = self.until
         # Per robot, while busy: (start, pick instant, end, from, to, type).
         self.r_task: list[Optional[tuple[int, int, int, int, int, int]]] = [None] * len(cell.robots)
-
-    def operate(self, m, w, d):
-        now = self.env.now
-        self.m_start[m], self.m_until[m] = now, now + d
-        return super().operate(m, w, d)
 
     def start_move(self, r, i):
         c = self.c
@@ -97,12 +107,18 @@ class StepEpisode(model.Episode):
                         self.task[o] is None and self.any_feasible(o) for o in rnd[pos + 1:])
                     choice = yield r, wait_ok
                     if choice is None:
-                        self.rec('"decide","robot":%s,"action":"wait"' % json.dumps(c.robots[r]))
+                        if self.trace is not None:
+                            self.rec('"decide","robot":%s,"action":"wait"' % c.q_robots[r])
                         self.mark(r)
                     else:
                         self.start_move(r, choice)
                     self.decisions += 1
                 pos += 1
+            if self.exposed:
+                rnd = [o for o in sorted(set(self.exposed)) if not self.dirty[o] and self.task[o] is None]
+                self.exposed = []
+                pos = 0
+                continue
             t = env.peek()
             if t == INF:
                 return self.finish("deadlock", env.now)
