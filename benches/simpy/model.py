@@ -488,7 +488,19 @@ class Episode:
             self.trace.append('{"t":%d,"ev":"episode_end","reason":"%s","makespan":%d}' % (now, reason, now))
 
     def run(self):
-        """Runs the episode to its end, as the engine's event loop does."""
+        """Runs the episode to its end under `self.policy`, as the engine's event loop does."""
+        rounds = self.rounds()
+        try:
+            r, wait_ok = next(rounds)
+            while True:
+                r, wait_ok = rounds.send(self.policy(self, r, wait_ok))
+        except StopIteration:
+            pass
+
+    def rounds(self):
+        """The engine's event loop as a generator: it yields `(robot, wait_ok)` at every
+        decision point and takes the robot's choice sent back (an action index, or None to
+        wait), so that a policy or an agent outside the model can drive it."""
         c, env = self.c, self.env
         for ty in range(len(c.types)):
             env.process(self.source(ty))
@@ -503,7 +515,7 @@ class Episode:
                         return self.finish("decision_limit", env.now)
                     wait_ok = env.peek() != INF or any(
                         self.task[o] is None and self.any_feasible(o) for o in rnd[pos + 1:])
-                    choice = self.policy(self, r, wait_ok)
+                    choice = yield r, wait_ok
                     if choice is None:
                         if self.trace is not None:
                             self.rec('"decide","robot":%s,"action":"wait"' % c.q_robots[r])

@@ -34,7 +34,6 @@ sys.path.insert(0, str(ROOT / "benches" / "simpy"))
 import model  # noqa: E402  (benches/simpy/model.py)
 
 BUSY, BLOCKED = model.BUSY, model.BLOCKED
-INF = model.INF
 
 
 def rmc_binary() -> Path:
@@ -68,7 +67,7 @@ class _Starts(list):
 class StepEpisode(model.Episode):
     """`model.Episode` whose decision rounds pause for the agent instead of calling a policy.
 
-    `steps()` is `Episode.run` as a generator: it yields `(robot, wait_ok)` at every decision
+    The agent drives `Episode.rounds()`, which yields `(robot, wait_ok)` at every decision
     point and takes the flat action (`None` or the wait index for wait) sent back."""
 
     def __init__(self, cell: model.Cell, seed: int):
@@ -89,53 +88,6 @@ class StepEpisode(model.Episode):
         pick_at = now + c.travel(r, self.pos[r], a) + c.pick[r]
         self.r_task[r] = (now, pick_at, pick_at + loaded + c.place[r], a, b, ty)
         super().start_move(r, i)
-
-    def steps(self):
-        c, env = self.c, self.env
-        for ty in range(len(c.types)):
-            env.process(self.source(ty))
-        for r in range(len(c.robots)):
-            self.mark(r)
-        rnd, pos = [], 0
-        while True:
-            while pos < len(rnd):
-                r = rnd[pos]
-                if self.task[r] is None and self.any_feasible(r):
-                    if self.decisions >= c.limit_decisions:
-                        return self.finish("decision_limit", env.now)
-                    wait_ok = env.peek() != INF or any(
-                        self.task[o] is None and self.any_feasible(o) for o in rnd[pos + 1:])
-                    choice = yield r, wait_ok
-                    if choice is None:
-                        if self.trace is not None:
-                            self.rec('"decide","robot":%s,"action":"wait"' % c.q_robots[r])
-                        self.mark(r)
-                    else:
-                        self.start_move(r, choice)
-                    self.decisions += 1
-                pos += 1
-            if self.exposed:
-                rnd = [o for o in sorted(set(self.exposed)) if not self.dirty[o] and self.task[o] is None]
-                self.exposed = []
-                pos = 0
-                continue
-            t = env.peek()
-            if t == INF:
-                return self.finish("deadlock", env.now)
-            if t > c.limit_time:
-                return self.finish("time_limit", c.limit_time)
-            before = self.events
-            while env.peek() == t:
-                env.step()
-            if self.events == before:
-                continue
-            if all(done >= q for done, q in zip(self.completed, c.quantity)):
-                return self.finish("target_reached", env.now)
-            rnd = sorted(self.dirty_list)
-            for r in rnd:
-                self.dirty[r] = False
-            self.dirty_list = []
-            pos = 0
 
 
 class Observer:
@@ -236,7 +188,7 @@ class SimPyCellEnv(gym.Env):
         else:
             self._seed += 1
         self._ep = StepEpisode(self.cell, self._seed)
-        self._gen = self._ep.steps()
+        self._gen = self._ep.rounds()
         self._advance(None, first=True)
         return self._obs(), self._info()
 
