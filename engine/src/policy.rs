@@ -88,18 +88,15 @@ impl Baseline {
     /// Every baseline there is by name: [`Baseline::ALL`] and `rollout`, which simulates the
     /// rest of the episode for every option at every decision (a few hundred to a few thousand
     /// decisions per second on the shipped cells, where the others make hundreds of thousands).
-    pub const EVERY: [Baseline; 10] = [
-        Baseline::Random,
-        Baseline::Fifo,
-        Baseline::Greedy,
-        Baseline::Rule(Rule::FifoSafe),
-        Baseline::Rule(Rule::Spt),
-        Baseline::Rule(Rule::Lpt),
-        Baseline::Rule(Rule::Mwkr),
-        Baseline::Rule(Rule::Lwkr),
-        Baseline::Rule(Rule::Stt),
-        Baseline::Rollout,
-    ];
+    pub const EVERY: [Baseline; 10] = {
+        let mut every = [Baseline::Rollout; 10];
+        let mut i = 0;
+        while i < Baseline::ALL.len() {
+            every[i] = Baseline::ALL[i];
+            i += 1;
+        }
+        every
+    };
 
     pub fn name(self) -> &'static str {
         match self {
