@@ -160,17 +160,24 @@ pub struct FifoPolicy;
 
 impl Controller for FifoPolicy {
     fn decide(&mut self, sim: &Sim, point: &DecisionPoint) -> Action {
-        let sc = sim.scenario();
         let now = sim.now();
-        let just_arrived = |c: &Candidate| c.ready == now && is_buffer_hop(sc, c);
-        let best = sim.candidates().filter(|c| !just_arrived(c)).min_by_key(|c| (c.ready, c.action));
+        // In one pass over the feasible moves (in action order, so the first of equal waits
+        // is the lowest action): the longest waiting, and the longest waiting but for a buffer
+        // hop of a workpiece that has just arrived.
+        let (mut best, mut any) = (None, None);
+        for m in sim.waiting() {
+            if any.is_none_or(|(ready, _)| m.ready < ready) {
+                any = Some((m.ready, m.action));
+            }
+            let just_arrived = m.ready == now && m.buffer_hop;
+            if !just_arrived && best.is_none_or(|(ready, _)| m.ready < ready) {
+                best = Some((m.ready, m.action));
+            }
+        }
         match best {
-            Some(c) => Action::Move(c.action),
+            Some((_, i)) => Action::Move(i),
             None if point.wait_allowed => Action::Wait,
-            None => sim
-                .candidates()
-                .min_by_key(|c| (c.ready, c.action))
-                .map_or(Action::Wait, |c| Action::Move(c.action)),
+            None => any.map_or(Action::Wait, |(_, i)| Action::Move(i)),
         }
     }
 }

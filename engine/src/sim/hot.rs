@@ -40,6 +40,9 @@ pub(super) struct Act {
     /// otherwise mark as many moves stale on each take as the cell is wide. The moves from any
     /// other source are marked stale, like those of a machine or buffer, when it changes.
     pub(super) from_wide_source: bool,
+    /// `from` and `to` are both buffers (what `fifo` holds back for a workpiece that has just
+    /// arrived).
+    pub(super) buffer_hop: bool,
     /// Where the move is feasible (`Sim::feasible`), the workpiece it would take, as
     /// [`Sim::available`] says (`SLOT_SOURCE` for one not yet created); its step and ready
     /// time are read from it when needed ([`Sim::found`]).
@@ -117,6 +120,8 @@ impl Hot {
                     to: link.to,
                     step,
                     from_wide_source: false,
+                    buffer_hop: sc.station(link.from).kind == StationKind::Buffer
+                        && sc.station(link.to).kind == StationKind::Buffer,
                     slot: SLOT_SOURCE,
                 });
                 loaded.push(sc.link_travel(r, mv.link));

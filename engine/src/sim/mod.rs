@@ -40,7 +40,7 @@ use state::{
     Event, Fill, MachinePhase, MachineState, Recording, RobotPhase, RobotState, SourceState, Wp, NO_RNG,
 };
 pub use stepping::{Action, ActionError, DecisionPoint, EndReason, SimConfig, Status, Step};
-pub use view::{Candidate, CellWp};
+pub use view::{Candidate, CellWp, Waiting};
 
 /// One simulation of a scenario.
 ///

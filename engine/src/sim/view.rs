@@ -29,6 +29,16 @@ pub struct Candidate {
     pub came_from: Option<StationId>,
 }
 
+/// A feasible move as `fifo` ranks it, without the rest of a [`Candidate`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Waiting {
+    pub action: usize,
+    /// Since when the workpiece has waited at the move's `from`.
+    pub ready: Tick,
+    /// The move passes the workpiece from one buffer into another.
+    pub buffer_hop: bool,
+}
+
 /// A workpiece in the cell as the deadlock check sees it: where it is or is going, and the
 /// route step it will need next once there.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -84,6 +94,19 @@ impl Sim {
             let came_from = w.and_then(|w| self.wps[w as usize].came_from());
             Candidate { action: i, mv: act.mv, from: act.from, to: act.to, ready, step, came_from }
         })
+    }
+
+    /// The feasible moves of the deciding robot, in action order, with since when each
+    /// workpiece has waited: [`Sim::candidates`] for a policy that ranks by waiting time alone.
+    pub fn waiting(&self) -> impl Iterator<Item = Waiting> + '_ {
+        let range = self.current.map_or(0..0, |dp| self.hot.range(dp.robot));
+        let feasible = &self.feasible[range.clone()];
+        self.acts[range]
+            .iter()
+            .zip(feasible)
+            .enumerate()
+            .filter(|(_, (_, &f))| f)
+            .map(|(i, (act, _))| Waiting { action: i, ready: self.found(act).2, buffer_hop: act.buffer_hop })
     }
 
     /// Ticks from now until the deciding robot, making move `c`, would place the workpiece
