@@ -4,7 +4,7 @@
 //! Keys are unique (no two events share a `seq`), so the order is total and the queue's
 //! internal layout can never leak into the event order.
 //!
-//! In front, the earliest few pending events (at most [`FRONT`]) sit in a short array sorted
+//! In front, the earliest few pending events (at most [`FRONT`]) sit in a fixed array sorted
 //! latest first, so that the next event is its last entry: a cell with a handful of events
 //! pending (the usual one to four) pushes by shifting a few entries and pops by taking the
 //! last, and never touches the levels behind. Every event in the array comes before every
@@ -121,28 +121,23 @@ impl std::borrow::Borrow<u64> for Epoch {
 }
 
 /// Pending events, popped in ascending `(time, seq)`.
-#[derive(Debug)]
+#[derive(Clone, Debug)]
 pub struct EventQueue<E> {
-    /// The earliest pending events, latest first (at most `FRONT`); each before every event of
-    /// `back`.
-    front: Vec<Entry<E>>,
+    /// The earliest pending events, latest first: `front[..n]`; each before every event of
+    /// `back`. A fixed array rather than a `Vec`: no capacity check on a push, no call to
+    /// shift the few entries, and the length known to be in bounds.
+    front: [Entry<E>; FRONT],
+    n: usize,
     /// The other pending events.
     back: Levels<E>,
     seq: u64,
 }
 
-impl<E> Default for EventQueue<E> {
+impl<E: Copy + Default> Default for EventQueue<E> {
+    /// An empty queue; `E::default()` only fills the front's unused entries.
     fn default() -> Self {
-        EventQueue { front: Vec::with_capacity(FRONT), back: Levels::default(), seq: 0 }
-    }
-}
-
-impl<E: Clone> Clone for EventQueue<E> {
-    /// A clone keeps the front's full capacity, so that it does not allocate when it fills up.
-    fn clone(&self) -> Self {
-        let mut front = Vec::with_capacity(FRONT);
-        front.extend_from_slice(&self.front);
-        EventQueue { front, back: self.back.clone(), seq: self.seq }
+        let filler = Entry { t: 0, seq: 0, ev: E::default() };
+        EventQueue { front: [filler; FRONT], n: 0, back: Levels::default(), seq: 0 }
     }
 }
 
@@ -158,41 +153,47 @@ impl<E: Copy> EventQueue<E> {
             self.back.push(entry);
             return;
         }
-        let front = &mut self.front;
-        // Latest first: the new event goes after every entry later than it.
-        let mut i = 0;
-        while i < front.len() && front[i].t > t {
-            i += 1;
-        }
-        if front.len() == FRONT {
-            if i == 0 {
-                // Later than every entry: it is the one that goes back.
+        let mut n = self.n;
+        if n >= FRONT {
+            if self.front[0].t <= t {
+                // Not earlier than any entry: it is the one that goes back.
                 self.back.push(entry);
                 return;
             }
             // The front's latest entry goes back (it stays before everything there).
-            let latest = front.remove(0);
-            self.back.push(latest);
-            i -= 1;
+            self.back.push(self.front[0]);
+            self.front.copy_within(1.., 0);
+            n = FRONT - 1;
         }
-        front.insert(i, entry);
+        // Latest first: the entries not later than the new one (the tail) move up by one.
+        let mut j = n;
+        while j > 0 && self.front[j - 1].t <= t {
+            self.front[j] = self.front[j - 1];
+            j -= 1;
+        }
+        self.front[j] = entry;
+        self.n = n + 1;
     }
 
     /// The time of the next event.
     #[inline]
     pub fn peek_time(&self) -> Option<Tick> {
-        match self.front.last() {
-            Some(e) => Some(e.t),
-            None => self.back.peek_time(),
+        match self.n {
+            0 => self.back.peek_time(),
+            n => Some(self.front[n - 1].t),
         }
     }
 
     /// Removes and returns the next event.
     #[inline]
     pub fn pop(&mut self) -> Option<(Tick, E)> {
-        match self.front.pop() {
-            Some(e) => Some((e.t, e.ev)),
-            None => self.back.pop().map(|e| (e.t, e.ev)),
+        match self.n {
+            0 => self.back.pop().map(|e| (e.t, e.ev)),
+            n => {
+                self.n = n - 1;
+                let e = self.front[n - 1];
+                Some((e.t, e.ev))
+            }
         }
     }
 
@@ -207,16 +208,16 @@ impl<E: Copy> EventQueue<E> {
     }
 
     pub fn len(&self) -> usize {
-        self.front.len() + self.back.len
+        self.n + self.back.len
     }
 
     pub fn is_empty(&self) -> bool {
-        self.front.is_empty() && self.back.len == 0
+        self.n == 0 && self.back.len == 0
     }
 
     /// Empties the queue and restarts the sequence counter; keeps the allocations.
     pub fn clear(&mut self) {
-        self.front.clear();
+        self.n = 0;
         self.back.clear();
         self.seq = 0;
     }

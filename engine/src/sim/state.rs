@@ -15,6 +15,13 @@ pub(super) enum Event {
     ProcessEnd(StationId),
 }
 
+impl Default for Event {
+    /// What fills the event queue's unused front entries (never popped).
+    fn default() -> Event {
+        Event::Release(WpType(0))
+    }
+}
+
 /// A workpiece in the cell (sources hold theirs as counts until a robot reserves one); 32
 /// bytes, two to a cache line. Its release time follows from `ty` and `k`
 /// ([`Sim::release_time`]).
