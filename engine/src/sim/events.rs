@@ -73,8 +73,9 @@ impl Sim {
                         self.record(TraceKind::Release { wp: WpRef { ty, k }, station: def.source });
                     }
                 }
-                // More released: the moves from the source.
-                self.touch_from(def.source);
+                // More released: the moves from the source (all its robots: a wide source's
+                // moves are not listed at it).
+                self.changed_from(def.source, ty);
                 self.mark_station(def.source);
             }
             Event::Pick(r) => {
@@ -111,10 +112,7 @@ impl Sim {
                 // A place freed at `a`. The moves from it are as they were: the workpiece
                 // taken was reserved, so no move could take it, and what the next one would
                 // take was marked when it was reserved.
-                self.touch_to(a);
-                if self.hot.bounded(a) {
-                    self.mark_station(a);
-                }
+                self.changed_to(a);
             }
             Event::Place(r) => {
                 let st = &mut self.robots[r.index()];
@@ -177,13 +175,10 @@ impl Sim {
                 }
                 // Contents plus reservations at `b` are as they were (one reservation became
                 // one workpiece), so the moves to it are too. A workpiece in a buffer can be
-                // taken on (the moves from it); one on a machine only once processed, which
-                // its process end marks.
+                // taken on (the moves of its type from it); one on a machine only once
+                // processed, which its process end marks: no other robot's move changed.
                 if self.hot.kind[b.index()] == StationKind::Buffer {
-                    self.touch_from(b);
-                }
-                if self.hot.kind[b.index()] != StationKind::Sink {
-                    self.mark_station(b);
+                    self.changed_from(b, wref.ty);
                 }
             }
             Event::ProcessEnd(s) => {
@@ -193,12 +188,12 @@ impl Sim {
                 let wp = &mut self.wps[w as usize];
                 wp.step += 1;
                 wp.ready = self.now;
+                let ty = wp.ty;
                 self.set_machine_phase(s, MachinePhase::Blocked);
                 self.record(TraceKind::ProcessEnd { station: s, wp: self.wp_ref(w) });
-                // The workpiece can be taken: the moves from the machine (its contents, and so
-                // the moves to it, are as they were).
-                self.touch_from(s);
-                self.mark_station(s);
+                // The workpiece can be taken: the moves of its type from the machine (its
+                // contents, and so the moves to it, are as they were).
+                self.changed_from(s, ty);
             }
         }
     }
@@ -238,7 +233,7 @@ impl Sim {
         }
         // The workpiece is reserved: the moves from `a` (what they would take); `b` has one
         // place less: the moves to it. `a`'s contents and `b`'s workpieces are as they were.
-        self.touch_from(a);
+        self.touch_from(a, m.ty);
         self.touch_to(b);
         let (pick_at, end) = self.plan(r, act_index);
         self.robots[r.index()].set_task(Some(Task {

@@ -1,8 +1,8 @@
 //! Feasibility, kept incrementally: which workpiece a move would take, whether it may take it
 //! now, and the marking that keeps the checks few. A move's check reads two things: what its
 //! `from` holds (the workpiece it would take) and its `to`'s free capacity. An event marks as
-//! *stale* the moves from a station whose workpieces it changed and the moves to one whose
-//! contents plus reservations it changed, and the robots serving the stations it touched as
+//! *stale* the moves of a type from a station whose workpieces of that type it changed and the
+//! moves to one whose contents plus reservations it changed, and the robots of those moves as
 //! *dirty*; a decision round re-checks only the stale actions of the dirty robots.
 
 use super::hot::{Act, Found, SLOT_SOURCE, STEP_NEVER, STEP_SEVERAL};
@@ -164,26 +164,78 @@ impl Sim {
         any
     }
 
-    /// What station `s` holds for the moves from it changed (which workpiece a move would
-    /// take, or whether there is one): those moves must be checked again (but the moves from a
-    /// wide source, which are checked every time anyway).
+    /// A decision reserved a workpiece of type `ty` at station `s`: the moves of `ty` from it
+    /// must be checked again (but the moves from a wide source, which are checked every time
+    /// anyway). From a machine or a source, a reservation can only take a move away, so only
+    /// the moves last found feasible are marked; from a buffer it exposes the next workpiece of
+    /// `ty`, so every move of `ty` is. A move of another type takes another workpiece, which the
+    /// reservation left as it was.
     #[inline]
-    pub(super) fn touch_from(&mut self, s: StationId) {
-        for &i in self.hot.acts_from(s) {
-            self.stale[i as usize] = true;
+    pub(super) fn touch_from(&mut self, s: StationId, ty: WpType) {
+        let buffer = self.hot.kind[s.index()] == StationKind::Buffer;
+        for a in self.hot.acts_from(s) {
+            let i = a.act as usize;
+            if a.ty == ty && (buffer || self.feasible[i]) {
+                self.stale[i] = true;
+            }
         }
     }
 
-    /// Station `s`'s contents plus reservations changed (the free capacity the moves to it
-    /// need): those moves must be checked again. Nothing feasible depends on an unbounded
-    /// station's capacity, so a source or sink is skipped.
+    /// A decision reserved a place at station `s`: the moves to it that were last found
+    /// feasible must be checked again (a move found infeasible stays so with less room).
+    /// Nothing feasible depends on an unbounded station's capacity, so a source or sink is
+    /// skipped.
     #[inline]
     pub(super) fn touch_to(&mut self, s: StationId) {
         if !self.hot.bounded(s) {
             return;
         }
-        for &i in self.hot.acts_to(s) {
-            self.stale[i as usize] = true;
+        for a in self.hot.acts_to(s) {
+            let i = a.act as usize;
+            if self.feasible[i] {
+                self.stale[i] = true;
+            }
+        }
+    }
+
+    /// An event added a workpiece of type `ty` at station `s` (or made one ready to be taken):
+    /// a move of `ty` from it can only have become feasible, so the moves not known to be
+    /// feasible (found infeasible, or stale) are marked, and their robots dirty. Only those
+    /// robots can have gained a move: a robot whose moves all stay as they were is not asked
+    /// again (an idle robot with a feasible move is dirty already, from its wait).
+    #[inline]
+    pub(super) fn changed_from(&mut self, s: StationId, ty: WpType) {
+        let (stale, feasible) = (&mut self.stale, &self.feasible);
+        let (dirty, list) = (&mut self.dirty, &mut self.dirty_list);
+        for a in self.hot.acts_from(s) {
+            let i = a.act as usize;
+            if a.ty == ty && (stale[i] || !feasible[i]) {
+                stale[i] = true;
+                if !dirty[a.robot.index()] {
+                    dirty[a.robot.index()] = true;
+                    list.push(a.robot);
+                }
+            }
+        }
+    }
+
+    /// An event freed a place at station `s`: as [`Sim::changed_from`] for the moves to it.
+    #[inline]
+    pub(super) fn changed_to(&mut self, s: StationId) {
+        if !self.hot.bounded(s) {
+            return;
+        }
+        let (stale, feasible) = (&mut self.stale, &self.feasible);
+        let (dirty, list) = (&mut self.dirty, &mut self.dirty_list);
+        for a in self.hot.acts_to(s) {
+            let i = a.act as usize;
+            if stale[i] || !feasible[i] {
+                stale[i] = true;
+                if !dirty[a.robot.index()] {
+                    dirty[a.robot.index()] = true;
+                    list.push(a.robot);
+                }
+            }
         }
     }
 }

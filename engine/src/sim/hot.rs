@@ -3,7 +3,7 @@
 //! loaded ticks, the robots and actions at each station), copied once per `Sim` into a few small
 //! arrays so that an event in a large cell touches few cache lines.
 
-use crate::cell::{Move, RobotId, StationId, StationKind};
+use crate::cell::{Move, RobotId, StationId, StationKind, WpType};
 use crate::scenario::Scenario;
 use crate::time::Tick;
 
@@ -59,6 +59,15 @@ impl Act {
     }
 }
 
+/// An action listed at a station (`Hot::st_acts`): its index in `Sim::acts`, its workpiece type
+/// and its robot.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct StAct {
+    pub(super) act: u32,
+    pub(super) ty: WpType,
+    pub(super) robot: RobotId,
+}
+
 /// A station's runs of `Hot::st_robots` and `Hot::st_acts`: its robots, the actions from it
 /// (`acts..acts_to`) and the actions to it (`acts_to..acts_end`).
 #[derive(Clone, Copy, Debug)]
@@ -88,8 +97,9 @@ pub(super) struct Hot {
     /// The robots serving a link at each station, ascending.
     pub(super) st_robots: Vec<RobotId>,
     /// The actions from each station (but the moves from a wide source), then the actions to
-    /// it.
-    pub(super) st_acts: Vec<u32>,
+    /// it, each with its workpiece type (what the marking of the moves from a station filters
+    /// by) and its robot (which an event marks dirty).
+    pub(super) st_acts: Vec<StAct>,
     pub(super) speed: Vec<f64>,
     pub(super) pick: Vec<Tick>,
     pub(super) place: Vec<Tick>,
@@ -128,6 +138,8 @@ impl Hot {
             }
             act_at.push(acts.len() as u32);
         }
+        let robot_of: Vec<RobotId> =
+            sc.robot_ids().flat_map(|r| std::iter::repeat_n(r, sc.robot(r).actions.len())).collect();
         let mut moves_from = vec![0usize; sc.cell.station_count()];
         for a in &acts {
             moves_from[a.from.index()] += 1;
@@ -141,9 +153,9 @@ impl Hot {
         for (i, a) in acts.iter().enumerate() {
             // A wide source's moves are not listed at it: they are never marked.
             if !a.from_wide_source {
-                from_station[a.from.index()].push(i as u32);
+                from_station[a.from.index()].push(StAct { act: i as u32, ty: a.mv.ty, robot: robot_of[i] });
             }
-            to_station[a.to.index()].push(i as u32);
+            to_station[a.to.index()].push(StAct { act: i as u32, ty: a.mv.ty, robot: robot_of[i] });
         }
         let mut st_robots = Vec::new();
         let mut st_acts = Vec::new();
@@ -191,14 +203,14 @@ impl Hot {
 
     /// The actions from station `s` (none listed for a wide source).
     #[inline]
-    pub(super) fn acts_from(&self, s: StationId) -> &[u32] {
+    pub(super) fn acts_from(&self, s: StationId) -> &[StAct] {
         let r = &self.st_at[s.index()];
         &self.st_acts[r.acts as usize..r.acts_to as usize]
     }
 
     /// The actions to station `s`.
     #[inline]
-    pub(super) fn acts_to(&self, s: StationId) -> &[u32] {
+    pub(super) fn acts_to(&self, s: StationId) -> &[StAct] {
         let r = &self.st_at[s.index()];
         &self.st_acts[r.acts_to as usize..r.acts_end as usize]
     }

@@ -3,9 +3,9 @@
 //! One code path serves both faces: [`Sim::reset`] and [`Sim::step`] advance the event loop to
 //! the next decision point, and [`crate::policy::run`] drives them with a `Controller`.
 //!
-//! Feasibility is maintained incrementally: an event marks the robots that serve a link at the
-//! stations it touched as *dirty*, and only dirty robots are checked at the next decision round,
-//! so a decision never scans the whole cell.
+//! Feasibility is maintained incrementally: an event marks the robots whose moves it may have
+//! changed as *dirty*, and only dirty robots are checked at the next decision round, so a
+//! decision never scans the whole cell.
 //!
 //! The code by concern: `stepping` (the API's types, a leaf), `hot` (the scenario's flat
 //! records), `state` (the mutable records), `events` (handlers and transfer planning),
