@@ -166,23 +166,18 @@ impl Sim {
 
     /// A decision reserved a workpiece of type `ty` at station `s`: the moves of `ty` from it
     /// must be checked again (but the moves from a wide source, which are checked every time
-    /// anyway). From a machine or a source, a reservation can only take a move away, so only
-    /// the moves last found feasible are marked; from a buffer it exposes the next workpiece of
-    /// `ty`, so every move of `ty` is. A move of another type takes another workpiece, which the
-    /// reservation left as it was.
+    /// anyway). A move of another type takes another workpiece, which the reservation left as
+    /// it was.
     #[inline]
     pub(super) fn touch_from(&mut self, s: StationId, ty: WpType) {
-        let buffer = self.hot.kind[s.index()] == StationKind::Buffer;
         for a in self.hot.acts_from(s) {
-            let i = a.act as usize;
-            if a.ty == ty && (buffer || self.feasible[i]) {
-                self.stale[i] = true;
+            if a.ty == ty {
+                self.stale[a.act as usize] = true;
             }
         }
     }
 
-    /// A decision reserved a place at station `s`: the moves to it that were last found
-    /// feasible must be checked again (a move found infeasible stays so with less room).
+    /// A decision reserved a place at station `s`: the moves to it must be checked again.
     /// Nothing feasible depends on an unbounded station's capacity, so a source or sink is
     /// skipped.
     #[inline]
@@ -191,26 +186,20 @@ impl Sim {
             return;
         }
         for a in self.hot.acts_to(s) {
-            let i = a.act as usize;
-            if self.feasible[i] {
-                self.stale[i] = true;
-            }
+            self.stale[a.act as usize] = true;
         }
     }
 
-    /// An event added a workpiece of type `ty` at station `s` (or made one ready to be taken):
-    /// a move of `ty` from it can only have become feasible, so the moves not known to be
-    /// feasible (found infeasible, or stale) are marked, and their robots dirty. Only those
-    /// robots can have gained a move: a robot whose moves all stay as they were is not asked
-    /// again (an idle robot with a feasible move is dirty already, from its wait).
+    /// An event changed what station `s` holds of type `ty`: as [`Sim::touch_from`], and the
+    /// robots of those moves are dirty. Only they can have gained or lost a move: a robot whose
+    /// moves all stay as they were is not asked again (an idle robot with a feasible move is
+    /// dirty already, from its wait).
     #[inline]
     pub(super) fn changed_from(&mut self, s: StationId, ty: WpType) {
-        let (stale, feasible) = (&mut self.stale, &self.feasible);
-        let (dirty, list) = (&mut self.dirty, &mut self.dirty_list);
+        let (stale, dirty, list) = (&mut self.stale, &mut self.dirty, &mut self.dirty_list);
         for a in self.hot.acts_from(s) {
-            let i = a.act as usize;
-            if a.ty == ty && (stale[i] || !feasible[i]) {
-                stale[i] = true;
+            if a.ty == ty {
+                stale[a.act as usize] = true;
                 if !dirty[a.robot.index()] {
                     dirty[a.robot.index()] = true;
                     list.push(a.robot);
@@ -219,22 +208,19 @@ impl Sim {
         }
     }
 
-    /// An event freed a place at station `s`: as [`Sim::changed_from`] for the moves to it.
+    /// An event changed station `s`'s contents plus reservations: as [`Sim::touch_to`], and
+    /// the robots of those moves are dirty.
     #[inline]
     pub(super) fn changed_to(&mut self, s: StationId) {
         if !self.hot.bounded(s) {
             return;
         }
-        let (stale, feasible) = (&mut self.stale, &self.feasible);
-        let (dirty, list) = (&mut self.dirty, &mut self.dirty_list);
+        let (stale, dirty, list) = (&mut self.stale, &mut self.dirty, &mut self.dirty_list);
         for a in self.hot.acts_to(s) {
-            let i = a.act as usize;
-            if stale[i] || !feasible[i] {
-                stale[i] = true;
-                if !dirty[a.robot.index()] {
-                    dirty[a.robot.index()] = true;
-                    list.push(a.robot);
-                }
+            stale[a.act as usize] = true;
+            if !dirty[a.robot.index()] {
+                dirty[a.robot.index()] = true;
+                list.push(a.robot);
             }
         }
     }
