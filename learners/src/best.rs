@@ -109,11 +109,24 @@ pub fn evaluate(
     seeds: u64,
     episode: u64,
 ) -> Result<Evaluation, LearnError> {
+    evaluate_from(policy, sc, 1, seeds, episode)
+}
+
+/// [`evaluate`] on the seeds `first..first + seeds` of a stochastic cell (a deterministic cell
+/// runs seed 1 alone, every seed giving the same episode).
+pub fn evaluate_from(
+    policy: &PolicyFile,
+    sc: &Arc<Scenario>,
+    first: u64,
+    seeds: u64,
+    episode: u64,
+) -> Result<Evaluation, LearnError> {
+    let first = if sc.is_stochastic() { first.max(1) } else { 1 };
     let mut ctl = LearnedPolicy::new(policy, sc)?;
     let mut sim = Sim::new(Arc::clone(sc), SimConfig::default());
     let n = eval_seeds(sc, seeds);
     let (mut reached, mut parts, mut makespan) = (0, 0.0, 0.0);
-    for seed in 1..=n {
+    for seed in first..first + n {
         let end = policy::run(&mut sim, seed, &mut ctl)?;
         let m = sim.metrics();
         parts += m.parts_out() as f64;

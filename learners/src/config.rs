@@ -161,11 +161,15 @@ pub struct KeepBestConfig {
     pub every: u64,
     /// Evaluation seeds `1..=seeds` on a stochastic cell (a deterministic cell uses one).
     pub seeds: u64,
+    /// The first evaluation seed on a stochastic cell: the seeds are then
+    /// `first_seed..first_seed + seeds`, so a policy can be selected on seeds apart from the
+    /// ones it is reported on.
+    pub first_seed: u64,
 }
 
 impl Default for KeepBestConfig {
     fn default() -> Self {
-        KeepBestConfig { every: 10, seeds: 3 }
+        KeepBestConfig { every: 10, seeds: 3, first_seed: 1 }
     }
 }
 
@@ -544,6 +548,13 @@ impl TrainConfig {
                 vec![F("imitate"), F("lr")],
                 format!("imitate.lr is {}; it must be a finite number > 0", im.lr),
             );
+            if let Some(r) = im.rollouts {
+                need(
+                    (1..=256).contains(&r),
+                    vec![F("imitate"), F("rollouts")],
+                    format!("imitate.rollouts is {r}; it must be in 1..=256"),
+                );
+            }
         }
         if let Some(b) = &self.keep_best {
             need(b.every > 0, vec![F("keep_best"), F("every")], "keep_best.every must be > 0".into());
@@ -551,6 +562,11 @@ impl TrainConfig {
                 (1..=1000).contains(&b.seeds),
                 vec![F("keep_best"), F("seeds")],
                 format!("keep_best.seeds is {}; it must be in 1..=1000", b.seeds),
+            );
+            need(
+                (1..=1_000_000_000).contains(&b.first_seed),
+                vec![F("keep_best"), F("first_seed")],
+                format!("keep_best.first_seed is {}; it must be in 1..=1000000000", b.first_seed),
             );
         }
         out

@@ -12,7 +12,7 @@ use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
-use rmc_engine::policy::{GreedyPolicy, RolloutPolicy, Rule, SafetyCheck};
+use rmc_engine::policy::{GreedyPolicy, RolloutConfig, RolloutPolicy, Rule, SafetyCheck};
 use rmc_engine::{
     policy, Action, Baseline, Controller, DecisionPoint, EndReason, ObsLayout, Scenario, Sim, SimConfig,
 };
@@ -56,11 +56,21 @@ pub struct ImitateConfig {
     pub epochs: usize,
     /// Learning rate of the imitation's own Adam optimizer.
     pub lr: f32,
+    /// Rollouts per option of the `rollout` expert on a stochastic cell; `None` keeps the
+    /// baseline's own (four). More rollouts give less noisy labels at more labelling cost.
+    pub rollouts: Option<u32>,
 }
 
 impl Default for ImitateConfig {
     fn default() -> Self {
-        ImitateConfig { expert: Expert::Rollout, episodes: 16, rounds: 4, epochs: 300, lr: 3e-3 }
+        ImitateConfig {
+            expert: Expert::Rollout,
+            episodes: 16,
+            rounds: 4,
+            epochs: 300,
+            lr: 3e-3,
+            rollouts: None,
+        }
     }
 }
 
@@ -109,9 +119,14 @@ impl Teacher {
         mode: AgentsMode,
         wait: WaitRule,
         n_actions: Vec<usize>,
+        rollouts: Option<u32>,
     ) -> Teacher {
         let kind = match expert {
-            Baseline::Rollout => TeacherKind::Rollout(RolloutPolicy::default()),
+            Baseline::Rollout => {
+                let defaults = RolloutConfig::default();
+                let config = RolloutConfig { rollouts: rollouts.unwrap_or(defaults.rollouts), ..defaults };
+                TeacherKind::Rollout(RolloutPolicy::new(config))
+            }
             other => TeacherKind::Other(other.controller()),
         };
         Teacher {
@@ -239,6 +254,7 @@ fn resolve(
     wait: WaitRule,
     n_actions: &[usize],
     seeds: u64,
+    rollouts: Option<u32>,
 ) -> Result<Baseline> {
     let candidates: Vec<Baseline> = match choice {
         Expert::Greedy => return Ok(Baseline::Greedy),
@@ -251,7 +267,7 @@ fn resolve(
     let mut sim = Sim::new(Arc::clone(sc), SimConfig::default());
     let mut best: Option<(Baseline, u64, f64)> = None;
     for b in candidates {
-        let mut t = Teacher::new(b, sc, mode, wait, n_actions.to_vec());
+        let mut t = Teacher::new(b, sc, mode, wait, n_actions.to_vec(), rollouts);
         let (mut reached, mut total) = (0u64, 0.0);
         for seed in 1..=best::eval_seeds(sc, seeds) {
             let end = policy::run(&mut sim, seed, &mut t)?;
@@ -281,8 +297,8 @@ pub fn imitate(
     eval_seeds: u64,
 ) -> Result<Imitation> {
     let n_actions: Vec<usize> = agents.iter().map(|a| a.n_actions).collect();
-    let expert = resolve(cfg.expert, sc, mode, wait, &n_actions, eval_seeds)?;
-    let mut teacher = Teacher::new(expert, sc, mode, wait, n_actions);
+    let expert = resolve(cfg.expert, sc, mode, wait, &n_actions, eval_seeds, cfg.rollouts)?;
+    let mut teacher = Teacher::new(expert, sc, mode, wait, n_actions, cfg.rollouts);
     let mut demos: Vec<Demo> = agents.iter().map(|_| Demo::default()).collect();
     let mut opts: Vec<Optimizer> = agents
         .iter()

@@ -334,6 +334,77 @@ fn imitating_the_rollout_is_deterministic_and_dagger_stops_once_the_learner_agre
 }
 
 #[test]
+fn a_rollout_expert_with_more_rollouts_labels_as_that_rollout_and_is_deterministic() {
+    // A small stochastic cell; `wait: Always` so the expert's options are the baseline's own.
+    let sc = scenario("tests/data/cells/flex3.ron");
+    assert!(sc.is_stochastic());
+    let cfg = |rollouts| TrainConfig {
+        scenario: "flex3.ron".into(),
+        episodes: 2,
+        n_envs: 2,
+        wait: WaitRule::Always,
+        imitate: Some(ImitateConfig { episodes: 2, rounds: 1, epochs: 20, rollouts, ..Default::default() }),
+        ..TrainConfig::default_srmc()
+    };
+    let imitation = |rollouts| {
+        let t = Trainer::new(cfg(rollouts), Arc::clone(&sc)).unwrap();
+        let policy = serde_json::to_string(&t.policy().unwrap()).unwrap();
+        (t.imitation().expect("no imitation ran").clone(), policy)
+    };
+    // Leaving the field out is the baseline's four rollouts, bit for bit.
+    assert_eq!(imitation(None), imitation(Some(4)));
+    let (a, pa) = imitation(Some(16));
+    assert_eq!((a.clone(), pa), imitation(Some(16)), "two imitations with 16 rollouts differ");
+    // Round 0 is the expert's own episodes: the rollout baseline with 16 rollouts per option.
+    let config = rmc_engine::policy::RolloutConfig { rollouts: 16, wait: true };
+    let mut sim = rmc_engine::Sim::new(Arc::clone(&sc), rmc_engine::SimConfig::default());
+    let mut total = 0.0;
+    for k in 0..2 {
+        let seed = rmc_learners::train::episode_seed(1, usize::MAX, k);
+        let mut expert = rmc_engine::policy::RolloutPolicy::new(config);
+        let end = rmc_engine::policy::run(&mut sim, seed, &mut expert).unwrap();
+        assert_eq!(end, rmc_engine::EndReason::TargetReached);
+        total += rmc_engine::time::ticks_to_seconds(sim.metrics().makespan);
+    }
+    assert_eq!(a.rounds[0].reached, 2);
+    assert_eq!(a.rounds[0].mean_makespan_s, Some(total / 2.0));
+    assert_eq!(a.rounds[0].disagreements, 0);
+}
+
+#[test]
+fn keep_best_evaluates_on_the_seeds_from_its_first_seed() {
+    // Three one-seed evaluations from seeds 1, 2, 3 make the one three-seed evaluation.
+    let sc = scenario("tests/data/cells/flex3.ron");
+    let cfg = TrainConfig {
+        scenario: "flex3.ron".into(),
+        episodes: 2,
+        n_envs: 2,
+        imitate: Some(ImitateConfig { expert: Expert::Greedy, epochs: 50, ..Default::default() }),
+        ..TrainConfig::default_srmc()
+    };
+    let policy = Trainer::new(cfg.clone(), Arc::clone(&sc)).unwrap().policy().unwrap();
+    let all = rmc_learners::best::evaluate(&policy, &sc, 3, 0).unwrap();
+    let one = |first| rmc_learners::best::evaluate_from(&policy, &sc, first, 1, 0).unwrap();
+    let singles: Vec<_> = (1..=3).map(one).collect();
+    assert_eq!(all.reached, 3, "{all:?}");
+    assert!(singles.iter().all(|e| e.seeds == 1 && e.reached == 1), "{singles:?}");
+    let mean = singles.iter().map(|e| e.mean_makespan_s.unwrap()).sum::<f64>() / 3.0;
+    assert!((mean - all.mean_makespan_s.unwrap()).abs() < 1e-9, "{mean} against {all:?}");
+    // The seeds differ: a stochastic cell gives each its own makespan.
+    assert_ne!(singles[0].mean_makespan_s, singles[1].mean_makespan_s);
+    // The trainer's first evaluation (the imitated policy) uses `first_seed`.
+    let from = |first_seed| {
+        let kb = rmc_learners::config::KeepBestConfig { first_seed, ..Default::default() };
+        let t = Trainer::new(TrainConfig { keep_best: Some(kb), ..cfg.clone() }, Arc::clone(&sc)).unwrap();
+        t.best_eval().unwrap().clone()
+    };
+    assert_eq!(from(1), all);
+    let later = rmc_learners::best::evaluate_from(&policy, &sc, 101, 3, 0).unwrap();
+    assert_eq!(from(101), later);
+    assert_ne!(later.mean_makespan_s, all.mean_makespan_s);
+}
+
+#[test]
 fn the_minimal_config_is_no_worse_than_greedy_on_a_small_cell() {
     // The minimal config as a user writes it, on the gRMC with 3 of each type.
     let text = r#"Train(scenario: "grmc3.ron", episodes: 16, n_envs: 2, icm: (), gm: ())"#;

@@ -359,10 +359,10 @@ impl Trainer {
     /// simulations: no training stream is drawn from.
     fn evaluate(&mut self, periodic: bool) -> Result<()> {
         let Some(kb) = &self.cfg.keep_best else { return Ok(()) };
-        let seeds = kb.seeds;
+        let (first, seeds) = (kb.first_seed, kb.seeds);
         let file = self.last_policy()?;
         let sc = Arc::clone(&self.stages[self.stages.len() - 1]);
-        let e = best::evaluate(&file, &sc, seeds, self.run.episodes_ended)?;
+        let e = best::evaluate_from(&file, &sc, first, seeds, self.run.episodes_ended)?;
         if !periodic {
             self.run.end_eval = Some(e.clone());
         } else if self.run.best.as_ref().is_none_or(|b| e.better_than(&b.eval)) {
