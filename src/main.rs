@@ -20,6 +20,7 @@ macro_rules! out {
 }
 
 mod cli;
+mod exact;
 mod gantt;
 mod optimal;
 mod output;

@@ -32,12 +32,17 @@ pub struct OptimalArgs {
     #[arg(long, default_value_t = 60.0, value_parser = parse_time)]
     pub time: f64,
     /// Write the engine-replayed schedule here as an exact plan (atomically).
-    #[arg(long, value_name = "FILE", required_unless_present = "bounds")]
+    #[arg(long, value_name = "FILE", required_unless_present_any = ["bounds", "exact"])]
     pub plan: Option<PathBuf>,
     /// Only compute the cell's combinatorial lower bounds (no solver) and print them; with
     /// --index, store them in the cell's entry there.
     #[arg(long, conflicts_with_all = ["plan", "start"])]
     pub bounds: bool,
+    /// Prove the optimum by the engine's exact search (best-first branch-and-bound over its
+    /// decisions, from --start or the stored reference plan) instead of CP-SAT; --time limits
+    /// it, and it prints the best found and the proven lower bound.
+    #[arg(long, conflicts_with_all = ["bounds", "venv", "workers"])]
+    pub exact: bool,
     /// Solver threads.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=64))]
     pub workers: u32,
@@ -191,6 +196,9 @@ pub fn optimal(args: &OptimalArgs) -> Result<()> {
     let sc = load_scenario(&args.file)?;
     if args.bounds {
         return bounds_only(args, &sc);
+    }
+    if args.exact {
+        return crate::exact::exact(args, &sc);
     }
     let plan_path = args.plan.as_ref().context("--plan is required")?;
     if sc.is_stochastic() {

@@ -21,6 +21,7 @@
 
 pub mod bounds;
 pub mod cell;
+pub mod exact;
 pub mod metrics;
 pub mod observe;
 pub mod plan;

@@ -8,6 +8,7 @@ mod cellgen;
 mod cli;
 mod deadlock;
 mod determinism;
+mod exact;
 mod extremes;
 mod generated;
 mod learning;

@@ -6,30 +6,30 @@ use super::*;
 /// A visit of a type to a machine: route step `i` (stage `i`) of type `t`.
 #[derive(Clone, Copy)]
 pub(super) struct Visit {
-    t: usize,
-    i: usize,
+    pub(super) t: usize,
+    pub(super) i: usize,
 }
 
 /// What one visit to machine `m` costs at least, and what is around it.
 pub(super) struct VisitCost {
-    q: u128,
+    pub(super) q: u128,
     /// `[t1, p_out)`: pick, loaded leg, place of the move in; processing; pick of the move out.
-    occupy: u128,
+    pub(super) occupy: u128,
     /// The pick out, the last part of `occupy`.
-    pick_out: u128,
+    pub(super) pick_out: u128,
     /// The empty leg before `t1`: least if the move in is not its robot's first, least if it
     /// may be.
-    empty: (u128, u128),
+    pub(super) empty: (u128, u128),
     /// Earliest decision into the machine.
-    head: u128,
+    pub(super) head: u128,
     /// Least time from the pick out of the machine to the sink.
-    tail: u128,
+    pub(super) tail: u128,
     /// Robots of the moves in and of the first moves out.
-    robots_in: BTreeSet<usize>,
-    robots_out: BTreeSet<usize>,
+    pub(super) robots_in: BTreeSet<usize>,
+    pub(super) robots_out: BTreeSet<usize>,
     /// Links in and first links out.
-    links_in: Vec<usize>,
-    links_out: Vec<usize>,
+    pub(super) links_in: Vec<usize>,
+    pub(super) links_out: Vec<usize>,
 }
 
 pub(super) fn visit_cost(c: &Tables, f: &[Flow], v: Visit, m: usize) -> VisitCost {
@@ -265,6 +265,18 @@ pub(super) fn route_bounds(c: &Tables, out: &mut Vec<Bound>) {
 /// `m2`: every `A` occupation of `m2` plus the lead of the first (its move into `m1` and the
 /// processing there). The bound is `head + |U_A| + |U_B| + tail`.
 pub(super) fn pair_bounds(c: &Tables, f: &[Flow], out: &mut Vec<Bound>) {
+    for (m1, m2, fwd, back) in deadlock_pairs(c) {
+        let (ua, ha, ta) = union_bound(c, f, &fwd, m1, m2);
+        let (ub, hb, tb) = union_bound(c, f, &back, m2, m1);
+        let name = format!("deadlock pair {}/{}", c.names[m1], c.names[m2]);
+        push(out, name, sum3(ha.min(hb), ua.saturating_add(ub), ta.min(tb)));
+    }
+}
+
+/// The deadlock pairs of [`pair_bounds`]: `(m1, m2, A, B)` with `m1 < m2`, `A` the visits to
+/// `m1` of the types that go straight on to `m2`, `B` those to `m2` of the types that go
+/// straight on to `m1`.
+pub(super) fn deadlock_pairs(c: &Tables) -> Vec<(usize, usize, Vec<Visit>, Vec<Visit>)> {
     let direct = |t: usize, i: usize, a: usize, b: usize| -> bool {
         let ty = &c.types[t];
         if ty.stages[i] != [a] || ty.stages[i + 1] != [b] || c.kind[a] != StationKind::Machine {
@@ -283,6 +295,7 @@ pub(super) fn pair_bounds(c: &Tables, f: &[Flow], out: &mut Vec<Bound>) {
             }
         }
     }
+    let mut pairs = Vec::new();
     for (&(m1, m2), fwd) in &crossings {
         let Some(back) = crossings.get(&(m2, m1)) else { continue };
         if m1 >= m2 {
@@ -292,11 +305,9 @@ pub(super) fn pair_bounds(c: &Tables, f: &[Flow], out: &mut Vec<Bound>) {
         if back.iter().any(|v| types_f.contains(&v.t)) {
             continue;
         }
-        let (ua, ha, ta) = union_bound(c, f, fwd, m1, m2);
-        let (ub, hb, tb) = union_bound(c, f, back, m2, m1);
-        let name = format!("deadlock pair {}/{}", c.names[m1], c.names[m2]);
-        push(out, name, sum3(ha.min(hb), ua.saturating_add(ub), ta.min(tb)));
+        pairs.push((m1, m2, fwd.clone(), back.clone()));
     }
+    pairs
 }
 
 /// `(|U|, head, tail)` for the crossings `visits` from `first` to `second` ([`pair_bounds`]).

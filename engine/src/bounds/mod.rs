@@ -36,7 +36,9 @@ use crate::scenario::Scenario;
 use crate::time::Tick;
 
 mod kinds;
+mod state;
 use kinds::{group_bounds, machine_bounds, pair_bounds, robot_bounds, route_bounds};
+pub use state::StateBounds;
 
 /// A lower bound on the makespan and the argument that gives it.
 #[derive(Clone, Debug, PartialEq, Eq)]

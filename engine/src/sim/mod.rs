@@ -30,6 +30,7 @@ mod feasible;
 mod hot;
 mod invariants;
 mod metrics;
+mod residual;
 mod state;
 pub(crate) mod stepping;
 mod view;
@@ -40,6 +41,7 @@ use state::{
     Event, Fill, MachinePhase, MachineState, Recording, RobotPhase, RobotState, SourceState, Wp, NO_RNG,
 };
 pub use stepping::{Action, ActionError, DecisionPoint, EndReason, SimConfig, Status, Step};
+pub use residual::{Residual, ResidualAt, ResidualWp};
 pub use view::{Candidate, CellWp};
 
 /// One simulation of a scenario.

@@ -1,0 +1,142 @@
+//! The exact search (`rmc_engine::exact`, `rmc optimal --exact`): on cells small enough to
+//! enumerate every decision sequence, it proves the optimum the enumeration finds, its state
+//! bound never exceeds the best completion below a node, and its schedule replays.
+
+use std::process::Command;
+use std::sync::Arc;
+
+use rmc_engine::bounds::StateBounds;
+use rmc_engine::exact::{search, ExactLimits};
+use rmc_engine::{Action, EndReason, Plan, PlanPolicy, Scenario, Sim, SimConfig, Status, Tick};
+
+use crate::physics::check_trace;
+use crate::root;
+
+/// A shipped cell with `n` workpieces of each type instead of its target.
+fn small(file: &str, n: u32) -> Arc<Scenario> {
+    let src = std::fs::read_to_string(root().join(file)).unwrap();
+    let src = src.replace("quantity: 20", &format!("quantity: {n}"));
+    Arc::new(Scenario::from_ron(&src, file).unwrap())
+}
+
+/// The least makespan over every decision sequence from `sim` (every feasible move and every
+/// allowed `Wait` at every decision point, no pruning), checking at every node on the way that
+/// the state bound is at most the best completion below it.
+fn enumerate(sim: &Sim, bounds: &StateBounds, nodes: &mut u64) -> Option<Tick> {
+    *nodes += 1;
+    assert!(*nodes < 3_000_000, "the cell is too large to enumerate");
+    let Some(dp) = sim.decision() else {
+        return (sim.outcome() == Some(EndReason::TargetReached)).then(|| sim.now());
+    };
+    let mut actions: Vec<Action> = sim.candidates().map(|c| Action::Move(c.action)).collect();
+    if dp.wait_allowed {
+        actions.push(Action::Wait);
+    }
+    let mut best: Option<Tick> = None;
+    for a in actions {
+        let mut child = sim.clone();
+        child.step(a).unwrap();
+        if let Some(m) = enumerate(&child, bounds, nodes) {
+            best = Some(best.map_or(m, |b| b.min(m)));
+        }
+    }
+    if let Some(b) = best {
+        let lb = bounds.bound(&sim.residual());
+        assert!(lb <= b, "the state bound {lb} at t = {} exceeds the best completion {b}", sim.now());
+    }
+    best
+}
+
+fn optimum_by_enumeration(sc: &Arc<Scenario>) -> (Tick, u64) {
+    let bounds = StateBounds::new(sc).unwrap();
+    let mut sim = Sim::new(Arc::clone(sc), SimConfig::default());
+    sim.reset(1);
+    let mut nodes = 0;
+    let best = enumerate(&sim, &bounds, &mut nodes).expect("some schedule reaches the target");
+    (best, nodes)
+}
+
+/// Replays decisions from the reset with the trace on: the makespan and the run's plan.
+fn replay(sc: &Arc<Scenario>, actions: &[Action]) -> (Tick, Plan, String) {
+    let mut sim = Sim::new(Arc::clone(sc), SimConfig { trace: true, reward: None });
+    let mut status = sim.reset(1).status;
+    for &a in actions {
+        status = sim.step(a).unwrap().status;
+    }
+    assert_eq!(status, Status::Done(EndReason::TargetReached));
+    let plan = Plan::from_trace(sc, 1, sim.trace());
+    (sim.now(), plan, rmc_engine::trace::to_jsonl(sc, 1, sim.trace()))
+}
+
+fn proves_the_enumerated_optimum(file: &str, n: u32) {
+    let sc = small(file, n);
+    let (want, nodes) = optimum_by_enumeration(&sc);
+    let out = search(&sc, 1, None, &ExactLimits::default()).unwrap();
+    assert!(out.complete, "{file} × {n}: {out:?}");
+    assert_eq!(out.best, Some(want), "{file} × {n}: enumeration of {nodes} nodes");
+    assert_eq!(out.lower_bound, want);
+    assert!(out.root_bound <= want);
+    // It needed fewer nodes than the enumeration: the cuts cut.
+    assert!(out.expanded < nodes, "{} expanded, {nodes} enumerated", out.expanded);
+    let (_, actions) = out.found.clone().unwrap();
+    let (makespan, plan, trace) = replay(&sc, &actions);
+    assert_eq!(makespan, want);
+    check_trace(&sc, &trace).unwrap();
+    // The plan of the found schedule replays through the plan policy to the same makespan.
+    let mut sim = Sim::new(Arc::clone(&sc), SimConfig::default());
+    let mut ctl = PlanPolicy::new(plan, &sc);
+    assert_eq!(rmc_engine::policy::run(&mut sim, 1, &mut ctl).unwrap(), EndReason::TargetReached);
+    assert_eq!(sim.metrics().makespan, want);
+
+    // From the optimum as incumbent it finds nothing shorter and proves it optimal.
+    let again = search(&sc, 1, Some(want), &ExactLimits::default()).unwrap();
+    assert!(again.complete && again.found.is_none(), "{again:?}");
+    assert_eq!((again.best, again.lower_bound), (Some(want), want));
+}
+
+#[test]
+fn exact_search_proves_the_optimum_of_a_small_srmc() {
+    proves_the_enumerated_optimum("scenarios/srmc.ron", 2);
+}
+
+#[test]
+fn exact_search_proves_the_optimum_of_a_small_shared_srmc() {
+    proves_the_enumerated_optimum("scenarios/srmc-shared.ron", 1);
+}
+
+#[test]
+fn a_stopped_search_reports_a_bound_between_root_and_best() {
+    let sc = small("scenarios/srmc.ron", 20);
+    let limits = ExactLimits { time: std::time::Duration::from_millis(200), ..ExactLimits::default() };
+    let out = search(&sc, 1, Some(837_792), &limits).unwrap();
+    assert!(!out.complete);
+    assert_eq!(out.stopped_by, Some("time"));
+    assert!(out.root_bound <= out.lower_bound && out.lower_bound <= 837_792, "{out:?}");
+}
+
+#[test]
+fn optimal_exact_proves_the_line_and_writes_a_plan_that_replays() {
+    let dir = std::env::temp_dir().join(format!("rmc-exact-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let plan = dir.join("line.plan.json");
+    let o = Command::new(env!("CARGO_BIN_EXE_rmc"))
+        .args(["optimal", "tests/data/optimal/line.ron", "--exact", "--time", "10", "--plan"])
+        .arg(&plan)
+        .current_dir(root())
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(0), "{out}{}", String::from_utf8_lossy(&o.stderr));
+    // The optimum worked out by hand in line.ron's header.
+    assert!(out.contains("best          16.800 s"), "{out}");
+    assert!(out.contains("lower bound   16.800 s"), "{out}");
+    assert!(out.contains("status        proven optimal: 16.8 after"), "{out}");
+    let sc = crate::scenario("tests/data/optimal/line.ron");
+    let p = Plan::from_json(&std::fs::read_to_string(&plan).unwrap(), "line.plan.json", &sc).unwrap();
+    assert_eq!((p.makespan, p.lower_bound), (Some(16_800), Some(16_800)));
+    let mut sim = Sim::new(Arc::clone(&sc), SimConfig::default());
+    let mut ctl = PlanPolicy::new(p, &sc);
+    assert_eq!(rmc_engine::policy::run(&mut sim, 1, &mut ctl).unwrap(), EndReason::TargetReached);
+    assert_eq!(sim.metrics().makespan, 16_800);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
