@@ -98,7 +98,10 @@ pub fn exact(args: &OptimalArgs, sc: &Arc<Scenario>) -> Result<()> {
     };
     let best = plan.makespan.unwrap_or(start_makespan);
     if out.lower_bound > best {
-        bail!("the search's bound {} exceeds the replayed makespan {best}: a bound is wrong", out.lower_bound);
+        bail!(
+            "the search's bound {} exceeds the replayed makespan {best}: a bound is wrong",
+            out.lower_bound
+        );
     }
     let secs = |t: Tick| ticks_to_seconds(t);
     let status = status_line(&out, best, wall);
@@ -106,7 +109,11 @@ pub fn exact(args: &OptimalArgs, sc: &Arc<Scenario>) -> Result<()> {
     plan.source = Some(format!("exact search {} s: {status}", args.time));
     println!("scenario      {}", sc.name());
     println!("start         {:.3} s ({what})", secs(start_makespan));
-    println!("best          {:.3} s{}", secs(best), if out.found.is_some() { " (found by the search)" } else { "" });
+    println!(
+        "best          {:.3} s{}",
+        secs(best),
+        if out.found.is_some() { " (found by the search)" } else { "" }
+    );
     println!("lower bound   {:.3} s (root {:.3} s)", secs(out.lower_bound), secs(out.root_bound));
     println!("gap to bound  {}", reference::pct(reference::gap(secs(best), secs(out.lower_bound))));
     println!("status        {status}");
@@ -135,7 +142,14 @@ fn status_line(out: &ExactOutcome, best: Tick, wall: f64) -> String {
 /// Raises the cell's entry in the index to the search's bound (and marks it optimal when the
 /// bound meets the best known); a better schedule than the entry's is only reported, never
 /// stored without its plan.
-fn record(index: &Path, args: &OptimalArgs, sc: &Scenario, out: &ExactOutcome, best: Tick, wall: f64) -> Result<()> {
+fn record(
+    index: &Path,
+    args: &OptimalArgs,
+    sc: &Scenario,
+    out: &ExactOutcome,
+    best: Tick,
+    wall: f64,
+) -> Result<()> {
     let mut idx = reference::parse_index(&read_text(index)?, &index.display().to_string())?;
     let fp = reference::fingerprint(sc);
     let Some(entry) = idx.cells.iter_mut().find(|r| r.scenario == sc.name() && r.fingerprint == fp) else {

@@ -8,8 +8,9 @@
 //! the incumbent finds the optimum when it runs out of nodes.
 //!
 //! Cuts, each sound:
-//! - **bound**: a node whose state bound ([`StateBounds`], proved there) is at least the
-//!   incumbent cannot lead to a shorter schedule;
+//! - **bound**: a node whose state bound ([`StateBounds`], proved there), or the cell's own
+//!   bound ([`bounds::lower_bounds`]), is at least the incumbent cannot lead to a shorter
+//!   schedule;
 //! - **dominance**: two nodes with the same [`Sim::state_key`] at instants `t1 ≤ t2` have the
 //!   same futures, the second's `t2 − t1` later: the second is cut. The key counts identical
 //!   workpieces by type and step, so orders of identical workpieces are one node. On cells with
@@ -24,7 +25,7 @@ use std::collections::{BinaryHeap, HashMap};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use crate::bounds::StateBounds;
+use crate::bounds::{self, StateBounds};
 use crate::cell::StationKind;
 use crate::scenario::Scenario;
 use crate::sim::{Action, ActionError, EndReason, Sim, SimConfig, Status};
@@ -39,11 +40,13 @@ pub struct ExactLimits {
     pub open: usize,
     /// Entries of the dominance table.
     pub table: usize,
+    /// Cut dominated states (on cells without buffers; see the module's documentation).
+    pub dominance: bool,
 }
 
 impl Default for ExactLimits {
     fn default() -> Self {
-        ExactLimits { time: Duration::from_secs(60), open: 200_000, table: 4_000_000 }
+        ExactLimits { time: Duration::from_secs(60), open: 200_000, table: 4_000_000, dominance: true }
     }
 }
 
@@ -93,8 +96,12 @@ pub fn search(
     incumbent: Option<Tick>,
     limits: &ExactLimits,
 ) -> Result<ExactOutcome, ExactError> {
-    let bounds = StateBounds::new(sc).ok_or(ExactError::Stochastic)?;
-    let dominance = !sc.cell.stations().any(|s| s.kind == StationKind::Buffer);
+    let state_bounds = StateBounds::new(sc).ok_or(ExactError::Stochastic)?;
+    // The cell's own bounds hold for every schedule, so at every node: a floor under the
+    // state bounds (which count no earliest decision into a machine).
+    let floor = bounds::best(&bounds::lower_bounds(sc)).map_or(0, |b| b.ticks);
+    let bound = |sim: &Sim| state_bounds.bound(&sim.residual()).max(floor);
+    let dominance = limits.dominance && !sc.cell.stations().any(|s| s.kind == StationKind::Buffer);
     let started = Instant::now();
     let mut best = incumbent.unwrap_or(Tick::MAX);
     let mut found: Option<(Tick, u32)> = None;
@@ -108,7 +115,7 @@ pub fn search(
 
     let mut root = Sim::new(Arc::clone(sc), SimConfig::default());
     let status = root.reset(seed).status;
-    let root_bound = bounds.bound(&root.residual());
+    let root_bound = bound(&root);
     match status {
         Status::Done(EndReason::TargetReached) if root.now() < best => {
             best = root.now();
@@ -173,7 +180,7 @@ pub fn search(
                 Status::Done(_) => continue,
                 Status::Decide(_) => {}
             }
-            let cb = bounds.bound(&child.residual()).max(b);
+            let cb = bound(&child).max(b);
             if cb >= best {
                 cut_by_bound += 1;
                 continue;

@@ -140,3 +140,34 @@ fn optimal_exact_proves_the_line_and_writes_a_plan_that_replays() {
     assert_eq!(sim.metrics().makespan, 16_800);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Every reference whose lower bound the exact search proved (`lower_bound_by` says so): the
+/// search, started from the stored best, proves that bound again (on the sRMC it closes every
+/// node: the stored plan is optimal).
+#[test]
+fn stored_exact_bounds_are_proven_again() {
+    let dir = root().join("scenarios/reference");
+    let idx: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("index.json")).unwrap()).unwrap();
+    let mut proven = Vec::new();
+    for c in idx["cells"].as_array().unwrap() {
+        let by = c["lower_bound_by"].as_str().unwrap_or("");
+        if !by.starts_with("exact search") {
+            continue;
+        }
+        let name = c["scenario"].as_str().unwrap();
+        let rel = ["scenarios", "scenarios/testset"]
+            .iter()
+            .map(|d| format!("{d}/{name}.ron"))
+            .find(|r| root().join(r).is_file())
+            .unwrap();
+        let sc = crate::scenario(&rel);
+        let (best, lower) = (c["best"].as_u64().unwrap(), c["lower_bound"].as_u64().unwrap());
+        let limits = ExactLimits { time: std::time::Duration::from_secs(300), ..ExactLimits::default() };
+        let out = search(&sc, 1, Some(best), &limits).unwrap();
+        assert!(out.lower_bound >= lower, "{name}: {out:?}");
+        assert_eq!(out.complete, c["optimal"].as_bool().unwrap(), "{name}: {out:?}");
+        proven.push(name.to_owned());
+    }
+    assert!(proven.iter().any(|n| n == "srmc"), "the sRMC's optimum is not recorded as proven");
+}

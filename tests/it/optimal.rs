@@ -154,12 +154,19 @@ fn stored_references_replay_to_their_makespans() {
         assert!(now.iter().all(|b| b.1 <= best), "{name}: a bound above the best known: {now:?}");
         let comb = now.iter().map(|b| b.1).max().unwrap();
         let solver = c["solver_bound"].as_u64().unwrap();
-        assert_eq!(c["lower_bound"].as_u64().unwrap(), solver.max(comb), "{name}");
         let by = c["lower_bound_by"].as_str().unwrap();
-        if comb >= solver {
-            assert_eq!(Some(by), now.iter().find(|b| b.1 == comb).map(|b| b.0.as_str()), "{name}");
+        let lower = c["lower_bound"].as_u64().unwrap();
+        if by.starts_with("exact search") {
+            // Raised by `rmc optimal --exact`: `exact::stored_exact_bounds_are_proven_again`
+            // proves it again.
+            assert!(lower >= solver.max(comb), "{name}");
         } else {
-            assert_eq!(by, "cp-sat", "{name}");
+            assert_eq!(lower, solver.max(comb), "{name}");
+            if comb >= solver {
+                assert_eq!(Some(by), now.iter().find(|b| b.1 == comb).map(|b| b.0.as_str()), "{name}");
+            } else {
+                assert_eq!(by, "cp-sat", "{name}");
+            }
         }
         let mut sim = Sim::new(sc.clone(), SimConfig { trace: true, reward: None });
         let end = rmc_engine::policy::run(&mut sim, plan.seed, &mut PlanPolicy::new(plan, &sc));
@@ -220,10 +227,11 @@ fn eval_shows_the_reference_and_every_policys_gap() {
     let o = rmc(&["eval", s(&run), "--episodes", "2"]);
     let (out, err) = text(&o);
     assert_eq!(o.status.code(), Some(0), "{err}");
-    // greedy is deterministic on the sRMC: 902.817 s against the stored best known plan.
+    // greedy is deterministic on the sRMC: 902.817 s against the stored optimal plan.
     let greedy = out.lines().find(|l| l.starts_with("greedy")).unwrap();
     assert!(greedy.ends_with("902.817 s    +7.76%"), "{out}");
-    assert!(out.lines().any(|l| l.starts_with("reference       best known")), "{out}");
+    // The sRMC's best known schedule is proven optimal (`rmc optimal --exact`).
+    assert!(out.lines().any(|l| l.starts_with("reference       optimum 837.792 s")), "{out}");
     let o = rmc(&["eval", s(&run), "--episodes", "2", "--json"]);
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["reference"]["best_ticks"], 837_792);

@@ -200,18 +200,17 @@ impl StateBounds {
             let step = w.step as usize;
             let done = match w.at {
                 ResidualAt::Machine { at, until } => {
-                    let (stage, ready) = if u128::from(until) > now {
-                        (step + 1, u128::from(until))
-                    } else {
-                        (step, now)
-                    };
+                    let (stage, ready) =
+                        if u128::from(until) > now { (step + 1, u128::from(until)) } else { (step, now) };
                     ready + f.togo.get(stage).map_or(0, |g| fin(g[at.index()]))
                 }
                 ResidualAt::Buffer { at } => now + f.togo.get(step).map_or(0, |g| fin(g[at.index()])),
                 ResidualAt::Moving { to, place, .. } => {
                     let place = u128::from(place);
                     match self.c.kind[to.index()] {
-                        StationKind::Machine => place + f.rest.get(step + 1).map_or(0, |g| fin(g[to.index()])),
+                        StationKind::Machine => {
+                            place + f.rest.get(step + 1).map_or(0, |g| fin(g[to.index()]))
+                        }
                         StationKind::Buffer => place + f.togo.get(step).map_or(0, |g| fin(g[to.index()])),
                         _ => place,
                     }

@@ -37,11 +37,11 @@ mod view;
 
 pub use feasible::{next_step, RECHECK};
 use hot::{Act, Hot};
+pub use residual::{Residual, ResidualAt, ResidualWp};
 use state::{
     Event, Fill, MachinePhase, MachineState, Recording, RobotPhase, RobotState, SourceState, Wp, NO_RNG,
 };
 pub use stepping::{Action, ActionError, DecisionPoint, EndReason, SimConfig, Status, Step};
-pub use residual::{Residual, ResidualAt, ResidualWp};
 pub use view::{Candidate, CellWp};
 
 /// One simulation of a scenario.

@@ -80,7 +80,13 @@ impl Sim {
             let pick = t.end - place_leg;
             let wp = &self.wps[t.wp as usize];
             // A workpiece taken from a finished machine has its step counted on already.
-            let at = ResidualAt::Moving { robot: RobotId(r as u32), from: act.from, to: act.to, pick, place: t.end };
+            let at = ResidualAt::Moving {
+                robot: RobotId(r as u32),
+                from: act.from,
+                to: act.to,
+                pick,
+                place: t.end,
+            };
             wps.push(ResidualWp { ty: wp.ty, step: wp.step, at });
             robots.push((t.end, act.to));
         }
