@@ -231,7 +231,8 @@ fn eval_shows_the_reference_and_every_policys_gap() {
     let greedy = out.lines().find(|l| l.starts_with("greedy")).unwrap();
     assert!(greedy.ends_with("902.817 s    +7.76%"), "{out}");
     // The sRMC's best known schedule is proven optimal (`rmc optimal --exact`).
-    assert!(out.lines().any(|l| l.starts_with("reference       optimum 837.792 s")), "{out}");
+    let reference = out.lines().find(|l| l.starts_with("reference")).unwrap();
+    assert!(reference.split_whitespace().eq(["reference", "optimum", "837.792", "s", "+0.00%"]), "{out}");
     let o = rmc(&["eval", s(&run), "--episodes", "2", "--json"]);
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["reference"]["best_ticks"], 837_792);
