@@ -9,7 +9,7 @@
 //! - machine occupancy (`machine_bound`);
 //! - deadlock pairs (`pair_bound`).
 
-use super::kinds::{deadlock_pairs, lone_robot_gap, visit_cost, Visit, VisitCost};
+use super::kinds::{deadlock_pairs, lone_robot_gap, sum3, visit_cost, Visit, VisitCost};
 use super::*;
 use crate::sim::{Residual, ResidualAt, ResidualWp};
 
@@ -114,13 +114,15 @@ impl StateBounds {
 
     /// The largest of the state bounds: no schedule from `r`'s state ends before it.
     pub fn bound(&self, r: &Residual) -> Tick {
+        // A sum that reaches `INF` has an impossible term in it: no bound, as in the parent.
+        let fin = |x: u128| if x >= INF { 0 } else { x };
         let mut best = u128::from(r.now);
-        best = best.max(self.wp_bound(r));
+        best = best.max(fin(self.wp_bound(r)));
         for (m, visits) in &self.machines {
-            best = best.max(self.machine_bound(r, *m, visits));
+            best = best.max(fin(self.machine_bound(r, *m, visits)));
         }
         for (a, b) in &self.pairs {
-            best = best.max(self.pair_bound(r, a, b));
+            best = best.max(fin(self.pair_bound(r, a, b)));
         }
         clamp(best)
     }
@@ -236,7 +238,7 @@ impl StateBounds {
             for v in visits.iter().filter(|v| v.t == w.ty.index()) {
                 if let Some(x) = self.remaining(now, w, &pos, v, m) {
                     let x = if no_empty && pos.stage < v.i { x - v.cost.empty.1 } else { x };
-                    sum += x;
+                    sum = sum.saturating_add(x);
                     k += 1;
                 }
             }
@@ -263,7 +265,7 @@ impl StateBounds {
         }
         let tail = visits.iter().map(|v| v.cost.tail).min().unwrap_or(0);
         let tail = if tail >= INF { 0 } else { tail };
-        u128::from(r.now) + sum + tail
+        sum3(u128::from(r.now), sum, tail)
     }
 
     /// The least measure of what is left after now of the union of one side's crossings
@@ -279,10 +281,11 @@ impl StateBounds {
         let (on_second, _) = self.occupations(r, s.second, &s.on_second, false);
         let mut by_first = 0;
         if k > 0 {
-            by_first = occ + s.rest;
+            by_first = occ.saturating_add(s.rest);
             if let Some(gap) = s.gap {
                 let (bare, _) = self.occupations(r, s.first, &s.on_first, true);
-                by_first = by_first.max(bare + (k - 1) * gap.min(s.rest) + s.rest);
+                let steps = (k - 1).saturating_mul(gap.min(s.rest));
+                by_first = by_first.max(sum3(bare, steps, s.rest));
             }
         } else {
             for w in &r.wps {
@@ -304,12 +307,12 @@ impl StateBounds {
     /// disjoint, inside `[now, C − tail)`, `tail` the least time from a pick out of a crossing's
     /// second machine to the sink.
     fn pair_bound(&self, r: &Residual, a: &Side, b: &Side) -> u128 {
-        let work = self.union_left(r, a) + self.union_left(r, b);
+        let work = self.union_left(r, a).saturating_add(self.union_left(r, b));
         if work == 0 {
             return 0;
         }
         let tail = a.on_second.iter().chain(&b.on_second).map(|v| v.cost.tail).min().unwrap_or(0);
         let tail = if tail >= INF { 0 } else { tail };
-        u128::from(r.now) + work + tail
+        sum3(u128::from(r.now), work, tail)
     }
 }

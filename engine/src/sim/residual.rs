@@ -114,7 +114,7 @@ impl Sim {
     /// two equal keys whose futures differ in such a tie (an exact search should use the key
     /// for pruning only on cells without buffers).
     pub fn state_key(&self) -> Vec<u32> {
-        let rel = |t: Tick| (t.saturating_sub(self.now)).min(u64::from(u32::MAX)) as u32;
+        let rel = |t: Tick| t.saturating_sub(self.now).min(u64::from(u32::MAX)) as u32;
         let mut key = Vec::with_capacity(64);
         for m in &self.machines {
             match m.wp {
