@@ -30,12 +30,14 @@ mod feasible;
 mod hot;
 mod invariants;
 mod metrics;
+mod residual;
 mod state;
 pub(crate) mod stepping;
 mod view;
 
 pub use feasible::{next_step, RECHECK};
 use hot::{Act, Hot};
+pub use residual::{Residual, ResidualAt, ResidualWp};
 use state::{
     Event, Fill, MachinePhase, MachineState, Recording, RobotPhase, RobotState, SourceState, Wp, NO_RNG,
 };
