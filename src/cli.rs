@@ -15,12 +15,18 @@ use crate::output::{
 };
 use crate::{gantt, report, InvalidInput};
 
+/// Where `rmc --help` points next: the documents a new user needs first, and the exit codes.
+const AFTER_HELP: &str =
+    "Cells are RON files: scenarios/README.md documents every field and walks through an \
+example; scenarios/train/README.md the training configs; docs/plans.md plans and reference makespans.\n\
+Exit codes: 0 success, 1 runtime failure, 2 invalid input or usage.";
+
 /// rmc: a deterministic discrete-event simulator of robot manufacturing cells.
 ///
 /// Cells are RON files (see scenarios/README.md). Same scenario, seed and policy give the
 /// same trace, byte for byte.
 #[derive(Debug, Parser)]
-#[command(name = "rmc", version, about, long_about = None, propagate_version = true)]
+#[command(name = "rmc", version, about, long_about = None, propagate_version = true, after_help = AFTER_HELP)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
@@ -198,7 +204,7 @@ pub fn policy_by_name(name: &str) -> Result<Box<dyn Controller + Send>> {
     match Baseline::from_name(name) {
         Some(b) => Ok(b.controller()),
         None => Err(InvalidInput(format!(
-            "unknown policy \"{name}\"; choose one of: {}, checkpoint:PATH",
+            "unknown policy \"{name}\"; choose one of: {}, checkpoint:PATH, plan:FILE",
             Baseline::EVERY.map(|b| b.name()).join(", ")
         ))
         .into()),

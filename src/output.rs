@@ -46,11 +46,24 @@ pub fn read_text(path: &Path) -> Result<String> {
         .map_err(|_| InvalidInput(format!("cannot read {}: not UTF-8 text", path.display())).into())
 }
 
+/// A JSON file that does not parse, as `file:line:col: what: why`; a file that ends early (an
+/// interrupted copy or write) is said to be cut short.
+pub fn json_error(file: &Path, e: &serde_json::Error, what: &str) -> String {
+    let text = e.to_string();
+    // serde_json ends its message with " at line L column C", which the prefix now says.
+    let why = text.rsplit_once(" at line ").map_or(text.as_str(), |(why, _)| why);
+    let cut = if e.is_eof() { ": the file is cut short" } else { "" };
+    format!("{}:{}:{}: {what}: {why}{cut}", file.display(), e.line(), e.column())
+}
+
 /// The CLI's error for a saved policy that cannot be loaded: bad input (exit code 2), except a
 /// valid checkpoint whose agents did not give their policy.
 pub fn policy_error(e: LoadError<anyhow::Error>) -> anyhow::Error {
     match e {
         LoadError::Read(e) => e,
+        LoadError::NotAPolicy { file, source } => {
+            InvalidInput(json_error(&file, &source, "neither a policy nor a checkpoint")).into()
+        }
         LoadError::Policy(e) => anyhow::anyhow!("{}", e.chain()),
         e => InvalidInput(rmc_learners::chain(&e)).into(),
     }

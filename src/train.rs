@@ -59,9 +59,9 @@ pub struct EvalArgs {
     /// A run folder, or its checkpoint.json / policy.json.
     pub checkpoint: PathBuf,
     /// Scenario to evaluate on (default: the run's own).
-    #[arg(long)]
+    #[arg(long, value_name = "FILE")]
     pub scenario: Option<PathBuf>,
-    /// Episodes per policy (seeds 1..=K).
+    /// Episodes per policy (seeds 1, 2, … up to this number).
     #[arg(long, default_value_t = 20, value_parser = crate::cli::episodes_in(100_000))]
     pub episodes: u64,
     /// Print JSON.
@@ -349,8 +349,8 @@ pub fn train(args: &TrainArgs) -> Result<()> {
             let text = read_text(&ck_path)?;
             let ck: Checkpoint = serde_json::from_str(&text).map_err(|e| {
                 InvalidInput(format!(
-                    "{} is not a valid checkpoint ({e}); the run folder is unchanged",
-                    ck_path.display()
+                    "{}; the run folder is unchanged",
+                    crate::output::json_error(&ck_path, &e, "not a valid checkpoint")
                 ))
             })?;
             let mut ck = ck;
@@ -698,7 +698,19 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
             outln!("{:<10} {:>15} proven by {}", "", "", r.lower_bound_by.as_deref().unwrap_or("cp-sat"));
         }
         None => {
-            outln!("\nno reference makespan for this cell (scenarios/reference/index.json); gaps need one")
+            let (_, index) = crate::reference::index_for(&sc_path)?;
+            let index =
+                index.map_or_else(|| "the shipped reference index".to_owned(), |p| p.display().to_string());
+            let how = if sc.is_stochastic() {
+                "a cell with random processing times has none".to_owned()
+            } else {
+                format!(
+                    "`rmc optimal {} --plan OUT --index reference/index.json` makes one; a \
+                     reference/index.json serves the cells of its parent folder and below (docs/plans.md)",
+                    sc_path.display()
+                )
+            };
+            outln!("\nno gaps: no reference makespan for this cell in {index}; {how}")
         }
     }
     if let Some(r) = &search {

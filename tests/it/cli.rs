@@ -104,6 +104,7 @@ fn misuse_exits_2() {
     let srmc = "scenarios/srmc.ron";
     let cases: Vec<(Vec<&str>, &str)> = vec![
         (vec!["simulate", srmc, "--policy", "best"], "unknown policy \"best\""),
+        (vec!["simulate", srmc, "--policy", "best"], "rollout, checkpoint:PATH, plan:FILE"),
         (vec!["simulate", "does-not-exist.ron"], "cannot read does-not-exist.ron"),
         (vec!["validate", "does-not-exist.ron"], "cannot read does-not-exist.ron"),
         (vec!["inspect", "does-not-exist.ron"], "cannot read does-not-exist.ron"),
@@ -223,11 +224,20 @@ fn traces_go_into_pipes_and_devices_in_place() {
 
 #[test]
 fn every_verb_has_help() {
-    for verb in ["validate", "inspect", "simulate"] {
+    for verb in ["validate", "inspect", "simulate", "train", "eval", "optimal", "replay", "compare"] {
         let o = rmc(&[verb, "--help"]);
         assert_eq!(o.status.code(), Some(0));
-        assert!(stdout(&o).contains("Usage: rmc"), "{verb} --help");
+        assert!(stdout(&o).contains(&format!("Usage: rmc {verb}")), "{verb} --help");
     }
+    // The top-level help points to the documents a new user needs, and each of them exists.
+    let o = rmc(&["--help"]);
+    assert_eq!(o.status.code(), Some(0));
+    let help = stdout(&o);
+    for doc in ["scenarios/README.md", "scenarios/train/README.md", "docs/plans.md"] {
+        assert!(help.contains(doc), "rmc --help does not name {doc}: {help}");
+        assert!(root().join(doc).is_file(), "rmc --help names {doc}, which does not exist");
+    }
+    assert!(help.contains("Exit codes: 0 success, 1 runtime failure, 2 invalid input or usage"), "{help}");
 }
 
 #[test]

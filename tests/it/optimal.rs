@@ -229,5 +229,35 @@ fn eval_shows_the_reference_and_every_policys_gap() {
     assert_eq!(v["reference"]["best_ticks"], 837_792);
     let g = v["results"].as_array().unwrap().iter().find(|r| r["policy"] == "greedy").unwrap();
     assert!((g["gap_pct"].as_f64().unwrap() - 7.76).abs() < 0.01, "{g}");
+    // An edited cell has no reference: the report says which index it looked in and how to
+    // get one (a deterministic cell), or why there is none (random processing times).
+    let srmc = std::fs::read_to_string(root().join("scenarios/srmc.ron")).unwrap();
+    let edited = dir.join("edited.ron");
+    std::fs::write(&edited, srmc.replace("\"WP1\": Fixed(12.0)", "\"WP1\": Fixed(13.0)")).unwrap();
+    let random = dir.join("random.ron");
+    std::fs::write(&random, srmc.replace("\"WP1\": Fixed(12.0)", "\"WP1\": Uniform(11.0, 13.0)")).unwrap();
+    for (cell, says) in [
+        (
+            &edited,
+            format!(
+                "no gaps: no reference makespan for this cell in the shipped reference index; `rmc optimal {} \
+                 --plan OUT --index reference/index.json` makes one",
+                edited.display()
+            ),
+        ),
+        (
+            &random,
+            "no gaps: no reference makespan for this cell in the shipped reference index; a cell with random \
+             processing times has none"
+                .to_owned(),
+        ),
+    ] {
+        let o = rmc(&["eval", s(&run), "--scenario", s(cell), "--episodes", "1"]);
+        let (out, err) = text(&o);
+        assert_eq!(o.status.code(), Some(0), "{err}");
+        assert!(out.contains(&says), "expected {says:?} in {out}");
+        let greedy = out.lines().find(|l| l.starts_with("greedy")).unwrap();
+        assert!(greedy.trim_end().ends_with('-'), "a gap without a reference: {out}");
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }

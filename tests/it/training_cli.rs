@@ -203,6 +203,29 @@ fn a_corrupt_checkpoint_is_refused_and_kept() {
     let err = String::from_utf8_lossy(&o.stderr).into_owned();
     assert!(err.contains("not a valid checkpoint") && err.lines().count() == 1, "{err}");
     assert_eq!(read(&ck), text[..text.len() / 2], "the checkpoint was changed");
+    // Cut short at a fixed byte, inside the part that is the same in every run (the config, the
+    // policy's names): each verb reading the file names its line and column and says so.
+    std::fs::write(&ck, &text[..200]).unwrap();
+    let policy = out.join("policy.json");
+    let policy_text = read(&policy);
+    std::fs::write(&policy, &policy_text[..150]).unwrap();
+    let dir = out.to_str().unwrap();
+    let checkpoint_policy = format!("checkpoint:{dir}");
+    let mut said = String::new();
+    for args in [
+        vec!["train", "--resume", dir],
+        vec!["eval", ck.to_str().unwrap(), "--episodes", "1"],
+        vec!["eval", dir, "--episodes", "1"],
+        vec!["simulate", "scenarios/srmc.ron", "--policy", &checkpoint_policy],
+    ] {
+        let o = rmc(&args);
+        let err = String::from_utf8_lossy(&o.stderr).replace(dir, "RUN");
+        assert_eq!(o.status.code(), Some(2), "rmc {args:?}: {err}");
+        assert_eq!(err.lines().count(), 1, "rmc {args:?}: {err}");
+        said.push_str(&format!("$ rmc {}\n{err}", args.join(" ").replace(dir, "RUN")));
+    }
+    insta::assert_snapshot!("truncated-run-files", said);
+    assert_eq!(read(&ck), text[..200], "the checkpoint was changed");
     std::fs::remove_dir_all(&out).unwrap();
 }
 
