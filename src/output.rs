@@ -138,7 +138,8 @@ pub fn write_atomic_with(path: &Path, fill: impl FnOnce(&mut dyn Write) -> io::R
     }
     // On any error the temporary file is dropped, and so removed.
     let result = (|| -> io::Result<()> {
-        let mut tmp = temp_beside(&target, "")?;
+        let mut tmp =
+            temp_beside(&target, "").map_err(|e| io::Error::new(e.kind(), without_temp_name(&e)))?;
         let mut w = BufWriter::new(tmp.as_file_mut());
         fill(&mut w)?;
         w.flush()?;
@@ -176,8 +177,16 @@ pub fn check_writable(path: &Path) -> Result<()> {
     // A probe file, removed when dropped.
     match temp_beside(&target, "") {
         Ok(_) => Ok(()),
-        Err(e) => Err(InvalidInput(format!("cannot write {shown}: {e}")).into()),
+        Err(e) => Err(InvalidInput(format!("cannot write {shown}: {}", without_temp_name(&e))).into()),
     }
+}
+
+/// An error of creating a temporary file, without the temporary file's name that the
+/// `tempfile` crate appends (`… at path "/dir/.NAME.tmpXXXXXX"`): the user named the output,
+/// not the probe, and the probe no longer exists.
+fn without_temp_name(e: &io::Error) -> String {
+    let text = e.to_string();
+    text.rsplit_once(" at path \"").map_or_else(|| text.clone(), |(why, _)| why.to_owned())
 }
 
 /// Whether two paths name the same file, existing or not (by their resolved parent directory

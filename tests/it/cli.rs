@@ -117,6 +117,11 @@ fn misuse_exits_2() {
         (vec!["simulate", srmc, "--gantt", out_dir], "is a directory, expected a file path"),
         (vec!["simulate", srmc, "--trace", &slash], "is a directory, expected a file path"),
         (vec!["simulate", srmc, "--trace", "/proc/rmc-trace.jsonl"], "cannot write /proc/rmc-trace.jsonl"),
+        // The probe's temporary name is not the user's business.
+        (
+            vec!["simulate", srmc, "--trace", "/proc/rmc-trace.jsonl"],
+            "cannot write /proc/rmc-trace.jsonl: No such file or directory (os error 2)\n",
+        ),
         (vec!["simulate", srmc, "--trace", srmc], "is the scenario file"),
         (vec!["simulate", srmc, "--gantt", "./scenarios/../scenarios/srmc.ron"], "is the scenario file"),
         (vec!["simulate", srmc, "--trace", t, "--gantt", t], "both name"),
