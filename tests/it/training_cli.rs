@@ -216,7 +216,7 @@ fn a_corrupt_checkpoint_is_refused_and_kept() {
         vec!["train", "--resume", dir],
         vec!["eval", ck.to_str().unwrap(), "--episodes", "1"],
         vec!["eval", dir, "--episodes", "1"],
-        vec!["simulate", "scenarios/srmc.ron", "--policy", &checkpoint_policy],
+        vec!["simulate", "scenarios/srmc.ron", "--policy", checkpoint_policy.as_str()],
     ] {
         let o = rmc(&args);
         let err = String::from_utf8_lossy(&o.stderr).replace(dir, "RUN");
