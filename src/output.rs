@@ -46,11 +46,24 @@ pub fn read_text(path: &Path) -> Result<String> {
         .map_err(|_| InvalidInput(format!("cannot read {}: not UTF-8 text", path.display())).into())
 }
 
+/// A JSON file that does not parse, as `file:line:col: what: why`; a file that ends early (an
+/// interrupted copy or write) is said to be cut short.
+pub fn json_error(file: &Path, e: &serde_json::Error, what: &str) -> String {
+    let text = e.to_string();
+    // serde_json ends its message with " at line L column C", which the prefix now says.
+    let why = text.rsplit_once(" at line ").map_or(text.as_str(), |(why, _)| why);
+    let cut = if e.is_eof() { ": the file is cut short" } else { "" };
+    format!("{}:{}:{}: {what}: {why}{cut}", file.display(), e.line(), e.column())
+}
+
 /// The CLI's error for a saved policy that cannot be loaded: bad input (exit code 2), except a
 /// valid checkpoint whose agents did not give their policy.
 pub fn policy_error(e: LoadError<anyhow::Error>) -> anyhow::Error {
     match e {
         LoadError::Read(e) => e,
+        LoadError::NotAPolicy { file, source } => {
+            InvalidInput(json_error(&file, &source, "neither a policy nor a checkpoint")).into()
+        }
         LoadError::Policy(e) => anyhow::anyhow!("{}", e.chain()),
         e => InvalidInput(rmc_learners::chain(&e)).into(),
     }
@@ -125,7 +138,8 @@ pub fn write_atomic_with(path: &Path, fill: impl FnOnce(&mut dyn Write) -> io::R
     }
     // On any error the temporary file is dropped, and so removed.
     let result = (|| -> io::Result<()> {
-        let mut tmp = temp_beside(&target, "")?;
+        let mut tmp =
+            temp_beside(&target, "").map_err(|e| io::Error::new(e.kind(), without_temp_name(&e)))?;
         let mut w = BufWriter::new(tmp.as_file_mut());
         fill(&mut w)?;
         w.flush()?;
@@ -163,8 +177,16 @@ pub fn check_writable(path: &Path) -> Result<()> {
     // A probe file, removed when dropped.
     match temp_beside(&target, "") {
         Ok(_) => Ok(()),
-        Err(e) => Err(InvalidInput(format!("cannot write {shown}: {e}")).into()),
+        Err(e) => Err(InvalidInput(format!("cannot write {shown}: {}", without_temp_name(&e))).into()),
     }
+}
+
+/// An error of creating a temporary file, without the temporary file's name that the
+/// `tempfile` crate appends (`… at path "/dir/.NAME.tmpXXXXXX"`): the user named the output,
+/// not the probe, and the probe no longer exists.
+fn without_temp_name(e: &io::Error) -> String {
+    let text = e.to_string();
+    text.rsplit_once(" at path \"").map_or_else(|| text.clone(), |(why, _)| why.to_owned())
 }
 
 /// Whether two paths name the same file, existing or not (by their resolved parent directory
