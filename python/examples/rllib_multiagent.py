@@ -6,10 +6,14 @@ only the robot the engine asks observes and acts; every robot is paid the cell's
 each step (RLlib adds up what an agent is paid between its own turns). Observations are
 ``{"observations": features, "action_mask": mask}``, what RLlib's ``ActionMaskingTorchRLModule``
 reads, so no policy picks an infeasible move. After every training iteration the greedy
-(most probable action) joint policy plays one episode; the report says what it reached.
+(most probable action) joint policy plays one episode; the report says what it reached. With
+``--plan OUT`` the best of those episodes (the last one if none reached the target) is written
+as an rmc plan, after the engine has replayed it (``rmc.plan.save_replayed``): the replayed
+makespan is the one reported, and ``rmc simulate CELL --policy plan:OUT`` gives it again.
 
     python python/examples/rllib_multiagent.py                        # the sRMC, 20 iterations
     python python/examples/rllib_multiagent.py --scenario scenarios/grmc.ron --iterations 20
+    python python/examples/rllib_multiagent.py --plan best.plan.json --json report.json
     python python/examples/rllib_multiagent.py --smoke                # a few hundred steps, for CI
 """
 
@@ -26,6 +30,7 @@ import numpy as np
 from gymnasium import spaces
 
 import rmc.pettingzoo
+from rmc.plan import PlanRecorder, save_replayed, write_atomic
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -85,12 +90,13 @@ class RmcMultiAgentEnv(MultiAgentEnv):
         return {nxt: self._obs(nxt)}, rewards, {"__all__": False}, {"__all__": False}, {}
 
 
-def greedy_episode(modules: dict, scenario: str, reward: str, seed: int = 1) -> dict:
-    """One episode with every robot on its module's most probable feasible action."""
+def greedy_episode(modules: dict, scenario: str, reward: str, seed: int = 1) -> tuple[dict, PlanRecorder]:
+    """One episode with every robot on its module's most probable feasible action, and its moves."""
     import torch
 
     env = RmcMultiAgentEnv({"scenario": scenario, "reward": reward})
     obs, _ = env.reset(seed=seed)
+    rec = PlanRecorder(env.aec.sim.scenario, env.aec.sim.seed)
     steps = 0
     while True:
         (agent, o), = obs.items()
@@ -98,7 +104,9 @@ def greedy_episode(modules: dict, scenario: str, reward: str, seed: int = 1) -> 
         with torch.no_grad():
             logits = modules[agent].forward_inference(batch)["action_dist_inputs"][0].numpy()
         logits = np.where(o["action_mask"] > 0, logits, -np.inf)
-        obs, _, terminated, truncated, _ = env.step({agent: int(np.argmax(logits))})
+        action = int(np.argmax(logits))
+        rec.record(env.aec.sim, action)
+        obs, _, terminated, truncated, _ = env.step({agent: action})
         steps += 1
         if terminated["__all__"] or truncated["__all__"]:
             break
@@ -109,7 +117,22 @@ def greedy_episode(modules: dict, scenario: str, reward: str, seed: int = 1) -> 
         "parts_out": [t["parts_out"] for t in m["types"]],
         "makespan_s": m["makespan"] / 1000 if sim.outcome == "target_reached" else None,
         "decisions": steps,
+    }, rec
+
+
+def replayed_plan(path: str, rec: PlanRecorder, ev: dict, source: str) -> dict:
+    """Writes ``rec``'s plan to ``path`` once the engine has replayed it; what the replay gave."""
+    r = save_replayed(path, rec.plan(source=source), rec.scenario)
+    out = {
+        "path": path,
+        "outcome": r["outcome"],
+        "makespan_s": r["makespan"] / 1000 if r["outcome"] == "target_reached" else None,
+        "parts_out": r["parts_out"],
+        "moves": rec.moves,
     }
+    if (out["outcome"], out["makespan_s"]) != (ev["outcome"], ev["makespan_s"]):
+        print(f"warning: the replayed plan gave {out}, the evaluation episode {ev}", file=sys.stderr)
+    return out
 
 
 def build(scenario: str, reward: str, env_runners: int, batch: int, minibatch: int, epochs: int, seed: int):
@@ -160,11 +183,15 @@ def main(argv=None) -> int:
     ap.add_argument("--time-budget", type=float, default=0, help="stop after the iteration that passes this many seconds")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--json", help="write the report as JSON to this file")
+    ap.add_argument("--plan", help="write the best evaluation episode as an rmc plan (replayed) to this file")
     ap.add_argument("--smoke", action="store_true", help="one small iteration, asserting the env behaves")
     a = ap.parse_args(argv)
     if a.env_runners < 2:
         ap.error("--env-runners must be at least 2")
     scenario = str(Path(a.scenario).resolve())
+    for flag, out in (("--json", a.json), ("--plan", a.plan)):
+        if out and not Path(out).resolve().parent.is_dir():
+            ap.error(f"{flag} {out}: no folder {Path(out).resolve().parent}")
 
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import ray
@@ -188,12 +215,13 @@ def main(argv=None) -> int:
     started = time.perf_counter()
     algo, agents = build(scenario, a.reward, a.env_runners, a.batch, min(a.batch, 128), 2 if a.smoke else 10, a.seed)
     history = []
+    best = None  # (makespan_s, iteration, env_steps, evaluation, its moves), the best so far
     try:
         for i in range(1, a.iterations + 1):
             result = algo.train()
             er = result.get("env_runners", {})
             modules = {ag: algo.get_module(ag) for ag in agents}
-            ev = greedy_episode(modules, scenario, a.reward)
+            ev, rec = greedy_episode(modules, scenario, a.reward)
             row = {
                 "iteration": i,
                 "env_steps": int(er.get("num_env_steps_sampled_lifetime") or 0),
@@ -204,16 +232,27 @@ def main(argv=None) -> int:
             }
             history.append(row)
             print(json.dumps(row), flush=True)
+            key = ev["makespan_s"] if ev["makespan_s"] is not None else float("inf")
+            if best is None or key < best[0] or (best[0] == float("inf") and key == best[0]):
+                best = (key, i, row["env_steps"], ev, rec)
             if a.time_budget and row["wall_s"] >= a.time_budget:
                 break
     finally:
         algo.stop()
         ray.shutdown()
+    plan = None
+    if a.plan:
+        _, i, steps, ev, rec = best
+        source = f"rllib ppo, a policy per robot, seed {a.seed}: greedy evaluation after iteration {i} ({steps} env steps)"
+        plan = dict(replayed_plan(a.plan, rec, ev, source), iteration=i, env_steps=steps)
+        print(f"plan: {json.dumps(plan)}", flush=True)
     if a.smoke:
         last = history[-1]
         assert last["env_steps"] and last["env_steps"] >= 256, last
         assert last["greedy"]["decisions"] > 0, last
         print(f"smoke ok: {last['env_steps']} env steps on {a.env_runners} env runners, greedy episode {last['greedy']}")
+        if a.json:
+            write_atomic(a.json, json.dumps({"smoke": True, "last": last, "plan": plan}, indent=1) + "\n")
         return 0
     reached = [h for h in history if h["greedy"]["makespan_s"] is not None]
     report = {
@@ -225,14 +264,16 @@ def main(argv=None) -> int:
         "env_steps": history[-1]["env_steps"],
         "wall_s": history[-1]["wall_s"],
         "first_greedy_at_target": reached[0] if reached else None,
-        "best_makespan_s": min((h["greedy"]["makespan_s"] for h in reached), default=None),
+        # With --plan, the engine's replay of the best episode's plan.
+        "best_makespan_s": plan["makespan_s"] if plan else min((h["greedy"]["makespan_s"] for h in reached), default=None),
+        "plan": plan,
         "last": history[-1],
         "history": history,
     }
     text = json.dumps(report, indent=1)
     print(text)
     if a.json:
-        Path(a.json).write_text(text + "\n")
+        write_atomic(a.json, text + "\n")
     return 0
 
 

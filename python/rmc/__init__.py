@@ -7,7 +7,8 @@ Core bindings (compiled, in :mod:`rmc._rmc`):
 - :class:`Sim` -- the stepping API (``reset``, ``step``, ``action_mask``, ``observation``,
   ``graph``, ``metrics``, ``trace_jsonl``).
 - :func:`policy` -- a baseline (``random``, ``fifo``, ``greedy``); :func:`load_policy` -- a
-  policy learned by ``rmc train``.
+  policy learned by ``rmc train``; :func:`load_plan` -- a plan replayed (:mod:`rmc.plan`
+  records and writes them).
 
 Environments:
 
@@ -29,6 +30,7 @@ from rmc._rmc import (
     Sim,
     __version__,
     episode_seed,
+    load_plan,
     load_policy,
     policy,
 )
@@ -43,6 +45,7 @@ __all__ = [
     "CellEnv",
     "__version__",
     "episode_seed",
+    "load_plan",
     "load_policy",
     "policy",
 ]

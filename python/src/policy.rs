@@ -7,7 +7,7 @@ use std::sync::Mutex;
 
 use pyo3::exceptions::{PyIOError, PyValueError};
 use pyo3::prelude::*;
-use rmc_engine::{Action, Baseline, Controller};
+use rmc_engine::{Action, Baseline, Controller, Plan, PlanPolicy};
 use rmc_learners::policy::policy_from_json;
 use rmc_learners::{LearnedPolicy, LoadError};
 
@@ -90,7 +90,14 @@ impl PyPolicy {
                 c.episode = core.episode;
                 while let Some(dp) = core.sim.decision() {
                     let a = c.ctl.decide(&core.sim, &dp);
+                    if let Some(m) = c.ctl.failure() {
+                        return Err(PyValueError::new_err(format!("policy {}: {m}", self.name)));
+                    }
                     core.apply(a).map_err(|e| PyValueError::new_err(format!("policy {}: {e}", self.name)))?;
+                }
+                c.ctl.end(&core.sim);
+                if let Some(m) = c.ctl.failure() {
+                    return Err(PyValueError::new_err(format!("policy {}: {m}", self.name)));
                 }
                 Ok(core.done().map_or_else(|| "time_limit".to_owned(), |r| r.to_string()))
             })
@@ -130,4 +137,17 @@ pub fn load_policy(path: PathBuf, scenario: PyScenario) -> PyResult<PyPolicy> {
     })?;
     let ctl = LearnedPolicy::new(&policy, &scenario.inner).map_err(|e| bad(e.chain()))?;
     Ok(PyPolicy::new(format!("checkpoint:{}", path.display()), Box::new(ctl)))
+}
+
+/// A plan (docs/plans.md) for `scenario` as a policy: the engine's replay of it, as
+/// `--policy plan:FILE` does. A plan that cannot be followed makes `run` raise `ValueError`
+/// naming the robot, the instant and the move; a bad file raises naming file:line:col.
+#[pyfunction]
+pub fn load_plan(path: PathBuf, scenario: PyScenario) -> PyResult<PyPolicy> {
+    let shown = path.display().to_string();
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| PyIOError::new_err(format!("cannot read {shown}: {e}")))?;
+    let plan = Plan::from_json(&text, &shown, &scenario.inner).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let ctl = PlanPolicy::new(plan, &scenario.inner);
+    Ok(PyPolicy::new(format!("plan:{shown}"), Box::new(ctl)))
 }

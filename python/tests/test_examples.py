@@ -1,12 +1,14 @@
-"""The examples' smoke modes: SB3-contrib MaskablePPO on rmc/Cell-v0, RLlib PPO per robot."""
+"""The examples' smoke modes: SB3-contrib MaskablePPO on rmc/Cell-v0, RLlib PPO per robot, and
+the plans they write replayed by `rmc simulate --policy plan:` to the makespan they report."""
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
 
-from conftest import ROOT, extra
+from conftest import ROOT, extra, run_rmc
 
 EXAMPLES = ROOT / "python" / "examples"
 
@@ -18,18 +20,44 @@ def run_example(name: str, *args: str) -> subprocess.CompletedProcess:
     )
 
 
-def test_sb3_maskable_ppo_smoke():
+def assert_plan_replays(rmc_bin, plan_path, report: dict, evaluation: dict) -> None:
+    """The example's plan, replayed by the `rmc` binary, ends as the example reported: the
+    replay's outcome and makespan, which are those of the evaluation episode it recorded."""
+    plan = json.loads(plan_path.read_text())
+    assert plan["format"] == "rmc-plan" and plan["timing"] == "exact" and plan["scenario"] == "srmc", plan
+    moves = sum(len(r["moves"]) for r in plan["robots"])
+    assert moves == report["moves"] and moves > 0, (moves, report)
+    p = run_rmc(rmc_bin, "simulate", str(ROOT / "scenarios" / "srmc.ron"), "--policy", f"plan:{plan_path}", "--json")
+    assert p.returncode == 0, p.stderr
+    m = json.loads(p.stdout)["episodes"][0]["metrics"]
+    assert plan["makespan"] == m["makespan"], (plan["makespan"], m["makespan"])
+    assert report["outcome"] == m["outcome"] == evaluation["outcome"], (report, m["outcome"], evaluation)
+    shown = m["makespan"] / 1000 if m["outcome"] == "target_reached" else None
+    assert report["makespan_s"] == shown == evaluation["makespan_s"], (report, shown, evaluation)
+    assert report["parts_out"] == [t["parts_out"] for t in m["types"]] == evaluation["parts_out"], report
+
+
+def test_sb3_maskable_ppo_smoke(rmc_bin, tmp_path):
     extra("sb3_contrib")
-    p = run_example("sb3_maskable_ppo.py", "--smoke")
+    plan, out = tmp_path / "sb3.plan.json", tmp_path / "sb3.json"
+    p = run_example("sb3_maskable_ppo.py", "--smoke", "--plan", str(plan), "--json", str(out))
     assert p.returncode == 0, p.stderr[-3000:]
     assert "smoke ok: 256 training steps" in p.stdout, p.stdout
+    assert "warning" not in p.stderr, p.stderr[-3000:]
+    report = json.loads(out.read_text())
+    assert_plan_replays(rmc_bin, plan, report["plan"], report["evaluation"])
 
 
-def test_rllib_multiagent_smoke():
+def test_rllib_multiagent_smoke(rmc_bin, tmp_path):
     extra("ray.rllib")
-    p = run_example("rllib_multiagent.py", "--smoke")
+    plan, out = tmp_path / "rllib.plan.json", tmp_path / "rllib.json"
+    p = run_example("rllib_multiagent.py", "--smoke", "--plan", str(plan), "--json", str(out))
     assert p.returncode == 0, p.stderr[-3000:]
     assert "smoke ok" in p.stdout and "on 2 env runners" in p.stdout, p.stdout
+    assert "warning: the replayed plan" not in p.stderr, p.stderr[-3000:]
+    report = json.loads(out.read_text())
+    assert report["plan"]["iteration"] == 1, report["plan"]
+    assert_plan_replays(rmc_bin, plan, report["plan"], report["last"]["greedy"])
 
 
 def test_rllib_adapter_turns_follow_the_engine():
