@@ -147,7 +147,8 @@ pub fn load_plan(path: PathBuf, scenario: PyScenario) -> PyResult<PyPolicy> {
     let shown = path.display().to_string();
     let text = std::fs::read_to_string(&path)
         .map_err(|e| PyIOError::new_err(format!("cannot read {shown}: {e}")))?;
-    let plan = Plan::from_json(&text, &shown, &scenario.inner).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let plan =
+        Plan::from_json(&text, &shown, &scenario.inner).map_err(|e| PyValueError::new_err(e.to_string()))?;
     let ctl = PlanPolicy::new(plan, &scenario.inner);
     Ok(PyPolicy::new(format!("plan:{shown}"), Box::new(ctl)))
 }
