@@ -120,6 +120,9 @@ def main(argv=None) -> int:
     ap.add_argument("--n-envs", type=int, default=8)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--eval-every", type=int, default=16_384, help="env steps between evaluations")
+    ap.add_argument(
+        "--time-budget", type=float, default=0, help="stop after this many seconds (with one last evaluation)"
+    )
     ap.add_argument("--until-target", action="store_true", help="stop once the policy reaches the target (default: the whole budget)")
     ap.add_argument("--json", help="write the report as JSON to this file")
     ap.add_argument("--plan", help="write the best evaluation episode as an rmc plan (replayed) to this file")
@@ -162,9 +165,11 @@ def main(argv=None) -> int:
                 if self.first_train is None and info.get("outcome") == "target_reached":
                     self.first_train = {"steps": self.num_timesteps, "episodes": self.episodes, "wall_s": round(wall, 1)}
                     print(f"first training episode at the target: {self.first_train}", flush=True)
-            if self.num_timesteps < self.next_eval:
+            over = bool(a.time_budget) and wall >= a.time_budget
+            if self.num_timesteps < self.next_eval and not over:
                 return True
-            self.next_eval += a.eval_every
+            if self.num_timesteps >= self.next_eval:
+                self.next_eval += a.eval_every
             r, rec = evaluate(self.model, a.scenario, a.reward, seed=1)
             r.update(steps=self.num_timesteps, wall_s=round(time.perf_counter() - self.started, 1))
             self.evals.append(r)
@@ -179,7 +184,7 @@ def main(argv=None) -> int:
                     self.best_rec = (r, rec)
                 if a.until_target:
                     return False
-            return True
+            return not over
 
     venv = make_venv(a.scenario, a.reward, a.n_envs, a.seed)
     model = MaskablePPO("MlpPolicy", venv, n_steps=256, batch_size=256, seed=a.seed, device="cpu", verbose=0)
@@ -201,6 +206,7 @@ def main(argv=None) -> int:
         "n_envs": a.n_envs,
         "torch_threads": torch.get_num_threads(),
         "steps": model.num_timesteps,
+        "time_budget_s": a.time_budget or None,
         "wall_s": wall,
         "training_episodes": cb.episodes,
         "first_training_episode_at_target": cb.first_train,
