@@ -33,7 +33,8 @@ def test_recorded_plan_is_the_clis_plan_of_the_run_and_replays_to_its_end(rmc_bi
     sc = rmc.Scenario.from_file(path)
     rec, sim = record(sc, policy, seed)
     ours = tmp_path / "py.plan.json"
-    replayed = save_replayed(ours, rec.plan(), sc)
+    # The source the CLI writes, so that the two files can be compared byte for byte.
+    replayed = save_replayed(ours, rec.plan(source=f"rmc simulate --policy {policy} --seed {seed}"), sc)
     m = sim.metrics()
     assert (replayed["outcome"], replayed["makespan"]) == (sim.outcome, m["makespan"])
     assert replayed["parts_out"] == [t["parts_out"] for t in m["types"]]
@@ -61,7 +62,7 @@ def test_load_plan_names_the_file_and_what_is_wrong(tmp_path):
     sc = rmc.Scenario.from_file(SCENARIOS / "srmc.ron")
     bad = tmp_path / "syntax.plan.json"
     bad.write_text('{"format": "rmc-plan",\n  "version": 1,,\n}\n')
-    with pytest.raises(ValueError, match=r"syntax\.plan\.json:2:15"):
+    with pytest.raises(ValueError, match=r"syntax\.plan\.json:2:16: key must be a string$"):
         rmc.load_plan(bad, sc)
     grmc = rmc.Scenario.from_file(SCENARIOS / "grmc.ron")
     other = tmp_path / "grmc.plan.json"
