@@ -69,3 +69,17 @@ def test_load_plan_names_the_file_and_what_is_wrong(tmp_path):
     save_replayed(other, record(grmc, "greedy", 1)[0].plan(), grmc)
     with pytest.raises(ValueError, match='grmc.plan.json: the plan is for scenario "grmc", not "srmc"'):
         replay(other, sc)
+
+
+PLANS = sorted((SCENARIOS.parent / "docs" / "results").glob("python-*.plan.json"))
+
+
+@pytest.mark.parametrize("path", PLANS, ids=[p.name for p in PLANS])
+def test_the_examples_plans_in_results_replay_to_their_makespans(rmc_bin, path):
+    # RESULTS.md's "From Python" rows: the plans the examples wrote, replayed by the CLI.
+    plan = json.loads(path.read_text())
+    cell = SCENARIOS / f"{plan['scenario']}.ron"
+    p = run_rmc(rmc_bin, "simulate", str(cell), "--policy", f"plan:{path}", "--json")
+    assert p.returncode == 0, p.stderr
+    m = json.loads(p.stdout)["episodes"][0]["metrics"]
+    assert (m["outcome"], m["makespan"]) == ("target_reached", plan["makespan"]), (path.name, m["makespan"])
