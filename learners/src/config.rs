@@ -250,6 +250,7 @@ const CONFIG_WORDS: &syntax::Words = &[
     ("CurriculumConfig", "`curriculum`"),
     ("ImitateConfig", "`imitate`"),
     ("Expert", "imitate expert"),
+    ("IterateConfig", "`imitate.iterate`"),
     ("AgentsMode", "agents mode"),
     ("OptimizerSpec", "optimizer"),
     ("GmVariant", "gm variant"),
@@ -544,6 +545,29 @@ impl TrainConfig {
                 vec![F("imitate"), F("lr")],
                 format!("imitate.lr is {}; it must be a finite number > 0", im.lr),
             );
+            if let Some(it) = &im.iterate {
+                let at = |f: &'static str| vec![F("imitate"), F("iterate"), F(f)];
+                need(
+                    it.iterations <= 100,
+                    at("iterations"),
+                    format!("imitate.iterate.iterations is {}; it must be at most 100", it.iterations),
+                );
+                need(
+                    (1..=10_000_000).contains(&it.budget),
+                    at("budget"),
+                    format!("imitate.iterate.budget is {}; it must be in 1..=10000000", it.budget),
+                );
+                need(
+                    it.width != Some(0),
+                    at("width"),
+                    "imitate.iterate.width is 0; it must be at least 1".into(),
+                );
+                need(
+                    it.fits <= 1000,
+                    at("fits"),
+                    format!("imitate.iterate.fits is {}; it must be at most 1000", it.fits),
+                );
+            }
         }
         if let Some(b) = &self.keep_best {
             need(b.every > 0, vec![F("keep_best"), F("every")], "keep_best.every must be > 0".into());

@@ -4,6 +4,11 @@
 //! learner's own episodes labelled by the expert, so that learning starts from the baseline it
 //! must beat instead of from chance.
 //!
+//! Optionally followed by expert iteration (`iterate`): the pilot search over the learner's
+//! own policy ([`crate::search::pilot_actions`]) finds a schedule better than the policy's, the
+//! actors are fitted to the search's decisions until they take them all, and the search runs
+//! again over the new policy; the best policy of the iterations is kept.
+//!
 //! The expert decides within the learner's action mask (the wait rule applied), so every
 //! label is an action the learner may take: `rollout` scores only the allowed options, and a
 //! rule whose choice is masked gives way to `greedy`'s, then to the first allowed action.
@@ -17,11 +22,15 @@ use rmc_engine::{
     policy, Action, Baseline, Controller, DecisionPoint, EndReason, ObsLayout, Scenario, Sim, SimConfig,
 };
 
-use crate::agent::Agent;
+use crate::agent::{Agent, AgentState};
 use crate::best;
 use crate::config::{AgentsMode, WaitRule};
 use crate::nn::{self, Batch, Group, LossCoefs, Optimizer, OptimizerSpec, Result};
-use crate::train::{agent_of, episode_seed, observe, restrict_wait, to_action};
+use crate::policy::LearnedPolicy;
+use crate::search::{self, PilotConfig};
+use crate::train::{
+    action_lists, agent_of, episode_seed, observe, restrict_wait, to_action, PolicyFile, POLICY_VERSION,
+};
 
 /// Whose decisions the agents imitate.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -56,12 +65,60 @@ pub struct ImitateConfig {
     pub epochs: usize,
     /// Learning rate of the imitation's own Adam optimizer.
     pub lr: f32,
+    /// Expert iteration after the imitation of the expert (none unless given).
+    pub iterate: Option<IterateConfig>,
 }
 
 impl Default for ImitateConfig {
     fn default() -> Self {
-        ImitateConfig { expert: Expert::Rollout, episodes: 16, rounds: 4, epochs: 300, lr: 3e-3 }
+        ImitateConfig { expert: Expert::Rollout, episodes: 16, rounds: 4, epochs: 300, lr: 3e-3, iterate: None }
     }
+}
+
+/// Expert iteration: search over the policy, imitate the search, repeat.
+///
+/// Each iteration runs the pilot search (with the policy as its base policy, trying only the
+/// actions the policy may take) on the imitation's episodes (one on a deterministic cell,
+/// `episodes` on a stochastic one, the same seeds every iteration), then fits the actors to
+/// the decisions of the schedules it found, `epochs` passes at a time, until they take every
+/// one of them or `fits` fits are made. An iteration whose search improves on no episode ends
+/// the iterations. The policy of the iterations with the shortest mean makespan (of its own
+/// episodes, all reaching the target) is the one kept.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct IterateConfig {
+    /// Iterations at most.
+    pub iterations: u64,
+    /// Completions each search may simulate, per episode.
+    pub budget: u64,
+    /// Moves the search tries at a decision besides its schedule's own, the most probable
+    /// first; `None`: every allowed move.
+    pub width: Option<usize>,
+    /// Fits per iteration at most.
+    pub fits: u64,
+}
+
+impl Default for IterateConfig {
+    fn default() -> Self {
+        IterateConfig { iterations: 10, budget: 2_000, width: None, fits: 20 }
+    }
+}
+
+/// One iteration of expert iteration.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct IterationStats {
+    /// Mean makespan of the policy's own episodes before the iteration's fit, seconds (`None`
+    /// when one of them did not reach the target).
+    pub policy_makespan_s: Option<f64>,
+    /// Mean makespan of the schedules the searches found, seconds (`None` as above).
+    pub search_makespan_s: Option<f64>,
+    /// Completions the searches simulated.
+    pub rollouts: u64,
+    /// Decisions labelled (the schedules' decisions), fits made, and how many labels the
+    /// policy still took differently after the last fit.
+    pub decisions: u64,
+    pub fits: u64,
+    pub disagreements: u64,
 }
 
 /// What the imitation did, per round (round 0 is the expert's own episodes).
@@ -72,6 +129,9 @@ pub struct Imitation {
     pub rounds: Vec<RoundStats>,
     /// Each agent's cross-entropy after the last fit.
     pub losses: Vec<f32>,
+    /// Expert iteration's iterations, when it ran.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub iterations: Vec<IterationStats>,
 }
 
 /// One round of recording.
@@ -326,7 +386,175 @@ pub fn imitate(
             *loss = fit(agent, demo, opt, cfg.epochs)?;
         }
     }
-    Ok(Imitation { expert: expert.name().into(), rounds, losses })
+    let iterations = match &cfg.iterate {
+        Some(it) => iterate(agents, sc, mode, wait, cfg, it, seed, &mut opts, &mut losses)?,
+        None => Vec::new(),
+    };
+    Ok(Imitation { expert: expert.name().into(), rounds, losses, iterations })
+}
+
+/// The policy file of `agents` on `sc`, as the trainer writes it.
+fn policy_file(agents: &[Agent], sc: &Scenario, mode: AgentsMode, wait: WaitRule) -> Result<PolicyFile> {
+    Ok(PolicyFile {
+        version: POLICY_VERSION,
+        mode,
+        wait,
+        scenario_name: sc.name().to_owned(),
+        obs_features: ObsLayout::new(sc).names().to_vec(),
+        actions: action_lists(sc),
+        agents: agents.iter().map(Agent::state).collect::<Result<Vec<_>>>()?,
+    })
+}
+
+/// Mean makespan (seconds) of `ticks`, one per episode, when every episode reached the target.
+fn mean_seconds(ticks: &[Option<rmc_engine::Tick>]) -> Option<f64> {
+    let total: Option<f64> = ticks.iter().map(|t| t.map(rmc_engine::time::ticks_to_seconds)).sum();
+    total.filter(|_| !ticks.is_empty()).map(|t| t / ticks.len() as f64)
+}
+
+/// Appends to `demos` the decisions of the schedule `acts` (one action per decision from the
+/// reset) on episode `seed` of `sc`, observed and masked as the learner sees them.
+#[allow(clippy::too_many_arguments)]
+fn record_schedule(
+    demos: &mut [Demo],
+    sc: &Arc<Scenario>,
+    layout: &ObsLayout,
+    mode: AgentsMode,
+    wait: WaitRule,
+    n_actions: &[usize],
+    seed: u64,
+    acts: &[Action],
+) -> Result<()> {
+    let mut sim = Sim::new(Arc::clone(sc), SimConfig::default());
+    let mut status = sim.reset(seed).status;
+    let mut check = SafetyCheck::default();
+    let (mut obs, mut mask) = (Vec::new(), Vec::new());
+    for &act in acts {
+        let rmc_engine::Status::Decide(dp) = status else { break };
+        let a = agent_of(mode, dp.robot);
+        let n = n_actions[a];
+        observe(&sim, layout, mode, n, &mut obs, &mut mask);
+        restrict_wait(wait, &sim, &mut check, &mut mask);
+        let label = match act {
+            Action::Move(i) => i as u32,
+            Action::Wait => n as u32 - 1,
+        };
+        if mask.get(label as usize) == Some(&0.0) {
+            let d = &mut demos[a];
+            d.obs.extend_from_slice(&obs);
+            d.mask.extend_from_slice(&mask);
+            d.actions.push(label);
+        }
+        status = sim.step(act)?.status;
+    }
+    Ok(())
+}
+
+/// Labels of `demos` that the agents' most probable actions differ from.
+fn disagreements(agents: &[Agent], demos: &[Demo]) -> u64 {
+    let mut out = 0;
+    for (agent, d) in agents.iter().zip(demos) {
+        let (od, na) = (agent.obs_dim, agent.n_actions);
+        for (j, &label) in d.actions.iter().enumerate() {
+            let obs = &d.obs[j * od..(j + 1) * od];
+            let mask = &d.mask[j * na..(j + 1) * na];
+            if most_probable(agent, obs, mask) != Some(label) {
+                out += 1;
+            }
+        }
+    }
+    out
+}
+
+/// Expert iteration (see [`IterateConfig`]); leaves in `agents` the best policy of the
+/// iterations. Deterministic: the search and the fits draw nothing at random.
+#[allow(clippy::too_many_arguments)]
+fn iterate(
+    agents: &mut [Agent],
+    sc: &Arc<Scenario>,
+    mode: AgentsMode,
+    wait: WaitRule,
+    cfg: &ImitateConfig,
+    it: &IterateConfig,
+    seed: u64,
+    opts: &mut [Optimizer],
+    losses: &mut [f32],
+) -> Result<Vec<IterationStats>> {
+    let layout = ObsLayout::new(sc);
+    let n_actions: Vec<usize> = agents.iter().map(|a| a.n_actions).collect();
+    let episodes = if sc.is_stochastic() { cfg.episodes } else { 1 };
+    // Seeds of their own, apart from the imitation rounds' (at most 101 of them).
+    let seeds: Vec<u64> = (0..episodes).map(|k| episode_seed(seed, usize::MAX - 101, k)).collect();
+    let search_cfg = PilotConfig { budget: it.budget, width: it.width, wait: true };
+    let mut stats = Vec::new();
+    let mut kept: Option<(f64, Vec<AgentState>)> = None;
+    let mut keep = |agents: &[Agent], mean: Option<f64>| -> Result<()> {
+        if let Some(m) = mean {
+            if kept.as_ref().is_none_or(|(k, _)| m < *k) {
+                kept = Some((m, agents.iter().map(Agent::state).collect::<Result<Vec<_>>>()?));
+            }
+        }
+        Ok(())
+    };
+    for _ in 0..it.iterations {
+        let file = policy_file(agents, sc, mode, wait)?;
+        let mut demos: Vec<Demo> = agents.iter().map(|_| Demo::default()).collect();
+        let (mut own, mut found, mut rollouts, mut improved) = (Vec::new(), Vec::new(), 0, false);
+        for &s in &seeds {
+            let (res, acts, best) = search::pilot_actions(&file, sc, s, search_cfg)?;
+            own.push((res.base.0 == EndReason::TargetReached).then_some(res.base.1));
+            found.push(best);
+            rollouts += res.rollouts;
+            improved |= !res.improvements.is_empty();
+            if best.is_some() {
+                record_schedule(&mut demos, sc, &layout, mode, wait, &n_actions, s, &acts)?;
+            }
+        }
+        let policy_makespan_s = mean_seconds(&own);
+        keep(agents, policy_makespan_s)?;
+        let decisions = demos.iter().map(|d| d.actions.len() as u64).sum();
+        let mut st = IterationStats {
+            policy_makespan_s,
+            search_makespan_s: mean_seconds(&found),
+            rollouts,
+            decisions,
+            fits: 0,
+            disagreements: 0,
+        };
+        if !improved {
+            stats.push(st);
+            break;
+        }
+        st.disagreements = disagreements(agents, &demos);
+        while st.disagreements > 0 && st.fits < it.fits {
+            for ((agent, demo), (opt, loss)) in
+                agents.iter_mut().zip(&demos).zip(opts.iter_mut().zip(losses.iter_mut()))
+            {
+                *loss = fit(agent, demo, opt, cfg.epochs)?;
+            }
+            st.fits += 1;
+            st.disagreements = disagreements(agents, &demos);
+        }
+        stats.push(st);
+    }
+    // The last fit's policy, measured on its own episodes.
+    let file = policy_file(agents, sc, mode, wait)?;
+    let mut ctl = LearnedPolicy::new(&file, sc)?;
+    let mut sim = Sim::new(Arc::clone(sc), SimConfig::default());
+    let mut last = Vec::new();
+    for &s in &seeds {
+        let end = policy::run(&mut sim, s, &mut ctl)?;
+        last.push((end == EndReason::TargetReached).then(|| sim.metrics().makespan));
+    }
+    let last = mean_seconds(&last);
+    if let Some((m, states)) = kept {
+        if last.is_none_or(|l| m < l) {
+            for (agent, state) in agents.iter_mut().zip(&states) {
+                *agent = Agent::from_state(state)?;
+            }
+        }
+    }
+    Ok(stats)
 }
 
 /// `epochs` full-batch steps of the actor on the cross-entropy of the demo's actions; returns

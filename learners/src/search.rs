@@ -250,48 +250,8 @@ pub fn pilot(
     let mut ctl = LearnedPolicy::new(policy, sc)?;
     let mut root = Sim::new(Arc::clone(sc), SimConfig::default());
     let start = root.reset(seed).status;
-    let mut best_acts = Vec::new();
-    let base = complete(&mut root.clone(), start, &mut ctl, &mut best_acts)?;
-    let mut best = finished(base);
-    let mut out = PilotResult { rollouts: 0, passes: 0, base, best: None, improvements: Vec::new() };
-    while out.rollouts < config.budget {
-        out.passes += 1;
-        let mut improved = false;
-        let mut sim = root.clone();
-        let mut status = start;
-        let mut d = 0;
-        while let Status::Decide(dp) = status {
-            let own = best_acts[d];
-            let ranked = ctl.ranked(&sim, &dp);
-            let moves = ranked.iter().filter(|a| matches!(a, Action::Move(_)));
-            let mut options: Vec<Action> = moves.take(config.width.unwrap_or(usize::MAX)).copied().collect();
-            if config.wait && ranked.contains(&Action::Wait) {
-                options.push(Action::Wait);
-            }
-            for a in options.into_iter().filter(|&a| a != own) {
-                if out.rollouts >= config.budget {
-                    break;
-                }
-                out.rollouts += 1;
-                let mut copy = sim.clone();
-                let mut acts = vec![a];
-                let next = copy.step(a)?.status;
-                let Some(m) = finished(complete(&mut copy, next, &mut ctl, &mut acts)?) else { continue };
-                if best.is_none_or(|b| m < b) {
-                    best = Some(m);
-                    best_acts.truncate(d);
-                    best_acts.extend(acts);
-                    out.improvements.push((out.rollouts, m));
-                    improved = true;
-                }
-            }
-            status = sim.step(best_acts[d])?.status;
-            d += 1;
-        }
-        if !improved {
-            break;
-        }
-    }
+    let (mut out, best_acts) = walk(&mut ctl, &root, start, config, LearnedPolicy::ranked)?;
+    let best = out.improvements.last().map(|&(_, m)| m).or(finished(out.base));
     if let Some(m) = best {
         // The schedule's moves, from one more replay of its actions.
         let mut sim = root.clone();
@@ -321,4 +281,78 @@ pub fn pilot(
         out.best = Some((m, plan_of(sc, seed, &moves, Some(m), &source)));
     }
     Ok(out)
+}
+
+/// The pilot method's walks from `start` on `root` (see [`pilot`]), with `rank` giving the
+/// options at a decision, the most probable first: what was searched, with `best` left
+/// `None`, and the best schedule's actions, one per decision from the start.
+fn walk(
+    ctl: &mut LearnedPolicy,
+    root: &Sim,
+    start: Status,
+    config: PilotConfig,
+    rank: fn(&mut LearnedPolicy, &Sim, &DecisionPoint) -> Vec<Action>,
+) -> Result<(PilotResult, Vec<Action>), LearnError> {
+    let mut best_acts = Vec::new();
+    let base = complete(&mut root.clone(), start, ctl, &mut best_acts)?;
+    let mut best = finished(base);
+    let mut out = PilotResult { rollouts: 0, passes: 0, base, best: None, improvements: Vec::new() };
+    while out.rollouts < config.budget {
+        out.passes += 1;
+        let mut improved = false;
+        let mut sim = root.clone();
+        let mut status = start;
+        let mut d = 0;
+        while let Status::Decide(dp) = status {
+            let own = best_acts[d];
+            let ranked = rank(ctl, &sim, &dp);
+            let moves = ranked.iter().filter(|a| matches!(a, Action::Move(_)));
+            let mut options: Vec<Action> = moves.take(config.width.unwrap_or(usize::MAX)).copied().collect();
+            if config.wait && ranked.contains(&Action::Wait) {
+                options.push(Action::Wait);
+            }
+            for a in options.into_iter().filter(|&a| a != own) {
+                if out.rollouts >= config.budget {
+                    break;
+                }
+                out.rollouts += 1;
+                let mut copy = sim.clone();
+                let mut acts = vec![a];
+                let next = copy.step(a)?.status;
+                let Some(m) = finished(complete(&mut copy, next, ctl, &mut acts)?) else { continue };
+                if best.is_none_or(|b| m < b) {
+                    best = Some(m);
+                    best_acts.truncate(d);
+                    best_acts.extend(acts);
+                    out.improvements.push((out.rollouts, m));
+                    improved = true;
+                }
+            }
+            status = sim.step(best_acts[d])?.status;
+            d += 1;
+        }
+        if !improved {
+            break;
+        }
+    }
+    Ok((out, best_acts))
+}
+
+/// The pilot method as an expert for training (expert iteration): like [`pilot`], but every
+/// option tried is one the policy may take under its own wait rule
+/// ([`LearnedPolicy::ranked_as_trained`]), so that the schedule can be imitated. Returns what
+/// was searched (`best` without a plan: `None`) and the best schedule's actions, one per
+/// decision from the start, with its makespan (`None` when no schedule reached the target).
+pub fn pilot_actions(
+    policy: &PolicyFile,
+    sc: &Arc<Scenario>,
+    seed: u64,
+    config: PilotConfig,
+) -> Result<(PilotResult, Vec<Action>, Option<Tick>), LearnError> {
+    let mut ctl = LearnedPolicy::new(policy, sc)?;
+    let mut root = Sim::new(Arc::clone(sc), SimConfig::default());
+    let start = root.reset(seed).status;
+    let (out, acts) = walk(&mut ctl, &root, start, config, LearnedPolicy::ranked_as_trained)?;
+    let best = out.improvements.last().map(|&(_, m)| m).or(finished(out.base));
+    Ok((out, acts, best))
 }

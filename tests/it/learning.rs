@@ -334,6 +334,65 @@ fn imitating_the_rollout_is_deterministic_and_dagger_stops_once_the_learner_agre
 }
 
 #[test]
+fn expert_iteration_is_deterministic_and_its_policy_makes_the_searched_schedule() {
+    let sc = scenario("tests/data/cells/grmc3.ron");
+    let iterate = rmc_learners::imitate::IterateConfig { iterations: 3, budget: 300, ..Default::default() };
+    let cfg = TrainConfig {
+        scenario: "grmc3.ron".into(),
+        episodes: 4,
+        n_envs: 2,
+        wait: WaitRule::Always,
+        imitate: Some(ImitateConfig { epochs: 200, iterate: Some(iterate), ..Default::default() }),
+        ..TrainConfig::default_srmc()
+    };
+    let run = |cfg: TrainConfig| {
+        let mut t = Trainer::new(cfg, Arc::clone(&sc)).unwrap();
+        let imitation = t.imitation().expect("no imitation ran").clone();
+        let first = t.best_eval().expect("the iterated policy was not evaluated").clone();
+        let mut m = Mem::default();
+        while !t.finished() {
+            t.tick(&mut m).unwrap();
+        }
+        (imitation, first, m.lines, serde_json::to_string(&t.policy().unwrap()).unwrap())
+    };
+    let (ia, fa, la, pa) = run(cfg.clone());
+    let (ib, fb, lb, pb) = run(cfg.clone());
+    assert_eq!(ia, ib, "two expert iterations differ");
+    assert_eq!(fa, fb);
+    assert_eq!(la, lb, "two training curves after the same iterations differ");
+    assert_eq!(pa, pb);
+    let its = &ia.iterations;
+    assert!(!its.is_empty() && its.len() <= 3, "{its:?}");
+    // The first search runs over the imitated policy, which makes the rollout's schedule; the
+    // search never ends worse than its base.
+    let rollout_s = baseline_seconds(&sc, rmc_engine::Baseline::Rollout);
+    assert_eq!(its[0].policy_makespan_s, Some(rollout_s), "{its:?}");
+    for it in its {
+        let (p, s) = (it.policy_makespan_s.unwrap(), it.search_makespan_s.unwrap());
+        assert!(s <= p, "the search ended worse than its base: {it:?}");
+    }
+    // An iteration whose fit took every decision of the schedule leaves a policy that makes
+    // the searched schedule: the next search's base.
+    for w in its.windows(2) {
+        if w[0].disagreements == 0 {
+            assert_eq!(w[1].policy_makespan_s, w[0].search_makespan_s, "{its:?}");
+        }
+    }
+    assert!(its[0].search_makespan_s.unwrap() < rollout_s, "the search found nothing better: {its:?}");
+    // The kept policy, the first candidate of keep_best, is the best policy of the iterations.
+    let best = its.iter().filter_map(|it| it.policy_makespan_s).fold(f64::INFINITY, f64::min);
+    let kept = fa.mean_makespan_s.unwrap();
+    assert!(kept <= best, "kept {kept} s, the iterations' best policy {best} s: {its:?}");
+    // Without `iterate` the imitation reports no iterations.
+    let plain = Trainer::new(
+        TrainConfig { imitate: Some(ImitateConfig { epochs: 200, ..Default::default() }), ..cfg },
+        Arc::clone(&sc),
+    )
+    .unwrap();
+    assert!(plain.imitation().unwrap().iterations.is_empty());
+}
+
+#[test]
 fn the_minimal_config_is_no_worse_than_greedy_on_a_small_cell() {
     // The minimal config as a user writes it, on the gRMC with 3 of each type.
     let text = r#"Train(scenario: "grmc3.ron", episodes: 16, n_envs: 2, icm: (), gm: ())"#;
