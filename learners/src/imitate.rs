@@ -71,7 +71,14 @@ pub struct ImitateConfig {
 
 impl Default for ImitateConfig {
     fn default() -> Self {
-        ImitateConfig { expert: Expert::Rollout, episodes: 16, rounds: 4, epochs: 300, lr: 3e-3, iterate: None }
+        ImitateConfig {
+            expert: Expert::Rollout,
+            episodes: 16,
+            rounds: 4,
+            epochs: 300,
+            lr: 3e-3,
+            iterate: None,
+        }
     }
 }
 
