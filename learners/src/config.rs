@@ -254,6 +254,7 @@ const CONFIG_WORDS: &syntax::Words = &[
     ("CurriculumConfig", "`curriculum`"),
     ("ImitateConfig", "`imitate`"),
     ("Expert", "imitate expert"),
+    ("IterateConfig", "`imitate.iterate`"),
     ("AgentsMode", "agents mode"),
     ("OptimizerSpec", "optimizer"),
     ("GmVariant", "gm variant"),
@@ -553,6 +554,29 @@ impl TrainConfig {
                     (1..=256).contains(&r),
                     vec![F("imitate"), F("rollouts")],
                     format!("imitate.rollouts is {r}; it must be in 1..=256"),
+                );
+            }
+            if let Some(it) = &im.iterate {
+                let at = |f: &'static str| vec![F("imitate"), F("iterate"), F(f)];
+                need(
+                    it.iterations <= 100,
+                    at("iterations"),
+                    format!("imitate.iterate.iterations is {}; it must be at most 100", it.iterations),
+                );
+                need(
+                    (1..=10_000_000).contains(&it.budget),
+                    at("budget"),
+                    format!("imitate.iterate.budget is {}; it must be in 1..=10000000", it.budget),
+                );
+                need(
+                    it.width != Some(0),
+                    at("width"),
+                    "imitate.iterate.width is 0; it must be at least 1".into(),
+                );
+                need(
+                    it.fits <= 1000,
+                    at("fits"),
+                    format!("imitate.iterate.fits is {}; it must be at most 1000", it.fits),
                 );
             }
         }
