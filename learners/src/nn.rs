@@ -9,12 +9,20 @@
 //! and `.cargo/config.toml` does for the tests and benches. Batches are small and the
 //! environments are what runs in parallel, so one thread per product is the fast choice;
 //! results do not depend on it.
+//!
+//! Acting (`policy_forward`) and the actor-critic update without ICM (`losses`) run without
+//! tensors, in `plain`: on batches of a few rows candle's fixed cost per op is most of the
+//! work, so they call candle's own matrix kernel directly and do candle's element-wise
+//! operations in candle's order. Their numbers are the tensor version's to the bit (tested
+//! here against it); the ICM's losses still run on tensors.
 
 use candle_core::{DType, Device, Tensor, Var, D};
 use rand_core::RngCore;
 use serde::{Deserialize, Serialize};
 
 use crate::LearnError;
+
+mod plain;
 
 pub type Result<T> = std::result::Result<T, LearnError>;
 
@@ -38,6 +46,16 @@ pub(crate) fn indices(data: &[u32]) -> Result<Tensor> {
 }
 
 pub(crate) fn to_vec(t: &Tensor) -> Result<Vec<f32>> {
+    // A contiguous f32 tensor (every parameter and gradient) is copied out directly, without
+    // the three tensor ops of the general path.
+    {
+        let (storage, layout) = t.storage_and_layout();
+        if let (candle_core::Storage::Cpu(candle_core::CpuStorage::F32(v)), Some((a, b))) =
+            (&*storage, layout.contiguous_offsets())
+        {
+            return Ok(v[a..b].to_vec());
+        }
+    }
     Ok(t.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?)
 }
 
@@ -314,10 +332,12 @@ pub fn policy_forward(
     n: usize,
     mask_add: &[f32],
 ) -> Result<(Vec<f32>, Vec<f32>)> {
-    let x = matrix(obs, n, actor.input_size())?;
-    let logits = actor.forward(&x)?.add(&matrix(mask_add, n, actor.output_size())?)?;
-    let logp = to_vec(&log_softmax(&logits)?)?;
-    let v = to_vec(&critic.forward(&x)?)?;
+    let mut logp = plain::forward_rows(actor, obs, n)?;
+    for (l, &m) in logp.iter_mut().zip(mask_add) {
+        *l += m;
+    }
+    plain::log_softmax_rows(&mut logp, actor.output_size());
+    let v = plain::forward_rows(critic, obs, n)?;
     Ok((logp, v))
 }
 
@@ -344,6 +364,22 @@ fn one_hot(b: &Batch) -> Result<Tensor> {
 
 /// Runs the joint loss `λ·L_AC + (1 − β)·L_I + β·L_F` forward and backward.
 pub fn losses(actor: &Mlp, critic: &Mlp, icm: Option<&IcmNets>, b: &Batch, c: LossCoefs) -> Result<LossOut> {
+    if icm.is_none() && b.n > 0 {
+        let (policy, value, entropy, ac_grads) = plain::ac_losses(actor, critic, b, c)?;
+        return Ok(LossOut { policy, value, entropy, inverse: 0.0, forward: 0.0, ac_grads, icm_grads: None });
+    }
+    losses_tensors(actor, critic, icm, b, c)
+}
+
+/// `losses` on candle tensors and candle's backprop: the ICM's path, and the reference that the
+/// tensor-free path is tested against.
+fn losses_tensors(
+    actor: &Mlp,
+    critic: &Mlp,
+    icm: Option<&IcmNets>,
+    b: &Batch,
+    c: LossCoefs,
+) -> Result<LossOut> {
     let n = b.n;
     let x = matrix(b.obs, n, b.obs_dim)?;
     let logits = actor.forward(&x)?.add(&matrix(b.mask_add, n, b.n_actions)?)?;
@@ -466,6 +502,106 @@ mod tests {
         let out = losses(&actor, &critic, None, &b, c).unwrap();
         assert!(out.entropy.is_finite() && out.entropy > 0.0 && out.entropy <= std::f32::consts::LN_2 + 1e-6);
         assert!(out.ac_grads.iter().all(|g| g.data.iter().all(|x| x.is_finite())));
+    }
+
+    /// The tensor forward that `policy_forward` replaced: the reference it must equal bit for bit.
+    fn policy_forward_tensors(
+        actor: &Mlp,
+        critic: &Mlp,
+        obs: &[f32],
+        n: usize,
+        mask_add: &[f32],
+    ) -> (Vec<f32>, Vec<f32>) {
+        let x = matrix(obs, n, actor.input_size()).unwrap();
+        let mask = matrix(mask_add, n, actor.output_size()).unwrap();
+        let logits = actor.forward(&x).unwrap().add(&mask).unwrap();
+        (to_vec(&log_softmax(&logits).unwrap()).unwrap(), to_vec(&critic.forward(&x).unwrap()).unwrap())
+    }
+
+    #[test]
+    fn acting_forward_is_the_tensor_forward_to_the_bit() {
+        let mut rng = rmc_engine::rng::stream(7, "test/obs");
+        let mut unit = move || rmc_engine::rng::unit_f64(&mut rng) as f32;
+        // Row counts on both sides of the kernel's switch from its small-product path
+        // (rows × columns ≤ 256) to its packed one, and the shapes the shipped cells have.
+        for (d, hidden, na) in
+            [(37, vec![64, 64], 9), (23, vec![64, 64], 5), (11, vec![32], 3), (5, vec![], 4)]
+        {
+            let mut init = rmc_engine::rng::stream(d as u64, "test/init");
+            let mut sizes = vec![d];
+            sizes.extend(&hidden);
+            let actor = Mlp::new(&[sizes.clone(), vec![na]].concat(), 0.01, &mut init).unwrap();
+            let critic = Mlp::new(&[sizes, vec![1]].concat(), 1.0, &mut init).unwrap();
+            for n in [1, 2, 3, 4, 5, 7, 8, 16, 40, 64] {
+                let obs: Vec<f32> = (0..n * d).map(|_| 4.0 * unit() - 2.0).collect();
+                let mask: Vec<f32> = (0..n * na)
+                    .map(|i| if i % na == 0 || unit() < 0.6 { 0.0 } else { crate::agent::MASKED })
+                    .collect();
+                let (logp, v) = policy_forward(&actor, &critic, &obs, n, &mask).unwrap();
+                let (want_logp, want_v) = policy_forward_tensors(&actor, &critic, &obs, n, &mask);
+                let bits = |x: &[f32]| x.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&logp), bits(&want_logp), "log-probabilities, d {d}, n {n}");
+                assert_eq!(bits(&v), bits(&want_v), "values, d {d}, n {n}");
+            }
+        }
+    }
+
+    #[test]
+    fn actor_critic_losses_and_gradients_are_the_tensor_ones_to_the_bit() {
+        let mut rng = rmc_engine::rng::stream(11, "test/batch");
+        let mut unit = move || rmc_engine::rng::unit_f64(&mut rng) as f32;
+        let bits = |x: &[f32]| x.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+        for (d, hidden, na) in [(37, vec![64, 64], 9), (23, vec![64, 64], 5), (6, vec![8], 3)] {
+            let mut init = rmc_engine::rng::stream(d as u64, "test/init");
+            let mut sizes = vec![d];
+            sizes.extend(&hidden);
+            let actor = Mlp::new(&[sizes.clone(), vec![na]].concat(), 0.01, &mut init).unwrap();
+            let critic = Mlp::new(&[sizes, vec![1]].concat(), 1.0, &mut init).unwrap();
+            for n in [1, 3, 4, 5, 8, 17, 40] {
+                let obs: Vec<f32> = (0..n * d).map(|_| 4.0 * unit() - 2.0).collect();
+                let mut mask_add = vec![0.0f32; n * na];
+                let mut actions = Vec::new();
+                for i in 0..n {
+                    for m in &mut mask_add[i * na + 1..(i + 1) * na] {
+                        if unit() < 0.4 {
+                            *m = crate::agent::MASKED;
+                        }
+                    }
+                    let valid: Vec<u32> =
+                        (0..na as u32).filter(|&j| mask_add[i * na + j as usize] == 0.0).collect();
+                    actions.push(valid[(unit() * valid.len() as f32) as usize % valid.len()]);
+                }
+                let advantages: Vec<f32> = (0..n).map(|_| 2.0 * unit() - 1.0).collect();
+                let returns: Vec<f32> = (0..n).map(|_| 3.0 * unit() - 1.0).collect();
+                let b = Batch {
+                    n,
+                    obs_dim: d,
+                    n_actions: na,
+                    obs: &obs,
+                    next_obs: &obs,
+                    actions: &actions,
+                    mask_add: &mask_add,
+                    advantages: &advantages,
+                    returns: &returns,
+                };
+                for (ent_coef, vf_coef) in [(0.01, 0.5), (0.0, 0.5), (0.05, 0.0)] {
+                    let c = LossCoefs { ent_coef, vf_coef, lambda: 1.0, beta: 0.2 };
+                    let got = losses(&actor, &critic, None, &b, c).unwrap();
+                    let want = losses_tensors(&actor, &critic, None, &b, c).unwrap();
+                    let at = format!("d {d}, n {n}, ent {ent_coef}, vf {vf_coef}");
+                    assert_eq!(
+                        bits(&[got.policy, got.value, got.entropy]),
+                        bits(&[want.policy, want.value, want.entropy]),
+                        "losses, {at}"
+                    );
+                    assert_eq!(got.ac_grads.len(), want.ac_grads.len());
+                    for (k, (g, w)) in got.ac_grads.iter().zip(&want.ac_grads).enumerate() {
+                        assert_eq!(g.is_weight, w.is_weight);
+                        assert_eq!(bits(&g.data), bits(&w.data), "gradient {k}, {at}");
+                    }
+                }
+            }
+        }
     }
 
     #[test]

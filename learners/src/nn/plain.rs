@@ -1,0 +1,312 @@
+//! The tensor-free half of `nn`: the acting forward and the actor-critic loss with its
+//! gradients, computed with candle's own matrix kernel and candle's element-wise operations in
+//! candle's order, so that every number is the one the tensor version gives.
+//!
+//! Why: on batches of a few rows candle's fixed cost per op (allocation, dispatch, the
+//! backprop graph) is most of a training step. Here a matrix product is candle's CPU product
+//! itself (`BackendStorage::matmul` on the storage, with the layouts `Tensor::matmul` passes:
+//! same kernel, same order of summation), and the rest is loops over plain numbers. The backward pass follows `candle_core::backprop` op by op: each gradient is the
+//! same expression evaluated in the same order, including where a node's gradient is summed
+//! from several uses. The tests in `nn` compare both versions bit for bit.
+
+use candle_core::backend::BackendStorage;
+use candle_core::{CpuStorage, Layout, Shape, Storage, Tensor};
+
+use super::{to_vec, Batch, LossCoefs, Mlp, Result, Slot};
+
+/// One layer's numbers: weights `[out × in]` row-major (as candle stores them), bias, `in`, `out`.
+type Layer = (CpuStorage, Vec<f32>, usize, usize);
+
+/// A row-major `[rows × cols]` layout.
+fn rows(rows: usize, cols: usize) -> Layout {
+    Layout::contiguous((rows, cols))
+}
+
+/// The transpose of a row-major `[cols × rows]` matrix, as candle's `t()` views it.
+fn transposed(rows: usize, cols: usize) -> Layout {
+    Layout::new(Shape::from((rows, cols)), vec![1, rows], 0)
+}
+
+/// `lhs [m × k] · rhs [k × n]` by candle's own CPU matrix product (the kernel, arguments and
+/// strides of `Tensor::matmul`), on plain numbers.
+fn matmul(
+    lhs: &CpuStorage,
+    lhs_l: &Layout,
+    rhs: &CpuStorage,
+    rhs_l: &Layout,
+    (m, n, k): (usize, usize, usize),
+) -> Result<Vec<f32>> {
+    match lhs.matmul(rhs, (1, m, n, k), lhs_l, rhs_l)? {
+        CpuStorage::F32(v) => Ok(v),
+        _ => Err(candle_core::Error::Msg("a matrix product of f32 gave another type".into()).into()),
+    }
+}
+
+/// Runs `f` on the CPU storage and layout of a tensor, without copying it.
+fn with_storage<R>(t: &Tensor, f: impl FnOnce(&CpuStorage, &Layout) -> Result<R>) -> Result<R> {
+    let (storage, layout) = t.storage_and_layout();
+    match &*storage {
+        Storage::Cpu(cpu) => f(cpu, layout),
+        _ => Err(candle_core::Error::Msg("a network's tensor is not on the CPU".into()).into()),
+    }
+}
+
+/// Runs `f` on the numbers of a contiguous `f32` tensor without copying them.
+fn with_f32<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> R) -> Result<R> {
+    let (storage, layout) = t.storage_and_layout();
+    match (&*storage, layout.contiguous_offsets()) {
+        (Storage::Cpu(CpuStorage::F32(v)), Some((a, b))) => Ok(f(&v[a..b])),
+        _ => {
+            drop(storage);
+            Ok(f(&to_vec(t)?))
+        }
+    }
+}
+
+/// `x[i][j] += b[j]`: candle's `broadcast_add` of a bias.
+fn add_bias(x: &mut [f32], b: &[f32]) {
+    for row in x.chunks_exact_mut(b.len().max(1)) {
+        for (o, &bj) in row.iter_mut().zip(b) {
+            *o += bj;
+        }
+    }
+}
+
+/// One layer forward: `tanh(x · wᵀ + b)`, without the tanh on the last layer; `w` is the
+/// weights' storage with its layout (`[out × in]`).
+fn layer_forward(
+    x: Vec<f32>,
+    m: usize,
+    (w, w_l): (&CpuStorage, &Layout),
+    b: &[f32],
+    last: bool,
+) -> Result<Vec<f32>> {
+    let (n_out, n_in) = (w_l.dims()[0], w_l.dims()[1]);
+    let mut out = matmul(&CpuStorage::F32(x), &rows(m, n_in), w, &w_l.transpose(0, 1)?, (m, n_out, n_in))?;
+    add_bias(&mut out, b);
+    if !last {
+        for o in &mut out {
+            *o = o.tanh();
+        }
+    }
+    Ok(out)
+}
+
+/// The forward pass of `net` on `m` rows of `x`, reading the weights in place.
+pub(super) fn forward_rows(net: &Mlp, x: &[f32], m: usize) -> Result<Vec<f32>> {
+    let n = net.layers.len();
+    let mut h = x[..m * net.input_size()].to_vec();
+    for (i, (w, b)) in net.layers.iter().enumerate() {
+        h = with_f32(b.as_tensor(), |bias| {
+            with_storage(w.as_tensor(), |s, l| layer_forward(h, m, (s, l), bias, i + 1 == n))
+        })??;
+    }
+    Ok(h)
+}
+
+/// Row-wise log-softmax in place, as `candle_nn::ops::log_softmax` computes it: the row's
+/// (first) maximum, `d = x − max`, the sum of `exp(d)` from left to right, `d − ln(sum)`.
+pub(super) fn log_softmax_rows(x: &mut [f32], cols: usize) {
+    if cols == 0 {
+        return;
+    }
+    for row in x.chunks_exact_mut(cols) {
+        // candle keeps the first maximum: it replaces only on `max < v`.
+        let mut max = row[0];
+        for &v in &row[1..] {
+            if max < v {
+                max = v;
+            }
+        }
+        let mut sum = 0.0f32;
+        for v in row.iter_mut() {
+            *v -= max;
+            sum += v.exp();
+        }
+        let ln = sum.ln();
+        for v in row.iter_mut() {
+            *v -= ln;
+        }
+    }
+}
+
+/// A network's layers copied out of their tensors.
+fn layers(net: &Mlp) -> Result<Vec<Layer>> {
+    net.layers
+        .iter()
+        .map(|(w, b)| {
+            let (n_out, n_in) = w.as_tensor().dims2()?;
+            let w = CpuStorage::F32(with_f32(w.as_tensor(), <[f32]>::to_vec)?);
+            Ok((w, with_f32(b.as_tensor(), <[f32]>::to_vec)?, n_in, n_out))
+        })
+        .collect()
+}
+
+/// The forward pass keeping every layer's input: `acts[0] = x`, `acts[l]` the output of layer
+/// `l − 1` (after its tanh); returns the output of the last layer too.
+fn forward_trace(ls: &[Layer], x: &[f32], m: usize) -> Result<(Vec<Vec<f32>>, Vec<f32>)> {
+    let mut acts = vec![x.to_vec()];
+    let mut h = x.to_vec();
+    for (i, (w, b, n_in, n_out)) in ls.iter().enumerate() {
+        h = layer_forward(h, m, (w, &rows(*n_out, *n_in)), b, i + 1 == ls.len())?;
+        if i + 1 < ls.len() {
+            acts.push(h.clone());
+        }
+    }
+    Ok((acts, h))
+}
+
+/// The backward pass through the layers, from `g` (the loss's gradient at the last layer's
+/// output, `[m × out]`), as candle's backprop does it; returns `[W, b]` per layer, in order.
+///
+/// Per layer (`u = a·Wᵀ + b`, `a' = tanh(u)`): the bias gradient is `Σ_rows g` (rows in order);
+/// the product's gradients are `aᵀ·g` (then transposed into `W`'s shape) and `g·W`; through the
+/// tanh `0 − g·(a'² − 1)`.
+fn backward(ls: &[Layer], acts: &[Vec<f32>], mut g: Vec<f32>, m: usize) -> Result<Vec<Slot>> {
+    let mut out = vec![Vec::new(); 2 * ls.len()];
+    for (l, (w, _, n_in, n_out)) in ls.iter().enumerate().rev() {
+        let (k, n) = (*n_in, *n_out);
+        let mut gb = vec![0.0f32; n];
+        for row in g.chunks_exact(n) {
+            for (s, &x) in gb.iter_mut().zip(row) {
+                *s += x;
+            }
+        }
+        // (Wᵀ)'s gradient `aᵀ · g`, `[k × n]`, with `aᵀ` the strided view of `a`; candle adds
+        // it to a zero gradient (so a −0 becomes +0) and transposes it into `W`'s shape.
+        let g_st = CpuStorage::F32(std::mem::take(&mut g));
+        let a_st = CpuStorage::F32(acts[l].clone());
+        let gwt = matmul(&a_st, &transposed(k, m), &g_st, &rows(m, n), (k, n, m))?;
+        let mut gw = vec![0.0f32; n * k];
+        for (kk, row) in gwt.chunks_exact(n).enumerate() {
+            for (j, &x) in row.iter().enumerate() {
+                gw[j * k + kk] = 0.0 + x;
+            }
+        }
+        out[2 * l] = gw;
+        out[2 * l + 1] = gb;
+        if l > 0 {
+            let mut ga = matmul(&g_st, &rows(m, n), w, &rows(n, k), (m, k, n))?;
+            for (x, &a) in ga.iter_mut().zip(&acts[l]) {
+                *x = 0.0 - *x * (a * a * 1.0 + -1.0);
+            }
+            g = ga;
+        }
+    }
+    Ok(out.into_iter().enumerate().map(|(i, data)| Slot { data, is_weight: i % 2 == 0 }).collect())
+}
+
+/// `Σ xs` from left to right, from zero: candle's sum over a contiguous last dimension.
+fn sum(xs: &[f32]) -> f32 {
+    let mut s = 0.0f32;
+    for &x in xs {
+        s += x;
+    }
+    s
+}
+
+/// candle's `mean_all`: the sum times `1/n` (an affine op, in `f32`).
+fn mean(xs: &[f32]) -> f32 {
+    sum(xs) * (1.0 / xs.len() as f64) as f32 + 0.0
+}
+
+/// The actor-critic loss `−(A · log π(a|s)).mean() − ent_coef · H + vf_coef · (R − V)²` and its
+/// gradients, without ICM: `losses` with `icm: None`, number for number.
+pub(super) fn ac_losses(
+    actor: &Mlp,
+    critic: &Mlp,
+    b: &Batch,
+    c: LossCoefs,
+) -> Result<(f32, f32, f32, Vec<Slot>)> {
+    let (m, na) = (b.n, b.n_actions);
+    let inv_m = (1.0 / m as f64) as f32;
+    let al = layers(actor)?;
+    let cl = layers(critic)?;
+    let x = &b.obs[..m * b.obs_dim];
+
+    // Actor forward: logits, log-softmax, with the intermediates the backward needs.
+    let (a_acts, out) = forward_trace(&al, x, m)?;
+    let logits: Vec<f32> = out.iter().zip(b.mask_add).map(|(o, k)| o + k).collect();
+    let mut maxes = Vec::with_capacity(m);
+    let mut diff = vec![0.0f32; m * na];
+    let mut e = vec![0.0f32; m * na];
+    let mut s = vec![0.0f32; m];
+    let mut lp = vec![0.0f32; m * na];
+    for i in 0..m {
+        let row = &logits[i * na..(i + 1) * na];
+        let mut max = row[0];
+        for &v in &row[1..] {
+            if max < v {
+                max = v;
+            }
+        }
+        maxes.push(max);
+        for j in 0..na {
+            diff[i * na + j] = row[j] - max;
+            e[i * na + j] = diff[i * na + j].exp();
+        }
+        s[i] = sum(&e[i * na..(i + 1) * na]);
+        let ln = s[i].ln();
+        for j in 0..na {
+            lp[i * na + j] = diff[i * na + j] - ln;
+        }
+    }
+    let acts_of = |i: usize| i * na + b.actions[i] as usize;
+    let pa: Vec<f32> = (0..m).map(|i| lp[acts_of(i)] * b.advantages[i]).collect();
+    let policy = -mean(&pa);
+    let e2: Vec<f32> = lp.iter().map(|v| v.exp()).collect();
+    let p: Vec<f32> = e2.iter().zip(&lp).map(|(a, l)| a * l).collect();
+    let rowsum: Vec<f32> = p.chunks_exact(na).map(sum).collect();
+    let entropy = -mean(&rowsum);
+
+    // Critic forward and the value loss.
+    let (c_acts, value) = forward_trace(&cl, x, m)?;
+    let dv: Vec<f32> = value.iter().zip(b.returns).map(|(v, r)| v - r).collect();
+    let sq: Vec<f32> = dv.iter().map(|d| d * d).collect();
+    let value_loss = mean(&sq);
+
+    // Backward. A coefficient of 0 cuts its branch out of candle's graph: no gradient at all.
+    let mut grads = Vec::new();
+    let g_policy_mean = (0.0 - 1.0f32) * inv_m + 0.0;
+    let mut g_lp = vec![0.0f32; m * na];
+    if c.ent_coef != 0.0 {
+        // ∂/∂entropy = −ent_coef; through its neg and mean: ent_coef/m per row.
+        let g_entropy = 0.0 + (-1.0f32 * c.ent_coef + 0.0);
+        let g_rowsum = (0.0 - g_entropy) * inv_m + 0.0;
+        // P = exp(lp)·lp: its rhs first, then the exp.
+        for ((g, &a), &l) in g_lp.iter_mut().zip(&e2).zip(&lp) {
+            let g_e2 = 0.0 + g_rowsum * l;
+            *g = (0.0 + g_rowsum * a) + g_e2 * a;
+        }
+    }
+    for i in 0..m {
+        g_lp[acts_of(i)] += g_policy_mean * b.advantages[i];
+    }
+    // log-softmax backward: lp = diff − ln(Σ exp(diff)), diff = logits − max.
+    let mut g_logits = vec![0.0f32; m * na];
+    for i in 0..m {
+        let r = i * na..(i + 1) * na;
+        let g_ls = 0.0 + sum(&g_lp[r.clone()].iter().map(|g| 0.0 - g).collect::<Vec<_>>());
+        let g_s = 0.0 + g_ls / s[i];
+        let g_diff: Vec<f32> = r.clone().map(|k| (0.0 + g_lp[k]) + (0.0 + g_s) * e[k]).collect();
+        let g_max = 0.0 + sum(&g_diff.iter().map(|g| 0.0 - g).collect::<Vec<_>>());
+        for (j, k) in r.enumerate() {
+            let hit = if maxes[i] == logits[k] { 1.0f32 } else { 0.0 };
+            g_logits[k] = (0.0 + g_diff[j]) + hit * g_max;
+        }
+    }
+    grads.extend(backward(&al, &a_acts, g_logits, m)?);
+    if c.vf_coef != 0.0 {
+        let g_sq = (0.0 + (1.0f32 * c.vf_coef + 0.0)) * inv_m + 0.0;
+        let g_value: Vec<f32> = dv.iter().map(|d| 0.0 + (d * g_sq * 2.0 + 0.0)).collect();
+        grads.extend(backward(&cl, &c_acts, g_value, m)?);
+    } else {
+        grads.extend(cl.iter().flat_map(|(_, bias, n_in, n_out)| {
+            [
+                Slot { data: vec![0.0; n_in * n_out], is_weight: true },
+                Slot { data: vec![0.0; bias.len()], is_weight: false },
+            ]
+        }));
+    }
+    Ok((policy, value_loss, entropy, grads))
+}
