@@ -188,7 +188,8 @@ fn backward(ls: &[Layer], acts: &[Vec<f32>], mut g: Vec<f32>, m: usize) -> Resul
         if l > 0 {
             let mut ga = matmul(&g_st, &rows(m, n), w, &rows(n, k), (m, k, n))?;
             for (x, &a) in ga.iter_mut().zip(&acts[l]) {
-                *x = 0.0 - *x * (a * a * 1.0 + -1.0);
+                // candle: `0 − g·(a² − 1)`, the `− 1` an affine `a²·1 + (−1)` (the same number).
+                *x = 0.0 - *x * (a * a - 1.0);
             }
             g = ga;
         }
@@ -232,8 +233,7 @@ pub(super) fn ac_losses(
     let mut e = vec![0.0f32; m * na];
     let mut s = vec![0.0f32; m];
     let mut lp = vec![0.0f32; m * na];
-    for i in 0..m {
-        let row = &logits[i * na..(i + 1) * na];
+    for (i, row) in logits.chunks_exact(na).enumerate() {
         let mut max = row[0];
         for &v in &row[1..] {
             if max < v {
@@ -241,14 +241,15 @@ pub(super) fn ac_losses(
             }
         }
         maxes.push(max);
-        for j in 0..na {
-            diff[i * na + j] = row[j] - max;
-            e[i * na + j] = diff[i * na + j].exp();
+        let r = i * na..(i + 1) * na;
+        for ((d, ev), &v) in diff[r.clone()].iter_mut().zip(&mut e[r.clone()]).zip(row) {
+            *d = v - max;
+            *ev = d.exp();
         }
-        s[i] = sum(&e[i * na..(i + 1) * na]);
+        s[i] = sum(&e[r.clone()]);
         let ln = s[i].ln();
-        for j in 0..na {
-            lp[i * na + j] = diff[i * na + j] - ln;
+        for (l, &d) in lp[r.clone()].iter_mut().zip(&diff[r]) {
+            *l = d - ln;
         }
     }
     let acts_of = |i: usize| i * na + b.actions[i] as usize;
@@ -267,11 +268,12 @@ pub(super) fn ac_losses(
 
     // Backward. A coefficient of 0 cuts its branch out of candle's graph: no gradient at all.
     let mut grads = Vec::new();
-    let g_policy_mean = (0.0 - 1.0f32) * inv_m + 0.0;
+    // ∂/∂policy = 1, through its neg (0 − 1) and its mean (· 1/m).
+    let g_policy_mean = -inv_m;
     let mut g_lp = vec![0.0f32; m * na];
     if c.ent_coef != 0.0 {
         // ∂/∂entropy = −ent_coef; through its neg and mean: ent_coef/m per row.
-        let g_entropy = 0.0 + (-1.0f32 * c.ent_coef + 0.0);
+        let g_entropy = 0.0 + (-c.ent_coef + 0.0);
         let g_rowsum = (0.0 - g_entropy) * inv_m + 0.0;
         // P = exp(lp)·lp: its rhs first, then the exp.
         for ((g, &a), &l) in g_lp.iter_mut().zip(&e2).zip(&lp) {
@@ -279,25 +281,25 @@ pub(super) fn ac_losses(
             *g = (0.0 + g_rowsum * a) + g_e2 * a;
         }
     }
-    for i in 0..m {
-        g_lp[acts_of(i)] += g_policy_mean * b.advantages[i];
+    for (i, &adv) in b.advantages[..m].iter().enumerate() {
+        g_lp[acts_of(i)] += g_policy_mean * adv;
     }
     // log-softmax backward: lp = diff − ln(Σ exp(diff)), diff = logits − max.
     let mut g_logits = vec![0.0f32; m * na];
-    for i in 0..m {
+    for (i, (&s_i, &max)) in s.iter().zip(&maxes).enumerate() {
         let r = i * na..(i + 1) * na;
         let g_ls = 0.0 + sum(&g_lp[r.clone()].iter().map(|g| 0.0 - g).collect::<Vec<_>>());
-        let g_s = 0.0 + g_ls / s[i];
+        let g_s = 0.0 + g_ls / s_i;
         let g_diff: Vec<f32> = r.clone().map(|k| (0.0 + g_lp[k]) + (0.0 + g_s) * e[k]).collect();
         let g_max = 0.0 + sum(&g_diff.iter().map(|g| 0.0 - g).collect::<Vec<_>>());
         for (j, k) in r.enumerate() {
-            let hit = if maxes[i] == logits[k] { 1.0f32 } else { 0.0 };
+            let hit = if max == logits[k] { 1.0f32 } else { 0.0 };
             g_logits[k] = (0.0 + g_diff[j]) + hit * g_max;
         }
     }
     grads.extend(backward(&al, &a_acts, g_logits, m)?);
     if c.vf_coef != 0.0 {
-        let g_sq = (0.0 + (1.0f32 * c.vf_coef + 0.0)) * inv_m + 0.0;
+        let g_sq = (0.0 + (c.vf_coef + 0.0)) * inv_m + 0.0;
         let g_value: Vec<f32> = dv.iter().map(|d| 0.0 + (d * g_sq * 2.0 + 0.0)).collect();
         grads.extend(backward(&cl, &c_acts, g_value, m)?);
     } else {
