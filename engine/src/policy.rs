@@ -17,7 +17,7 @@ mod safety;
 
 pub use rollout::{RolloutConfig, RolloutPolicy};
 pub use rules::{Rule, RulePolicy};
-pub use safety::{after_move, SafetyCheck};
+pub use safety::{after_move, after_move_into, SafetyCheck};
 
 /// Decides for a robot at a decision point. It reads the simulation and returns an action as
 /// data; it cannot change the simulation.
@@ -227,48 +227,55 @@ fn is_buffer_hop(sc: &Scenario, c: &Candidate) -> bool {
 pub struct GreedyPolicy {
     check: SafetyCheck,
     dist: Distances,
+    /// The candidates of a decision, and those held back: kept to reuse their buffers.
+    cands: Vec<Candidate>,
+    detours: Vec<Candidate>,
+    returns: Vec<Candidate>,
 }
 
 impl Controller for GreedyPolicy {
     fn decide(&mut self, sim: &Sim, point: &DecisionPoint) -> Action {
         let sc = sim.scenario();
         let base = sim.cell_workpieces();
-        let mut cands: Vec<Candidate> = sim.candidates().collect();
+        let GreedyPolicy { check, dist, cands, detours, returns } = self;
+        cands.clear();
+        cands.extend(sim.candidates());
         cands.sort_by_key(|c| greedy_key(sim, c));
         // Held back: buffer hops that do not shorten the distance (detours), and buffer hops
         // back to the station the workpiece was just moved from (returns), tried after them.
-        let (mut detours, mut returns) = (Vec::new(), Vec::new());
-        for c in &cands {
+        detours.clear();
+        returns.clear();
+        for c in cands.iter() {
             if is_buffer_hop(sc, c) && c.came_from == Some(c.to) {
                 returns.push(*c);
-            } else if is_buffer_hop(sc, c) && !self.dist.shortens(sc, c) {
+            } else if is_buffer_hop(sc, c) && !dist.shortens(sc, c) {
                 detours.push(*c);
-            } else if self.check.is_safe(sc, &after_move(sim, &base, c)) {
+            } else if check.is_safe_after(sim, &base, c) {
                 return Action::Move(c.action);
             }
         }
         // No safe move makes progress. If the cell is safe as it is, waiting keeps it so;
         // otherwise (or when waiting is not allowed) a safe detour, else a safe return, else
         // the best move anyway.
-        if point.wait_allowed && self.check.is_safe(sc, &base) {
+        if point.wait_allowed && check.is_safe_now(sim, &base) {
             // Waiting lets another robot take the workpiece on. But when nothing is pending,
             // wait is allowed only because a later robot can move: if none of them has a safe
             // move, the last would be left with unsafe ones, so take a safe detour (or return)
             // now.
             if sim.pending() == 0
                 && !(detours.is_empty() && returns.is_empty())
-                && !later_robot_has_safe_move(sim, point.robot, &base, &mut self.check)
+                && !later_robot_has_safe_move(sim, point.robot, &base, check)
             {
-                for c in detours.iter().chain(&returns) {
-                    if self.check.is_safe(sc, &after_move(sim, &base, c)) {
+                for c in detours.iter().chain(returns.iter()) {
+                    if check.is_safe_after(sim, &base, c) {
                         return Action::Move(c.action);
                     }
                 }
             }
             return Action::Wait;
         }
-        for c in detours.iter().chain(&returns) {
-            if self.check.is_safe(sc, &after_move(sim, &base, c)) {
+        for c in detours.iter().chain(returns.iter()) {
+            if check.is_safe_after(sim, &base, c) {
                 return Action::Move(c.action);
             }
         }
@@ -313,7 +320,7 @@ fn later_robot_has_safe_move(sim: &Sim, r: RobotId, base: &[CellWp], check: &mut
                 step: w.next_step,
                 came_from: None,
             };
-            if check.is_safe(sc, &after_move(sim, base, &c)) {
+            if check.is_safe_after(sim, base, &c) {
                 return true;
             }
         }

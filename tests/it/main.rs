@@ -18,6 +18,7 @@ mod page;
 mod physics;
 mod plans;
 mod random_cells;
+mod safety;
 mod search;
 mod snapshots;
 mod training_cli;

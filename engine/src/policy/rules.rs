@@ -16,7 +16,7 @@ use crate::scenario::Scenario;
 use crate::sim::{Action, Candidate, DecisionPoint, Sim};
 use crate::time::Tick;
 
-use super::{after_move, Controller, SafetyCheck};
+use super::{Controller, SafetyCheck};
 
 /// A dispatching rule: what it ranks first among the safe moves.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -88,16 +88,15 @@ impl RulePolicy {
 
 impl Controller for RulePolicy {
     fn decide(&mut self, sim: &Sim, point: &DecisionPoint) -> Action {
-        let sc = sim.scenario();
         let base = sim.cell_workpieces();
         let mut cands: Vec<Candidate> = sim.candidates().collect();
         cands.sort_by_cached_key(|c| self.rule.key(sim, c));
         for c in &cands {
-            if self.check.is_safe(sc, &after_move(sim, &base, c)) {
+            if self.check.is_safe_after(sim, &base, c) {
                 return Action::Move(c.action);
             }
         }
-        if point.wait_allowed && self.check.is_safe(sc, &base) {
+        if point.wait_allowed && self.check.is_safe_now(sim, &base) {
             return Action::Wait;
         }
         cands.first().map_or(Action::Wait, |c| Action::Move(c.action))

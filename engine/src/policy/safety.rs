@@ -2,135 +2,500 @@
 //! rule: the cell's workpieces after a move (`after_move`) and the banker's-algorithm test of
 //! whether they can all still finish (`SafetyCheck`).
 
-use std::collections::VecDeque;
+use std::sync::Arc;
 
-use crate::cell::{StationId, StationKind};
+use crate::cell::{StationKind, WpType};
 use crate::scenario::Scenario;
 use crate::sim::{next_step, Candidate, CellWp, Sim};
 
 /// The cell's workpieces as they will be once move `c`, decided now, is made: what the
 /// safety check of `greedy`, of the dispatching rules and of the learners' `Safe` rule tests.
 pub fn after_move(sim: &Sim, base: &[CellWp], c: &Candidate) -> Vec<CellWp> {
+    let mut wps = Vec::with_capacity(base.len() + 1);
+    after_move_into(sim, base, c, &mut wps);
+    wps
+}
+
+/// [`after_move`] into `out` (cleared first), so that a policy can reuse one buffer.
+pub fn after_move_into(sim: &Sim, base: &[CellWp], c: &Candidate, out: &mut Vec<CellWp>) {
+    fill_after(sim, base, c, out);
+}
+
+/// [`after_move_into`]; returns whether the moved workpiece is in the cell afterwards (the last
+/// of `out`).
+fn fill_after(sim: &Sim, base: &[CellWp], c: &Candidate, out: &mut Vec<CellWp>) -> bool {
     let sc = sim.scenario();
-    let mut wps = base.to_vec();
+    out.clear();
     let since = sim.now().saturating_add(sim.duration(c));
-    if sc.station(c.from).is_bounded() {
-        if let Some(i) = wps.iter().position(|w| w.ty == c.mv.ty && w.at == c.from && w.next_step == c.step) {
-            // `remove`, not `swap_remove`: the order is the FIFO order of buffers.
-            wps.remove(i);
+    let taken = if sc.station(c.from).is_bounded() {
+        base.iter().position(|w| w.ty == c.mv.ty && w.at == c.from && w.next_step == c.step)
+    } else {
+        None
+    };
+    // Without the one taken, in order: the order is the FIFO order of buffers.
+    match taken {
+        Some(i) => {
+            out.extend_from_slice(&base[..i]);
+            out.extend_from_slice(&base[i + 1..]);
         }
+        None => out.extend_from_slice(base),
     }
     if sc.station(c.to).is_bounded() {
         // A feasible candidate's move is allowed, so this is `Some`.
         if let Some(next) = next_step(sc, c.to, c.mv.ty, c.step) {
-            wps.push(CellWp { ty: c.mv.ty, at: c.to, next_step: next, since });
+            out.push(CellWp { ty: c.mv.ty, at: c.to, next_step: next, since });
+            return true;
         }
     }
-    wps
+    false
 }
+
+/// The state last proven safe, kept from one decision to the next.
+///
+/// Between two decisions only events happen, and no event changes a workpiece as the test
+/// sees it (where it is or is going, the step it needs next there, since when it is there):
+/// the engine lists a placed workpiece as it listed it on its way. So the state a move was
+/// proven safe for is, as a rule, the next decision's. That is checked, not assumed (another
+/// controller may have decided in between): the test depends on the order of its workpieces
+/// only within each (station, type), so two lists with the same workpieces in the same order
+/// per (station, type) are equally safe, and `wps` holds the proven one sorted stably by
+/// (station, type).
+#[derive(Debug, Default)]
+struct Proven {
+    sc: Option<Arc<Scenario>>,
+    wps: Vec<CellWp>,
+    /// The last state asked about, as given, and whether it is the proven one.
+    base: Vec<CellWp>,
+    base_proven: bool,
+    sorted: Vec<CellWp>,
+}
+
+/// `wps` sorted stably by (station, type): what the safety test depends on.
+fn canonical(wps: &[CellWp], out: &mut Vec<CellWp>) {
+    out.clear();
+    out.extend_from_slice(wps);
+    out.sort_by_key(|w| (w.at.index(), w.ty.index()));
+}
+
+/// No entry in a chain, no workpiece.
+const NONE: u32 = u32::MAX;
+
+/// Types that keep their own entries in the memo of states known to lead to a sink (a power
+/// of two); more types share them (an entry names its type, so a shared one is only
+/// overwritten).
+const MEMO_TYPES: usize = 8;
 
 /// The banker's-algorithm safety test, with its scratch space kept between calls.
 ///
-/// Buffers are FIFO per type (CELL-MODEL.md §4), so a workpiece in a buffer can leave only
-/// when no older one of its type is there, and one that enters a buffer on its way waits
-/// behind every workpiece of its type already there.
+/// A state is *safe* when its workpieces can be finished one at a time, each moving alone
+/// along its remaining route through free capacity while the others stay put. Buffers are
+/// FIFO per type (CELL-MODEL.md §4), so a workpiece in a buffer can leave only when no older
+/// one of its type is there, and one that enters a buffer on its way waits behind every
+/// workpiece of its type already there.
+///
+/// **How it is computed.** Finishing a workpiece only frees capacity and unblocks those behind
+/// it, so whether another one can finish never turns from yes to no as workpieces finish: the
+/// set that can be finished is the same whatever the order in which they are tried, and the
+/// test is a fixpoint. It is reached with a worklist instead of passes over every workpiece:
+/// one that cannot finish waits on the stations that stopped it (a full station, a buffer with
+/// one of its type, its own buffer's older workpiece) and is tried again only when a workpiece
+/// leaves one of them. Each try searches the (station, route step) states the workpiece can
+/// reach; a state from which a search found the sink through capacity that was free for every
+/// workpiece (not only for the one searching) is remembered for the rest of the test, since
+/// freed capacity never blocks a path again. Workpieces are tried furthest along their route
+/// first, so that most of them find the way clear at the first try. The scratch arrays
+/// indexed by station are left zeroed after each call, so a call costs in the number of
+/// workpieces, not of stations.
 #[derive(Debug, Default)]
 pub struct SafetyCheck {
+    /// Workpieces per station not yet finished in the test (all 0 between calls).
     occ: Vec<u32>,
-    /// Workpieces per (station, type) not yet finished in the test.
+    /// Workpieces per (station, type) not yet finished in the test (all 0 between calls).
     per_type: Vec<u32>,
-    seen: Vec<bool>,
-    queue: VecDeque<(StationId, u32)>,
+    /// The last workpiece of each (buffer, type) in list order (all `NONE` between calls);
+    /// each workpiece's record links to the one before it.
+    fifo_head: Vec<u32>,
+    /// Per workpiece of the current test.
+    wps: Vec<WpState>,
+    work: Vec<u32>,
+    /// Per station, the first entry of the chain of workpieces waiting for one to leave it
+    /// (all `NONE` between calls); the entries `(workpiece, next entry)`; the stations with a
+    /// chain.
+    wait_head: Vec<u32>,
+    waits: Vec<(u32, u32)>,
+    waited_on: Vec<u32>,
+    /// Per (station, step): the search that last saw it (a stamp).
+    seen: Vec<u32>,
+    search: u32,
+    /// Per (station, step, type slot): `(test stamp, type)` of a state known to lead to the
+    /// sink in the current test.
+    memo: Vec<(u32, u32)>,
+    test: u32,
+    /// The current search: its states `(station, step, index of the state it came from)`.
+    states: Vec<(u32, u32, u32)>,
+    /// The stations that stopped the current search.
+    stopped: Vec<u32>,
+    /// Per route step, the last workpiece that needs it next (a chain through `WpState`).
+    step_head: Vec<u32>,
+    /// The current scenario's types, and its most route steps plus one: the strides.
+    types: usize,
+    steps: usize,
+    /// The workpieces after a move, for [`SafetyCheck::is_safe_after`].
+    after: Vec<CellWp>,
+    proven: Proven,
+}
+
+/// A workpiece in the test.
+#[derive(Clone, Copy, Debug)]
+struct WpState {
+    /// The one before it of its (buffer, type), `NONE` for the first or outside buffers.
+    fifo_prev: u32,
+    /// The one before it that needs the same route step next.
+    step_prev: u32,
+    in_buffer: bool,
+    /// Finished in the test.
+    done: bool,
+    /// Waiting in the worklist to be tried.
+    queued: bool,
+}
+
+/// What a search found.
+enum Found {
+    /// The sink; the index of the last state of the path (in `states`), which leads to it.
+    Sink(u32),
+    /// No path: `stopped` holds the stations that blocked one.
+    Blocked,
 }
 
 impl SafetyCheck {
+    /// Whether the cell is safe once move `c` is made: [`SafetyCheck::is_safe`] of
+    /// [`after_move`], the same answer, found without allocating and, where it can be, without
+    /// the whole test. When `base` is the state last proven safe here, the move keeps it safe
+    /// if the moved workpiece can finish first from where it goes (and then the rest, a part
+    /// of a safe state, can: finishing one only frees capacity), or if it leaves the cell.
+    pub fn is_safe_after(&mut self, sim: &Sim, base: &[CellWp], c: &Candidate) -> bool {
+        let known = self.is_proven(sim, base);
+        let mut after = std::mem::take(&mut self.after);
+        let inside = fill_after(sim, base, c, &mut after);
+        let sc = sim.scenario();
+        let safe = match (known, inside) {
+            (true, false) => true,
+            (true, true) => self.finishes_first(sc, &after, after.len() - 1) || self.is_safe(sc, &after),
+            (false, _) => self.is_safe(sc, &after),
+        };
+        if safe {
+            self.prove(sim, &after);
+        }
+        self.after = after;
+        safe
+    }
+
+    /// Whether the cell's workpieces `base` are safe as they are: [`SafetyCheck::is_safe`],
+    /// skipped when `base` is the state last proven safe here.
+    pub fn is_safe_now(&mut self, sim: &Sim, base: &[CellWp]) -> bool {
+        if self.is_proven(sim, base) {
+            return true;
+        }
+        let safe = self.is_safe(sim.scenario(), base);
+        if safe {
+            self.prove(sim, base);
+        }
+        safe
+    }
+
+    /// Whether `base` is the state last proven safe (up to the order the test ignores).
+    fn is_proven(&mut self, sim: &Sim, base: &[CellWp]) -> bool {
+        let p = &mut self.proven;
+        if !p.sc.as_ref().is_some_and(|sc| Arc::ptr_eq(sc, sim.scenario())) {
+            return false;
+        }
+        if p.base != base {
+            p.base.clear();
+            p.base.extend_from_slice(base);
+            canonical(base, &mut p.sorted);
+            p.base_proven = p.sorted == p.wps;
+        }
+        p.base_proven
+    }
+
+    /// Remembers `wps`, just found safe, as the state last proven safe.
+    fn prove(&mut self, sim: &Sim, wps: &[CellWp]) {
+        let p = &mut self.proven;
+        if !p.sc.as_ref().is_some_and(|sc| Arc::ptr_eq(sc, sim.scenario())) {
+            p.sc = Some(Arc::clone(sim.scenario()));
+        }
+        canonical(wps, &mut p.wps);
+        p.base.clear();
+        p.base_proven = wps.is_empty();
+    }
+
+    /// Whether workpiece `i` of `wps` can finish first: no older one of its type ahead of it
+    /// in its buffer, and a way to its sink through the capacity the others leave free.
+    fn finishes_first(&mut self, sc: &Scenario, wps: &[CellWp], i: usize) -> bool {
+        self.prepare(sc, wps);
+        let first = !self.behind(wps, i) && matches!(self.can_finish(sc, wps[i]), Found::Sink(_));
+        self.restore(sc, wps);
+        first
+    }
+
     /// Whether `wps` can all be finished one at a time.
     pub fn is_safe(&mut self, sc: &Scenario, wps: &[CellWp]) -> bool {
+        if wps.is_empty() {
+            return true;
+        }
+        self.prepare(sc, wps);
+        let safe = self.fixpoint(sc, wps);
+        self.restore(sc, wps);
+        safe
+    }
+
+    /// Sizes the scratch space for `sc` and fills the counts, the FIFO chains and the first
+    /// worklist.
+    fn prepare(&mut self, sc: &Scenario, wps: &[CellWp]) {
         let n = sc.cell.station_count();
         let nt = sc.types.len();
-        self.occ.clear();
-        self.occ.resize(n, 0);
-        self.per_type.clear();
-        self.per_type.resize(n * nt, 0);
-        for w in wps {
-            self.occ[w.at.index()] += 1;
-            self.per_type[w.at.index() * nt + w.ty.index()] += 1;
+        let steps = max_steps(sc);
+        (self.types, self.steps) = (nt, steps);
+        if self.occ.len() < n {
+            self.occ.resize(n, 0);
+            self.wait_head.resize(n, NONE);
         }
-        let mut left: Vec<CellWp> = wps.to_vec();
-        loop {
-            let before = left.len();
-            let mut i = 0;
-            while i < left.len() {
-                let w = left[i];
-                // Ties in arrival go by list order: a move decided now places after the
-                // workpieces already on their way.
-                let behind = sc.station(w.at).kind == StationKind::Buffer
-                    && left
-                        .iter()
-                        .enumerate()
-                        .any(|(j, o)| o.at == w.at && o.ty == w.ty && (o.since, j) < (w.since, i));
-                if !behind && self.can_finish(sc, w) {
-                    self.occ[w.at.index()] -= 1;
-                    self.per_type[w.at.index() * nt + w.ty.index()] -= 1;
-                    // `remove` keeps the FIFO order of the others.
-                    left.remove(i);
-                } else {
-                    i += 1;
-                }
+        if self.per_type.len() < n * nt {
+            self.per_type.resize(n * nt, 0);
+            self.fifo_head.resize(n * nt, NONE);
+        }
+        if self.seen.len() < n * steps {
+            self.seen.resize(n * steps, 0);
+        }
+        let slots = n * steps * memo_types(nt);
+        if self.memo.len() < slots {
+            self.memo.resize(slots, (0, 0));
+        }
+        self.test = self.test.wrapping_add(1);
+        if self.test == 0 {
+            self.memo.fill((0, 0));
+            self.test = 1;
+        }
+        self.waits.clear();
+        self.waited_on.clear();
+        self.step_head.clear();
+        self.step_head.resize(steps, NONE);
+        self.wps.clear();
+        for (i, w) in wps.iter().enumerate() {
+            let (at, bucket) = (w.at.index(), w.at.index() * nt + w.ty.index());
+            self.occ[at] += 1;
+            self.per_type[bucket] += 1;
+            let in_buffer = sc.station(w.at).kind == StationKind::Buffer;
+            let fifo_prev =
+                if in_buffer { std::mem::replace(&mut self.fifo_head[bucket], i as u32) } else { NONE };
+            let step = (w.next_step as usize).min(steps - 1);
+            let step_prev = std::mem::replace(&mut self.step_head[step], i as u32);
+            self.wps.push(WpState { fifo_prev, step_prev, in_buffer, done: false, queued: true });
+        }
+        // Tried furthest along the route first; within a step, back to front in list order
+        // (buffers before the machines feeding them, as the engine lists workpieces). `work`
+        // is popped from the back.
+        self.work.clear();
+        for s in 0..steps {
+            let start = self.work.len();
+            let mut i = self.step_head[s];
+            while i != NONE {
+                self.work.push(i);
+                i = self.wps[i as usize].step_prev;
             }
-            if left.is_empty() {
-                return true;
-            }
-            if left.len() == before {
-                return false;
-            }
+            self.work[start..].reverse();
         }
     }
 
-    /// Whether `w` alone can reach its sink through free capacity.
-    fn can_finish(&mut self, sc: &Scenario, w: CellWp) -> bool {
-        let def = sc.wp_type(w.ty);
-        let steps = def.route.len() as u32 + 1;
-        let n = sc.cell.station_count();
-        self.seen.clear();
-        self.seen.resize(n * steps as usize, false);
-        self.queue.clear();
-        self.queue.push_back((w.at, w.next_step));
-        self.seen[w.at.index() * steps as usize + w.next_step.min(steps - 1) as usize] = true;
-        let graph = sc.cell.graph();
-        while let Some((s, step)) = self.queue.pop_front() {
-            for e in graph.edges(petgraph::graph::NodeIndex::new(s.index())) {
-                let link = e.weight();
-                if !link.types.contains(&w.ty) || link.robots.is_empty() {
-                    continue;
-                }
-                let b = link.to;
-                let st = sc.station(b);
-                let occ = self.occ[b.index()] - u32::from(b == w.at);
-                let free = occ < st.capacity;
-                let Some(next) = next_step(sc, b, w.ty, step) else {
-                    continue;
-                };
-                let next = match st.kind {
-                    StationKind::Sink => return true,
-                    StationKind::Machine if free => next,
-                    // Behind an older workpiece of its type, it could not leave alone.
-                    StationKind::Buffer
-                        if free
-                            && self.per_type[b.index() * sc.types.len() + w.ty.index()]
-                                == u32::from(b == w.at) =>
-                    {
-                        next
+    /// Tries the workpieces until all are finished (safe) or none of those left can finish.
+    fn fixpoint(&mut self, sc: &Scenario, wps: &[CellWp]) -> bool {
+        let nt = sc.types.len();
+        let mut left = wps.len();
+        while let Some(i) = self.work.pop() {
+            let i = i as usize;
+            self.wps[i].queued = false;
+            let w = wps[i];
+            if self.behind(wps, i) {
+                self.wait_on(w.at.index() as u32, i as u32);
+                continue;
+            }
+            match self.can_finish(sc, w) {
+                Found::Sink(last) => {
+                    self.remember(w, last);
+                    self.wps[i].done = true;
+                    self.occ[w.at.index()] -= 1;
+                    self.per_type[w.at.index() * nt + w.ty.index()] -= 1;
+                    left -= 1;
+                    if left == 0 {
+                        return true;
                     }
-                    _ => continue,
-                };
-                let key = b.index() * steps as usize + next as usize;
-                if !self.seen[key] {
-                    self.seen[key] = true;
-                    self.queue.push_back((b, next));
+                    self.wake(w.at.index());
+                }
+                Found::Blocked => {
+                    let mut last = NONE;
+                    for j in 0..self.stopped.len() {
+                        let s = self.stopped[j];
+                        if s != last {
+                            self.wait_on(s, i as u32);
+                            last = s;
+                        }
+                    }
                 }
             }
         }
         false
     }
+
+    /// Leaves the scratch arrays indexed by station as `prepare` expects them.
+    fn restore(&mut self, sc: &Scenario, wps: &[CellWp]) {
+        let nt = sc.types.len();
+        for w in wps {
+            self.occ[w.at.index()] = 0;
+            self.per_type[w.at.index() * nt + w.ty.index()] = 0;
+            self.fifo_head[w.at.index() * nt + w.ty.index()] = NONE;
+        }
+        for &s in &self.waited_on {
+            self.wait_head[s as usize] = NONE;
+        }
+    }
+
+    /// Whether workpiece `i`, in a buffer, has an older one of its type there still to finish
+    /// (ties in arrival by list order).
+    fn behind(&self, wps: &[CellWp], i: usize) -> bool {
+        let w = &wps[i];
+        if !self.wps[i].in_buffer {
+            return false;
+        }
+        let mut j = self.fifo_head[w.at.index() * self.types + w.ty.index()];
+        while j != NONE {
+            let (o, st) = (&wps[j as usize], &self.wps[j as usize]);
+            if j as usize != i && !st.done && (o.since, j as usize) < (w.since, i) {
+                return true;
+            }
+            j = st.fifo_prev;
+        }
+        false
+    }
+
+    /// Workpiece `i` waits for a workpiece to leave station `s`.
+    fn wait_on(&mut self, s: u32, i: u32) {
+        let head = &mut self.wait_head[s as usize];
+        if *head == NONE {
+            self.waited_on.push(s);
+        }
+        self.waits.push((i, *head));
+        *head = (self.waits.len() - 1) as u32;
+    }
+
+    /// A workpiece left station `s`: those waiting on it are tried again.
+    fn wake(&mut self, s: usize) {
+        let mut e = std::mem::replace(&mut self.wait_head[s], NONE);
+        while e != NONE {
+            let (i, next) = self.waits[e as usize];
+            let st = &mut self.wps[i as usize];
+            if !st.done && !st.queued {
+                st.queued = true;
+                self.work.push(i);
+            }
+            e = next;
+        }
+    }
+
+    /// The memo slot of state `(s, step)` for type `ty`.
+    fn slot(&self, s: u32, step: u32, ty: WpType) -> usize {
+        let mask = memo_types(self.types) - 1;
+        (((s as usize * self.steps) + step as usize) * (mask + 1)) | (ty.index() & mask)
+    }
+
+    /// Whether state `(s, step)` of type `ty` is known to lead to the sink in this test.
+    fn leads_to_sink(&self, s: u32, step: u32, ty: WpType) -> bool {
+        self.memo[self.slot(s, step, ty)] == (self.test, ty.index() as u32)
+    }
+
+    /// Remembers the states of the path that ended at state `last` which lead to the sink
+    /// through capacity free for every workpiece: those after the path's last visit to `w`'s
+    /// own station (the capacity `w` frees there is free for `w` alone).
+    fn remember(&mut self, w: CellWp, last: u32) {
+        let mut k = last;
+        loop {
+            let (s, step, from) = self.states[k as usize];
+            let slot = self.slot(s, step, w.ty);
+            self.memo[slot] = (self.test, w.ty.index() as u32);
+            if s as usize == w.at.index() || from == NONE {
+                return;
+            }
+            k = from;
+        }
+    }
+
+    /// Whether `w` alone can reach its sink through free capacity: a breadth-first search of
+    /// the (station, route step) states it can reach.
+    fn can_finish(&mut self, sc: &Scenario, w: CellWp) -> Found {
+        let (steps, nt) = (self.steps, self.types);
+        let route_steps = sc.wp_type(w.ty).route.len() as u32 + 1;
+        self.search = self.search.wrapping_add(1);
+        if self.search == 0 {
+            self.seen.fill(0);
+            self.search = 1;
+        }
+        self.states.clear();
+        self.stopped.clear();
+        let start = w.next_step.min(route_steps - 1);
+        let a = w.at.index() as u32;
+        if self.leads_to_sink(a, start, w.ty) {
+            self.states.push((a, start, NONE));
+            return Found::Sink(0);
+        }
+        self.seen[a as usize * steps + start as usize] = self.search;
+        self.states.push((a, start, NONE));
+        let graph = sc.cell.graph();
+        let mut head = 0;
+        while head < self.states.len() {
+            let (s, step, _) = self.states[head];
+            for e in graph.edges(petgraph::graph::NodeIndex::new(s as usize)) {
+                let link = e.weight();
+                if !link.types.contains(&w.ty) || link.robots.is_empty() {
+                    continue;
+                }
+                let b = link.to;
+                let Some(next) = next_step(sc, b, w.ty, step) else {
+                    continue;
+                };
+                let st = sc.station(b);
+                let own = u32::from(b == w.at);
+                let free = self.occ[b.index()] - own < st.capacity;
+                let passable = match st.kind {
+                    StationKind::Sink => return Found::Sink(head as u32),
+                    StationKind::Machine => free,
+                    // Behind an older workpiece of its type, it could not leave alone.
+                    StationKind::Buffer => free && self.per_type[b.index() * nt + w.ty.index()] == own,
+                    StationKind::Source => false,
+                };
+                if !passable {
+                    self.stopped.push(b.index() as u32);
+                    continue;
+                }
+                let key = b.index() * steps + next as usize;
+                if self.seen[key] != self.search {
+                    self.seen[key] = self.search;
+                    self.states.push((b.index() as u32, next, head as u32));
+                    if self.leads_to_sink(b.index() as u32, next, w.ty) {
+                        return Found::Sink((self.states.len() - 1) as u32);
+                    }
+                }
+            }
+            head += 1;
+        }
+        Found::Blocked
+    }
+}
+
+/// The type slots per state in the memo: a power of two, at most [`MEMO_TYPES`].
+fn memo_types(types: usize) -> usize {
+    types.next_power_of_two().min(MEMO_TYPES)
+}
+
+/// The most route steps a workpiece can need next, plus one: a type's steps and "done".
+fn max_steps(sc: &Scenario) -> usize {
+    sc.types.iter().map(|t| t.route.len() + 1).max().unwrap_or(1)
 }

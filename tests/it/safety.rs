@@ -1,0 +1,206 @@
+//! The deadlock-safety test (`SafetyCheck`) against a plain reference: the banker's algorithm
+//! as its documentation states it, in passes over every workpiece until none more can finish.
+//! On the states the baselines meet (every shipped cell, the generated line cells, random cells
+//! under random moves), for the cell as it is and after every feasible move, both answer the
+//! same.
+
+use std::sync::Arc;
+
+use proptest::prelude::*;
+use rmc_engine::cell::Link;
+use rmc_engine::policy::{after_move, after_move_into, Baseline, SafetyCheck};
+use rmc_engine::rng::{self, below};
+use rmc_engine::sim::{next_step, CellWp};
+use rmc_engine::{Action, Scenario, Sim, SimConfig, StationKind, Status};
+
+use crate::cellgen::{cell_p, config};
+
+#[path = "../../benches/common/mod.rs"]
+mod common;
+
+/// The banker's test as the documentation of `SafetyCheck` states it (and as it was first
+/// written): pass after pass over the workpieces left, in list order, finishing every one that
+/// has no older one of its type in its buffer and can reach its sink alone through free
+/// capacity, until all are finished (safe) or a pass finishes none (unsafe).
+fn reference_is_safe(sc: &Scenario, wps: &[CellWp]) -> bool {
+    let (n, nt) = (sc.cell().station_count(), sc.types().len());
+    let mut occ = vec![0u32; n];
+    let mut per_type = vec![0u32; n * nt];
+    for w in wps {
+        occ[w.at.index()] += 1;
+        per_type[w.at.index() * nt + w.ty.index()] += 1;
+    }
+    let mut out: Vec<Vec<&Link>> = vec![Vec::new(); n];
+    for l in sc.cell().links() {
+        out[l.from.index()].push(l);
+    }
+    let mut left: Vec<CellWp> = wps.to_vec();
+    loop {
+        let before = left.len();
+        let mut i = 0;
+        while i < left.len() {
+            let w = left[i];
+            let behind = sc.station(w.at).kind == StationKind::Buffer
+                && left
+                    .iter()
+                    .enumerate()
+                    .any(|(j, o)| o.at == w.at && o.ty == w.ty && (o.since, j) < (w.since, i));
+            if !behind && reference_can_finish(sc, &out, &occ, &per_type, w) {
+                occ[w.at.index()] -= 1;
+                per_type[w.at.index() * nt + w.ty.index()] -= 1;
+                left.remove(i);
+            } else {
+                i += 1;
+            }
+        }
+        if left.is_empty() {
+            return true;
+        }
+        if left.len() == before {
+            return false;
+        }
+    }
+}
+
+/// Whether `w` alone reaches its sink: a breadth-first search of (station, step) states.
+fn reference_can_finish(sc: &Scenario, out: &[Vec<&Link>], occ: &[u32], per_type: &[u32], w: CellWp) -> bool {
+    let steps = sc.wp_type(w.ty).route.len() + 1;
+    let nt = sc.types().len();
+    let mut seen = vec![false; sc.cell().station_count() * steps];
+    let mut queue = std::collections::VecDeque::from([(w.at, w.next_step)]);
+    seen[w.at.index() * steps + w.next_step as usize] = true;
+    while let Some((s, step)) = queue.pop_front() {
+        for link in &out[s.index()] {
+            if !link.types.contains(&w.ty) || link.robots.is_empty() {
+                continue;
+            }
+            let b = link.to;
+            let st = sc.station(b);
+            let own = u32::from(b == w.at);
+            let free = occ[b.index()] - own < st.capacity;
+            let Some(next) = next_step(sc, b, w.ty, step) else { continue };
+            let ok = match st.kind {
+                StationKind::Sink => return true,
+                StationKind::Machine => free,
+                StationKind::Buffer => free && per_type[b.index() * nt + w.ty.index()] == own,
+                StationKind::Source => false,
+            };
+            if ok && !seen[b.index() * steps + next as usize] {
+                seen[b.index() * steps + next as usize] = true;
+                queue.push_back((b, next));
+            }
+        }
+    }
+    false
+}
+
+/// Checks the cell as it is and after each feasible move against the reference, with a fresh
+/// test (`is_safe`) and with one that keeps its proven state from decision to decision
+/// (`is_safe_now`, `is_safe_after`); returns how many states were checked and how many of
+/// them were unsafe.
+fn agree_here(
+    sim: &Sim,
+    check: &mut SafetyCheck,
+    kept: &mut SafetyCheck,
+    buf: &mut Vec<CellWp>,
+) -> Result<(u64, u64), String> {
+    let sc = sim.scenario();
+    let base = sim.cell_workpieces();
+    let (mut states, mut unsafe_) = (0, 0);
+    let at = |what: &str, want: bool, got: (bool, bool)| {
+        if got == (want, want) {
+            Ok(())
+        } else {
+            Err(format!(
+                "{} at t = {} {what}: reference {want}, is_safe {}, kept {}",
+                sc.name(),
+                sim.now(),
+                got.0,
+                got.1
+            ))
+        }
+    };
+    let want = reference_is_safe(sc, &base);
+    at("as it is", want, (check.is_safe(sc, &base), kept.is_safe_now(sim, &base)))?;
+    states += 1;
+    unsafe_ += u64::from(!want);
+    for c in sim.candidates() {
+        after_move_into(sim, &base, &c, buf);
+        if *buf != after_move(sim, &base, &c) {
+            return Err(format!("after_move_into differs from after_move on {c:?}"));
+        }
+        let want = reference_is_safe(sc, buf);
+        at(&format!("after {c:?}"), want, (check.is_safe(sc, buf), kept.is_safe_after(sim, &base, &c)))?;
+        states += 1;
+        unsafe_ += u64::from(!want);
+    }
+    Ok((states, unsafe_))
+}
+
+/// Runs an episode of `sc` under `policy` (or seeded random moves, when `None`), checking at
+/// every decision; returns the states checked and how many were unsafe.
+fn agree_over_episode(sc: &Arc<Scenario>, policy: Option<Baseline>, seed: u64) -> Result<(u64, u64), String> {
+    let mut sim = Sim::new(Arc::clone(sc), SimConfig::default());
+    let mut ctl = policy.map(Baseline::controller);
+    if let Some(ctl) = ctl.as_mut() {
+        ctl.begin(&sim, seed);
+    }
+    let mut rng = rng::stream(seed, "test/safety");
+    let (mut check, mut kept, mut buf) = (SafetyCheck::default(), SafetyCheck::default(), Vec::new());
+    let (mut states, mut unsafe_) = (0, 0);
+    let mut step = sim.reset(seed);
+    while let Status::Decide(dp) = step.status {
+        let (s, u) = agree_here(&sim, &mut check, &mut kept, &mut buf)?;
+        states += s;
+        unsafe_ += u;
+        let a = match ctl.as_mut() {
+            Some(ctl) => ctl.decide(&sim, &dp),
+            None => {
+                let feasible: Vec<usize> =
+                    sim.mask().iter().enumerate().filter(|(_, &f)| f).map(|(i, _)| i).collect();
+                match feasible.len() {
+                    0 => Action::Wait,
+                    n => Action::Move(feasible[below(&mut rng, n as u64) as usize]),
+                }
+            }
+        };
+        step = sim.step(a).map_err(|e| format!("{a:?}: {e}"))?;
+    }
+    Ok((states, unsafe_))
+}
+
+/// Every shipped cell and the generated 11- and 102-station line cells, under `greedy`, `fifo`
+/// (which deadlocks the gRMC, so it meets unsafe states) and random moves, three seeds each.
+#[test]
+fn the_safety_check_agrees_with_the_reference_on_the_shipped_cells() {
+    let mut cells: Vec<Arc<Scenario>> = common::shipped().into_iter().map(|(_, sc)| sc).collect();
+    cells.push(common::line_cell(10));
+    cells.push(common::line_cell(100));
+    let (mut states, mut unsafe_) = (0, 0);
+    for sc in &cells {
+        for policy in [Some(Baseline::Greedy), Some(Baseline::Fifo), None] {
+            for seed in 1..=3 {
+                let (s, u) = agree_over_episode(sc, policy, seed).unwrap();
+                states += s;
+                unsafe_ += u;
+            }
+        }
+    }
+    // Both answers occur, many times each.
+    assert!(states > 10_000, "only {states} states checked");
+    assert!(unsafe_ > 100 && unsafe_ < states, "{unsafe_} of {states} states unsafe");
+}
+
+proptest! {
+    #![proptest_config(config(48))]
+
+    /// Random cells (some with buffers linked both ways, so that paths can cycle) under random
+    /// moves and under `greedy`.
+    #[test]
+    fn the_safety_check_agrees_with_the_reference_on_random_cells(cell in cell_p(), seed in 0u64..1000) {
+        let sc = Arc::new(Scenario::from_ron(&cell.to_ron(), "generated.ron").map_err(|e| TestCaseError::fail(e.to_string()))?);
+        for policy in [None, Some(Baseline::Greedy)] {
+            agree_over_episode(&sc, policy, seed).map_err(TestCaseError::fail)?;
+        }
+    }
+}
