@@ -94,10 +94,11 @@ fn reference_can_finish(sc: &Scenario, out: &[Vec<&Link>], occ: &[u32], per_type
     false
 }
 
-/// Checks the cell as it is and after each feasible move against the reference, with a fresh
-/// test (`is_safe`) and with one that keeps its proven state from decision to decision
-/// (`is_safe_now`, `is_safe_after`); returns how many states were checked and how many of
-/// them were unsafe.
+/// Checks the cell as it is and after each feasible move against the reference, through
+/// `is_safe` and through `is_safe_now` and `is_safe_after` (two tests, each reused over the
+/// whole episode, as a policy keeps one, so that what a call leaves in the scratch space
+/// cannot change the next answer); returns how many states were checked and how many of them
+/// were unsafe.
 fn agree_here(
     sim: &Sim,
     check: &mut SafetyCheck,

@@ -2,8 +2,6 @@
 //! rule: the cell's workpieces after a move (`after_move`) and the banker's-algorithm test of
 //! whether they can all still finish (`SafetyCheck`).
 
-use std::sync::Arc;
-
 use crate::cell::{StationKind, WpType};
 use crate::scenario::Scenario;
 use crate::sim::{next_step, Candidate, CellWp, Sim};
@@ -18,12 +16,6 @@ pub fn after_move(sim: &Sim, base: &[CellWp], c: &Candidate) -> Vec<CellWp> {
 
 /// [`after_move`] into `out` (cleared first), so that a policy can reuse one buffer.
 pub fn after_move_into(sim: &Sim, base: &[CellWp], c: &Candidate, out: &mut Vec<CellWp>) {
-    fill_after(sim, base, c, out);
-}
-
-/// [`after_move_into`]; returns whether the moved workpiece is in the cell afterwards (the last
-/// of `out`).
-fn fill_after(sim: &Sim, base: &[CellWp], c: &Candidate, out: &mut Vec<CellWp>) -> bool {
     let sc = sim.scenario();
     out.clear();
     let since = sim.now().saturating_add(sim.duration(c));
@@ -44,37 +36,8 @@ fn fill_after(sim: &Sim, base: &[CellWp], c: &Candidate, out: &mut Vec<CellWp>) 
         // A feasible candidate's move is allowed, so this is `Some`.
         if let Some(next) = next_step(sc, c.to, c.mv.ty, c.step) {
             out.push(CellWp { ty: c.mv.ty, at: c.to, next_step: next, since });
-            return true;
         }
     }
-    false
-}
-
-/// The state last proven safe, kept from one decision to the next.
-///
-/// Between two decisions only events happen, and no event changes a workpiece as the test
-/// sees it (where it is or is going, the step it needs next there, since when it is there):
-/// the engine lists a placed workpiece as it listed it on its way. So the state a move was
-/// proven safe for is, as a rule, the next decision's. That is checked, not assumed (another
-/// controller may have decided in between): the test depends on the order of its workpieces
-/// only within each (station, type), so two lists with the same workpieces in the same order
-/// per (station, type) are equally safe, and `wps` holds the proven one sorted stably by
-/// (station, type).
-#[derive(Debug, Default)]
-struct Proven {
-    sc: Option<Arc<Scenario>>,
-    wps: Vec<CellWp>,
-    /// The last state asked about, as given, and whether it is the proven one.
-    base: Vec<CellWp>,
-    base_proven: bool,
-    sorted: Vec<CellWp>,
-}
-
-/// `wps` sorted stably by (station, type): what the safety test depends on.
-fn canonical(wps: &[CellWp], out: &mut Vec<CellWp>) {
-    out.clear();
-    out.extend_from_slice(wps);
-    out.sort_by_key(|w| (w.at.index(), w.ty.index()));
 }
 
 /// No entry in a chain, no workpiece.
@@ -140,9 +103,10 @@ pub struct SafetyCheck {
     /// The current scenario's types, and its most route steps plus one: the strides.
     types: usize,
     steps: usize,
+    /// Type slots per state in the memo.
+    memo_types: usize,
     /// The workpieces after a move, for [`SafetyCheck::is_safe_after`].
     after: Vec<CellWp>,
-    proven: Proven,
 }
 
 /// A workpiece in the test.
@@ -169,73 +133,19 @@ enum Found {
 
 impl SafetyCheck {
     /// Whether the cell is safe once move `c` is made: [`SafetyCheck::is_safe`] of
-    /// [`after_move`], the same answer, found without allocating and, where it can be, without
-    /// the whole test. When `base` is the state last proven safe here, the move keeps it safe
-    /// if the moved workpiece can finish first from where it goes (and then the rest, a part
-    /// of a safe state, can: finishing one only frees capacity), or if it leaves the cell.
+    /// [`after_move`], without allocating.
     pub fn is_safe_after(&mut self, sim: &Sim, base: &[CellWp], c: &Candidate) -> bool {
-        let known = self.is_proven(sim, base);
         let mut after = std::mem::take(&mut self.after);
-        let inside = fill_after(sim, base, c, &mut after);
-        let sc = sim.scenario();
-        let safe = match (known, inside) {
-            (true, false) => true,
-            (true, true) => self.finishes_first(sc, &after, after.len() - 1) || self.is_safe(sc, &after),
-            (false, _) => self.is_safe(sc, &after),
-        };
-        if safe {
-            self.prove(sim, &after);
-        }
+        after_move_into(sim, base, c, &mut after);
+        let safe = self.is_safe(sim.scenario(), &after);
         self.after = after;
         safe
     }
 
-    /// Whether the cell's workpieces `base` are safe as they are: [`SafetyCheck::is_safe`],
-    /// skipped when `base` is the state last proven safe here.
+    /// Whether the cell's workpieces `base` are safe as they are: [`SafetyCheck::is_safe`]
+    /// with the scenario of `sim`.
     pub fn is_safe_now(&mut self, sim: &Sim, base: &[CellWp]) -> bool {
-        if self.is_proven(sim, base) {
-            return true;
-        }
-        let safe = self.is_safe(sim.scenario(), base);
-        if safe {
-            self.prove(sim, base);
-        }
-        safe
-    }
-
-    /// Whether `base` is the state last proven safe (up to the order the test ignores).
-    fn is_proven(&mut self, sim: &Sim, base: &[CellWp]) -> bool {
-        let p = &mut self.proven;
-        if !p.sc.as_ref().is_some_and(|sc| Arc::ptr_eq(sc, sim.scenario())) {
-            return false;
-        }
-        if p.base != base {
-            p.base.clear();
-            p.base.extend_from_slice(base);
-            canonical(base, &mut p.sorted);
-            p.base_proven = p.sorted == p.wps;
-        }
-        p.base_proven
-    }
-
-    /// Remembers `wps`, just found safe, as the state last proven safe.
-    fn prove(&mut self, sim: &Sim, wps: &[CellWp]) {
-        let p = &mut self.proven;
-        if !p.sc.as_ref().is_some_and(|sc| Arc::ptr_eq(sc, sim.scenario())) {
-            p.sc = Some(Arc::clone(sim.scenario()));
-        }
-        canonical(wps, &mut p.wps);
-        p.base.clear();
-        p.base_proven = wps.is_empty();
-    }
-
-    /// Whether workpiece `i` of `wps` can finish first: no older one of its type ahead of it
-    /// in its buffer, and a way to its sink through the capacity the others leave free.
-    fn finishes_first(&mut self, sc: &Scenario, wps: &[CellWp], i: usize) -> bool {
-        self.prepare(sc, wps);
-        let first = !self.behind(wps, i) && matches!(self.can_finish(sc, wps[i]), Found::Sink(_));
-        self.restore(sc, wps);
-        first
+        self.is_safe(sim.scenario(), base)
     }
 
     /// Whether `wps` can all be finished one at a time.
@@ -255,7 +165,7 @@ impl SafetyCheck {
         let n = sc.cell.station_count();
         let nt = sc.types.len();
         let steps = max_steps(sc);
-        (self.types, self.steps) = (nt, steps);
+        (self.types, self.steps, self.memo_types) = (nt, steps, memo_types(nt));
         if self.occ.len() < n {
             self.occ.resize(n, 0);
             self.wait_head.resize(n, NONE);
@@ -267,7 +177,7 @@ impl SafetyCheck {
         if self.seen.len() < n * steps {
             self.seen.resize(n * steps, 0);
         }
-        let slots = n * steps * memo_types(nt);
+        let slots = n * steps * self.memo_types;
         if self.memo.len() < slots {
             self.memo.resize(slots, (0, 0));
         }
@@ -403,8 +313,7 @@ impl SafetyCheck {
 
     /// The memo slot of state `(s, step)` for type `ty`.
     fn slot(&self, s: u32, step: u32, ty: WpType) -> usize {
-        let mask = memo_types(self.types) - 1;
-        (((s as usize * self.steps) + step as usize) * (mask + 1)) | (ty.index() & mask)
+        (((s as usize * self.steps) + step as usize) * self.memo_types) | (ty.index() & (self.memo_types - 1))
     }
 
     /// Whether state `(s, step)` of type `ty` is known to lead to the sink in this test.
