@@ -242,14 +242,15 @@ impl SafetyCheck {
                     self.wake(w.at.index());
                 }
                 Found::Blocked => {
+                    let stopped = std::mem::take(&mut self.stopped);
                     let mut last = NONE;
-                    for j in 0..self.stopped.len() {
-                        let s = self.stopped[j];
+                    for &s in &stopped {
                         if s != last {
                             self.wait_on(s, i as u32);
                             last = s;
                         }
                     }
+                    self.stopped = stopped;
                 }
             }
         }
