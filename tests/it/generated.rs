@@ -8,7 +8,7 @@ use rmc_engine::policy::{run, Baseline};
 use rmc_engine::{EndReason, Sim, SimConfig, StationKind};
 
 #[path = "../../benches/common/mod.rs"]
-mod common;
+pub mod common;
 
 #[test]
 fn generated_line_cells_finish_under_every_policy() {

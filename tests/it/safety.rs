@@ -14,9 +14,7 @@ use rmc_engine::sim::{next_step, CellWp};
 use rmc_engine::{Action, Scenario, Sim, SimConfig, StationKind, Status};
 
 use crate::cellgen::{cell_p, config};
-
-#[path = "../../benches/common/mod.rs"]
-mod common;
+use crate::generated::common;
 
 /// The banker's test as the documentation of `SafetyCheck` states it (and as it was first
 /// written): pass after pass over the workpieces left, in list order, finishing every one that
