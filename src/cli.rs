@@ -11,7 +11,7 @@ use rmc_engine::{trace, ObsLayout, Plan, PlanPolicy, Scenario, Sim, SimConfig};
 use rmc_learners::LearnedPolicy;
 
 use crate::output::{
-    check_writable, load_scenario, policy_error, read_text, same_file, write_atomic, write_atomic_with,
+    check_outputs, load_scenario, policy_error, read_text, same_file, write_atomic, write_atomic_with,
 };
 use crate::{gantt, report, InvalidInput};
 
@@ -249,16 +249,7 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
             .filter_map(|(flag, p)| Some((flag, p.as_ref()?)))
             .collect();
     let outputs: Vec<&PathBuf> = named.iter().map(|(_, p)| *p).collect();
-    for p in &outputs {
-        check_writable(p)?;
-        if same_file(p, &args.file) {
-            return Err(InvalidInput(format!(
-                "{} is the scenario file; refusing to overwrite an input with an output",
-                p.display()
-            ))
-            .into());
-        }
-    }
+    check_outputs(outputs.iter().map(|p| p.as_path()), &args.file)?;
     for (i, (fa, a)) in named.iter().enumerate() {
         if let Some((fb, _)) = named[i + 1..].iter().find(|(_, b)| same_file(a, b)) {
             return Err(

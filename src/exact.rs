@@ -13,7 +13,7 @@ use rmc_engine::time::ticks_to_seconds;
 use rmc_engine::{Action, EndReason, Plan, PlanPolicy, Scenario, Sim, SimConfig, Status, Tick};
 
 use crate::optimal::OptimalArgs;
-use crate::output::{check_writable, read_text, same_file, write_atomic};
+use crate::output::{check_outputs, read_text, write_atomic};
 use crate::reference;
 use crate::InvalidInput;
 
@@ -76,16 +76,10 @@ pub fn exact(args: &OptimalArgs, sc: &Arc<Scenario>) -> Result<()> {
         ))
         .into());
     }
-    for p in [args.plan.as_ref(), args.index.as_ref()].into_iter().flatten() {
-        check_writable(p)?;
-        if same_file(p, &args.file) {
-            return Err(InvalidInput(format!(
-                "{} is the scenario file; refusing to overwrite an input with an output",
-                p.display()
-            ))
-            .into());
-        }
-    }
+    check_outputs(
+        [args.plan.as_ref(), args.index.as_ref()].into_iter().flatten().map(|p| p.as_path()),
+        &args.file,
+    )?;
     let (start, what) = incumbent(args, sc)?;
     let Some(start_makespan) = start.makespan else { bail!("the start run has no makespan") };
     let limits = ExactLimits { time: Duration::from_secs_f64(args.time), ..ExactLimits::default() };
@@ -151,15 +145,7 @@ fn record(
     wall: f64,
 ) -> Result<()> {
     let mut idx = reference::parse_index(&read_text(index)?, &index.display().to_string())?;
-    let fp = reference::fingerprint(sc);
-    let Some(entry) = idx.cells.iter_mut().find(|r| r.scenario == sc.name() && r.fingerprint == fp) else {
-        return Err(InvalidInput(format!(
-            "{}: no reference for this cell ({}, {fp}); run rmc optimal with --plan first",
-            index.display(),
-            sc.name()
-        ))
-        .into());
-    };
+    let entry = reference::entry_mut(&mut idx, sc, index)?;
     if best < entry.best {
         bail!(
             "the search found {best}, better than the index's {}; store its plan with rmc optimal --plan first",

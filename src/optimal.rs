@@ -15,7 +15,7 @@ use rmc_engine::{EndReason, Plan, PlanPolicy, Scenario, Sim, SimConfig, Tick, Ti
 use serde::Deserialize;
 use serde_json::json;
 
-use crate::output::{check_writable, load_scenario, same_file, write_atomic};
+use crate::output::{check_outputs, check_writable, load_scenario, write_atomic};
 use crate::reference::{self, Reference};
 use crate::InvalidInput;
 
@@ -208,16 +208,10 @@ pub fn optimal(args: &OptimalArgs) -> Result<()> {
         ))
         .into());
     }
-    for p in [Some(plan_path), args.index.as_ref()].into_iter().flatten() {
-        check_writable(p)?;
-        if same_file(p, &args.file) {
-            return Err(InvalidInput(format!(
-                "{} is the scenario file; refusing to overwrite an input with an output",
-                p.display()
-            ))
-            .into());
-        }
-    }
+    check_outputs(
+        [Some(plan_path), args.index.as_ref()].into_iter().flatten().map(|p| p.as_path()),
+        &args.file,
+    )?;
     let venv = match &args.venv {
         Some(v) => v.clone(),
         None => default_venv()?,
@@ -388,15 +382,7 @@ fn bounds_only(args: &OptimalArgs, sc: &Scenario) -> Result<()> {
     let Some(index) = &args.index else { return Ok(()) };
     check_writable(index)?;
     let mut idx = reference::parse_index(&crate::output::read_text(index)?, &index.display().to_string())?;
-    let fp = reference::fingerprint(sc);
-    let Some(entry) = idx.cells.iter_mut().find(|r| r.scenario == sc.name() && r.fingerprint == fp) else {
-        return Err(InvalidInput(format!(
-            "{}: no reference for this cell ({}, {fp}); run rmc optimal with --plan first",
-            index.display(),
-            sc.name()
-        ))
-        .into());
-    };
+    let entry = reference::entry_mut(&mut idx, sc, index)?;
     // Entries made before the solver's bound was kept apart hold it as their lower bound.
     let solver = entry.solver_bound.or(Some(entry.lower_bound).filter(|_| entry.lower_bound_by.is_none()));
     let (bound, bound_by) = reference::strongest(solver, &bounds);

@@ -181,6 +181,22 @@ pub fn check_writable(path: &Path) -> Result<()> {
     }
 }
 
+/// Checks each of a verb's `outputs` with [`check_writable`] and refuses one that names the
+/// scenario file `input` it reads.
+pub fn check_outputs<'a>(outputs: impl IntoIterator<Item = &'a Path>, input: &Path) -> Result<()> {
+    for p in outputs {
+        check_writable(p)?;
+        if same_file(p, input) {
+            return Err(InvalidInput(format!(
+                "{} is the scenario file; refusing to overwrite an input with an output",
+                p.display()
+            ))
+            .into());
+        }
+    }
+    Ok(())
+}
+
 /// An error of creating a temporary file, without the temporary file's name that the
 /// `tempfile` crate appends (`… at path "/dir/.NAME.tmpXXXXXX"`): the user named the output,
 /// not the probe, and the probe no longer exists.

@@ -238,3 +238,17 @@ pub fn run_json(
     obj.insert("gap_pct".into(), serde_json::json!(g));
     obj.insert("best_episode_gap_pct".into(), serde_json::json!(b));
 }
+
+/// The entry of `sc` (by name and fingerprint) in `idx`, read from the file `index`; an error
+/// naming the file and the cell if there is none.
+pub fn entry_mut<'a>(idx: &'a mut Index, sc: &Scenario, index: &Path) -> Result<&'a mut Reference> {
+    let fp = fingerprint(sc);
+    idx.cells.iter_mut().find(|r| r.scenario == sc.name() && r.fingerprint == fp).ok_or_else(|| {
+        crate::InvalidInput(format!(
+            "{}: no reference for this cell ({}, {fp}); run rmc optimal with --plan first",
+            index.display(),
+            sc.name()
+        ))
+        .into()
+    })
+}

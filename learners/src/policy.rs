@@ -116,30 +116,28 @@ impl LearnedPolicy {
     /// probabilities are the networks' over exactly these actions, without the policy's wait
     /// rule: what a search on top of the policy ranks its options by.
     pub fn ranked(&mut self, sim: &Sim, point: &DecisionPoint) -> Vec<Action> {
-        let a = match self.mode {
-            AgentsMode::Distributed => point.robot.index(),
-            AgentsMode::Central => 0,
-        };
-        let agent = &self.agents[a];
-        observe(sim, &self.layout, self.mode, agent.n_actions, &mut self.obs, &mut self.mask);
-        let mut allowed: Vec<usize> = (0..agent.n_actions).filter(|&i| self.mask[i] == 0.0).collect();
-        if let Ok((logp, _)) = agent.act(&self.obs, &self.mask, 1) {
-            allowed.sort_by(|x, y| logp[*y].total_cmp(&logp[*x]).then(x.cmp(y)));
-        }
-        allowed.into_iter().map(|i| to_action(i as u32, agent.n_actions)).collect()
+        self.ranked_under(sim, point, false)
     }
 
     /// As [`LearnedPolicy::ranked`], but only the actions the policy may take under its wait
     /// rule (as [`Controller::decide`] chooses among them): what a search whose schedule the
     /// policy is to imitate may try.
     pub fn ranked_as_trained(&mut self, sim: &Sim, point: &DecisionPoint) -> Vec<Action> {
+        self.ranked_under(sim, point, true)
+    }
+
+    /// The allowed actions, the most probable first (ties: the lower index first); with
+    /// `wait_rule`, only those the policy's wait rule leaves.
+    fn ranked_under(&mut self, sim: &Sim, point: &DecisionPoint, wait_rule: bool) -> Vec<Action> {
         let a = match self.mode {
             AgentsMode::Distributed => point.robot.index(),
             AgentsMode::Central => 0,
         };
         let agent = &self.agents[a];
         observe(sim, &self.layout, self.mode, agent.n_actions, &mut self.obs, &mut self.mask);
-        restrict_wait(self.wait, sim, &mut self.check, &mut self.mask);
+        if wait_rule {
+            restrict_wait(self.wait, sim, &mut self.check, &mut self.mask);
+        }
         let mut allowed: Vec<usize> = (0..agent.n_actions).filter(|&i| self.mask[i] == 0.0).collect();
         if let Ok((logp, _)) = agent.act(&self.obs, &self.mask, 1) {
             allowed.sort_by(|x, y| logp[*y].total_cmp(&logp[*x]).then(x.cmp(y)));

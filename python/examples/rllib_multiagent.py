@@ -8,7 +8,7 @@ each step (RLlib adds up what an agent is paid between its own turns). Observati
 reads, so no policy picks an infeasible move. After every training iteration the greedy
 (most probable action) joint policy plays one episode; the report says what it reached. With
 ``--plan OUT`` the best of those episodes (the last one if none reached the target) is written
-as an rmc plan, after the engine has replayed it (``rmc.plan.save_replayed``): the replayed
+as an rmc plan, after the engine has replayed it (``rmc.plan.save_replayed_report``): the replayed
 makespan is the one reported, and ``rmc simulate CELL --policy plan:OUT`` gives it again.
 
     python python/examples/rllib_multiagent.py                        # the sRMC, 20 iterations
@@ -30,7 +30,7 @@ import numpy as np
 from gymnasium import spaces
 
 import rmc.pettingzoo
-from rmc.plan import PlanRecorder, save_replayed, write_atomic
+from rmc.plan import PlanRecorder, save_replayed_report, write_atomic
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -118,21 +118,6 @@ def greedy_episode(modules: dict, scenario: str, reward: str, seed: int = 1) -> 
         "makespan_s": m["makespan"] / 1000 if sim.outcome == "target_reached" else None,
         "decisions": steps,
     }, rec
-
-
-def replayed_plan(path: str, rec: PlanRecorder, ev: dict, source: str) -> dict:
-    """Writes ``rec``'s plan to ``path`` once the engine has replayed it; what the replay gave."""
-    r = save_replayed(path, rec.plan(source=source), rec.scenario)
-    out = {
-        "path": path,
-        "outcome": r["outcome"],
-        "makespan_s": r["makespan"] / 1000 if r["outcome"] == "target_reached" else None,
-        "parts_out": r["parts_out"],
-        "moves": rec.moves,
-    }
-    if (out["outcome"], out["makespan_s"]) != (ev["outcome"], ev["makespan_s"]):
-        print(f"warning: the replayed plan gave {out}, the evaluation episode {ev}", file=sys.stderr)
-    return out
 
 
 def build(scenario: str, reward: str, env_runners: int, batch: int, minibatch: int, epochs: int, seed: int):
@@ -244,7 +229,7 @@ def main(argv=None) -> int:
     if a.plan:
         _, i, steps, ev, rec = best
         source = f"rllib ppo, a policy per robot, seed {a.seed}: greedy evaluation after iteration {i} ({steps} env steps)"
-        plan = dict(replayed_plan(a.plan, rec, ev, source), iteration=i, env_steps=steps)
+        plan = dict(save_replayed_report(a.plan, rec, ev, source), iteration=i, env_steps=steps)
         print(f"plan: {json.dumps(plan)}", flush=True)
     if a.smoke:
         last = history[-1]

@@ -8,7 +8,7 @@ with the paper's sparse reward and no curiosity, PPO's random start almost never
 target. Training reports the first training episode that reaches the target (env steps, wall
 time) and, every ``--eval-every`` steps, the makespan of the deterministic policy. With
 ``--plan OUT`` the best of those evaluation episodes (the last one if none reached the target)
-is written as an rmc plan, after the engine has replayed it (``rmc.plan.save_replayed``): the
+is written as an rmc plan, after the engine has replayed it (``rmc.plan.save_replayed_report``): the
 replayed makespan is the one reported, and ``rmc simulate CELL --policy plan:OUT`` gives it again.
 
     python python/examples/sb3_maskable_ppo.py                  # the sRMC, 300,000 env steps
@@ -29,7 +29,7 @@ import gymnasium as gym
 import numpy as np
 
 import rmc  # noqa: F401  (registers rmc/Cell-v0)
-from rmc.plan import PlanRecorder, save_replayed, write_atomic
+from rmc.plan import PlanRecorder, save_replayed_report, write_atomic
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -55,21 +55,6 @@ def evaluate(model, scenario: str, reward: str, seed: int) -> tuple[dict, PlanRe
         "makespan_s": info["makespan"] / 1000 if info["outcome"] == "target_reached" else None,
         "decisions": steps,
     }, rec
-
-
-def replayed_plan(path: str, rec: PlanRecorder, ev: dict, source: str) -> dict:
-    """Writes ``rec``'s plan to ``path`` once the engine has replayed it; what the replay gave."""
-    r = save_replayed(path, rec.plan(source=source), rec.scenario)
-    out = {
-        "path": path,
-        "outcome": r["outcome"],
-        "makespan_s": r["makespan"] / 1000 if r["outcome"] == "target_reached" else None,
-        "parts_out": r["parts_out"],
-        "moves": rec.moves,
-    }
-    if (out["outcome"], out["makespan_s"]) != (ev["outcome"], ev["makespan_s"]):
-        print(f"warning: the replayed plan gave {out}, the evaluation episode {ev}", file=sys.stderr)
-    return out
 
 
 def make_venv(scenario: str, reward: str, n_envs: int, seed: int):
@@ -105,7 +90,7 @@ def smoke(scenario: str, plan: str | None, json_out: str | None) -> None:
     replayed = None
     if plan:
         source = f"sb3-contrib maskableppo smoke, seed 1: deterministic evaluation after {model.num_timesteps} env steps"
-        replayed = replayed_plan(plan, rec, r, source)
+        replayed = save_replayed_report(plan, rec, r, source)
         print(f"plan: {json.dumps(replayed)}")
     print(f"smoke ok: {model.num_timesteps} training steps, then one evaluation episode: {r}")
     if json_out:
@@ -195,7 +180,7 @@ def main(argv=None) -> int:
     if a.plan and cb.best_rec is not None:
         r, rec = cb.best_rec
         source = f"sb3-contrib maskableppo, {a.n_envs} envs, seed {a.seed}: deterministic evaluation at {r['steps']} env steps"
-        plan = replayed_plan(a.plan, rec, r, source)
+        plan = save_replayed_report(a.plan, rec, r, source)
         print(f"plan: {json.dumps(plan)}", flush=True)
     elif a.plan:
         print(f"no evaluation ran within {model.num_timesteps} steps: no plan written to {a.plan}", file=sys.stderr)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 import tempfile
 from os import PathLike
 from pathlib import Path
@@ -130,3 +131,21 @@ def save_replayed(path: PathLikeStr, plan: dict[str, Any], scenario: Scenario) -
         Path(tmp).unlink(missing_ok=True)
     write_atomic(path, dumps(dict(plan, makespan=result["makespan"])))
     return result
+
+
+def save_replayed_report(path: PathLikeStr, rec: PlanRecorder, ev: dict[str, Any], source: str) -> dict[str, Any]:
+    """Writes ``rec``'s plan to ``path`` once the engine has replayed it (:func:`save_replayed`)
+    and says what the replay gave: ``path``, ``outcome``, ``makespan_s`` (seconds, ``None``
+    unless the target was reached), ``parts_out`` and ``moves``. Warns on stderr if that
+    differs from ``ev``, the recorded episode's own ``outcome`` and ``makespan_s``."""
+    r = save_replayed(path, rec.plan(source=source), rec.scenario)
+    out = {
+        "path": str(path),
+        "outcome": r["outcome"],
+        "makespan_s": r["makespan"] / 1000 if r["outcome"] == "target_reached" else None,
+        "parts_out": r["parts_out"],
+        "moves": rec.moves,
+    }
+    if (out["outcome"], out["makespan_s"]) != (ev["outcome"], ev["makespan_s"]):
+        print(f"warning: the replayed plan gave {out}, the evaluation episode {ev}", file=sys.stderr)
+    return out

@@ -27,10 +27,11 @@ import shutil
 import statistics
 import subprocess
 import sys
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Optional, Sequence
+
+from rmc.plan import write_atomic
 
 
 class SweepError(Exception):
@@ -116,23 +117,6 @@ def _read_json(path: Path) -> Optional[Any]:
         return json.loads(path.read_text())
     except (OSError, ValueError):
         return None
-
-
-def write_atomic(path: Path, text: str) -> None:
-    """Writes ``text`` to ``path`` through a temporary file beside it, renamed when complete."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
 
 
 def run_state(spec: RunSpec) -> str:
