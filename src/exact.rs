@@ -13,7 +13,7 @@ use rmc_engine::time::ticks_to_seconds;
 use rmc_engine::{Action, EndReason, Plan, PlanPolicy, Scenario, Sim, SimConfig, Status, Tick};
 
 use crate::optimal::OptimalArgs;
-use crate::output::{check_outputs, read_text, write_atomic};
+use crate::output::{check_outputs, read_text, same_file, write_atomic};
 use crate::reference;
 use crate::InvalidInput;
 
@@ -115,12 +115,18 @@ pub fn exact(args: &OptimalArgs, sc: &Arc<Scenario>) -> Result<()> {
         "nodes         {} expanded, {} cut by bound, {} by dominance",
         out.expanded, out.cut_by_bound, out.cut_by_dominance
     );
+    // The index is checked before anything is written: a refusal leaves every file as it was.
+    let index = match &args.index {
+        Some(i) => Some((i, recorded(i, args, sc, &out, best, wall)?)),
+        None => None,
+    };
     if let Some(p) = &args.plan {
         write_atomic(p, plan.to_json(sc).as_bytes())?;
         println!("plan          {}", p.display());
     }
-    if let Some(index) = &args.index {
-        record(index, args, sc, &out, best, wall)?;
+    if let Some((path, text)) = index {
+        write_atomic(path, text.as_bytes())?;
+        println!("index         {}", path.display());
     }
     Ok(())
 }
@@ -133,22 +139,30 @@ fn status_line(out: &ExactOutcome, best: Tick, wall: f64) -> String {
     }
 }
 
-/// Raises the cell's entry in the index to the search's bound (and marks it optimal when the
-/// bound meets the best known); a better schedule than the entry's is only reported, never
-/// stored without its plan.
-fn record(
+/// The index with the cell's entry raised to the search's bound (and marked optimal when the
+/// bound meets the best known); a better schedule than the entry's is refused, never stored
+/// without its plan, and so is a worse one written over the entry's own plan file.
+fn recorded(
     index: &Path,
     args: &OptimalArgs,
     sc: &Scenario,
     out: &ExactOutcome,
     best: Tick,
     wall: f64,
-) -> Result<()> {
+) -> Result<String> {
     let mut idx = reference::parse_index(&read_text(index)?, &index.display().to_string())?;
     let entry = reference::entry_mut(&mut idx, sc, index)?;
     if best < entry.best {
         bail!(
-            "the search found {best}, better than the index's {}; store its plan with rmc optimal --plan first",
+            "the search found {best}, better than the index's {}; nothing was written: run it without --index to keep its plan",
+            entry.best
+        );
+    }
+    let own_plan = index.parent().unwrap_or(Path::new(".")).join(&entry.plan);
+    if let Some(p) = args.plan.as_ref().filter(|p| best > entry.best && same_file(p, &own_plan)) {
+        bail!(
+            "{} is the index's plan for this cell ({}), and the search's best {best} is worse; nothing was written",
+            p.display(),
             entry.best
         );
     }
@@ -163,7 +177,5 @@ fn record(
         ));
     }
     entry.optimal = entry.lower_bound == entry.best;
-    write_atomic(index, format!("{}\n", serde_json::to_string_pretty(&idx)?).as_bytes())?;
-    println!("index         {}", index.display());
-    Ok(())
+    Ok(format!("{}\n", serde_json::to_string_pretty(&idx)?))
 }

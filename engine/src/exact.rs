@@ -66,7 +66,10 @@ pub struct ExactOutcome {
     /// Every node was closed: `best` is the optimum (or the cell cannot reach its target below
     /// the incumbent, when `best` is `None`).
     pub complete: bool,
-    /// Why it stopped early: `time` or `open nodes`.
+    /// Why it stopped early: `time` or `open nodes`; or `episode limits` when an episode was
+    /// cut short by the cell's time or decision limit while dominance was on (the decision
+    /// count is not in the dominance key, so the cuts prove nothing then: the bound falls back
+    /// to the root's).
     pub stopped_by: Option<&'static str>,
     pub expanded: u64,
     pub cut_by_bound: u64,
@@ -134,6 +137,9 @@ pub fn search(
         }
     }
     let mut stopped_by = None;
+    // An episode cut short by the cell's limits: the dominance key leaves the decision count
+    // out, so with dominance on, a cut state's future may not have been the same.
+    let mut truncated = false;
     while let Some(&(Reverse(b), _, id)) = open.peek() {
         if b >= best {
             // Every open node is cut by the incumbent.
@@ -177,7 +183,10 @@ pub fn search(
                     }
                     continue;
                 }
-                Status::Done(_) => continue,
+                Status::Done(r) => {
+                    truncated |= r.is_truncation();
+                    continue;
+                }
                 Status::Decide(_) => {}
             }
             let cb = bound(&child).max(b);
@@ -206,8 +215,16 @@ pub fn search(
             next_id += 1;
         }
     }
-    let lower = open.peek().map_or(best, |&(Reverse(b), _, _)| b.min(best));
-    let complete = open.is_empty();
+    let voided = dominance && truncated;
+    let lower = if voided {
+        root_bound.min(best)
+    } else {
+        open.peek().map_or(best, |&(Reverse(b), _, _)| b.min(best))
+    };
+    let complete = open.is_empty() && !voided;
+    if voided {
+        stopped_by = Some("episode limits");
+    }
     let best = (best != Tick::MAX).then_some(best);
     let found = found.map(|(t, mut at)| {
         let mut actions = Vec::new();

@@ -107,10 +107,12 @@ fn exact_search_proves_the_optimum_of_a_small_shared_srmc() {
 #[test]
 fn a_stopped_search_reports_a_bound_between_root_and_best() {
     let sc = small("scenarios/srmc.ron", 20);
-    let limits = ExactLimits { time: std::time::Duration::from_millis(200), ..ExactLimits::default() };
+    // Stopped by the open-node limit, which does not depend on the machine's speed.
+    let limits =
+        ExactLimits { open: 1_000, time: std::time::Duration::from_secs(600), ..ExactLimits::default() };
     let out = search(&sc, 1, Some(837_792), &limits).unwrap();
     assert!(!out.complete);
-    assert_eq!(out.stopped_by, Some("time"));
+    assert_eq!(out.stopped_by, Some("open nodes"));
     assert!(out.root_bound <= out.lower_bound && out.lower_bound <= 837_792, "{out:?}");
 }
 
