@@ -394,20 +394,7 @@ mod tests {
 
     /// `tests/data/optimal/line.ron`: one robot, one machine, two parts; its optimum by hand
     /// (the file's header) is 16.8 s, and the machine bound with the robot's gap proves it.
-    const LINE: &str = r#"Scenario(
-        name: "line",
-        stations: [
-            (name: "S", kind: Source, pos: (0.0, 0.0)),
-            (name: "M", kind: Machine, pos: (1000.0, 0.0), process: {"A": Fixed(5.0)}),
-            (name: "O", kind: Sink, pos: (2000.0, 0.0)),
-        ],
-        robots: [(name: "r", home: "S", speed: 1000.0, pick: 0.1, place: 0.1)],
-        types: [(name: "A", source: "S", quantity: 2, route: ["M"], sink: "O")],
-        links: [
-            (from: "S", to: "M", types: ["A"], robots: ["r"]),
-            (from: "M", to: "O", types: ["A"], robots: ["r"]),
-        ],
-    )"#;
+    const LINE: &str = include_str!("../../../tests/data/optimal/line.ron");
 
     #[test]
     fn the_line_machine_bound_is_its_optimum() {

@@ -170,11 +170,7 @@ impl Sim {
     /// it was.
     #[inline]
     pub(super) fn touch_from(&mut self, s: StationId, ty: WpType) {
-        for a in self.hot.acts_from(s) {
-            if a.ty == ty {
-                self.stale[a.act as usize] = true;
-            }
-        }
+        self.stale_from::<false>(s, ty);
     }
 
     /// A decision reserved a place at station `s`: the moves to it must be checked again.
@@ -182,12 +178,7 @@ impl Sim {
     /// skipped.
     #[inline]
     pub(super) fn touch_to(&mut self, s: StationId) {
-        if !self.hot.bounded(s) {
-            return;
-        }
-        for a in self.hot.acts_to(s) {
-            self.stale[a.act as usize] = true;
-        }
+        self.stale_to::<false>(s);
     }
 
     /// An event changed what station `s` holds of type `ty`: as [`Sim::touch_from`], and the
@@ -196,11 +187,24 @@ impl Sim {
     /// dirty already, from its wait).
     #[inline]
     pub(super) fn changed_from(&mut self, s: StationId, ty: WpType) {
+        self.stale_from::<true>(s, ty);
+    }
+
+    /// An event changed station `s`'s contents plus reservations: as [`Sim::touch_to`], and
+    /// the robots of those moves are dirty.
+    #[inline]
+    pub(super) fn changed_to(&mut self, s: StationId) {
+        self.stale_to::<true>(s);
+    }
+
+    /// Marks stale the moves of `ty` from `s` (and, with `DIRTY`, their robots dirty).
+    #[inline(always)]
+    fn stale_from<const DIRTY: bool>(&mut self, s: StationId, ty: WpType) {
         let (stale, dirty, list) = (&mut self.stale, &mut self.dirty, &mut self.dirty_list);
         for a in self.hot.acts_from(s) {
             if a.ty == ty {
                 stale[a.act as usize] = true;
-                if !dirty[a.robot.index()] {
+                if DIRTY && !dirty[a.robot.index()] {
                     dirty[a.robot.index()] = true;
                     list.push(a.robot);
                 }
@@ -208,17 +212,16 @@ impl Sim {
         }
     }
 
-    /// An event changed station `s`'s contents plus reservations: as [`Sim::touch_to`], and
-    /// the robots of those moves are dirty.
-    #[inline]
-    pub(super) fn changed_to(&mut self, s: StationId) {
+    /// Marks stale the moves to a bounded `s` (and, with `DIRTY`, their robots dirty).
+    #[inline(always)]
+    fn stale_to<const DIRTY: bool>(&mut self, s: StationId) {
         if !self.hot.bounded(s) {
             return;
         }
         let (stale, dirty, list) = (&mut self.stale, &mut self.dirty, &mut self.dirty_list);
         for a in self.hot.acts_to(s) {
             stale[a.act as usize] = true;
-            if !dirty[a.robot.index()] {
+            if DIRTY && !dirty[a.robot.index()] {
                 dirty[a.robot.index()] = true;
                 list.push(a.robot);
             }
