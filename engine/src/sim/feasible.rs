@@ -6,7 +6,7 @@
 //! *dirty*; a decision round re-checks only the stale actions of the dirty robots.
 
 use super::hot::{Act, Found, SLOT_SOURCE, STEP_NEVER, STEP_SEVERAL};
-use super::state::MachinePhase;
+use super::state::{Fill, MachinePhase, MachineState, SourceState, Wp};
 use super::Sim;
 use crate::cell::{RobotId, StationId, StationKind, WpType};
 use crate::scenario::Scenario;
@@ -43,6 +43,78 @@ fn step_into(sc: &Scenario, kind: StationKind, to: StationId, ty: WpType, step: 
 /// test suite turns on so that `cargo test --release` keeps the check.
 pub const RECHECK: bool = cfg!(any(debug_assertions, feature = "recheck"));
 
+/// When workpiece `k` of type `ty` is released at its source.
+#[inline]
+fn release_time(sc: &Scenario, ty: WpType, k: u64) -> Tick {
+    sc.wp_type(ty).interval.map_or(0, |dt| dt.saturating_mul(k))
+}
+
+/// The state a move's check reads: what its `from` holds and its `to`'s fill.
+struct Reads<'a> {
+    sc: &'a Scenario,
+    kind: &'a [StationKind],
+    fill: &'a [Fill],
+    sources: &'a [SourceState],
+    machines: &'a [MachineState],
+    wps: &'a [Wp],
+    items: &'a [Vec<(u32, WpType)>],
+}
+
+impl Reads<'_> {
+    /// The workpiece a move would take from `a` for type `ty`, as `(slot or None for a source
+    /// workpiece not yet created, step, ready)`.
+    #[inline(always)]
+    fn available(&self, a: StationId, ty: WpType) -> Option<Found> {
+        match self.kind[a.index()] {
+            StationKind::Source => {
+                let def = self.sc.wp_type(ty);
+                let src = &self.sources[ty.index()];
+                (def.source == a && src.released > src.reserved)
+                    .then(|| (None, 0, release_time(self.sc, ty, src.reserved)))
+            }
+            StationKind::Machine => {
+                let m = &self.machines[a.index()];
+                let w = m.wp?;
+                let wp = &self.wps[w as usize];
+                (wp.ty == ty && m.phase == MachinePhase::Blocked && !wp.reserved).then_some((
+                    Some(w),
+                    wp.step,
+                    wp.ready,
+                ))
+            }
+            StationKind::Buffer => self.items[a.index()]
+                .iter()
+                .filter(|&&(_, t)| t == ty)
+                .map(|&(w, _)| (w, &self.wps[w as usize]))
+                .find(|(_, wp)| !wp.reserved)
+                .map(|(w, wp)| (Some(w), wp.step, wp.ready)),
+            StationKind::Sink => None,
+        }
+    }
+
+    /// Whether move `act` is feasible for an idle robot now, and what it would take. Inlined
+    /// into `refresh`, its one caller on the hot path, where the answer is read at once instead
+    /// of passing through memory.
+    #[inline(always)]
+    fn check(&self, act: &Act) -> Option<Found> {
+        let b = act.to.index();
+        let f = &self.fill[b];
+        if f.occ + f.reserved >= f.cap {
+            return None;
+        }
+        let found = self.available(act.from, act.mv.ty)?;
+        let step = found.1;
+        // `Act::step` holds `next_step`'s answer for a machine in one route step only.
+        let ok = match (self.kind[b], act.step) {
+            (StationKind::Buffer, _) => true,
+            (StationKind::Machine, STEP_NEVER) => false,
+            (StationKind::Machine, j) if j != STEP_SEVERAL => j == step,
+            (kind, _) => step_into(self.sc, kind, act.to, act.mv.ty, step).is_some(),
+        };
+        ok.then_some(found)
+    }
+}
+
 impl Sim {
     #[inline]
     pub(super) fn mark_dirty(&mut self, r: RobotId) {
@@ -67,37 +139,21 @@ impl Sim {
     /// When workpiece `k` of type `ty` is released at its source.
     #[inline]
     pub(super) fn release_time(&self, ty: WpType, k: u64) -> Tick {
-        self.sc.wp_type(ty).interval.map_or(0, |dt| dt.saturating_mul(k))
+        release_time(&self.sc, ty, k)
     }
 
-    /// The workpiece a move would take from `a` for type `ty`, as `(slot or None for a source
-    /// workpiece not yet created, step, ready)`.
+    /// What a feasibility check reads, borrowed field by field, so that a refresh can hold its
+    /// robot's flags and actions mutably beside it.
     #[inline(always)]
-    pub(super) fn available(&self, a: StationId, ty: WpType) -> Option<(Option<u32>, u32, Tick)> {
-        match self.hot.kind[a.index()] {
-            StationKind::Source => {
-                let def = self.sc.wp_type(ty);
-                let src = &self.sources[ty.index()];
-                (def.source == a && src.released > src.reserved)
-                    .then(|| (None, 0, self.release_time(ty, src.reserved)))
-            }
-            StationKind::Machine => {
-                let m = &self.machines[a.index()];
-                let w = m.wp?;
-                let wp = &self.wps[w as usize];
-                (wp.ty == ty && m.phase == MachinePhase::Blocked && !wp.reserved).then_some((
-                    Some(w),
-                    wp.step,
-                    wp.ready,
-                ))
-            }
-            StationKind::Buffer => self.items[a.index()]
-                .iter()
-                .filter(|&&(_, t)| t == ty)
-                .map(|&(w, _)| (w, &self.wps[w as usize]))
-                .find(|(_, wp)| !wp.reserved)
-                .map(|(w, wp)| (Some(w), wp.step, wp.ready)),
-            StationKind::Sink => None,
+    fn reads(&self) -> Reads<'_> {
+        Reads {
+            sc: &self.sc,
+            kind: &self.hot.kind,
+            fill: &self.fill,
+            sources: &self.sources,
+            machines: &self.machines,
+            wps: &self.wps,
+            items: &self.items,
         }
     }
 
@@ -113,50 +169,48 @@ impl Sim {
         (Some(w), wp.step, wp.ready)
     }
 
-    /// Whether move `act` is feasible for an idle robot now; returns the workpiece's step and
-    /// ready time. Inlined into `refresh`, its one caller on the hot path, where the answer
-    /// is read at once instead of passing through memory.
-    #[inline(always)]
-    pub(super) fn check_move(&self, act: &Act) -> Option<(Option<u32>, u32, Tick)> {
-        let b = act.to.index();
-        let f = &self.fill[b];
-        if f.occ + f.reserved >= f.cap {
-            return None;
-        }
-        let found = self.available(act.from, act.mv.ty)?;
-        let step = found.1;
-        // `Act::step` holds `next_step`'s answer for a machine in one route step only.
-        let ok = match (self.hot.kind[b], act.step) {
-            (StationKind::Buffer, _) => true,
-            (StationKind::Machine, STEP_NEVER) => false,
-            (StationKind::Machine, j) if j != STEP_SEVERAL => j == step,
-            (kind, _) => step_into(&self.sc, kind, act.to, act.mv.ty, step).is_some(),
-        };
-        ok.then_some(found)
+    /// Whether move `act` is feasible for an idle robot now; returns the workpiece's slot, step
+    /// and ready time.
+    #[inline]
+    pub(super) fn check_move(&self, act: &Act) -> Option<Found> {
+        self.reads().check(act)
     }
 
     /// Brings robot `r`'s feasibility up to date, re-checking only its stale actions, and
     /// returns whether any of its moves is feasible.
     pub(super) fn refresh(&mut self, r: RobotId) -> bool {
+        let range = self.hot.range(r);
+        let reads = Reads {
+            sc: &self.sc,
+            kind: &self.hot.kind,
+            fill: &self.fill,
+            sources: &self.sources,
+            machines: &self.machines,
+            wps: &self.wps,
+            items: &self.items,
+        };
+        // The robot's runs as slices walked together: no bounds check per action.
+        let acts = &mut self.acts[range.clone()];
+        let stale = &mut self.stale[range.clone()];
+        let feasible = &mut self.feasible[range.clone()];
         let mut any = false;
-        for i in self.hot.range(r) {
-            if self.stale[i] {
-                let act = &self.acts[i];
-                let f = self.check_move(act);
+        for ((act, stale), feasible) in acts.iter_mut().zip(stale.iter_mut()).zip(feasible.iter_mut()) {
+            if *stale {
+                let f = reads.check(act);
                 // Moves from a wide source never leave the stale set (see
                 // `Act::from_wide_source`).
-                self.stale[i] = act.from_wide_source;
+                *stale = act.from_wide_source;
                 if let Some((slot, _, _)) = f {
-                    self.acts[i].slot = slot.unwrap_or(SLOT_SOURCE);
+                    act.slot = slot.unwrap_or(SLOT_SOURCE);
                 }
-                self.feasible[i] = f.is_some();
+                *feasible = f.is_some();
             }
-            any |= self.feasible[i];
+            any |= *feasible;
         }
         // The full re-check of the incremental feasibility: in debug builds, and in the optimised
         // test build through the `recheck` feature (see `RECHECK`).
         #[cfg(any(debug_assertions, feature = "recheck"))]
-        for i in self.hot.range(r) {
+        for i in range {
             let fresh = self.check_move(&self.acts[i]);
             assert_eq!(self.feasible[i], fresh.is_some(), "stale feasibility of action {i}");
             assert!(fresh.is_none_or(|f| f == self.found(&self.acts[i])), "stale workpiece of action {i}");

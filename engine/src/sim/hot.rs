@@ -44,7 +44,7 @@ pub(super) struct Act {
     /// arrived).
     pub(super) buffer_hop: bool,
     /// Where the move is feasible (`Sim::feasible`), the workpiece it would take, as
-    /// [`Sim::available`] says (`SLOT_SOURCE` for one not yet created); its step and ready
+    /// [`Sim::check_move`] found it (`SLOT_SOURCE` for one not yet created); its step and ready
     /// time are read from it when needed ([`Sim::found`]).
     pub(super) slot: u32,
 }
