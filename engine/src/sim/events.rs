@@ -4,7 +4,7 @@
 
 use super::state::{Event, MachinePhase, RobotPhase, Task, Wp, NOWHERE};
 use super::Sim;
-use crate::cell::{RobotId, StationId, StationKind};
+use crate::cell::{RobotId, StationKind};
 use crate::rng::Dist;
 use crate::scenario::Scenario;
 use crate::time::Tick;
@@ -38,23 +38,10 @@ impl Sim {
         WpRef { ty: wp.ty, k: wp.k }
     }
 
-    pub(super) fn set_machine_phase(&mut self, s: StationId, phase: MachinePhase) {
-        let now = self.now;
-        let m = &mut self.machines[s.index()];
-        m.totals.add(m.phase, now - m.since);
-        m.phase = phase;
-        m.since = now;
-    }
-
-    pub(super) fn set_robot_phase(&mut self, r: RobotId, phase: RobotPhase) {
-        let now = self.now;
-        let st = &mut self.robots[r.index()];
-        st.totals.add(st.phase, now - st.since);
-        st.phase = phase;
-        st.since = now;
-    }
-
     pub(super) fn apply(&mut self, sc: &Scenario, ev: Event) {
+        // Each handler takes the records it changes once, field by field, rather than through
+        // `self` at every access (which would load each vector's bounds again after every store).
+        let now = self.now;
         match ev {
             Event::Release(ty) => {
                 let def = sc.wp_type(ty);
@@ -66,7 +53,7 @@ impl Sim {
                 };
                 let last = src.released;
                 if let (Some(dt), true) = (def.interval, last < def.quantity) {
-                    self.queue.push(self.now.saturating_add(dt), Event::Release(ty));
+                    self.queue.push(now.saturating_add(dt), Event::Release(ty));
                 }
                 if self.trace.events.is_some() {
                     for k in first..last {
@@ -80,34 +67,35 @@ impl Sim {
             }
             Event::Pick(r) => {
                 let st = &mut self.robots[r.index()];
-                let Some(task) = st.task() else {
+                if !st.busy {
                     return;
-                };
+                }
                 st.picked = true;
-                let act = self.acts[task.act as usize];
-                let a = act.from;
+                let (w, end) = (st.wp, st.end);
+                let a = self.acts[st.act as usize].from;
+                st.pos = a;
+                st.set_phase(RobotPhase::Loaded, now);
                 match self.hot.kind[a.index()] {
                     StationKind::Machine => {
-                        self.machines[a.index()].wp = None;
+                        let m = &mut self.machines[a.index()];
+                        m.wp = None;
+                        m.set_phase(MachinePhase::Starved, now);
                         self.fill[a.index()].occ -= 1;
-                        self.set_machine_phase(a, MachinePhase::Starved);
                     }
                     StationKind::Buffer => {
                         let q = &mut self.items[a.index()];
-                        if let Some(i) = q.iter().position(|&(w, _)| w == task.wp) {
+                        if let Some(i) = q.iter().position(|&(x, _)| x == w) {
                             q.remove(i);
                         }
                         self.fill[a.index()].occ -= 1;
                     }
                     StationKind::Source | StationKind::Sink => {}
                 }
-                self.robots[r.index()].pos = a;
-                self.set_robot_phase(r, RobotPhase::Loaded);
                 // Picked when planned, so placed when planned.
-                self.queue.push(task.end, Event::Place(r));
+                self.queue.push(end, Event::Place(r));
                 if self.trace.events.is_some() {
                     // Only when recording: the workpiece is not otherwise read here.
-                    self.record(TraceKind::Pick { robot: r, wp: self.wp_ref(task.wp), station: a });
+                    self.record(TraceKind::Pick { robot: r, wp: self.wp_ref(w), station: a });
                 }
                 // A place freed at `a`. The moves from it are as they were: the workpiece
                 // taken was reserved, so no move could take it, and what the next one would
@@ -116,49 +104,56 @@ impl Sim {
             }
             Event::Place(r) => {
                 let st = &mut self.robots[r.index()];
-                let Some(task) = st.task() else {
+                if !st.busy {
                     return;
-                };
-                st.set_task(None);
-                let (a, b) = (self.acts[task.act as usize].from, self.acts[task.act as usize].to);
-                let w = task.wp;
-                self.robots[r.index()].pos = b;
-                self.set_robot_phase(r, RobotPhase::Idle);
+                }
+                st.busy = false;
+                let w = st.wp;
+                let act = &self.acts[st.act as usize];
+                let (a, b) = (act.from, act.to);
+                st.pos = b;
+                st.set_phase(RobotPhase::Idle, now);
                 self.mark_dirty(r);
                 let wref = self.wp_ref(w);
                 self.record(TraceKind::Place { robot: r, wp: wref, station: b });
-                match self.hot.kind[b.index()] {
+                let kind = self.hot.kind[b.index()];
+                match kind {
                     StationKind::Machine => {
-                        self.fill[b.index()].reserved -= 1;
-                        self.fill[b.index()].occ += 1;
+                        let f = &mut self.fill[b.index()];
+                        f.reserved -= 1;
+                        f.occ += 1;
                         let wp = &mut self.wps[w as usize];
                         wp.reserved = false;
                         wp.came_from = a.0;
-                        let stream = self.machines[b.index()].rng as usize;
+                        let m = &mut self.machines[b.index()];
+                        let stream = m.rng as usize;
                         let d = match (sc.process_time(b, wp.ty), self.rngs.get_mut(stream)) {
                             (Some(Dist::Fixed(t)), _) => *t,
                             (Some(dist), Some(rng)) => dist.sample(&mut self.draws[stream].with(rng)),
                             _ => 0,
                         };
-                        let until = self.now.saturating_add(d);
-                        let m = &mut self.machines[b.index()];
+                        let until = now.saturating_add(d);
                         m.wp = Some(w);
-                        m.started = self.now;
+                        m.started = now;
                         m.until = until;
-                        self.set_machine_phase(b, MachinePhase::Busy);
+                        m.set_phase(MachinePhase::Busy, now);
                         self.queue.push(until, Event::ProcessEnd(b));
                         self.record(TraceKind::ProcessStart { station: b, wp: wref, until });
                         self.pay(self.reward_spec.per_step);
                     }
                     StationKind::Buffer => {
-                        self.fill[b.index()].reserved -= 1;
-                        self.fill[b.index()].occ += 1;
+                        let f = &mut self.fill[b.index()];
+                        f.reserved -= 1;
+                        f.occ += 1;
                         let wp = &mut self.wps[w as usize];
                         wp.reserved = false;
-                        wp.ready = self.now;
+                        wp.ready = now;
                         wp.came_from = a.0;
-                        let ty = wp.ty;
-                        self.items[b.index()].push((w, ty));
+                        self.items[b.index()].push((w, wref.ty));
+                        // Contents plus reservations at `b` are as they were (one reservation
+                        // became one workpiece), so the moves to it are too. The workpiece can
+                        // be taken on: the moves of its type from it.
+                        self.changed_from(b, wref.ty);
                     }
                     StationKind::Sink => {
                         let wp = self.wps[w as usize];
@@ -166,31 +161,29 @@ impl Sim {
                         if self.completed[wp.ty.index()] == sc.wp_type(wp.ty).quantity {
                             self.types_short -= 1;
                         }
-                        self.flow_sum[wp.ty.index()] += u128::from(self.now - self.release_time(wp.ty, wp.k));
+                        self.flow_sum[wp.ty.index()] += u128::from(now - self.release_time(wp.ty, wp.k));
                         self.free_wps.push(w);
                         self.record(TraceKind::Complete { wp: wref });
                         self.pay(self.reward_spec.per_part);
                     }
                     StationKind::Source => {}
                 }
-                // Contents plus reservations at `b` are as they were (one reservation became
-                // one workpiece), so the moves to it are too. A workpiece in a buffer can be
-                // taken on (the moves of its type from it); one on a machine only once
-                // processed, which its process end marks: no other robot's move changed.
-                if self.hot.kind[b.index()] == StationKind::Buffer {
-                    self.changed_from(b, wref.ty);
-                }
+                // A workpiece on a machine can be taken on only once processed, which its
+                // process end marks: no other robot's move changed.
             }
             Event::ProcessEnd(s) => {
-                let Some(w) = self.machines[s.index()].wp else {
+                let m = &mut self.machines[s.index()];
+                let Some(w) = m.wp else {
                     return;
                 };
+                m.set_phase(MachinePhase::Blocked, now);
                 let wp = &mut self.wps[w as usize];
                 wp.step += 1;
-                wp.ready = self.now;
+                wp.ready = now;
                 let ty = wp.ty;
-                self.set_machine_phase(s, MachinePhase::Blocked);
-                self.record(TraceKind::ProcessEnd { station: s, wp: self.wp_ref(w) });
+                if self.trace.events.is_some() {
+                    self.record(TraceKind::ProcessEnd { station: s, wp: self.wp_ref(w) });
+                }
                 // The workpiece can be taken: the moves of its type from the machine (its
                 // contents, and so the moves to it, are as they were).
                 self.changed_from(s, ty);
@@ -201,6 +194,7 @@ impl Sim {
     pub(super) fn start_move(&mut self, r: RobotId, act_index: usize) {
         let act = self.acts[act_index];
         let (m, a, b) = (act.mv, act.from, act.to);
+        let now = self.now;
         // Feasible (the caller checked), so the slot its check found is current.
         let w = match act.slot() {
             Some(w) => w,
@@ -226,7 +220,11 @@ impl Sim {
         // Reserving the oldest workpiece of a type in a buffer exposes the next one, which
         // may need another move: the only way a decision adds a feasible move.
         if self.hot.kind[a.index()] == StationKind::Buffer {
-            self.exposed.extend(self.hot.robots_at(a).iter().copied().filter(|&o| o != r));
+            for &o in self.hot.robots_at(a) {
+                if o != r {
+                    self.exposed.push(o);
+                }
+            }
         }
         if self.hot.bounded(b) {
             self.fill[b.index()].reserved += 1;
@@ -236,18 +234,15 @@ impl Sim {
         self.touch_from(a, m.ty);
         self.touch_to(b);
         let (pick_at, end) = self.plan(r, act_index);
-        self.robots[r.index()].set_task(Some(Task {
-            wp: w,
-            act: act_index as u32,
-            start: self.now,
-            end,
-            picked: false,
-        }));
-        self.set_robot_phase(r, RobotPhase::Empty);
+        let st = &mut self.robots[r.index()];
+        st.set_task(Some(Task { wp: w, act: act_index as u32, start: now, end, picked: false }));
+        st.set_phase(RobotPhase::Empty, now);
         self.queue.push(pick_at, Event::Pick(r));
-        let wref = self.wp_ref(w);
-        self.record(TraceKind::Decide { robot: r, action: Some(m) });
-        self.record(TraceKind::MoveStart { robot: r, wp: wref, from: a, to: b });
+        if self.trace.events.is_some() {
+            let wref = self.wp_ref(w);
+            self.record(TraceKind::Decide { robot: r, action: Some(m) });
+            self.record(TraceKind::MoveStart { robot: r, wp: wref, from: a, to: b });
+        }
     }
 
     /// When idle robot `r`, starting action `act_index` now, would pick and place: empty

@@ -136,6 +136,14 @@ impl RobotState {
         }
     }
 
+    /// Enters `phase` at `now`, counting the time spent in the one it leaves.
+    #[inline]
+    pub(super) fn set_phase(&mut self, phase: RobotPhase, now: Tick) {
+        self.totals.add(self.phase, now - self.since);
+        self.phase = phase;
+        self.since = now;
+    }
+
     #[inline]
     pub(super) fn task(&self) -> Option<Task> {
         self.busy.then_some(Task {
@@ -204,6 +212,14 @@ const _: () = assert!(std::mem::size_of::<MachineState>() == 64);
 pub(super) const NO_RNG: u32 = u32::MAX;
 
 impl MachineState {
+    /// Enters `phase` at `now`, counting the time spent in the one it leaves.
+    #[inline]
+    pub(super) fn set_phase(&mut self, phase: MachinePhase, now: Tick) {
+        self.totals.add(self.phase, now - self.since);
+        self.phase = phase;
+        self.since = now;
+    }
+
     pub(super) fn new(rng: u32) -> MachineState {
         MachineState {
             wp: None,
