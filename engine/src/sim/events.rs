@@ -72,8 +72,9 @@ impl Sim {
                 }
                 st.picked = true;
                 let (w, end) = (st.wp, st.end);
-                let a = self.acts[st.act as usize].from;
-                st.pos = a;
+                let act = &self.acts[st.act as usize];
+                let a = act.from;
+                (st.pos, st.loc) = (a, act.from_loc);
                 st.set_phase(RobotPhase::Loaded, now);
                 match self.hot.kind[a.index()] {
                     StationKind::Machine => {
@@ -111,7 +112,7 @@ impl Sim {
                 let w = st.wp;
                 let act = &self.acts[st.act as usize];
                 let (a, b) = (act.from, act.to);
-                st.pos = b;
+                (st.pos, st.loc) = (b, act.to_loc);
                 st.set_phase(RobotPhase::Idle, now);
                 self.mark_dirty(r);
                 let wref = self.wp_ref(w);
@@ -249,9 +250,13 @@ impl Sim {
     /// travel and pick, then loaded travel and place.
     #[inline]
     pub(super) fn plan(&self, r: RobotId, act_index: usize) -> (Tick, Tick) {
-        let (from, pos) = (self.acts[act_index].from, self.robots[r.index()].pos);
-        let pick_at =
-            self.now.saturating_add(self.hot.travel(r, pos, from)).saturating_add(self.hot.pick[r.index()]);
+        let (act, st) = (&self.acts[act_index], &self.robots[r.index()]);
+        let table = self.hot.travel_table[r.index()];
+        let empty = match table.k {
+            0 => self.hot.travel(r, st.pos, act.from),
+            k => self.hot.empty[(table.at + u32::from(st.loc) * k + u32::from(act.from_loc)) as usize],
+        };
+        let pick_at = self.now.saturating_add(empty).saturating_add(self.hot.pick[r.index()]);
         let end =
             pick_at.saturating_add(self.hot.loaded[act_index]).saturating_add(self.hot.place[r.index()]);
         (pick_at, end)

@@ -43,6 +43,10 @@ pub(super) struct Act {
     /// `from` and `to` are both buffers (what `fifo` holds back for a workpiece that has just
     /// arrived).
     pub(super) buffer_hop: bool,
+    /// Where `from` and `to` lie in the robot's travel table (`Hot::travel_table`; 0 when the
+    /// robot has none).
+    pub(super) from_loc: u8,
+    pub(super) to_loc: u8,
     /// Where the move is feasible (`Sim::feasible`), the workpiece it would take, as
     /// [`Sim::check_move`] found it (`SLOT_SOURCE` for one not yet created); its step and ready
     /// time are read from it when needed ([`Sim::found`]).
@@ -57,6 +61,19 @@ impl Act {
     pub(super) fn slot(&self) -> Option<u32> {
         (self.slot != SLOT_SOURCE).then_some(self.slot)
     }
+}
+
+/// A robot with at most this many stations (its home and its links' ends) has its empty
+/// travel times between them in a table (`Hot::travel_table`) instead of computing them (a
+/// square root and the rounding of `travel_ticks`) at every move.
+pub(super) const TABLE_STATIONS: usize = 16;
+
+/// Where a robot's travel table lies in `Hot::empty`: `k` stations (0 for no table), the
+/// ticks from its `i`-th station to its `j`-th at `at + i * k + j`.
+#[derive(Clone, Copy, Debug, Default)]
+pub(super) struct TravelTable {
+    pub(super) at: u32,
+    pub(super) k: u32,
 }
 
 /// An action listed at a station (`Hot::st_acts`): its index in `Sim::acts`, its workpiece type
@@ -101,6 +118,9 @@ pub(super) struct Hot {
     /// by) and its robot (which an event marks dirty).
     pub(super) st_acts: Vec<StAct>,
     pub(super) speed: Vec<f64>,
+    /// Each robot's travel table, and the tables' ticks.
+    pub(super) travel_table: Vec<TravelTable>,
+    pub(super) empty: Vec<Tick>,
     pub(super) pick: Vec<Tick>,
     pub(super) place: Vec<Tick>,
 }
@@ -132,6 +152,8 @@ impl Hot {
                     from_wide_source: false,
                     buffer_hop: sc.station(link.from).kind == StationKind::Buffer
                         && sc.station(link.to).kind == StationKind::Buffer,
+                    from_loc: 0,
+                    to_loc: 0,
                     slot: SLOT_SOURCE,
                 });
                 loaded.push(sc.link_travel(r, mv.link));
@@ -174,6 +196,36 @@ impl Hot {
                 acts_end: st_acts.len() as u32,
             });
         }
+        // Each robot's stations, its home first (so that a robot at home is at its station 0),
+        // and the travel table between them where they are few.
+        let mut travel_table = Vec::new();
+        let mut empty = Vec::new();
+        for r in sc.robot_ids() {
+            let range = act_at[r.index()] as usize..act_at[r.index() + 1] as usize;
+            let mut at = vec![sc.robot(r).home];
+            for a in &acts[range.clone()] {
+                for s in [a.from, a.to] {
+                    if !at.contains(&s) {
+                        at.push(s);
+                    }
+                }
+                if at.len() > TABLE_STATIONS {
+                    break;
+                }
+            }
+            if at.len() > TABLE_STATIONS {
+                travel_table.push(TravelTable::default());
+                continue;
+            }
+            let loc = |s: StationId| at.iter().position(|&x| x == s).unwrap_or(0) as u8;
+            for a in &mut acts[range] {
+                (a.from_loc, a.to_loc) = (loc(a.from), loc(a.to));
+            }
+            travel_table.push(TravelTable { at: empty.len() as u32, k: at.len() as u32 });
+            for &i in &at {
+                empty.extend(at.iter().map(|&j| sc.travel(r, i, j)));
+            }
+        }
         let hot = Hot {
             kind: stations().map(|st| st.kind).collect(),
             pos: stations().map(|st| st.pos).collect(),
@@ -183,6 +235,8 @@ impl Hot {
             st_robots,
             st_acts,
             speed: sc.robots.iter().map(|r| r.speed).collect(),
+            travel_table,
+            empty,
             pick: sc.robots.iter().map(|r| r.pick).collect(),
             place: sc.robots.iter().map(|r| r.place).collect(),
         };

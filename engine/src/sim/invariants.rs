@@ -105,6 +105,23 @@ impl Sim {
             }
         }
 
+        // Robots: where they are in their travel tables (a move's planned pick, read from the
+        // table, against the scenario's travel time from where the robot is).
+        for r in sc.robot_ids() {
+            let st = &self.robots[r.index()];
+            for i in self.hot.range(r) {
+                let travel = sc.travel(r, st.pos, self.acts[i].from);
+                let want = self.now.saturating_add(travel).saturating_add(sc.robot(r).pick);
+                if self.plan(r, i).0 != want {
+                    bad(format!(
+                        "robot {} at {} plans action {i} from elsewhere",
+                        sc.robot(r).name,
+                        name(st.pos)
+                    ));
+                }
+            }
+        }
+
         // Robots: one task at most, phase against task, reservations.
         let mut reserved_in = vec![0u32; sc.cell.station_count()];
         for r in sc.robot_ids() {
