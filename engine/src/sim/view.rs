@@ -98,6 +98,7 @@ impl Sim {
 
     /// The feasible moves of the deciding robot, in action order, with since when each
     /// workpiece has waited: [`Sim::candidates`] for a policy that ranks by waiting time alone.
+    #[inline]
     pub fn waiting(&self) -> impl Iterator<Item = Waiting> + '_ {
         let range = self.current.map_or(0..0, |dp| self.hot.range(dp.robot));
         let feasible = &self.feasible[range.clone()];
