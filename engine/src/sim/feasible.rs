@@ -178,6 +178,7 @@ impl Sim {
 
     /// Brings robot `r`'s feasibility up to date, re-checking only its stale actions, and
     /// returns whether any of its moves is feasible.
+    #[inline(always)]
     pub(super) fn refresh(&mut self, r: RobotId) -> bool {
         let range = self.hot.range(r);
         let reads = Reads {
