@@ -248,7 +248,7 @@ impl Sim {
 
     /// When idle robot `r`, starting action `act_index` now, would pick and place: empty
     /// travel and pick, then loaded travel and place.
-    #[inline]
+    #[inline(always)]
     pub(super) fn plan(&self, r: RobotId, act_index: usize) -> (Tick, Tick) {
         let (act, st) = (&self.acts[act_index], &self.robots[r.index()]);
         let table = self.hot.travel_table[r.index()];
