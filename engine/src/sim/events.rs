@@ -72,9 +72,8 @@ impl Sim {
                 }
                 st.picked = true;
                 let (w, end) = (st.wp, st.end);
-                let act = &self.acts[st.act as usize];
-                let a = act.from;
-                (st.pos, st.loc) = (a, act.from_loc);
+                let a = self.acts[st.act as usize].from;
+                st.pos = a;
                 st.set_phase(RobotPhase::Loaded, now);
                 match self.hot.kind[a.index()] {
                     StationKind::Machine => {
@@ -254,7 +253,9 @@ impl Sim {
         let table = self.hot.travel_table[r.index()];
         let empty = match table.k {
             0 => self.hot.travel(r, st.pos, act.from),
-            k => self.hot.empty[(table.at + u32::from(st.loc) * k + u32::from(act.from_loc)) as usize],
+            k => Tick::from(
+                self.hot.empty[(table.at + u32::from(st.loc) * k + u32::from(act.from_loc)) as usize],
+            ),
         };
         let pick_at = self.now.saturating_add(empty).saturating_add(self.hot.pick[r.index()]);
         let end =

@@ -43,8 +43,8 @@ pub(super) struct Act {
     /// `from` and `to` are both buffers (what `fifo` holds back for a workpiece that has just
     /// arrived).
     pub(super) buffer_hop: bool,
-    /// Where `from` and `to` lie in the robot's travel table (`Hot::travel_table`; 0 when the
-    /// robot has none).
+    /// `from`'s column and `to`'s row in the robot's travel table (`Hot::travel_table`; 0 when
+    /// the robot has none).
     pub(super) from_loc: u8,
     pub(super) to_loc: u8,
     /// Where the move is feasible (`Sim::feasible`), the workpiece it would take, as
@@ -63,13 +63,16 @@ impl Act {
     }
 }
 
-/// A robot with at most this many stations (its home and its links' ends) has its empty
-/// travel times between them in a table (`Hot::travel_table`) instead of computing them (a
+/// A robot with at most this many stations where it can stand idle (its home and its moves'
+/// ends) and at most this many where it picks (its moves' starts) has its empty travel times
+/// from the first to the second in a table (`Hot::travel_table`), instead of computing them (a
 /// square root and the rounding of `travel_ticks`) at every move.
 pub(super) const TABLE_STATIONS: usize = 16;
 
-/// Where a robot's travel table lies in `Hot::empty`: `k` stations (0 for no table), the
-/// ticks from its `i`-th station to its `j`-th at `at + i * k + j`.
+/// Where a robot's travel table lies in `Hot::empty`: `k` columns (0 for no table), the ticks
+/// from the robot's `i`-th idle station to its `j`-th pick station at `at + i * k + j`. A row
+/// holds a robot's moves from where it stands, in 4-byte entries, so that a large cell's tables
+/// take few cache lines.
 #[derive(Clone, Copy, Debug, Default)]
 pub(super) struct TravelTable {
     pub(super) at: u32,
@@ -120,7 +123,7 @@ pub(super) struct Hot {
     pub(super) speed: Vec<f64>,
     /// Each robot's travel table, and the tables' ticks.
     pub(super) travel_table: Vec<TravelTable>,
-    pub(super) empty: Vec<Tick>,
+    pub(super) empty: Vec<u32>,
     pub(super) pick: Vec<Tick>,
     pub(super) place: Vec<Tick>,
 }
@@ -196,35 +199,40 @@ impl Hot {
                 acts_end: st_acts.len() as u32,
             });
         }
-        // Each robot's stations, its home first (so that a robot at home is at its station 0),
-        // and the travel table between them where they are few.
+        // Each robot's idle stations (its home first, so that a robot at home is in row 0) and
+        // pick stations, and the travel table from the first to the second where they are few
+        // and every time fits an entry.
         let mut travel_table = Vec::new();
         let mut empty = Vec::new();
         for r in sc.robot_ids() {
             let range = act_at[r.index()] as usize..act_at[r.index() + 1] as usize;
-            let mut at = vec![sc.robot(r).home];
+            let (mut rows, mut cols) = (vec![sc.robot(r).home], Vec::new());
             for a in &acts[range.clone()] {
-                for s in [a.from, a.to] {
-                    if !at.contains(&s) {
-                        at.push(s);
-                    }
+                if !rows.contains(&a.to) {
+                    rows.push(a.to);
                 }
-                if at.len() > TABLE_STATIONS {
+                if !cols.contains(&a.from) {
+                    cols.push(a.from);
+                }
+                if rows.len() > TABLE_STATIONS || cols.len() > TABLE_STATIONS {
                     break;
                 }
             }
-            if at.len() > TABLE_STATIONS {
+            let ticks: Vec<Option<u32>> = rows
+                .iter()
+                .flat_map(|&i| cols.iter().map(move |&j| u32::try_from(sc.travel(r, i, j)).ok()))
+                .collect();
+            if rows.len() > TABLE_STATIONS || cols.len() > TABLE_STATIONS || ticks.iter().any(Option::is_none)
+            {
                 travel_table.push(TravelTable::default());
                 continue;
             }
-            let loc = |s: StationId| at.iter().position(|&x| x == s).unwrap_or(0) as u8;
+            let at = |list: &[StationId], s: StationId| list.iter().position(|&x| x == s).unwrap_or(0) as u8;
             for a in &mut acts[range] {
-                (a.from_loc, a.to_loc) = (loc(a.from), loc(a.to));
+                (a.from_loc, a.to_loc) = (at(&cols, a.from), at(&rows, a.to));
             }
-            travel_table.push(TravelTable { at: empty.len() as u32, k: at.len() as u32 });
-            for &i in &at {
-                empty.extend(at.iter().map(|&j| sc.travel(r, i, j)));
-            }
+            travel_table.push(TravelTable { at: empty.len() as u32, k: cols.len() as u32 });
+            empty.extend(ticks.into_iter().flatten());
         }
         let hot = Hot {
             kind: stations().map(|st| st.kind).collect(),

@@ -105,9 +105,9 @@ impl Sim {
             }
         }
 
-        // Robots: where they are in their travel tables (a move's planned pick, read from the
-        // table, against the scenario's travel time from where the robot is).
-        for r in sc.robot_ids() {
+        // Idle robots: where they are in their travel tables (a move's planned pick, read from
+        // the table, against the scenario's travel time from where the robot is).
+        for r in sc.robot_ids().filter(|r| !self.robots[r.index()].busy) {
             let st = &self.robots[r.index()];
             for i in self.hot.range(r) {
                 let travel = sc.travel(r, st.pos, self.acts[i].from);

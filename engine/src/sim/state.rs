@@ -107,8 +107,8 @@ impl RobotTimes {
 pub(super) struct RobotState {
     pub(super) pos: StationId,
     pub(super) phase: RobotPhase,
-    /// Where `pos` lies in the robot's travel table (`Hot::travel_table`): `Act::from_loc` or
-    /// `Act::to_loc` of the move that took it there, 0 (its home) before any.
+    /// While idle, `pos`'s row in the robot's travel table (`Hot::travel_table`): `Act::to_loc`
+    /// of the move that took it there, 0 (its home) before any.
     pub(super) loc: u8,
     pub(super) busy: bool,
     /// The task's fields, meaningful while `busy`.
