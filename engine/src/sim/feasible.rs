@@ -2,8 +2,9 @@
 //! now, and the marking that keeps the checks few. A move's check reads two things: what its
 //! `from` holds (the workpiece it would take) and its `to`'s free capacity. An event marks as
 //! *stale* the moves of a type from a station whose workpieces of that type it changed and the
-//! moves to one whose contents plus reservations it changed, and the robots of those moves as
-//! *dirty*; a decision round re-checks only the stale actions of the dirty robots.
+//! moves to one whose contents plus reservations it changed, and the idle robots of those moves
+//! as *dirty* (a busy robot is dirtied by the place that ends its task); a decision round
+//! re-checks only the stale actions of the dirty robots.
 
 use super::hot::{Act, Found, SLOT_SOURCE, STEP_NEVER, STEP_SEVERAL};
 use super::state::{Fill, MachinePhase, MachineState, SourceState, Wp};
@@ -237,29 +238,31 @@ impl Sim {
     }
 
     /// An event changed what station `s` holds of type `ty`: as [`Sim::touch_from`], and the
-    /// robots of those moves are dirty. Only they can have gained or lost a move: a robot whose
-    /// moves all stay as they were is not asked again (an idle robot with a feasible move is
-    /// dirty already, from its wait).
+    /// idle robots of those moves are dirty. Only they can have gained or lost a move: a robot
+    /// whose moves all stay as they were is not asked again (an idle robot with a feasible move
+    /// is dirty already, from its wait), and a busy one is asked when the place that ends its
+    /// task dirties it, its marked moves re-checked then (a busy robot's moves are not read
+    /// before).
     #[inline]
     pub(super) fn changed_from(&mut self, s: StationId, ty: WpType) {
         self.stale_from::<true>(s, ty);
     }
 
     /// An event changed station `s`'s contents plus reservations: as [`Sim::touch_to`], and
-    /// the robots of those moves are dirty.
+    /// the idle robots of those moves are dirty.
     #[inline]
     pub(super) fn changed_to(&mut self, s: StationId) {
         self.stale_to::<true>(s);
     }
 
-    /// Marks stale the moves of `ty` from `s` (and, with `DIRTY`, their robots dirty).
+    /// Marks stale the moves of `ty` from `s` (and, with `DIRTY`, their idle robots dirty).
     #[inline(always)]
     fn stale_from<const DIRTY: bool>(&mut self, s: StationId, ty: WpType) {
         let (stale, dirty, list) = (&mut self.stale, &mut self.dirty, &mut self.dirty_list);
         for a in self.hot.acts_from(s) {
             if a.ty == ty {
                 stale[a.act as usize] = true;
-                if DIRTY && !dirty[a.robot.index()] {
+                if DIRTY && !dirty[a.robot.index()] && !self.robots[a.robot.index()].busy {
                     dirty[a.robot.index()] = true;
                     list.push(a.robot);
                 }
@@ -267,7 +270,7 @@ impl Sim {
         }
     }
 
-    /// Marks stale the moves to a bounded `s` (and, with `DIRTY`, their robots dirty).
+    /// Marks stale the moves to a bounded `s` (and, with `DIRTY`, their idle robots dirty).
     #[inline(always)]
     fn stale_to<const DIRTY: bool>(&mut self, s: StationId) {
         if !self.hot.bounded(s) {
@@ -276,7 +279,7 @@ impl Sim {
         let (stale, dirty, list) = (&mut self.stale, &mut self.dirty, &mut self.dirty_list);
         for a in self.hot.acts_to(s) {
             stale[a.act as usize] = true;
-            if DIRTY && !dirty[a.robot.index()] {
+            if DIRTY && !dirty[a.robot.index()] && !self.robots[a.robot.index()].busy {
                 dirty[a.robot.index()] = true;
                 list.push(a.robot);
             }
