@@ -69,6 +69,12 @@ impl Act {
 /// square root and the rounding of `travel_ticks`) at every move.
 pub(super) const TABLE_STATIONS: usize = 16;
 
+/// The most entries all the robots' travel tables may hold together (128 KiB): beyond it, as
+/// in a cell of thousands of stations, the tables would push the cell's state out of the
+/// cache (more misses than the few stations' positions they replace), and every robot
+/// computes its travel instead.
+pub(super) const TABLE_ENTRIES: usize = 1 << 15;
+
 /// Where a robot's travel table lies in `Hot::empty`: `k` columns (0 for no table), the ticks
 /// from the robot's `i`-th idle station to its `j`-th pick station at `at + i * k + j`. A row
 /// holds a robot's moves from where it stands, in 4-byte entries, so that a large cell's tables
@@ -233,6 +239,10 @@ impl Hot {
             }
             travel_table.push(TravelTable { at: empty.len() as u32, k: cols.len() as u32 });
             empty.extend(ticks.into_iter().flatten());
+        }
+        if empty.len() > TABLE_ENTRIES {
+            travel_table.fill(TravelTable::default());
+            empty = Vec::new();
         }
         let hot = Hot {
             kind: stations().map(|st| st.kind).collect(),
