@@ -250,16 +250,16 @@ impl Sim {
     #[inline(always)]
     pub(super) fn plan(&self, r: RobotId, act_index: usize) -> (Tick, Tick) {
         let (act, st) = (&self.acts[act_index], &self.robots[r.index()]);
-        let table = self.hot.travel_table[r.index()];
+        let rh = &self.hot.robot[r.index()];
+        let table = rh.table;
         let empty = match table.k {
             0 => self.hot.travel(r, st.pos, act.from),
             k => Tick::from(
                 self.hot.empty[(table.at + u32::from(st.loc) * k + u32::from(act.from_loc)) as usize],
             ),
         };
-        let pick_at = self.now.saturating_add(empty).saturating_add(self.hot.pick[r.index()]);
-        let end =
-            pick_at.saturating_add(self.hot.loaded[act_index]).saturating_add(self.hot.place[r.index()]);
+        let pick_at = self.now.saturating_add(empty).saturating_add(rh.pick);
+        let end = pick_at.saturating_add(self.hot.loaded[act_index]).saturating_add(rh.place);
         (pick_at, end)
     }
 }

@@ -43,7 +43,7 @@ pub(super) struct Act {
     /// `from` and `to` are both buffers (what `fifo` holds back for a workpiece that has just
     /// arrived).
     pub(super) buffer_hop: bool,
-    /// `from`'s column and `to`'s row in the robot's travel table (`Hot::travel_table`; 0 when
+    /// `from`'s column and `to`'s row in the robot's travel table (`RobotHot::table`; 0 when
     /// the robot has none).
     pub(super) from_loc: u8,
     pub(super) to_loc: u8,
@@ -65,7 +65,7 @@ impl Act {
 
 /// A robot with at most this many stations where it can stand idle (its home and its moves'
 /// ends) and at most this many where it picks (its moves' starts) has its empty travel times
-/// from the first to the second in a table (`Hot::travel_table`), instead of computing them (a
+/// from the first to the second in a table (`RobotHot::table`), instead of computing them (a
 /// square root and the rounding of `travel_ticks`) at every move.
 pub(super) const TABLE_STATIONS: usize = 16;
 
@@ -126,12 +126,19 @@ pub(super) struct Hot {
     /// it, each with its workpiece type (what the marking of the moves from a station filters
     /// by) and its robot (which an event marks dirty).
     pub(super) st_acts: Vec<StAct>,
-    pub(super) speed: Vec<f64>,
-    /// Each robot's travel table, and the tables' ticks.
-    pub(super) travel_table: Vec<TravelTable>,
+    /// What planning a move reads of its robot, in one record.
+    pub(super) robot: Vec<RobotHot>,
+    /// The travel tables' ticks.
     pub(super) empty: Vec<u32>,
-    pub(super) pick: Vec<Tick>,
-    pub(super) place: Vec<Tick>,
+}
+
+/// A robot's times and travel table: what `Sim::plan` reads of it, in one 32-byte record.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct RobotHot {
+    pub(super) pick: Tick,
+    pub(super) place: Tick,
+    pub(super) speed: f64,
+    pub(super) table: TravelTable,
 }
 
 impl Hot {
@@ -252,11 +259,13 @@ impl Hot {
             st_at,
             st_robots,
             st_acts,
-            speed: sc.robots.iter().map(|r| r.speed).collect(),
-            travel_table,
+            robot: sc
+                .robots
+                .iter()
+                .zip(travel_table)
+                .map(|(r, table)| RobotHot { pick: r.pick, place: r.place, speed: r.speed, table })
+                .collect(),
             empty,
-            pick: sc.robots.iter().map(|r| r.pick).collect(),
-            place: sc.robots.iter().map(|r| r.place).collect(),
         };
         (hot, acts)
     }
@@ -299,6 +308,6 @@ impl Hot {
         if a == b {
             return 0;
         }
-        crate::scenario::travel_ticks(self.pos[a.index()], self.pos[b.index()], self.speed[r.index()])
+        crate::scenario::travel_ticks(self.pos[a.index()], self.pos[b.index()], self.robot[r.index()].speed)
     }
 }

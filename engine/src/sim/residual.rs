@@ -76,7 +76,7 @@ impl Sim {
                 continue;
             };
             let act = &self.acts[t.act as usize];
-            let place_leg = self.hot.loaded[t.act as usize] + self.hot.place[r];
+            let place_leg = self.hot.loaded[t.act as usize] + self.hot.robot[r].place;
             let pick = t.end - place_leg;
             let wp = &self.wps[t.wp as usize];
             // A workpiece taken from a finished machine has its step counted on already.

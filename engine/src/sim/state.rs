@@ -107,7 +107,7 @@ impl RobotTimes {
 pub(super) struct RobotState {
     pub(super) pos: StationId,
     pub(super) phase: RobotPhase,
-    /// While idle, `pos`'s row in the robot's travel table (`Hot::travel_table`): `Act::to_loc`
+    /// While idle, `pos`'s row in the robot's travel table (`RobotHot::table`): `Act::to_loc`
     /// of the move that took it there, 0 (its home) before any.
     pub(super) loc: u8,
     pub(super) busy: bool,
