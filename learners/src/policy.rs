@@ -10,9 +10,10 @@ use rmc_engine::{Action, Controller, DecisionPoint, ObsLayout, Scenario, Scenari
 
 use crate::agent::Agent;
 use crate::config::{AgentsMode, WaitRule};
+use crate::nn::MlpParams;
 use crate::train::{
-    action_lists, action_mismatch, observe, restrict_wait, sample, to_action, Checkpoint, PolicyFile,
-    Trainer, POLICY_VERSION,
+    action_lists, action_mismatch, agent_shape, observe, restrict_wait, sample, to_action, Checkpoint,
+    PolicyFile, Trainer, POLICY_VERSION,
 };
 use crate::LearnError;
 
@@ -76,6 +77,13 @@ impl LearnedPolicy {
                 scenario.name()
             )));
         }
+        let (obs_dim, n_actions) = agent_shape(scenario, &layout, file.mode);
+        for (i, (s, &n)) in file.agents.iter().zip(&n_actions).enumerate() {
+            let nets = [("actor", &s.actor, n), ("critic", &s.critic, 1)];
+            if let Some(why) = nets.iter().find_map(|&(name, p, out)| misshaped(name, p, obs_dim, out)) {
+                return Err(LearnError::Checkpoint(format!("agent {i}'s {why}")));
+            }
+        }
         Ok(LearnedPolicy {
             mode: file.mode,
             wait: file.wait,
@@ -114,21 +122,27 @@ impl LearnedPolicy {
     /// Every action the engine allows at `point` (its feasible moves, and `Wait` where
     /// allowed), the most probable under the policy first (ties: the lower index first). The
     /// probabilities are the networks' over exactly these actions, without the policy's wait
-    /// rule: what a search on top of the policy ranks its options by.
-    pub fn ranked(&mut self, sim: &Sim, point: &DecisionPoint) -> Vec<Action> {
+    /// rule: what a search on top of the policy ranks its options by. A forward pass that
+    /// fails is the error, never an order of its own.
+    pub fn ranked(&mut self, sim: &Sim, point: &DecisionPoint) -> Result<Vec<Action>, LearnError> {
         self.ranked_under(sim, point, false)
     }
 
     /// As [`LearnedPolicy::ranked`], but only the actions the policy may take under its wait
     /// rule (as [`Controller::decide`] chooses among them): what a search whose schedule the
     /// policy is to imitate may try.
-    pub fn ranked_as_trained(&mut self, sim: &Sim, point: &DecisionPoint) -> Vec<Action> {
+    pub fn ranked_as_trained(&mut self, sim: &Sim, point: &DecisionPoint) -> Result<Vec<Action>, LearnError> {
         self.ranked_under(sim, point, true)
     }
 
     /// The allowed actions, the most probable first (ties: the lower index first); with
     /// `wait_rule`, only those the policy's wait rule leaves.
-    fn ranked_under(&mut self, sim: &Sim, point: &DecisionPoint, wait_rule: bool) -> Vec<Action> {
+    fn ranked_under(
+        &mut self,
+        sim: &Sim,
+        point: &DecisionPoint,
+        wait_rule: bool,
+    ) -> Result<Vec<Action>, LearnError> {
         let a = match self.mode {
             AgentsMode::Distributed => point.robot.index(),
             AgentsMode::Central => 0,
@@ -139,11 +153,32 @@ impl LearnedPolicy {
             restrict_wait(self.wait, sim, &mut self.check, &mut self.mask);
         }
         let mut allowed: Vec<usize> = (0..agent.n_actions).filter(|&i| self.mask[i] == 0.0).collect();
-        if let Ok((logp, _)) = agent.act(&self.obs, &self.mask, 1) {
-            allowed.sort_by(|x, y| logp[*y].total_cmp(&logp[*x]).then(x.cmp(y)));
-        }
-        allowed.into_iter().map(|i| to_action(i as u32, agent.n_actions)).collect()
+        let (logp, _) = agent.act(&self.obs, &self.mask, 1)?;
+        allowed.sort_by(|x, y| logp[*y].total_cmp(&logp[*x]).then(x.cmp(y)));
+        Ok(allowed.into_iter().map(|i| to_action(i as u32, agent.n_actions)).collect())
     }
+}
+
+/// What is wrong with the sizes of the network `name` (`p`) for `inputs` observations and
+/// `outputs` outputs, if anything: the first layer must read the observation, each layer the
+/// one before, the last give the outputs (else a forward pass fails or reads out of bounds).
+fn misshaped(name: &str, p: &MlpParams, inputs: usize, outputs: usize) -> Option<String> {
+    let Some(&(_, _, first, _)) = p.layers.first() else { return Some(format!("{name} has no layers")) };
+    if first != inputs {
+        return Some(format!("{name} reads {first} inputs; the cell's observation has {inputs}"));
+    }
+    for (k, w) in p.layers.windows(2).enumerate() {
+        if w[0].3 != w[1].2 {
+            return Some(format!(
+                "{name} layer {} reads {} inputs; layer {k} gives {}",
+                k + 1,
+                w[1].2,
+                w[0].3
+            ));
+        }
+    }
+    let last = p.layers[p.layers.len() - 1].3;
+    (last != outputs).then(|| format!("{name} gives {last} outputs; the cell needs {outputs}"))
 }
 
 impl Controller for LearnedPolicy {

@@ -156,3 +156,30 @@ fn the_pilot_search_is_deterministic_never_worse_than_the_policy_and_its_plan_re
         assert!(one.best.is_some_and(|(m, _)| m <= own));
     }
 }
+
+/// A policy whose network does not read the cell's observation (a hand-edited file): loading
+/// it names the network, and the searches refuse it instead of ranking options without it.
+#[test]
+fn a_policy_with_misshaped_networks_is_refused_by_the_policy_and_the_searches() {
+    let sc = crate::scenario("tests/data/cells/grmc3.ron");
+    let cfg = TrainConfig { scenario: "grmc3.ron".into(), imitate: None, ..TrainConfig::default_srmc() };
+    let good = Trainer::new(cfg, Arc::clone(&sc)).unwrap().policy().unwrap();
+    assert!(rmc_learners::LearnedPolicy::new(&good, &sc).is_ok());
+    let (obs, hidden) = (good.agents[0].actor.layers[0].2, good.agents[0].actor.layers[0].3);
+    let mut wide = good.clone();
+    wide.agents[0].actor.layers[0] = (vec![0.0; (obs + 1) * hidden], vec![0.0; hidden], obs + 1, hidden);
+    let mut broken = good.clone();
+    let l1 = broken.agents[1].critic.layers[1].clone();
+    broken.agents[1].critic.layers[1] = (vec![0.0; (l1.2 + 2) * l1.3], l1.1, l1.2 + 2, l1.3);
+    for (file, want) in [
+        (&wide, format!("agent 0's actor reads {} inputs; the cell's observation has {obs}", obs + 1)),
+        (&broken, format!("agent 1's critic layer 1 reads {} inputs; layer 0 gives {hidden}", hidden + 2)),
+    ] {
+        let e = rmc_learners::LearnedPolicy::new(file, &sc).unwrap_err().to_string();
+        assert!(e.contains(&want), "{e}");
+        let e = pilot(file, &sc, 1, PilotConfig { budget: 10, ..PilotConfig::default() }).unwrap_err();
+        assert!(e.to_string().contains(&want), "{e}");
+        let e = search(file, &sc, 1, 2, 1.0, 1).unwrap_err();
+        assert!(e.to_string().contains(&want), "{e}");
+    }
+}

@@ -47,7 +47,7 @@ pub fn episode_seed(run_seed: u64, env: usize, k: u64) -> u64 {
 }
 
 /// Observation width and action count of each agent for a scenario.
-pub(super) fn agent_shape(sc: &Scenario, layout: &ObsLayout, mode: AgentsMode) -> (usize, Vec<usize>) {
+pub(crate) fn agent_shape(sc: &Scenario, layout: &ObsLayout, mode: AgentsMode) -> (usize, Vec<usize>) {
     match mode {
         AgentsMode::Distributed => (layout.len(), sc.robots().iter().map(|r| r.actions.len() + 1).collect()),
         AgentsMode::Central => (layout.len() + sc.robots().len(), vec![sc.max_actions() + 1]),

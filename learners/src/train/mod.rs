@@ -21,7 +21,7 @@ pub use checkpoint::{
     action_lists, action_mismatch, Checkpoint, MoveName, PolicyFile, RobotActions, CHECKPOINT_VERSION,
     POLICY_VERSION,
 };
-pub(crate) use env::{agent_of, sample};
+pub(crate) use env::{agent_of, agent_shape, sample};
 pub use env::{episode_seed, observe, restrict_wait, to_action};
 
 use crate::agent::{Agent, Transition, UpdateStats};
@@ -31,7 +31,7 @@ use crate::imitate::Imitation;
 use crate::nn::Result;
 use crate::LearnError;
 use curriculum::stages;
-use env::{agent_shape, refresh, Env, EnvState};
+use env::{refresh, Env, EnvState};
 
 /// One finished episode, as logged. `ext_return` is what the environment paid, plus the time
 /// cost (`time` in the config) averaged over the agents.
