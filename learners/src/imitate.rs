@@ -126,10 +126,15 @@ pub struct IterationStats {
     /// Completions the searches simulated.
     pub rollouts: u64,
     /// Decisions labelled (the schedules' decisions), fits made, and how many labels the
-    /// policy still took differently after the last fit.
+    /// policy still took differently after the last fit (before any fit in the iteration
+    /// that ends the iterations, which fits nothing).
     pub decisions: u64,
     pub fits: u64,
     pub disagreements: u64,
+    /// Decisions of the schedules whose action the learner's mask forbids: not labelled, so
+    /// not in `decisions`.
+    #[serde(default)]
+    pub masked: u64,
 }
 
 /// What the imitation did, per round (round 0 is the expert's own episodes).
@@ -430,7 +435,8 @@ fn mean_seconds(ticks: &[Option<rmc_engine::Tick>]) -> Option<f64> {
 }
 
 /// Appends to `demos` the decisions of the schedule `acts` (one action per decision from the
-/// reset) on episode `seed` of `sc`, observed and masked as the learner sees them.
+/// reset) on episode `seed` of `sc`, observed and masked as the learner sees them; returns
+/// how many of them the mask forbids (those are not appended).
 #[allow(clippy::too_many_arguments)]
 fn record_schedule(
     demos: &mut [Demo],
@@ -441,8 +447,9 @@ fn record_schedule(
     n_actions: &[usize],
     seed: u64,
     acts: &[Action],
-) -> Result<()> {
+) -> Result<u64> {
     let mut sim = Sim::new(Arc::clone(sc), SimConfig::default());
+    let mut masked = 0;
     let mut status = sim.reset(seed).status;
     let mut check = SafetyCheck::default();
     let (mut obs, mut mask) = (Vec::new(), Vec::new());
@@ -461,10 +468,12 @@ fn record_schedule(
             d.obs.extend_from_slice(&obs);
             d.mask.extend_from_slice(&mask);
             d.actions.push(label);
+        } else {
+            masked += 1;
         }
         status = sim.step(act)?.status;
     }
-    Ok(())
+    Ok(masked)
 }
 
 /// Labels of `demos` that the agents' most probable actions differ from.
@@ -517,6 +526,7 @@ fn iterate(
         let file = policy_file(agents, sc, mode, wait)?;
         let mut demos: Vec<Demo> = agents.iter().map(|_| Demo::default()).collect();
         let (mut own, mut found, mut rollouts, mut improved) = (Vec::new(), Vec::new(), 0, false);
+        let mut masked = 0;
         for &s in &seeds {
             let (res, acts, best) = search::pilot_actions(&file, sc, s, search_cfg)?;
             own.push((res.base.0 == EndReason::TargetReached).then_some(res.base.1));
@@ -524,7 +534,7 @@ fn iterate(
             rollouts += res.rollouts;
             improved |= !res.improvements.is_empty();
             if best.is_some() {
-                record_schedule(&mut demos, sc, &layout, mode, wait, &n_actions, s, &acts)?;
+                masked += record_schedule(&mut demos, sc, &layout, mode, wait, &n_actions, s, &acts)?;
             }
         }
         let policy_makespan_s = mean_seconds(&own);
@@ -536,13 +546,13 @@ fn iterate(
             rollouts,
             decisions,
             fits: 0,
-            disagreements: 0,
+            disagreements: disagreements(agents, &demos),
+            masked,
         };
         if !improved {
             stats.push(st);
             break;
         }
-        st.disagreements = disagreements(agents, &demos);
         while st.disagreements > 0 && st.fits < it.fits {
             for ((agent, demo), (opt, loss)) in
                 agents.iter_mut().zip(&demos).zip(opts.iter_mut().zip(losses.iter_mut()))
@@ -564,6 +574,9 @@ fn iterate(
         last.push((end == EndReason::TargetReached).then(|| sim.metrics().makespan));
     }
     let last = mean_seconds(&last);
+    // The kept states carry the agents' own (training) optimizers, which the fits never step:
+    // the fits' Adam moments live in `opts`, which end with the imitation, so no policy goes
+    // on with another policy's moments.
     if let Some((m, states)) = kept {
         if last.is_none_or(|l| m < l) {
             for (agent, state) in agents.iter_mut().zip(&states) {
@@ -607,4 +620,67 @@ fn fit(agent: &mut Agent, demo: &Demo, opt: &mut Optimizer, epochs: usize) -> Re
         group.set(&values)?;
     }
     Ok(last)
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Arc;
+
+    use rmc_engine::policy::GreedyPolicy;
+    use rmc_engine::{Action, Controller, ObsLayout, Scenario, Sim, SimConfig, Status};
+
+    use super::{record_schedule, Demo};
+    use crate::config::{AgentsMode, WaitRule};
+
+    /// The sRMC with 2 workpieces of each type.
+    fn cell() -> Arc<Scenario> {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/srmc.ron");
+        let src = std::fs::read_to_string(path).unwrap().replace("quantity: 20", "quantity: 2");
+        Arc::new(Scenario::from_ron(&src, "srmc.ron").unwrap())
+    }
+
+    /// `greedy`'s schedule, but `Wait` at the first decision where waiting is allowed while a
+    /// move is feasible; with the number of such waits in the whole schedule.
+    fn schedule_with_a_wait(sc: &Arc<Scenario>) -> (Vec<Action>, u64) {
+        let mut sim = Sim::new(Arc::clone(sc), SimConfig::default());
+        let mut status = sim.reset(1).status;
+        let (mut acts, mut waited, mut idle_waits) = (Vec::new(), false, 0);
+        let mut greedy = GreedyPolicy::default();
+        while let Status::Decide(dp) = status {
+            let can_move = sim.candidates().next().is_some();
+            let a = if !waited && dp.wait_allowed && can_move {
+                waited = true;
+                Action::Wait
+            } else {
+                greedy.decide(&sim, &dp)
+            };
+            if a == Action::Wait && can_move {
+                idle_waits += 1;
+            }
+            acts.push(a);
+            status = sim.step(a).unwrap().status;
+        }
+        assert!(waited, "no decision allowed waiting beside a move");
+        (acts, idle_waits)
+    }
+
+    #[test]
+    fn a_schedule_action_the_mask_forbids_is_counted_not_labelled() {
+        let sc = cell();
+        let layout = ObsLayout::new(&sc);
+        let n_actions: Vec<usize> = sc.robots().iter().map(|r| r.actions.len() + 1).collect();
+        let (acts, idle_waits) = schedule_with_a_wait(&sc);
+        let record = |wait: WaitRule| {
+            let mut demos: Vec<Demo> = n_actions.iter().map(|_| Demo::default()).collect();
+            let mode = AgentsMode::Distributed;
+            let masked = record_schedule(&mut demos, &sc, &layout, mode, wait, &n_actions, 1, &acts).unwrap();
+            (masked, demos.iter().map(|d| d.actions.len() as u64).sum::<u64>())
+        };
+        // Every action is allowed when the agents may always wait: all labelled.
+        assert_eq!(record(WaitRule::Always), (0, acts.len() as u64));
+        // Waiting beside a feasible move is masked when the agents wait only when idle.
+        let (masked, labelled) = record(WaitRule::WhenIdle);
+        assert!(idle_waits >= 1);
+        assert_eq!((masked, labelled), (idle_waits, acts.len() as u64 - idle_waits));
+    }
 }

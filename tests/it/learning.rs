@@ -420,6 +420,11 @@ fn expert_iteration_is_deterministic_and_its_policy_makes_the_searched_schedule(
         let mut t = Trainer::new(cfg, Arc::clone(&sc)).unwrap();
         let imitation = t.imitation().expect("no imitation ran").clone();
         let first = t.best_eval().expect("the iterated policy was not evaluated").clone();
+        // Training goes on from the kept policy with its own optimizer state: the fits step
+        // an optimizer of the imitation's, never the agents' (which no update has stepped).
+        for a in &t.policy().unwrap().agents {
+            assert_eq!((a.ac_opt.t, a.ac_opt.m.len(), a.updates), (0, 0, 0));
+        }
         let mut m = Mem::default();
         while !t.finished() {
             t.tick(&mut m).unwrap();
@@ -450,6 +455,16 @@ fn expert_iteration_is_deterministic_and_its_policy_makes_the_searched_schedule(
         }
     }
     assert!(its[0].search_makespan_s.unwrap() < rollout_s, "the search found nothing better: {its:?}");
+    // Every label is one the learner may take (it may always wait here); an iteration whose
+    // search improved nothing fits nothing, and its count is of the policy's own schedule,
+    // every decision of which the policy takes.
+    for it in its {
+        assert_eq!(it.masked, 0, "{its:?}");
+        assert!(it.decisions > 0, "{its:?}");
+        if it.search_makespan_s == it.policy_makespan_s {
+            assert_eq!((it.fits, it.disagreements), (0, 0), "{its:?}");
+        }
+    }
     // The kept policy, the first candidate of keep_best, is the best policy of the iterations.
     let best = its.iter().filter_map(|it| it.policy_makespan_s).fold(f64::INFINITY, f64::min);
     let kept = fa.mean_makespan_s.unwrap();
