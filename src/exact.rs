@@ -82,7 +82,11 @@ pub fn exact(args: &OptimalArgs, sc: &Arc<Scenario>) -> Result<()> {
     )?;
     let (start, what) = incumbent(args, sc)?;
     let Some(start_makespan) = start.makespan else { bail!("the start run has no makespan") };
-    let limits = ExactLimits { time: Duration::from_secs_f64(args.time), ..ExactLimits::default() };
+    let limits = ExactLimits {
+        time: Duration::from_secs_f64(args.time),
+        max_nodes: usize::try_from(args.max_nodes).unwrap_or(usize::MAX),
+        ..ExactLimits::default()
+    };
     let clock = Instant::now();
     let out = search(sc, 1, Some(start_makespan), &limits)?;
     let wall = clock.elapsed().as_secs_f64();
@@ -98,7 +102,7 @@ pub fn exact(args: &OptimalArgs, sc: &Arc<Scenario>) -> Result<()> {
         );
     }
     let secs = |t: Tick| ticks_to_seconds(t);
-    let status = status_line(&out, best, wall);
+    let status = status_line(&out, best, wall, args.max_nodes);
     plan.lower_bound = Some(out.lower_bound);
     plan.source = Some(format!("exact search {} s: {status}", args.time));
     println!("scenario      {}", sc.name());
@@ -131,9 +135,12 @@ pub fn exact(args: &OptimalArgs, sc: &Arc<Scenario>) -> Result<()> {
     Ok(())
 }
 
-fn status_line(out: &ExactOutcome, best: Tick, wall: f64) -> String {
+fn status_line(out: &ExactOutcome, best: Tick, wall: f64, max_nodes: u64) -> String {
     match (out.complete, out.stopped_by) {
         (true, _) => format!("proven optimal: {} after {wall:.1} s", ticks_to_seconds(best)),
+        (false, Some("open nodes")) => {
+            format!("stopped by the open nodes limit (--max-nodes {max_nodes}) after {wall:.1} s")
+        }
         (false, Some(why)) => format!("stopped by the {why} limit after {wall:.1} s"),
         (false, None) => format!("stopped after {wall:.1} s"),
     }
@@ -176,6 +183,6 @@ fn recorded(
             args.time
         ));
     }
-    entry.optimal = entry.lower_bound == entry.best;
+    entry.set_optimal();
     Ok(format!("{}\n", serde_json::to_string_pretty(&idx)?))
 }

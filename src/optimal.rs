@@ -57,6 +57,12 @@ pub struct OptimalArgs {
     /// Also record the result in this reference index (created if missing; replaced atomically).
     #[arg(long, value_name = "FILE")]
     pub index: Option<PathBuf>,
+    /// With --exact: open nodes held at once, at most (the search stops, with its proven
+    /// bound, when more are open). Each node is a whole simulation: about 5-7 KB on the
+    /// shipped cells, so the default takes about 1-1.4 GB.
+    #[arg(long, value_name = "N", default_value_t = 200_000, requires = "exact",
+          value_parser = clap::value_parser!(u64).range(1..=100_000_000))]
+    pub max_nodes: u64,
 }
 
 fn parse_time(s: &str) -> std::result::Result<f64, String> {
@@ -321,6 +327,7 @@ pub fn optimal(args: &OptimalArgs) -> Result<()> {
                 lower_bound: bound,
                 optimal,
                 status: solved.status.clone(),
+                solver_status: None,
                 solver_makespan: raw,
                 solver_time_s: solved.wall_s,
                 plan: String::new(),
@@ -352,6 +359,7 @@ fn record(index: &Path, plan: &Path, args: &OptimalArgs, sc: &Scenario, mut entr
         plan.display(),
         index.display()
     );
+    entry.set_optimal();
     idx.cells.retain(|r| r.scenario != sc.name());
     idx.cells.push(entry);
     idx.cells.sort_by(|a, b| a.scenario.cmp(&b.scenario));
@@ -392,7 +400,7 @@ fn bounds_only(args: &OptimalArgs, sc: &Scenario) -> Result<()> {
     entry.solver_bound = solver;
     entry.lower_bound = bound;
     entry.lower_bound_by = Some(bound_by);
-    entry.optimal = bound == entry.best;
+    entry.set_optimal();
     entry.bounds = bounds;
     write_atomic(index, format!("{}\n", serde_json::to_string_pretty(&idx)?).as_bytes())?;
     println!("index         {}", index.display());

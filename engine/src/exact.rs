@@ -32,21 +32,32 @@ use crate::sim::{Action, ActionError, EndReason, Sim, SimConfig, Status};
 use crate::time::Tick;
 
 /// When the search stops before it has closed every node.
+///
+/// Memory is limited by counts, not bytes: an open node is a whole simulation, whose size
+/// grows with the cell (its stations, robots and workpieces), and a dominance entry is a
+/// state key of a few dozen numbers. Counts are exact and the same on every machine; what
+/// they cost in bytes is measured per cell (`docs/plans.md`).
 #[derive(Clone, Debug)]
 pub struct ExactLimits {
     /// Wall time.
     pub time: Duration,
-    /// Open nodes held at once (each is a whole simulation).
-    pub open: usize,
-    /// Entries of the dominance table.
-    pub table: usize,
+    /// Open nodes held at once, at most: more stop the search (`stopped_by` `open nodes`).
+    pub max_nodes: usize,
+    /// Entries of the dominance table, at most: beyond them new states are not recorded (the
+    /// search goes on, cutting less).
+    pub max_table_entries: usize,
     /// Cut dominated states (on cells without buffers; see the module's documentation).
     pub dominance: bool,
 }
 
 impl Default for ExactLimits {
     fn default() -> Self {
-        ExactLimits { time: Duration::from_secs(60), open: 200_000, table: 4_000_000, dominance: true }
+        ExactLimits {
+            time: Duration::from_secs(60),
+            max_nodes: 200_000,
+            max_table_entries: 4_000_000,
+            dominance: true,
+        }
     }
 }
 
@@ -151,7 +162,7 @@ pub fn search(
             stopped_by = Some("time");
             break;
         }
-        if nodes.len() > limits.open {
+        if nodes.len() > limits.max_nodes {
             stopped_by = Some("open nodes");
             break;
         }
@@ -196,7 +207,7 @@ pub fn search(
             }
             if dominance {
                 let key = child.state_key();
-                let room = table.len() < limits.table;
+                let room = table.len() < limits.max_table_entries;
                 match table.get_mut(&key) {
                     Some(t) if *t <= child.now() => {
                         cut_by_dominance += 1;
