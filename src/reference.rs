@@ -36,8 +36,13 @@ pub struct Reference {
     /// Whether `best` is proven optimal (`best == lower_bound`).
     pub optimal: bool,
     /// The solver's status (`OPTIMAL`, `FEASIBLE`), or `none: pilot search` for a plan that
-    /// the search mode found (`rmc eval RUN --search pilot`; `command` says how).
+    /// the search mode found (`rmc eval RUN --search pilot`; `command` says how); `OPTIMAL`
+    /// whenever `optimal` is, `lower_bound_by` then saying what proved it.
     pub status: String,
+    /// The status the entry had before a proof other than its own made it `OPTIMAL` (e.g.
+    /// CP-SAT's `FEASIBLE`, when the exact search proved its best optimal).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub solver_status: Option<String>,
     /// The solver's raw objective (before the engine replayed the schedule), in ticks; a
     /// search's plan is the engine's own, so this is its makespan.
     pub solver_makespan: Tick,
@@ -57,6 +62,17 @@ pub struct Reference {
     /// What proves `lower_bound`: `cp-sat` or the name of the best combinatorial bound.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub lower_bound_by: Option<String>,
+}
+
+impl Reference {
+    /// Marks the entry optimal when its lower bound meets its best; a status that says less
+    /// becomes `OPTIMAL` and is kept as `solver_status`.
+    pub fn set_optimal(&mut self) {
+        self.optimal = self.lower_bound == self.best;
+        if self.optimal && self.status != "OPTIMAL" {
+            self.solver_status = Some(std::mem::replace(&mut self.status, "OPTIMAL".into()));
+        }
+    }
 }
 
 /// A combinatorial lower bound and its argument's name, in ticks.

@@ -137,6 +137,8 @@ fn stored_references_replay_to_their_makespans() {
         assert_eq!(plan.makespan, Some(best), "{name}");
         assert!(c["lower_bound"].as_u64().unwrap() <= best, "{name}");
         assert_eq!(c["optimal"].as_bool().unwrap(), c["lower_bound"].as_u64() == Some(best), "{name}");
+        // A proven optimum says so in its status, whichever proof made it one.
+        assert_eq!(c["status"] == "OPTIMAL", c["optimal"].as_bool().unwrap(), "{name}: {}", c["status"]);
         // The combinatorial bounds are what the code computes today, each at most the best
         // known, and the lower bound is the larger of the solver's and the best of them.
         let stored: Vec<(String, u64)> = c["bounds"]
