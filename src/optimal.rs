@@ -58,8 +58,8 @@ pub struct OptimalArgs {
     #[arg(long, value_name = "FILE")]
     pub index: Option<PathBuf>,
     /// With --exact: open nodes held at once, at most (the search stops, with its proven
-    /// bound, when more are open). Each node is a whole simulation: about 5-7 KB on the
-    /// shipped cells, so the default takes about 1-1.4 GB.
+    /// bound, when more are open). Each node is a whole simulation: 5.4-6.6 KB measured on
+    /// the shipped cells, so the default takes about 1.1-1.4 GB.
     #[arg(long, value_name = "N", default_value_t = 200_000, requires = "exact",
           value_parser = clap::value_parser!(u64).range(1..=100_000_000))]
     pub max_nodes: u64,
