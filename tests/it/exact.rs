@@ -190,6 +190,20 @@ fn optimal_exact_proves_the_line_and_writes_a_plan_that_replays() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// `--max-nodes` stops the search when more nodes are open, and the status names the option.
+#[test]
+fn optimal_exact_stops_at_max_nodes_and_says_so() {
+    let o = Command::new(env!("CARGO_BIN_EXE_rmc"))
+        .args(["optimal", "scenarios/srmc.ron", "--exact", "--time", "600", "--max-nodes", "1000"])
+        .current_dir(root())
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(0), "{out}{}", String::from_utf8_lossy(&o.stderr));
+    assert!(out.contains("status        stopped by the open nodes limit (--max-nodes 1000) after"), "{out}");
+    assert!(out.contains("best          837.792 s"), "{out}");
+}
+
 /// `--index`: a reference that CP-SAT left `FEASIBLE` and the exact search proves optimal is
 /// recorded as `OPTIMAL`, the solver's status kept apart and the search named as the proof.
 #[test]
