@@ -11,10 +11,12 @@ use crate::rng;
 use crate::scenario::Scenario;
 use crate::sim::{next_step, Action, ActionError, Candidate, CellWp, DecisionPoint, EndReason, Sim, Status};
 
+mod parts;
 pub mod rollout;
 pub mod rules;
 mod safety;
 
+pub use parts::PartedSafety;
 pub use rollout::{RolloutConfig, RolloutPolicy};
 pub use rules::{Rule, RulePolicy};
 pub use safety::{after_move, after_move_into, SafetyCheck};
@@ -233,6 +235,8 @@ fn is_buffer_hop(sc: &Scenario, c: &Candidate) -> bool {
 #[derive(Debug, Default)]
 pub struct GreedyPolicy {
     check: SafetyCheck,
+    /// The test part by part, with what is known of each part between decisions.
+    parts: PartedSafety,
     dist: Distances,
     /// The candidates of a decision, and those held back: kept to reuse their buffers.
     cands: Vec<Candidate>,
@@ -243,8 +247,8 @@ pub struct GreedyPolicy {
 impl Controller for GreedyPolicy {
     fn decide(&mut self, sim: &Sim, point: &DecisionPoint) -> Action {
         let sc = sim.scenario();
-        let base = sim.cell_workpieces();
-        let GreedyPolicy { check, dist, cands, detours, returns } = self;
+        let GreedyPolicy { check, parts, dist, cands, detours, returns } = self;
+        parts.sync(sim);
         cands.clear();
         cands.extend(sim.candidates());
         cands.sort_by_key(|c| greedy_key(sim, c));
@@ -257,24 +261,24 @@ impl Controller for GreedyPolicy {
                 returns.push(*c);
             } else if is_buffer_hop(sc, c) && !dist.shortens(sc, c) {
                 detours.push(*c);
-            } else if check.is_safe_after(sim, &base, c) {
+            } else if parts.is_safe_after(sim, check, c) {
                 return Action::Move(c.action);
             }
         }
         // No safe move makes progress. If the cell is safe as it is, waiting keeps it so;
         // otherwise (or when waiting is not allowed) a safe detour, else a safe return, else
         // the best move anyway.
-        if point.wait_allowed && check.is_safe_now(sim, &base) {
+        if point.wait_allowed && parts.is_safe_now(sim, check) {
             // Waiting lets another robot take the workpiece on. But when nothing is pending,
             // wait is allowed only because a later robot can move: if none of them has a safe
             // move, the last would be left with unsafe ones, so take a safe detour (or return)
             // now.
             if sim.pending() == 0
                 && !(detours.is_empty() && returns.is_empty())
-                && !later_robot_has_safe_move(sim, point.robot, &base, check)
+                && !later_robot_has_safe_move(sim, point.robot, parts, check)
             {
                 for c in detours.iter().chain(returns.iter()) {
-                    if check.is_safe_after(sim, &base, c) {
+                    if parts.is_safe_after(sim, check, c) {
                         return Action::Move(c.action);
                     }
                 }
@@ -282,7 +286,7 @@ impl Controller for GreedyPolicy {
             return Action::Wait;
         }
         for c in detours.iter().chain(returns.iter()) {
-            if check.is_safe_after(sim, &base, c) {
+            if parts.is_safe_after(sim, check, c) {
                 return Action::Move(c.action);
             }
         }
@@ -294,8 +298,9 @@ impl Controller for GreedyPolicy {
 /// cell at rest, unreserved and done with its processing), whether a robot after `r` in the
 /// round has a move that keeps the cell safe: if none has, a robot that waits now leaves the
 /// last one to move with unsafe moves only.
-fn later_robot_has_safe_move(sim: &Sim, r: RobotId, base: &[CellWp], check: &mut SafetyCheck) -> bool {
+fn later_robot_has_safe_move(sim: &Sim, r: RobotId, parts: &mut PartedSafety, check: &mut SafetyCheck) -> bool {
     let sc = sim.scenario();
+    let base = sim.cell_workpieces();
     for o in sc.robot_ids().filter(|&o| o > r) {
         for (i, mv) in sc.robot(o).actions.iter().enumerate() {
             let l = sc.link(mv.link);
@@ -327,7 +332,7 @@ fn later_robot_has_safe_move(sim: &Sim, r: RobotId, base: &[CellWp], check: &mut
                 step: w.next_step,
                 came_from: None,
             };
-            if check.is_safe_after(sim, base, &c) {
+            if parts.is_safe_after(sim, check, &c) {
                 return true;
             }
         }

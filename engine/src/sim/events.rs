@@ -159,6 +159,8 @@ impl Sim {
                         wp.came_from = a.0;
                         let ty = wp.ty;
                         self.items[b.index()].push((w, ty));
+                        // Listed in the buffer's order now, no longer among the robots' tasks.
+                        self.stamps.touch(b);
                     }
                     StationKind::Sink => {
                         let wp = self.wps[w as usize];
@@ -235,6 +237,8 @@ impl Sim {
         // place less: the moves to it. `a`'s contents and `b`'s workpieces are as they were.
         self.touch_from(a, m.ty);
         self.touch_to(b);
+        self.stamps.touch(a);
+        self.stamps.touch(b);
         let (pick_at, end) = self.plan(r, act_index);
         self.robots[r.index()].set_task(Some(Task {
             wp: w,

@@ -31,6 +31,7 @@ mod hot;
 mod invariants;
 mod metrics;
 mod residual;
+mod stamps;
 mod state;
 pub(crate) mod stepping;
 mod view;
@@ -103,6 +104,8 @@ pub struct Sim {
     outcome: Option<EndReason>,
     makespan: Tick,
     trace: Recording,
+    /// Where the cell's workpieces last changed (`Sim::workpiece_stamps`).
+    stamps: stamps::Stamps,
 }
 
 impl Sim {
@@ -175,6 +178,7 @@ impl Sim {
             outcome: None,
             makespan: 0,
             trace: Recording { on: config.trace, events: None },
+            stamps: stamps::Stamps::new(n_st),
             sc: scenario,
         }
     }
@@ -221,6 +225,7 @@ impl Sim {
         self.return_acc = 0.0;
         self.outcome = None;
         self.makespan = 0;
+        self.stamps.renew_all();
         let t = &mut self.trace;
         t.events = if t.on { Some(t.events.take().unwrap_or_default()) } else { None };
         if let Some(t) = &mut t.events {

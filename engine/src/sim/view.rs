@@ -122,7 +122,39 @@ impl Sim {
     /// will be) there, which orders a buffer's workpieces of one type (FIFO).
     pub fn cell_workpieces(&self) -> Vec<CellWp> {
         let mut out = Vec::new();
-        for m in self.sc.cell.station_ids() {
+        let all = (0..self.sc.cell.station_count() as u32).map(StationId);
+        self.list_workpieces(all, |_| true, &mut out);
+        out
+    }
+
+    /// The workpieces of [`Sim::cell_workpieces`] at (or bound for) the stations of `stations`
+    /// (in index order), in the same order as there, into `out` (cleared first); `within`
+    /// says whether a station is one of them.
+    pub fn cell_workpieces_in(
+        &self,
+        stations: &[StationId],
+        within: impl Fn(StationId) -> bool,
+        out: &mut Vec<CellWp>,
+    ) {
+        out.clear();
+        self.list_workpieces(stations.iter().copied(), within, out);
+    }
+
+    /// Where the cell's workpieces last changed: a lineage and, per station, a stamp. Two reads
+    /// with the same lineage and the same stamp at a station list the same workpieces there,
+    /// in the same order ([`Sim::cell_workpieces`]); a clone, and so every lookahead on one,
+    /// has a lineage of its own.
+    pub fn workpiece_stamps(&self) -> (u64, &[u64]) {
+        (self.stamps.lineage(), self.stamps.stations())
+    }
+
+    fn list_workpieces(
+        &self,
+        stations: impl Iterator<Item = StationId> + Clone,
+        within: impl Fn(StationId) -> bool,
+        out: &mut Vec<CellWp>,
+    ) {
+        for m in stations.clone() {
             let st = &self.machines[m.index()];
             let Some(w) = st.wp else { continue };
             let wp = &self.wps[w as usize];
@@ -136,9 +168,8 @@ impl Sim {
                 out.push(CellWp { ty: wp.ty, at: m, next_step: next, since: st.started });
             }
         }
-        for (i, q) in self.items.iter().enumerate() {
-            let s = StationId(i as u32);
-            for &(w, _) in q {
+        for s in stations {
+            for &(w, _) in &self.items[s.index()] {
                 let wp = &self.wps[w as usize];
                 if !wp.reserved {
                     out.push(CellWp { ty: wp.ty, at: s, next_step: wp.step, since: wp.ready });
@@ -148,16 +179,15 @@ impl Sim {
         for r in &self.robots {
             if let Some(t) = r.task() {
                 let b = self.acts[t.act as usize].to;
-                let wp = &self.wps[t.wp as usize];
-                if !self.hot.bounded(b) {
+                if !self.hot.bounded(b) || !within(b) {
                     continue;
                 }
+                let wp = &self.wps[t.wp as usize];
                 if let Some(next) = next_step(&self.sc, b, wp.ty, wp.step) {
                     out.push(CellWp { ty: wp.ty, at: b, next_step: next, since: t.end });
                 }
             }
         }
-        out
     }
 
     /// Workpieces physically at a station (machines and buffers).
