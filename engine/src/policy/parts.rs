@@ -5,7 +5,7 @@
 use std::sync::Arc;
 
 use super::safety::{after_move_into, SafetyCheck};
-use crate::cell::StationId;
+use crate::cell::{StationId, StationKind};
 use crate::scenario::Scenario;
 use crate::sim::{Candidate, CellWp, Sim};
 
@@ -52,8 +52,13 @@ pub struct PartedSafety {
     /// The lineage of the stamps read last, and per station the stamp read last.
     lineage: u64,
     seen: Vec<u64>,
-    /// Per part, whether its workpieces as they are now are safe.
+    /// Per part: what is known of the workpieces of `lists`, and whether the stamps say that
+    /// they are still the part's as it is now.
     known: Vec<Known>,
+    current: Vec<bool>,
+    /// Per part, the workpieces its answer is about (as the part was, or as a move proven
+    /// safe will leave it).
+    lists: Vec<Vec<CellWp>>,
     /// One part's workpieces, and them after a move.
     list: Vec<CellWp>,
     after: Vec<CellWp>,
@@ -70,14 +75,14 @@ impl PartedSafety {
         if lineage != self.lineage {
             self.lineage = lineage;
             self.seen.copy_from_slice(stamps);
-            self.known.fill(Known::Unknown);
+            self.current.fill(false);
             return;
         }
         for ((seen, &now), &p) in self.seen.iter_mut().zip(stamps).zip(&self.part) {
             if *seen != now {
                 *seen = now;
                 if p != NONE {
-                    self.known[p as usize] = Known::Unknown;
+                    self.current[p as usize] = false;
                 }
             }
         }
@@ -99,6 +104,12 @@ impl PartedSafety {
             if !check.is_safe(sim.scenario(), &self.after) {
                 return false;
             }
+            // What the part will be if the move is made: known safe, to be matched against
+            // the part as the next decision finds it.
+            let kept = &mut self.lists[p as usize];
+            kept.clear();
+            kept.extend_from_slice(&self.after);
+            (self.known[p as usize], self.current[p as usize]) = (Known::Safe, false);
         }
         (0..self.known.len() as u32).all(|q| Some(q) == p || self.part_safe(sim, check, q))
     }
@@ -108,16 +119,22 @@ impl PartedSafety {
         (0..self.known.len() as u32).all(|q| self.part_safe(sim, check, q))
     }
 
-    /// Whether part `p` is safe as it is, tested only if not known.
+    /// Whether part `p` is safe as it is: tested only if its workpieces are not those of
+    /// the last answer about it.
     fn part_safe(&mut self, sim: &Sim, check: &mut SafetyCheck, p: u32) -> bool {
-        if self.known[p as usize] == Known::Unknown {
+        let i = p as usize;
+        if !self.current[i] {
             let mut list = std::mem::take(&mut self.list);
             self.list_part(sim, p, &mut list);
-            let safe = check.is_safe(sim.scenario(), &list);
+            if self.known[i] == Known::Unknown || !same_answer(sim.scenario(), &self.lists[i], &list) {
+                let safe = check.is_safe(sim.scenario(), &list);
+                self.known[i] = if safe { Known::Safe } else { Known::Unsafe };
+            }
+            std::mem::swap(&mut self.lists[i], &mut list);
             self.list = list;
-            self.known[p as usize] = if safe { Known::Safe } else { Known::Unsafe };
+            self.current[i] = true;
         }
-        self.known[p as usize] == Known::Safe
+        self.known[i] == Known::Safe
     }
 
     /// The workpieces of part `p`, in the whole cell's order.
@@ -174,8 +191,41 @@ impl PartedSafety {
             }
         }
         self.known = vec![Known::Unknown; count as usize];
+        self.current = vec![false; count as usize];
+        self.lists = vec![Vec::new(); count as usize];
         self.seen = vec![0; n];
         self.lineage = 0;
         self.sc = Some(Arc::clone(sc));
     }
+}
+
+/// Whether the safety test gives `a` and `b` the same answer because they list the same
+/// workpieces in an order that decides nothing: the same list, or the same but for one
+/// workpiece listed elsewhere that has no other of its type at its buffer arrived at the same
+/// instant (the order of the list only breaks such ties). A move leaves its workpiece at the
+/// end of the list, where the engine lists it among the robots' tasks, and a place into a
+/// buffer moves it from those tasks into the buffer's order.
+fn same_answer(sc: &Scenario, a: &[CellWp], b: &[CellWp]) -> bool {
+    if a.len() != b.len() {
+        return false;
+    }
+    let Some(i) = a.iter().zip(b).position(|(x, y)| x != y) else {
+        return true;
+    };
+    [a[i], b[i]].into_iter().any(|x| {
+        let (Some(ja), Some(jb)) = (a[i..].iter().position(|&y| y == x), b[i..].iter().position(|&y| y == x))
+        else {
+            return false;
+        };
+        without(&a[i..], ja).eq(without(&b[i..], jb))
+            && (sc.station(x.at).kind != StationKind::Buffer
+                || !a.iter().enumerate().any(|(k, y)| {
+                    k != i + ja && y.at == x.at && y.ty == x.ty && y.since == x.since
+                }))
+    })
+}
+
+/// `l` without its entry `j`.
+fn without(l: &[CellWp], j: usize) -> impl Iterator<Item = &CellWp> {
+    l[..j].iter().chain(&l[j + 1..])
 }
