@@ -298,7 +298,12 @@ impl Controller for GreedyPolicy {
 /// cell at rest, unreserved and done with its processing), whether a robot after `r` in the
 /// round has a move that keeps the cell safe: if none has, a robot that waits now leaves the
 /// last one to move with unsafe moves only.
-fn later_robot_has_safe_move(sim: &Sim, r: RobotId, parts: &mut PartedSafety, check: &mut SafetyCheck) -> bool {
+fn later_robot_has_safe_move(
+    sim: &Sim,
+    r: RobotId,
+    parts: &mut PartedSafety,
+    check: &mut SafetyCheck,
+) -> bool {
     let sc = sim.scenario();
     let base = sim.cell_workpieces();
     for o in sc.robot_ids().filter(|&o| o > r) {

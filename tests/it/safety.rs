@@ -2,13 +2,15 @@
 //! as its documentation states it, in passes over every workpiece until none more can finish.
 //! On the states the baselines meet (every shipped cell, the generated line cells, random cells
 //! under random moves), for the cell as it is and after every feasible move, both answer the
-//! same.
+//! same, and so does `PartedSafety` (the test part by part, with answers kept between
+//! decisions), whose engine stamps are checked too: a station whose stamp did not change
+//! lists the same workpieces as before.
 
 use std::sync::Arc;
 
 use proptest::prelude::*;
 use rmc_engine::cell::Link;
-use rmc_engine::policy::{after_move, after_move_into, Baseline, SafetyCheck};
+use rmc_engine::policy::{after_move, after_move_into, Baseline, PartedSafety, SafetyCheck};
 use rmc_engine::rng::{self, below};
 use rmc_engine::sim::{next_step, CellWp};
 use rmc_engine::{Action, Scenario, Sim, SimConfig, StationKind, Status};
@@ -95,12 +97,13 @@ fn reference_can_finish(sc: &Scenario, out: &[Vec<&Link>], occ: &[u32], per_type
 /// Checks the cell as it is and after each feasible move against the reference, through
 /// `is_safe` and through `is_safe_now` and `is_safe_after` (two tests, each reused over the
 /// whole episode, as a policy keeps one, so that what a call leaves in the scratch space
-/// cannot change the next answer); returns how many states were checked and how many of them
-/// were unsafe.
+/// cannot change the next answer), and through `PartedSafety` kept over the episode; returns
+/// how many states were checked and how many of them were unsafe.
 fn agree_here(
     sim: &Sim,
     check: &mut SafetyCheck,
     kept: &mut SafetyCheck,
+    parts: &mut PartedSafety,
     buf: &mut Vec<CellWp>,
 ) -> Result<(u64, u64), String> {
     let sc = sim.scenario();
@@ -121,6 +124,9 @@ fn agree_here(
     };
     let want = reference_is_safe(sc, &base);
     at("as it is", want, (check.is_safe(sc, &base), kept.is_safe_now(sim, &base)))?;
+    parts.sync(sim);
+    let mut parted = SafetyCheck::default();
+    at("as it is, part by part", want, (parts.is_safe_now(sim, &mut parted), want))?;
     states += 1;
     unsafe_ += u64::from(!want);
     for c in sim.candidates() {
@@ -130,6 +136,7 @@ fn agree_here(
         }
         let want = reference_is_safe(sc, buf);
         at(&format!("after {c:?}"), want, (check.is_safe(sc, buf), kept.is_safe_after(sim, &base, &c)))?;
+        at(&format!("after {c:?}, part by part"), want, (parts.is_safe_after(sim, &mut parted, &c), want))?;
         states += 1;
         unsafe_ += u64::from(!want);
     }
@@ -146,10 +153,13 @@ fn agree_over_episode(sc: &Arc<Scenario>, policy: Option<Baseline>, seed: u64) -
     }
     let mut rng = rng::stream(seed, "test/safety");
     let (mut check, mut kept, mut buf) = (SafetyCheck::default(), SafetyCheck::default(), Vec::new());
+    let mut parts = PartedSafety::default();
     let (mut states, mut unsafe_) = (0, 0);
+    let mut stamped: Option<(u64, Vec<u64>, Vec<Vec<CellWp>>)> = None;
     let mut step = sim.reset(seed);
     while let Status::Decide(dp) = step.status {
-        let (s, u) = agree_here(&sim, &mut check, &mut kept, &mut buf)?;
+        stamped = Some(stamps_hold(&sim, stamped)?);
+        let (s, u) = agree_here(&sim, &mut check, &mut kept, &mut parts, &mut buf)?;
         states += s;
         unsafe_ += u;
         let a = match ctl.as_mut() {
@@ -166,6 +176,41 @@ fn agree_over_episode(sc: &Arc<Scenario>, policy: Option<Baseline>, seed: u64) -
         step = sim.step(a).map_err(|e| format!("{a:?}: {e}"))?;
     }
     Ok((states, unsafe_))
+}
+
+/// Checks `Sim::workpiece_stamps` against the stamps and lists of the decision before: a
+/// station whose stamp is unchanged lists the same workpieces, in the same order. Returns this
+/// decision's stamps and lists.
+#[allow(clippy::type_complexity)]
+fn stamps_hold(
+    sim: &Sim,
+    before: Option<(u64, Vec<u64>, Vec<Vec<CellWp>>)>,
+) -> Result<(u64, Vec<u64>, Vec<Vec<CellWp>>), String> {
+    let (lineage, stamps) = sim.workpiece_stamps();
+    let all = sim.cell_workpieces();
+    let lists: Vec<Vec<CellWp>> = sim
+        .scenario()
+        .cell()
+        .station_ids()
+        .map(|s| all.iter().filter(|w| w.at == s).copied().collect())
+        .collect();
+    if let Some((l0, s0, lists0)) = before {
+        if l0 != lineage {
+            return Err(format!("the lineage changed within an episode: {l0} then {lineage}"));
+        }
+        for (i, (a, b)) in s0.iter().zip(stamps).enumerate() {
+            if a == b && lists0[i] != lists[i] {
+                return Err(format!(
+                    "{} at t = {}: station {i} kept stamp {a} but lists {:?}, before {:?}",
+                    sim.scenario().name(),
+                    sim.now(),
+                    lists[i],
+                    lists0[i]
+                ));
+            }
+        }
+    }
+    Ok((lineage, stamps.to_vec(), lists))
 }
 
 /// Every shipped cell and the generated 11- and 102-station line cells, under `greedy`, `fifo`
@@ -202,4 +247,15 @@ proptest! {
             agree_over_episode(&sc, policy, seed).map_err(TestCaseError::fail)?;
         }
     }
+}
+
+/// A clone runs on apart from its original, so its stamps are in a lineage of their own: an
+/// answer kept for one is never taken for the other.
+#[test]
+fn a_clone_stamps_in_a_lineage_of_its_own() {
+    let mut sim = Sim::new(common::line_cell(10), SimConfig::default());
+    sim.reset(1);
+    let clone = sim.clone();
+    assert_ne!(sim.workpiece_stamps().0, clone.workpiece_stamps().0);
+    assert_eq!(sim.workpiece_stamps().1, clone.workpiece_stamps().1);
 }

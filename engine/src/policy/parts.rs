@@ -219,9 +219,10 @@ fn same_answer(sc: &Scenario, a: &[CellWp], b: &[CellWp]) -> bool {
         };
         without(&a[i..], ja).eq(without(&b[i..], jb))
             && (sc.station(x.at).kind != StationKind::Buffer
-                || !a.iter().enumerate().any(|(k, y)| {
-                    k != i + ja && y.at == x.at && y.ty == x.ty && y.since == x.since
-                }))
+                || !a
+                    .iter()
+                    .enumerate()
+                    .any(|(k, y)| k != i + ja && y.at == x.at && y.ty == x.ty && y.since == x.since))
     })
 }
 
