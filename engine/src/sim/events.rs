@@ -225,6 +225,9 @@ impl Sim {
             }
         };
         self.wps[w as usize].reserved = true;
+        // The workpieces listed at `a` (one reserved) and at `b` (one on its way) changed.
+        self.stamps.touch(a);
+        self.stamps.touch(b);
         // Reserving the oldest workpiece of a type in a buffer exposes the next one, which
         // may need another move: the only way a decision adds a feasible move.
         if self.hot.kind[a.index()] == StationKind::Buffer {
@@ -237,8 +240,6 @@ impl Sim {
         // place less: the moves to it. `a`'s contents and `b`'s workpieces are as they were.
         self.touch_from(a, m.ty);
         self.touch_to(b);
-        self.stamps.touch(a);
-        self.stamps.touch(b);
         let (pick_at, end) = self.plan(r, act_index);
         self.robots[r.index()].set_task(Some(Task {
             wp: w,

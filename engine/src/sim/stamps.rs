@@ -17,35 +17,30 @@ fn fresh_lineage() -> u64 {
 
 /// The stamps of a simulation: within one lineage, a station's stamp is the same at two
 /// instants only if the workpieces listed at it (the machine's, the buffer's in FIFO order, those
-/// on their way there) are too.
+/// on their way there) are too. A stamp counts the changes at its station (and the episodes):
+/// it only grows.
 #[derive(Debug)]
 pub(super) struct Stamps {
     lineage: u64,
-    /// The last stamp given out.
-    last: u64,
     station: Vec<u64>,
 }
 
 impl Stamps {
     pub(super) fn new(stations: usize) -> Stamps {
-        let mut st = Stamps { lineage: fresh_lineage(), last: 0, station: vec![0; stations] };
-        st.renew_all();
-        st
+        Stamps { lineage: fresh_lineage(), station: vec![0; stations] }
     }
 
     /// Every station changed (a new episode).
     pub(super) fn renew_all(&mut self) {
         for s in &mut self.station {
-            self.last += 1;
-            *s = self.last;
+            *s += 1;
         }
     }
 
     /// The workpieces listed at `s` changed.
     #[inline]
     pub(super) fn touch(&mut self, s: StationId) {
-        self.last += 1;
-        self.station[s.index()] = self.last;
+        self.station[s.index()] += 1;
     }
 
     pub(super) fn lineage(&self) -> u64 {
@@ -60,6 +55,6 @@ impl Stamps {
 impl Clone for Stamps {
     /// A clone runs on apart from its original: a lineage of its own.
     fn clone(&self) -> Stamps {
-        Stamps { lineage: fresh_lineage(), last: self.last, station: self.station.clone() }
+        Stamps { lineage: fresh_lineage(), station: self.station.clone() }
     }
 }
