@@ -249,13 +249,16 @@ proptest! {
     }
 }
 
-/// A clone runs on apart from its original, so its stamps are in a lineage of their own: an
-/// answer kept for one is never taken for the other.
+/// A clone runs on apart from its original, so its stamps are in a lineage of their own, and
+/// so are a new episode's: an answer kept for one is never taken for the other.
 #[test]
-fn a_clone_stamps_in_a_lineage_of_its_own() {
+fn a_clone_and_an_episode_stamp_in_a_lineage_of_their_own() {
     let mut sim = Sim::new(common::line_cell(10), SimConfig::default());
     sim.reset(1);
     let clone = sim.clone();
-    assert_ne!(sim.workpiece_stamps().0, clone.workpiece_stamps().0);
-    assert_eq!(sim.workpiece_stamps().1, clone.workpiece_stamps().1);
+    let (lineage, stamps) = sim.workpiece_stamps();
+    assert_ne!(lineage, clone.workpiece_stamps().0);
+    assert_eq!(stamps, clone.workpiece_stamps().1);
+    sim.reset(1);
+    assert_ne!(lineage, sim.workpiece_stamps().0);
 }

@@ -7,8 +7,8 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use crate::cell::StationId;
 
-/// The next lineage: every `Sim` and every clone of one stamps in a lineage of its own, so a
-/// stamp read from one is never taken for a stamp of another.
+/// The next lineage: every `Sim`, every episode of one and every clone of one stamps in a
+/// lineage of its own, so a stamp read from one is never taken for a stamp of another.
 static LINEAGES: AtomicU64 = AtomicU64::new(1);
 
 fn fresh_lineage() -> u64 {
@@ -17,8 +17,7 @@ fn fresh_lineage() -> u64 {
 
 /// The stamps of a simulation: within one lineage, a station's stamp is the same at two
 /// instants only if the workpieces listed at it (the machine's, the buffer's in FIFO order, those
-/// on their way there) are too. A stamp counts the changes at its station (and the episodes):
-/// it only grows.
+/// on their way there) are too. A stamp counts the changes at its station: it only grows.
 #[derive(Debug)]
 pub(super) struct Stamps {
     lineage: u64,
@@ -30,11 +29,10 @@ impl Stamps {
         Stamps { lineage: fresh_lineage(), station: vec![0; stations] }
     }
 
-    /// Every station changed (a new episode).
+    /// Every station changed (a new episode): a new lineage, cheaper than a new stamp for
+    /// each station.
     pub(super) fn renew_all(&mut self) {
-        for s in &mut self.station {
-            *s += 1;
-        }
+        self.lineage = fresh_lineage();
     }
 
     /// The workpieces listed at `s` changed.

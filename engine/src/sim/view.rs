@@ -142,8 +142,8 @@ impl Sim {
 
     /// Where the cell's workpieces last changed: a lineage and, per station, a stamp. Two reads
     /// with the same lineage and the same stamp at a station list the same workpieces there,
-    /// in the same order ([`Sim::cell_workpieces`]); a clone, and so every lookahead on one,
-    /// has a lineage of its own.
+    /// in the same order ([`Sim::cell_workpieces`]); every episode, and every clone (so every
+    /// lookahead on one), has a lineage of its own.
     pub fn workpiece_stamps(&self) -> (u64, &[u64]) {
         (self.stamps.lineage(), self.stamps.stations())
     }
