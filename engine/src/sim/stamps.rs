@@ -38,7 +38,10 @@ impl Stamps {
     /// The workpieces listed at `s` changed.
     #[inline]
     pub(super) fn touch(&mut self, s: StationId) {
-        self.station[s.index()] += 1;
+        // No panic path: every station of the scenario has a stamp.
+        if let Some(st) = self.station.get_mut(s.index()) {
+            *st += 1;
+        }
     }
 
     pub(super) fn lineage(&self) -> u64 {
