@@ -248,7 +248,6 @@ impl Controller for GreedyPolicy {
     fn decide(&mut self, sim: &Sim, point: &DecisionPoint) -> Action {
         let sc = sim.scenario();
         let GreedyPolicy { check, parts, dist, cands, detours, returns } = self;
-        parts.sync(sim);
         cands.clear();
         cands.extend(sim.candidates());
         cands.sort_by_key(|c| greedy_key(sim, c));

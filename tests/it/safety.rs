@@ -124,7 +124,6 @@ fn agree_here(
     };
     let want = reference_is_safe(sc, &base);
     at("as it is", want, (check.is_safe(sc, &base), kept.is_safe_now(sim, &base)))?;
-    parts.sync(sim);
     let mut parted = SafetyCheck::default();
     at("as it is, part by part", want, (parts.is_safe_now(sim, &mut parted), want))?;
     states += 1;

@@ -32,8 +32,8 @@ enum Known {
 ///
 /// A move is then safe when the part it is made in is safe after it and every other part is
 /// safe as it is. What a part is as it is stays known between decisions until the
-/// [`Sim::workpiece_stamps`] of one of its stations change (or another simulation, or a clone,
-/// is handed in), so at a decision only the parts that changed since they were last tested are
+/// [`Sim::workpiece_stamps`] of one of its stations change (or another simulation, episode or
+/// clone is handed in; the stamps are read once per decision point), so at a decision only the parts that changed since they were last tested are
 /// tested again, each with its own workpieces only. The answer is the same as
 /// [`SafetyCheck::is_safe_after`]'s over the whole cell, decision for decision: each part's
 /// workpieces are listed in the whole cell's order ([`Sim::cell_workpieces_in`]), which is all
@@ -49,8 +49,10 @@ pub struct PartedSafety {
     /// run starts (one entry more than parts).
     stations: Vec<StationId>,
     start: Vec<u32>,
-    /// The lineage of the stamps read last, and per station the stamp read last.
+    /// The lineage of the stamps read last and the decisions taken then (which name a
+    /// decision point of an episode), and per station the stamp read last.
     lineage: u64,
+    decisions: u64,
     seen: Vec<u64>,
     /// Per part: what is known of the workpieces of `lists`, and whether the stamps say that
     /// they are still the part's as it is now.
@@ -65,13 +67,17 @@ pub struct PartedSafety {
 }
 
 impl PartedSafety {
-    /// Reads the stamps of `sim` at a new decision: forgets what is known of the parts whose
-    /// workpieces changed since.
-    pub fn sync(&mut self, sim: &Sim) {
+    /// Reads the stamps of `sim` at a decision point not read yet: forgets what is known of
+    /// the parts whose workpieces changed since.
+    fn sync(&mut self, sim: &Sim) {
         if !self.sc.as_ref().is_some_and(|sc| Arc::ptr_eq(sc, sim.scenario())) {
             self.build(sim.scenario());
         }
         let (lineage, stamps) = sim.workpiece_stamps();
+        if (lineage, sim.decisions()) == (self.lineage, self.decisions) {
+            return;
+        }
+        self.decisions = sim.decisions();
         if lineage != self.lineage {
             self.lineage = lineage;
             self.seen.copy_from_slice(stamps);
@@ -89,9 +95,9 @@ impl PartedSafety {
     }
 
     /// Whether the cell is safe once move `c` of the deciding robot is made:
-    /// [`SafetyCheck::is_safe_after`] over the whole cell. [`PartedSafety::sync`] must have
-    /// read `sim` at this decision.
+    /// [`SafetyCheck::is_safe_after`] over the whole cell.
     pub fn is_safe_after(&mut self, sim: &Sim, check: &mut SafetyCheck, c: &Candidate) -> bool {
+        self.sync(sim);
         let p = match (self.part[c.to.index()], self.part[c.from.index()]) {
             (NONE, NONE) => None,
             (NONE, p) | (p, _) => Some(p),
@@ -116,6 +122,7 @@ impl PartedSafety {
 
     /// Whether the cell is safe as it is: [`SafetyCheck::is_safe_now`] over the whole cell.
     pub fn is_safe_now(&mut self, sim: &Sim, check: &mut SafetyCheck) -> bool {
+        self.sync(sim);
         (0..self.known.len() as u32).all(|q| self.part_safe(sim, check, q))
     }
 
@@ -194,7 +201,7 @@ impl PartedSafety {
         self.current = vec![false; count as usize];
         self.lists = vec![Vec::new(); count as usize];
         self.seen = vec![0; n];
-        self.lineage = 0;
+        (self.lineage, self.decisions) = (0, 0);
         self.sc = Some(Arc::clone(sc));
     }
 }
