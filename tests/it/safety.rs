@@ -178,7 +178,8 @@ fn agree_over_episode(sc: &Arc<Scenario>, policy: Option<Baseline>, seed: u64) -
 }
 
 /// Checks `Sim::workpiece_stamps` against the stamps and lists of the decision before: a
-/// station whose stamp is unchanged lists the same workpieces, in the same order. Returns this
+/// station whose stamp is unchanged lists the same workpieces, in the same order. And
+/// `Sim::cell_workpieces_in` of each station against `Sim::cell_workpieces`. Returns this
 /// decision's stamps and lists.
 #[allow(clippy::type_complexity)]
 fn stamps_hold(
@@ -193,6 +194,16 @@ fn stamps_hold(
         .station_ids()
         .map(|s| all.iter().filter(|w| w.at == s).copied().collect())
         .collect();
+    let mut one = Vec::new();
+    for s in sim.scenario().cell().station_ids() {
+        sim.cell_workpieces_in(&[s], |o| o == s, &mut one);
+        if one != lists[s.index()] {
+            return Err(format!(
+                "cell_workpieces_in({s:?}) lists {one:?}, cell_workpieces {:?}",
+                lists[s.index()]
+            ));
+        }
+    }
     if let Some((l0, s0, lists0)) = before {
         if l0 != lineage {
             return Err(format!("the lineage changed within an episode: {l0} then {lineage}"));
