@@ -33,8 +33,10 @@ enum Known {
 /// A move is then safe when the part it is made in is safe after it and every other part is
 /// safe as it is. What a part is as it is stays known between decisions until the
 /// [`Sim::workpiece_stamps`] of one of its stations change (or another simulation, episode or
-/// clone is handed in; the stamps are read once per decision point), so at a decision only the parts that changed since they were last tested are
-/// tested again, each with its own workpieces only. The answer is the same as
+/// clone is handed in; the stamps are read once per decision point), so at a decision only
+/// the parts that changed since they were last tested are tested again, each with its own
+/// workpieces only, and a changed part whose list matches the one its answer is about (a move
+/// proven safe, once made; a place into a buffer) keeps its answer. The answer is the same as
 /// [`SafetyCheck::is_safe_after`]'s over the whole cell, decision for decision: each part's
 /// workpieces are listed in the whole cell's order ([`Sim::cell_workpieces_in`]), which is all
 /// that the order of the list decides (the FIFO order among workpieces of one type that arrive
