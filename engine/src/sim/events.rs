@@ -159,6 +159,8 @@ impl Sim {
                         wp.came_from = a.0;
                         let ty = wp.ty;
                         self.items[b.index()].push((w, ty));
+                        // Listed in the buffer's order now, no longer among the robots' tasks.
+                        self.stamps.touch(b);
                     }
                     StationKind::Sink => {
                         let wp = self.wps[w as usize];
@@ -223,6 +225,9 @@ impl Sim {
             }
         };
         self.wps[w as usize].reserved = true;
+        // The workpieces listed at `a` (one reserved) and at `b` (one on its way) changed.
+        self.stamps.touch(a);
+        self.stamps.touch(b);
         // Reserving the oldest workpiece of a type in a buffer exposes the next one, which
         // may need another move: the only way a decision adds a feasible move.
         if self.hot.kind[a.index()] == StationKind::Buffer {
