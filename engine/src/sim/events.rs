@@ -150,6 +150,8 @@ impl Sim {
                         wp.ready = now;
                         wp.came_from = a.0;
                         self.items[b.index()].push((w, wref.ty));
+                        // Listed in the buffer's order now, no longer among the robots' tasks.
+                        self.stamps.touch(b);
                         // Contents plus reservations at `b` are as they were (one reservation
                         // became one workpiece), so the moves to it are too. The workpiece can
                         // be taken on: the moves of its type from it.
@@ -217,6 +219,9 @@ impl Sim {
             }
         };
         self.wps[w as usize].reserved = true;
+        // The workpieces listed at `a` (one reserved) and at `b` (one on its way) changed.
+        self.stamps.touch(a);
+        self.stamps.touch(b);
         // Reserving the oldest workpiece of a type in a buffer exposes the next one, which
         // may need another move: the only way a decision adds a feasible move.
         if self.hot.kind[a.index()] == StationKind::Buffer {
