@@ -43,8 +43,12 @@ pub(super) struct Act {
     /// `from` and `to` are both buffers (what `fifo` holds back for a workpiece that has just
     /// arrived).
     pub(super) buffer_hop: bool,
+    /// `from`'s column and `to`'s row in the robot's travel table (`RobotHot::table`; 0 when
+    /// the robot has none).
+    pub(super) from_loc: u8,
+    pub(super) to_loc: u8,
     /// Where the move is feasible (`Sim::feasible`), the workpiece it would take, as
-    /// [`Sim::available`] says (`SLOT_SOURCE` for one not yet created); its step and ready
+    /// [`Sim::check_move`] found it (`SLOT_SOURCE` for one not yet created); its step and ready
     /// time are read from it when needed ([`Sim::found`]).
     pub(super) slot: u32,
 }
@@ -57,6 +61,28 @@ impl Act {
     pub(super) fn slot(&self) -> Option<u32> {
         (self.slot != SLOT_SOURCE).then_some(self.slot)
     }
+}
+
+/// A robot with at most this many stations where it can stand idle (its home and its moves'
+/// ends) and at most this many where it picks (its moves' starts) has its empty travel times
+/// from the first to the second in a table (`RobotHot::table`), instead of computing them (a
+/// square root and the rounding of `travel_ticks`) at every move.
+pub(super) const TABLE_STATIONS: usize = 16;
+
+/// The most entries all the robots' travel tables may hold together (128 KiB): beyond it, as
+/// in a cell of thousands of stations, the tables would push the cell's state out of the
+/// cache (more misses than the few stations' positions they replace), and every robot
+/// computes its travel instead.
+pub(super) const TABLE_ENTRIES: usize = 1 << 15;
+
+/// Where a robot's travel table lies in `Hot::empty`: `k` columns (0 for no table), the ticks
+/// from the robot's `i`-th idle station to its `j`-th pick station at `at + i * k + j`. A row
+/// holds a robot's moves from where it stands, in 4-byte entries, so that a large cell's tables
+/// take few cache lines.
+#[derive(Clone, Copy, Debug, Default)]
+pub(super) struct TravelTable {
+    pub(super) at: u32,
+    pub(super) k: u32,
 }
 
 /// An action listed at a station (`Hot::st_acts`): its index in `Sim::acts`, its workpiece type
@@ -100,9 +126,19 @@ pub(super) struct Hot {
     /// it, each with its workpiece type (what the marking of the moves from a station filters
     /// by) and its robot (which an event marks dirty).
     pub(super) st_acts: Vec<StAct>,
-    pub(super) speed: Vec<f64>,
-    pub(super) pick: Vec<Tick>,
-    pub(super) place: Vec<Tick>,
+    /// What planning a move reads of its robot, in one record.
+    pub(super) robot: Vec<RobotHot>,
+    /// The travel tables' ticks.
+    pub(super) empty: Vec<u32>,
+}
+
+/// A robot's times and travel table: what `Sim::plan` reads of it, in one 32-byte record.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct RobotHot {
+    pub(super) pick: Tick,
+    pub(super) place: Tick,
+    pub(super) speed: f64,
+    pub(super) table: TravelTable,
 }
 
 impl Hot {
@@ -132,6 +168,8 @@ impl Hot {
                     from_wide_source: false,
                     buffer_hop: sc.station(link.from).kind == StationKind::Buffer
                         && sc.station(link.to).kind == StationKind::Buffer,
+                    from_loc: 0,
+                    to_loc: 0,
                     slot: SLOT_SOURCE,
                 });
                 loaded.push(sc.link_travel(r, mv.link));
@@ -174,6 +212,45 @@ impl Hot {
                 acts_end: st_acts.len() as u32,
             });
         }
+        // Each robot's idle stations (its home first, so that a robot at home is in row 0) and
+        // pick stations, and the travel table from the first to the second where they are few
+        // and every time fits an entry.
+        let mut travel_table = Vec::new();
+        let mut empty = Vec::new();
+        for r in sc.robot_ids() {
+            let range = act_at[r.index()] as usize..act_at[r.index() + 1] as usize;
+            let (mut rows, mut cols) = (vec![sc.robot(r).home], Vec::new());
+            for a in &acts[range.clone()] {
+                if !rows.contains(&a.to) {
+                    rows.push(a.to);
+                }
+                if !cols.contains(&a.from) {
+                    cols.push(a.from);
+                }
+                if rows.len() > TABLE_STATIONS || cols.len() > TABLE_STATIONS {
+                    break;
+                }
+            }
+            let ticks: Vec<Option<u32>> = rows
+                .iter()
+                .flat_map(|&i| cols.iter().map(move |&j| u32::try_from(sc.travel(r, i, j)).ok()))
+                .collect();
+            if rows.len() > TABLE_STATIONS || cols.len() > TABLE_STATIONS || ticks.iter().any(Option::is_none)
+            {
+                travel_table.push(TravelTable::default());
+                continue;
+            }
+            let at = |list: &[StationId], s: StationId| list.iter().position(|&x| x == s).unwrap_or(0) as u8;
+            for a in &mut acts[range] {
+                (a.from_loc, a.to_loc) = (at(&cols, a.from), at(&rows, a.to));
+            }
+            travel_table.push(TravelTable { at: empty.len() as u32, k: cols.len() as u32 });
+            empty.extend(ticks.into_iter().flatten());
+        }
+        if empty.len() > TABLE_ENTRIES {
+            travel_table.fill(TravelTable::default());
+            empty = Vec::new();
+        }
         let hot = Hot {
             kind: stations().map(|st| st.kind).collect(),
             pos: stations().map(|st| st.pos).collect(),
@@ -182,9 +259,13 @@ impl Hot {
             st_at,
             st_robots,
             st_acts,
-            speed: sc.robots.iter().map(|r| r.speed).collect(),
-            pick: sc.robots.iter().map(|r| r.pick).collect(),
-            place: sc.robots.iter().map(|r| r.place).collect(),
+            robot: sc
+                .robots
+                .iter()
+                .zip(travel_table)
+                .map(|(r, table)| RobotHot { pick: r.pick, place: r.place, speed: r.speed, table })
+                .collect(),
+            empty,
         };
         (hot, acts)
     }
@@ -227,6 +308,6 @@ impl Hot {
         if a == b {
             return 0;
         }
-        crate::scenario::travel_ticks(self.pos[a.index()], self.pos[b.index()], self.speed[r.index()])
+        crate::scenario::travel_ticks(self.pos[a.index()], self.pos[b.index()], self.robot[r.index()].speed)
     }
 }

@@ -107,6 +107,9 @@ impl RobotTimes {
 pub(super) struct RobotState {
     pub(super) pos: StationId,
     pub(super) phase: RobotPhase,
+    /// While idle, `pos`'s row in the robot's travel table (`RobotHot::table`): `Act::to_loc`
+    /// of the move that took it there, 0 (its home) before any.
+    pub(super) loc: u8,
     pub(super) busy: bool,
     /// The task's fields, meaningful while `busy`.
     pub(super) picked: bool,
@@ -125,6 +128,7 @@ impl RobotState {
         RobotState {
             pos: home,
             phase: RobotPhase::Idle,
+            loc: 0,
             busy: false,
             picked: false,
             wp: 0,
@@ -134,6 +138,14 @@ impl RobotState {
             since: 0,
             totals: Default::default(),
         }
+    }
+
+    /// Enters `phase` at `now`, counting the time spent in the one it leaves.
+    #[inline]
+    pub(super) fn set_phase(&mut self, phase: RobotPhase, now: Tick) {
+        self.totals.add(self.phase, now - self.since);
+        self.phase = phase;
+        self.since = now;
     }
 
     #[inline]
@@ -204,6 +216,14 @@ const _: () = assert!(std::mem::size_of::<MachineState>() == 64);
 pub(super) const NO_RNG: u32 = u32::MAX;
 
 impl MachineState {
+    /// Enters `phase` at `now`, counting the time spent in the one it leaves.
+    #[inline]
+    pub(super) fn set_phase(&mut self, phase: MachinePhase, now: Tick) {
+        self.totals.add(self.phase, now - self.since);
+        self.phase = phase;
+        self.since = now;
+    }
+
     pub(super) fn new(rng: u32) -> MachineState {
         MachineState {
             wp: None,
