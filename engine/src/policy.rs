@@ -16,7 +16,7 @@ pub mod rollout;
 pub mod rules;
 mod safety;
 
-pub use parts::PartedSafety;
+pub use parts::{cell_parts, PartedSafety};
 pub use rollout::{RolloutConfig, RolloutPolicy};
 pub use rules::{Rule, RulePolicy};
 pub use safety::{after_move, after_move_into, SafetyCheck};

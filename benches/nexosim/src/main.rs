@@ -2,13 +2,16 @@
 //! against rmc (`check`) and a side-by-side measurement of events per second (`bench`).
 //!
 //! ```text
-//! rmc-nexosim check [CELL.ron ...]         # the shipped cells and any given, fifo and greedy
+//! rmc-nexosim check [CELL.ron ...] [--seeds 5]   # the shipped cells and any given, every policy
 //! rmc-nexosim bench CELL.ron --policy fifo --episodes 200 --rounds 7 [--target N]
 //! rmc-nexosim run CELL.ron --policy greedy --seed 1 [--target N]
 //! ```
 //!
-//! `check` exits 1 on the first difference in outcome, makespan, events, decisions or parts
-//! out between this model and rmc's engine on the same scenario, policy and seed.
+//! The policies are `fifo`, `greedy` (the safety test part by part of the cell) and
+//! `greedy-whole` (the whole cell for every candidate); both `greedy`s are measured against
+//! rmc's `greedy`. `check` counts every difference in outcome, makespan, events, decisions or
+//! parts out between this model and rmc's engine on the same scenario, policy and seed, and
+//! exits 1 if there is one.
 
 mod model;
 mod policy;
@@ -26,7 +29,7 @@ use crate::model::End;
 use crate::policy::Policy;
 use crate::tables::Tables;
 
-/// Seeds 1..=SEEDS of every case of `check`.
+/// Seeds 1..=SEEDS of every case of `check`, unless `--seeds` says otherwise.
 const SEEDS: u64 = 5;
 
 fn main() {
@@ -44,12 +47,14 @@ fn real_main() -> Result<bool> {
     let Some(verb) = args.first() else { bail!("usage: rmc-nexosim check|bench|run ...") };
     let mut files = Vec::new();
     let (mut policy, mut seed, mut episodes, mut rounds, mut target) = ("fifo".to_string(), 1, 100, 7, None);
+    let mut seeds = SEEDS;
     let mut it = args[1..].iter();
     while let Some(a) = it.next() {
         let mut value = |name: &str| it.next().cloned().with_context(|| format!("{name} needs a value"));
         match a.as_str() {
             "--policy" => policy = value("--policy")?,
             "--seed" => seed = value("--seed")?.parse().context("--seed")?,
+            "--seeds" => seeds = value("--seeds")?.parse().context("--seeds")?,
             "--episodes" => episodes = value("--episodes")?.parse().context("--episodes")?,
             "--rounds" => rounds = value("--rounds")?.parse().context("--rounds")?,
             "--target" => target = Some(value("--target")?.parse().context("--target")?),
@@ -58,7 +63,7 @@ fn real_main() -> Result<bool> {
         }
     }
     match verb.as_str() {
-        "check" => check(&files),
+        "check" => check(&files, seeds),
         "bench" => {
             let [file] = files.as_slice() else { bail!("bench takes one scenario file") };
             bench(file, &policy, episodes, rounds, target)?;
@@ -87,16 +92,23 @@ fn load(file: &Path, target: Option<u64>) -> Result<Arc<Scenario>> {
 }
 
 fn policy_of(t: &Tables, name: &str) -> Result<Policy> {
-    let p = Policy::from_name(name).with_context(|| format!("unknown policy {name} (fifo, greedy)"))?;
-    if matches!(p, Policy::Greedy(_)) && t.has_hops {
+    let p = Policy::from_name(name)
+        .with_context(|| format!("unknown policy {name} ({})", policy::NAMES.join(", ")))?;
+    if p.is_greedy() && t.has_hops {
         bail!("greedy on a cell with buffer-to-buffer links is not modelled by this peer");
     }
     Ok(p)
 }
 
+/// rmc's baseline that decides as this model's `policy` does.
+fn rmc_baseline(policy: &str) -> Result<Baseline> {
+    let name = Policy::rmc_name(policy);
+    Baseline::from_name(name).with_context(|| format!("unknown policy {name}"))
+}
+
 /// One episode of rmc's engine, summarised as this model summarises its own.
 fn rmc_episode(sc: &Arc<Scenario>, policy: &str, seed: u64) -> Result<End> {
-    let baseline = Baseline::from_name(policy).with_context(|| format!("unknown policy {policy}"))?;
+    let baseline = rmc_baseline(policy)?;
     let mut sim = Sim::new(Arc::clone(sc), SimConfig { trace: false, reward: None });
     run(&mut sim, seed, baseline.controller().as_mut()).map_err(|e| anyhow::anyhow!("{e}"))?;
     let m = sim.metrics();
@@ -109,9 +121,10 @@ fn rmc_episode(sc: &Arc<Scenario>, policy: &str, seed: u64) -> Result<End> {
     })
 }
 
-/// The shipped scenarios (where this model covers them) and `extra`, under `fifo` and
-/// `greedy`, seeds 1..=5, at their own targets and at target 2.
-fn check(extra: &[PathBuf]) -> Result<bool> {
+/// The shipped scenarios (where this model covers them) and `extra`, under every policy of
+/// this model, seeds 1..=`seeds`, at their own targets and at target 2: per file, 2 targets
+/// × 3 policies × `seeds` episodes.
+fn check(extra: &[PathBuf], seeds: u64) -> Result<bool> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let mut files: Vec<PathBuf> =
         std::fs::read_dir(root.join("scenarios"))?.map(|e| e.map(|e| e.path())).collect::<Result<_, _>>()?;
@@ -120,15 +133,16 @@ fn check(extra: &[PathBuf]) -> Result<bool> {
     files.extend(extra.iter().cloned());
     let (mut cases, mut bad) = (0, 0);
     for file in &files {
+        let before = cases;
         for target in [None, Some(2)] {
             let sc = load(file, target)?;
             let t = Arc::new(Tables::new(Arc::clone(&sc))?);
-            for name in ["fifo", "greedy"] {
+            for name in policy::NAMES {
                 if let Err(e) = policy_of(&t, name) {
                     println!("skipped {} {name}: {e:#}", file.display());
                     continue;
                 }
-                for seed in 1..=SEEDS {
+                for seed in 1..=seeds {
                     let ours = model::episode(&t, policy_of(&t, name)?, seed)?;
                     let theirs = rmc_episode(&sc, name, seed)?;
                     cases += 1;
@@ -140,6 +154,7 @@ fn check(extra: &[PathBuf]) -> Result<bool> {
                 }
             }
         }
+        println!("{}: {} episodes", file.display(), cases - before);
     }
     println!("{cases} episodes compared, {bad} different");
     Ok(bad == 0 && cases > 0)
@@ -150,7 +165,7 @@ fn check(extra: &[PathBuf]) -> Result<bool> {
 fn bench(file: &Path, policy: &str, episodes: u64, rounds: usize, target: Option<u64>) -> Result<()> {
     let sc = load(file, target)?;
     let t = Arc::new(Tables::new(Arc::clone(&sc))?);
-    let baseline = Baseline::from_name(policy).with_context(|| format!("unknown policy {policy}"))?;
+    let baseline = rmc_baseline(policy)?;
     let mut sim = Sim::new(Arc::clone(&sc), SimConfig { trace: false, reward: None });
     let mut ctl = baseline.controller();
     let (mut rmc_rates, mut nexo_rates, mut nexo_run_rates) = (Vec::new(), Vec::new(), Vec::new());

@@ -642,8 +642,15 @@ impl Cell {
     /// Every workpiece in the cell, as the engine's `Sim::cell_workpieces` lists them (the
     /// order matters to the safety check's FIFO rule).
     pub fn cell_workpieces(&self) -> Vec<CellWp> {
-        let t = &self.t;
         let mut out = Vec::new();
+        self.cell_workpieces_into(&mut out);
+        out
+    }
+
+    /// [`Cell::cell_workpieces`] into `out` (cleared first), to reuse its buffer.
+    pub fn cell_workpieces_into(&self, out: &mut Vec<CellWp>) {
+        let t = &self.t;
+        out.clear();
         for (m, st) in self.machines.iter().enumerate() {
             let Some(w) = st.wp else { continue };
             let wp = &self.wps[w as usize];
@@ -681,7 +688,6 @@ impl Cell {
                 _ => {}
             }
         }
-        out
     }
 }
 

@@ -4,6 +4,7 @@
 use std::sync::Arc;
 
 use anyhow::{bail, Result};
+use rmc_engine::policy::cell_parts;
 use rmc_engine::rng::Dist;
 use rmc_engine::{RobotId, Scenario, StationId, StationKind, WpType};
 
@@ -55,6 +56,11 @@ pub struct Tables {
     /// Whether some link joins two buffers (the `greedy` of this peer does not model the
     /// engine's buffer-hop rules, so it refuses such cells).
     pub has_hops: bool,
+    /// Per station, its part of the cell (`rmc_engine::policy::cell_parts`: `u32::MAX` for
+    /// sources and sinks), and how many parts there are (what the parted `greedy` splits
+    /// the cell's workpieces by).
+    pub part: Vec<u32>,
+    pub parts: usize,
 }
 
 impl Tables {
@@ -110,6 +116,8 @@ impl Tables {
             bail!("robot {}: a pick or place of 0 ticks is not modelled by this peer", sc.robot(*r).name);
         }
         let has_hops = acts.iter().flatten().any(|a| a.hop);
+        let part = cell_parts(&sc);
+        let parts = part.iter().filter(|&&p| p != u32::MAX).max().map_or(0, |&p| p as usize + 1);
         Ok(Tables {
             names: station_ids.iter().map(|&s| sc.station(s).name.clone()).collect(),
             cap: station_ids.iter().map(|&s| sc.station(s).capacity).collect(),
@@ -136,6 +144,8 @@ impl Tables {
             limit_time: sc.limits().time,
             limit_decisions: sc.limits().decisions,
             has_hops,
+            part,
+            parts,
             kind,
             station_ids,
             type_ids,

@@ -152,37 +152,11 @@ impl PartedSafety {
         sim.cell_workpieces_in(run, |s| self.part[s.index()] == p, out);
     }
 
-    /// The parts of `sc`: a union-find over the links between machines and buffers.
+    /// The parts of `sc` ([`cell_parts`]), and their stations part by part.
     fn build(&mut self, sc: &Arc<Scenario>) {
         let n = sc.cell.station_count();
-        let mut root: Vec<u32> = (0..n as u32).collect();
-        fn find(root: &mut [u32], mut s: u32) -> u32 {
-            while root[s as usize] != s {
-                root[s as usize] = root[root[s as usize] as usize];
-                s = root[s as usize];
-            }
-            s
-        }
-        for l in sc.cell.links() {
-            if sc.station(l.from).is_bounded() && sc.station(l.to).is_bounded() {
-                let (a, b) = (find(&mut root, l.from.0), find(&mut root, l.to.0));
-                root[a.max(b) as usize] = a.min(b);
-            }
-        }
-        // Parts numbered by their first station; stations listed part by part.
-        self.part = vec![NONE; n];
-        let mut count = 0;
-        for s in sc.cell.station_ids() {
-            if !sc.station(s).is_bounded() {
-                continue;
-            }
-            let r = find(&mut root, s.0) as usize;
-            if self.part[r] == NONE {
-                self.part[r] = count;
-                count += 1;
-            }
-            self.part[s.index()] = self.part[r];
-        }
+        self.part = cell_parts(sc);
+        let count = self.part.iter().filter(|&&p| p != NONE).max().map_or(0, |&p| p + 1);
         let mut sizes = vec![0u32; count as usize + 1];
         for &p in self.part.iter().filter(|&&p| p != NONE) {
             sizes[p as usize + 1] += 1;
@@ -206,6 +180,43 @@ impl PartedSafety {
         (self.lineage, self.decisions) = (0, 0);
         self.sc = Some(Arc::clone(sc));
     }
+}
+
+/// Per station of `sc`, the part of the cell it belongs to (see [`PartedSafety`]): the
+/// connected groups of machines and buffers, linked in either direction, numbered from 0 in
+/// the order of their first station; `u32::MAX` for sources and sinks, which join no part.
+/// A union-find over the links between machines and buffers.
+pub fn cell_parts(sc: &Scenario) -> Vec<u32> {
+    let n = sc.cell.station_count();
+    let mut root: Vec<u32> = (0..n as u32).collect();
+    fn find(root: &mut [u32], mut s: u32) -> u32 {
+        while root[s as usize] != s {
+            root[s as usize] = root[root[s as usize] as usize];
+            s = root[s as usize];
+        }
+        s
+    }
+    for l in sc.cell.links() {
+        if sc.station(l.from).is_bounded() && sc.station(l.to).is_bounded() {
+            let (a, b) = (find(&mut root, l.from.0), find(&mut root, l.to.0));
+            root[a.max(b) as usize] = a.min(b);
+        }
+    }
+    // Parts numbered by their first station.
+    let mut part = vec![NONE; n];
+    let mut count = 0;
+    for s in sc.cell.station_ids() {
+        if !sc.station(s).is_bounded() {
+            continue;
+        }
+        let r = find(&mut root, s.0) as usize;
+        if part[r] == NONE {
+            part[r] = count;
+            count += 1;
+        }
+        part[s.index()] = part[r];
+    }
+    part
 }
 
 /// Whether the safety test gives `a` and `b` the same answer because they list the same
