@@ -7,9 +7,10 @@
 //! rmc-nexosim run CELL.ron --policy greedy --seed 1 [--target N]
 //! ```
 //!
-//! The policies are `fifo`, `greedy` (the safety test part by part of the cell) and
-//! `greedy-whole` (the whole cell for every candidate); both `greedy`s are measured against
-//! rmc's `greedy`. `check` counts every difference in outcome, makespan, events, decisions or
+//! The policies are `fifo`, `greedy` (the safety test part by part of the cell, each part's
+//! answer kept while its workpieces are the same), `greedy-parted` (part by part, nothing
+//! kept) and `greedy-whole` (the whole cell for every candidate); every `greedy` is measured
+//! against rmc's `greedy`. `check` counts every difference in outcome, makespan, events, decisions or
 //! parts out between this model and rmc's engine on the same scenario, policy and seed, and
 //! exits 1 if there is one.
 
@@ -123,7 +124,7 @@ fn rmc_episode(sc: &Arc<Scenario>, policy: &str, seed: u64) -> Result<End> {
 
 /// The shipped scenarios (where this model covers them) and `extra`, under every policy of
 /// this model, seeds 1..=`seeds`, at their own targets and at target 2: per file, 2 targets
-/// × 3 policies × `seeds` episodes.
+/// × 4 policies × `seeds` episodes.
 fn check(extra: &[PathBuf], seeds: u64) -> Result<bool> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let mut files: Vec<PathBuf> =

@@ -1,6 +1,7 @@
 //! `fifo` and `greedy` over the `Cell` model's state, deciding as rmc's `FifoPolicy` and
 //! `GreedyPolicy` do (engine/src/policy.rs); `greedy` calls the engine's own safety check,
-//! part by part of the cell (`greedy`) or over the whole cell for every candidate
+//! part by part of the cell, keeping each part's answer while its workpieces are the same
+//! (`greedy`) or not (`greedy-parted`), or over the whole cell for every candidate
 //! (`greedy-whole`), with the same decisions.
 
 use rmc_engine::policy::SafetyCheck;
@@ -17,20 +18,22 @@ const NONE: u32 = u32::MAX;
 pub enum Policy {
     #[default]
     Fifo,
-    /// `greedy` testing a move on its own part of the cell.
+    /// `greedy` testing a move on its own part of the cell and keeping each part's answer
+    /// while its workpieces are the same (`greedy`), or keeping nothing (`greedy-parted`).
     Greedy(Parted),
     /// `greedy` testing the whole cell for every candidate.
     GreedyWhole(SafetyCheck),
 }
 
 /// The names [`Policy::from_name`] knows.
-pub const NAMES: [&str; 3] = ["fifo", "greedy", "greedy-whole"];
+pub const NAMES: [&str; 4] = ["fifo", "greedy", "greedy-parted", "greedy-whole"];
 
 impl Policy {
     pub fn from_name(name: &str) -> Option<Policy> {
         match name {
             "fifo" => Some(Policy::Fifo),
-            "greedy" => Some(Policy::Greedy(Parted::default())),
+            "greedy" => Some(Policy::Greedy(Parted { keep: true, ..Parted::default() })),
+            "greedy-parted" => Some(Policy::Greedy(Parted::default())),
             "greedy-whole" => Some(Policy::GreedyWhole(SafetyCheck::default())),
             _ => None,
         }
@@ -39,7 +42,7 @@ impl Policy {
     /// The name of rmc's baseline that decides as this policy does.
     pub fn rmc_name(name: &str) -> &str {
         match name {
-            "greedy-whole" => "greedy",
+            "greedy-parted" | "greedy-whole" => "greedy",
             other => other,
         }
     }
@@ -105,11 +108,18 @@ impl Policy {
 /// safe exactly when every part is, and a move changes only the part it is made in. At each
 /// decision the cell's workpieces are split by part (each part's in the cell's order, which is
 /// all the test's FIFO rule reads), each part is tested as it is once, when first needed, and
-/// each candidate is tested on its own part after the move. Nothing is kept from one decision
-/// to the next (rmc's `PartedSafety` also keeps each part's answer while the engine's
-/// per-station stamps say its workpieces are unchanged; this model has no such stamps).
+/// each candidate is tested on its own part after the move.
+///
+/// With `keep` (`greedy`; `greedy-parted` keeps nothing), each part's last answer is kept with
+/// the workpieces it is about (the part as it was, or as a move proven safe leaves it), and a
+/// part whose workpieces are equal to those, in the same order, is not tested again: memory
+/// across decisions found by comparing the lists, which every decision still builds in full.
+/// rmc's `PartedSafety` keeps answers too, but the engine's per-station stamps tell it which
+/// parts changed without listing the others, and it also matches a list with one workpiece
+/// listed elsewhere; this model has no stamps.
 #[derive(Debug, Default)]
 pub struct Parted {
+    keep: bool,
     check: SafetyCheck,
     /// The cell's workpieces at this decision, in the engine's order.
     base: Vec<CellWp>,
@@ -119,6 +129,9 @@ pub struct Parted {
     safe: Vec<Option<bool>>,
     /// A part's workpieces after a move.
     after: Vec<CellWp>,
+    /// With `keep`, per part: the workpieces of its last answer, and that answer.
+    kept: Vec<Vec<CellWp>>,
+    kept_safe: Vec<Option<bool>>,
     /// The sorted candidates of a decision.
     cands: Vec<Candidate>,
 }
@@ -130,6 +143,8 @@ impl Parted {
         if self.lists.len() != t.parts {
             self.lists = vec![Vec::new(); t.parts];
             self.safe = vec![None; t.parts];
+            self.kept = vec![Vec::new(); t.parts];
+            self.kept_safe = vec![None; t.parts];
         }
         cell.cell_workpieces_into(&mut self.base);
         self.lists.iter_mut().for_each(Vec::clear);
@@ -145,7 +160,22 @@ impl Parted {
 
     /// Whether part `p` is safe as it is.
     fn part_safe(&mut self, sc: &Scenario, p: usize) -> bool {
-        *self.safe[p].get_or_insert_with(|| self.check.is_safe(sc, &self.lists[p]))
+        if let Some(safe) = self.safe[p] {
+            return safe;
+        }
+        let safe = match self.kept_safe[p] {
+            Some(safe) if self.keep && self.kept[p] == self.lists[p] => safe,
+            _ => {
+                let safe = self.check.is_safe(sc, &self.lists[p]);
+                if self.keep {
+                    self.kept[p].clone_from(&self.lists[p]);
+                    self.kept_safe[p] = Some(safe);
+                }
+                safe
+            }
+        };
+        self.safe[p] = Some(safe);
+        safe
     }
 
     /// Whether the cell is safe as it is: every part is.
@@ -167,7 +197,13 @@ impl Parted {
         }
         let Some(p) = p else { return true };
         after_move_into(cell, r, &self.lists[p], c, &mut self.after);
-        self.check.is_safe(sc, &self.after)
+        let safe = self.check.is_safe(sc, &self.after);
+        if safe && self.keep {
+            // The move is taken: the part as the next decision should find it.
+            self.kept[p].clone_from(&self.after);
+            self.kept_safe[p] = Some(true);
+        }
+        safe
     }
 }
 
