@@ -29,8 +29,12 @@ srmc greedy 2000
 srmc greedy 400 --target 100
 grmc fifo 5000
 grmc greedy 1000
+grmc greedy-parted 1000
+grmc greedy-whole 1000
 grmc greedy 200 --target 100
 lines-14 fifo 30
 lines-14 greedy 10
+lines-14 greedy-parted 10
+lines-14 greedy-whole 10
 CASES
 echo "load after: $(cut -d' ' -f1-3 /proc/loadavg)"
