@@ -14,7 +14,8 @@
 //! tensors, in `plain`: on batches of a few rows candle's fixed cost per op is most of the
 //! work, so they call candle's own matrix kernel directly and do candle's element-wise
 //! operations in candle's order. Their numbers are the tensor version's to the bit (tested
-//! here against it); the ICM's losses still run on tensors.
+//! here against it); the ICM's losses still run on tensors. Their `tanh` is `tanh`'s port of
+//! fdlibm's `tanhf`, the bits of glibc's (checked on all 2³² inputs), eight lanes at a time.
 
 use candle_core::{DType, Device, Tensor, Var, D};
 use rand_core::RngCore;
@@ -23,6 +24,9 @@ use serde::{Deserialize, Serialize};
 use crate::LearnError;
 
 mod plain;
+mod tanh;
+
+pub use tanh::{tanh, tanh_slice};
 
 pub type Result<T> = std::result::Result<T, LearnError>;
 

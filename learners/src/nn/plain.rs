@@ -85,9 +85,7 @@ fn layer_forward(
     let mut out = matmul(&CpuStorage::F32(x), &rows(m, n_in), w, &w_l.transpose(0, 1)?, (m, n_out, n_in))?;
     add_bias(&mut out, b);
     if !last {
-        for o in &mut out {
-            *o = o.tanh();
-        }
+        super::tanh_slice(&mut out);
     }
     Ok(out)
 }
