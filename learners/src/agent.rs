@@ -7,7 +7,9 @@ use serde::{Deserialize, Serialize};
 use crate::a2c::{gae, gae_with, RunningStats};
 use crate::config::{A2cConfig, IcmConfig};
 use crate::gm::{GmConfig, GmState};
-use crate::nn::{self, clip_grad_norm, Batch, Group, IcmNets, LossCoefs, Mlp, MlpParams, Optimizer, Result};
+use crate::nn::{
+    self, clip_grad_norm, Batch, Group, IcmNets, LossCoefs, Mlp, MlpParams, Optimizer, Result, RowActs,
+};
 
 /// The logit added to masked actions: `exp` of it underflows to exactly 0 in `f32`, so a masked
 /// action has probability 0 while the entropy stays finite.
@@ -58,6 +60,21 @@ pub struct Transition {
     pub dt: f32,
     /// Which episode it belongs to: `(env, episode of that env)`.
     pub episode: (usize, u64),
+    /// The acting forward's layer outputs for `obs`, for the update's forward pass.
+    #[serde(skip)]
+    pub kept: Kept,
+}
+
+/// The acting forward's layer outputs for a decision's observation ([`RowActs`]), carried with
+/// it to the update: a cache, which checkpoints do not save and comparisons ignore (the update
+/// computes what is missing, to the same numbers).
+#[derive(Clone, Debug, Default)]
+pub struct Kept(pub Option<RowActs>);
+
+impl PartialEq for Kept {
+    fn eq(&self, _: &Kept) -> bool {
+        true
+    }
 }
 
 /// What one update measured.
@@ -159,6 +176,16 @@ impl Agent {
         nn::policy_forward(&self.actor, &self.critic, obs, n, mask_add)
     }
 
+    /// [`Agent::act`], keeping each row's layer outputs for the update ([`Kept`]).
+    pub fn act_kept(
+        &self,
+        obs: &[f32],
+        mask_add: &[f32],
+        n: usize,
+    ) -> Result<(Vec<f32>, Vec<f32>, Vec<RowActs>)> {
+        nn::policy_forward_kept(&self.actor, &self.critic, obs, n, mask_add)
+    }
+
     /// One A2C (+ ICM) update on transitions grouped by environment, each group in time order.
     /// `rewems` holds each environment's running discounted intrinsic return. Returns the
     /// statistics and the intrinsic reward given to each transition, in input order.
@@ -258,7 +285,8 @@ impl Agent {
             lambda: icm_cfg.map_or(1.0, |c| c.lambda),
             beta: icm_cfg.map_or(0.2, |c| c.beta),
         };
-        let out = nn::losses(&self.actor, &self.critic, self.icm.as_ref(), &batch, coefs)?;
+        let kept: Vec<Option<&RowActs>> = all.iter().map(|t| t.kept.0.as_ref()).collect();
+        let out = nn::losses_kept(&self.actor, &self.critic, self.icm.as_ref(), &batch, coefs, &kept)?;
         // The joint objective λ·L_AC + L_ICM (Pathak et al.): the actor-critic gradient arrives
         // scaled by λ, and is clipped and stepped as it is.
         let mut grads = out.ac_grads;

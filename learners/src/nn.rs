@@ -17,6 +17,8 @@
 //! here against it); the ICM's losses still run on tensors. Their `tanh` is `tanh`'s port of
 //! fdlibm's `tanhf`, the bits of glibc's (checked on all 2³² inputs), eight lanes at a time.
 
+use std::sync::atomic::{AtomicU64, Ordering};
+
 use candle_core::{DType, Device, Tensor, Var, D};
 use rand_core::RngCore;
 use serde::{Deserialize, Serialize};
@@ -26,6 +28,7 @@ use crate::LearnError;
 mod plain;
 mod tanh;
 
+pub use plain::RowActs;
 pub use tanh::{tanh, tanh_slice};
 
 pub type Result<T> = std::result::Result<T, LearnError>;
@@ -76,6 +79,15 @@ pub(crate) fn log_softmax(t: &Tensor) -> Result<Tensor> {
 #[derive(Debug)]
 pub struct Mlp {
     layers: Vec<(Var, Var)>,
+    /// Which values the parameters hold: a number no other network and no other values of
+    /// this one have had (see [`RowActs`]).
+    generation: AtomicU64,
+}
+
+/// A new network generation: a number never given before in this process.
+fn next_generation() -> u64 {
+    static NEXT: AtomicU64 = AtomicU64::new(0);
+    NEXT.fetch_add(1, Ordering::Relaxed)
 }
 
 /// The plain numbers of an `Mlp`: per layer `(weights [out × in] row-major, bias [out], in, out)`.
@@ -115,7 +127,7 @@ impl Mlp {
                 Var::from_tensor(&Tensor::from_slice(b, *n_out, &device())?)?,
             ));
         }
-        Ok(Mlp { layers })
+        Ok(Mlp { layers, generation: AtomicU64::new(next_generation()) })
     }
 
     pub fn params(&self) -> Result<MlpParams> {
@@ -137,6 +149,11 @@ impl Mlp {
             }
         }
         Ok(h)
+    }
+
+    /// The generation of the parameters' values: it changes with every [`Group::set`].
+    pub(crate) fn generation(&self) -> u64 {
+        self.generation.load(Ordering::Relaxed)
     }
 
     pub fn input_size(&self) -> usize {
@@ -201,6 +218,7 @@ impl Group<'_> {
                 let t = Tensor::from_slice(&s.data, v.as_tensor().shape(), &device())?;
                 v.set(&t)?;
             }
+            net.generation.store(next_generation(), Ordering::Relaxed);
         }
         Ok(())
     }
@@ -345,6 +363,23 @@ pub fn policy_forward(
     Ok((logp, v))
 }
 
+/// [`policy_forward`], keeping each row's layer outputs for the update's forward pass.
+pub fn policy_forward_kept(
+    actor: &Mlp,
+    critic: &Mlp,
+    obs: &[f32],
+    n: usize,
+    mask_add: &[f32],
+) -> Result<(Vec<f32>, Vec<f32>, Vec<RowActs>)> {
+    let (mut logp, a) = plain::forward_rows_kept(actor, obs, n)?;
+    for (l, &m) in logp.iter_mut().zip(mask_add) {
+        *l += m;
+    }
+    plain::log_softmax_rows(&mut logp, actor.output_size());
+    let (v, c) = plain::forward_rows_kept(critic, obs, n)?;
+    Ok((logp, v, RowActs::rows(plain::Acts::new(a, c), n)))
+}
+
 /// The forward model's squared prediction error `‖φ̂(s') − φ(s')‖²` per sample.
 pub fn icm_errors(icm: &IcmNets, b: &Batch) -> Result<Vec<f32>> {
     let (phi, phi_next) = icm_features(icm, b)?;
@@ -368,8 +403,22 @@ fn one_hot(b: &Batch) -> Result<Tensor> {
 
 /// Runs the joint loss `λ·L_AC + (1 − β)·L_I + β·L_F` forward and backward.
 pub fn losses(actor: &Mlp, critic: &Mlp, icm: Option<&IcmNets>, b: &Batch, c: LossCoefs) -> Result<LossOut> {
+    losses_kept(actor, critic, icm, b, c, &[])
+}
+
+/// [`losses`], with the acting forward's layer outputs for the batch's rows where it kept them
+/// (`kept[i]` for row `i`; an empty slice for none): the same numbers, without computing those
+/// rows again.
+pub fn losses_kept(
+    actor: &Mlp,
+    critic: &Mlp,
+    icm: Option<&IcmNets>,
+    b: &Batch,
+    c: LossCoefs,
+    kept: &[Option<&RowActs>],
+) -> Result<LossOut> {
     if icm.is_none() && b.n > 0 {
-        let (policy, value, entropy, ac_grads) = plain::ac_losses(actor, critic, b, c)?;
+        let (policy, value, entropy, ac_grads) = plain::ac_losses(actor, critic, b, c, kept)?;
         return Ok(LossOut { policy, value, entropy, inverse: 0.0, forward: 0.0, ac_grads, icm_grads: None });
     }
     losses_tensors(actor, critic, icm, b, c)
@@ -605,6 +654,117 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+
+    /// What lets the update take rows from the acting forward: candle's product gives a row
+    /// the same bits in every batch whose product runs on the same kernel (`plain::kernel`),
+    /// whatever the number of rows and the row's place. Checked on the layer shapes of the
+    /// shipped configs and around them, for batches of 1 to 72 rows.
+    #[test]
+    fn rows_keep_their_bits_within_a_kernel() {
+        let mut rng = rmc_engine::rng::stream(3, "test/obs");
+        let mut unit = move || rmc_engine::rng::unit_f64(&mut rng) as f32;
+        let m_max = 72;
+        let mut checked = 0;
+        for k in [3usize, 5, 11, 23, 29, 37, 41, 52, 64] {
+            for n in [1usize, 2, 3, 5, 6, 7, 9, 13, 17, 25, 32, 33, 64] {
+                let mut init = rmc_engine::rng::stream((k * 1000 + n) as u64, "test/init");
+                let net = Mlp::new(&[k, n], 1.0, &mut init).unwrap();
+                let obs: Vec<f32> = (0..m_max * k).map(|_| 4.0 * unit() - 2.0).collect();
+                let outs: Vec<Vec<u32>> = (1..=m_max)
+                    .map(|m| {
+                        plain::forward_rows(&net, &obs, m).unwrap().iter().map(|x| x.to_bits()).collect()
+                    })
+                    .collect();
+                for m in 1..=m_max {
+                    let class = plain::kernel(m, n, k);
+                    // The largest batch on the same kernel.
+                    let big = (1..=m_max).filter(|&q| plain::kernel(q, n, k) == class).max().unwrap();
+                    for i in 0..m {
+                        let (row, want) =
+                            (&outs[m - 1][i * n..(i + 1) * n], &outs[big - 1][i * n..(i + 1) * n]);
+                        assert_eq!(row, want, "k {k}, n {n}: row {i} of {m} against {big} rows ({class:?})");
+                        checked += 1;
+                    }
+                }
+            }
+        }
+        assert_eq!(checked, 9 * 13 * m_max * (m_max + 1) / 2);
+    }
+
+    #[test]
+    fn losses_from_kept_rows_are_the_losses_to_the_bit() {
+        let mut rng = rmc_engine::rng::stream(13, "test/kept");
+        let mut unit = move || rmc_engine::rng::unit_f64(&mut rng) as f32;
+        let bits = |x: &[f32]| x.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+        for (d, hidden, na) in [(37, vec![64, 64], 9), (23, vec![64, 64], 5), (15, vec![32], 30)] {
+            let mut init = rmc_engine::rng::stream(d as u64, "test/init");
+            let sizes = [vec![d], hidden.clone()].concat();
+            let actor = Mlp::new(&[sizes.clone(), vec![na]].concat(), 0.01, &mut init).unwrap();
+            let critic = Mlp::new(&[sizes, vec![1]].concat(), 1.0, &mut init).unwrap();
+            for n in [40, 43, 47, 80] {
+                let obs: Vec<f32> = (0..n * d).map(|_| 4.0 * unit() - 2.0).collect();
+                let mask_add: Vec<f32> = (0..n * na)
+                    .map(|i| if i % na == 0 || unit() < 0.6 { 0.0 } else { crate::agent::MASKED })
+                    .collect();
+                // Act on the rows in calls of 1 to 8 rows, as the trainer does.
+                let mut kept = Vec::new();
+                while kept.len() < n {
+                    let (at, size) = (kept.len(), (1 + (unit() * 8.0) as usize).min(n - kept.len()));
+                    let r = at * d..(at + size) * d;
+                    let (.., rows) = policy_forward_kept(
+                        &actor,
+                        &critic,
+                        &obs[r],
+                        size,
+                        &mask_add[at * na..(at + size) * na],
+                    )
+                    .unwrap();
+                    kept.extend(rows);
+                }
+                let actions: Vec<u32> = (0..n)
+                    .map(|i| {
+                        (0..na as u32).rev().find(|&j| mask_add[i * na + j as usize] == 0.0).unwrap_or(0)
+                    })
+                    .collect();
+                let advantages: Vec<f32> = (0..n).map(|_| 2.0 * unit() - 1.0).collect();
+                let returns: Vec<f32> = (0..n).map(|_| 3.0 * unit() - 1.0).collect();
+                let b = Batch {
+                    n,
+                    obs_dim: d,
+                    n_actions: na,
+                    obs: &obs,
+                    next_obs: &obs,
+                    actions: &actions,
+                    mask_add: &mask_add,
+                    advantages: &advantages,
+                    returns: &returns,
+                };
+                let c = LossCoefs { ent_coef: 0.01, vf_coef: 0.5, lambda: 1.0, beta: 0.2 };
+                let want = losses(&actor, &critic, None, &b, c).unwrap();
+                let all: Vec<Option<&RowActs>> = kept.iter().map(Some).collect();
+                let some: Vec<Option<&RowActs>> =
+                    kept.iter().enumerate().map(|(i, r)| (i % 3 != 1).then_some(r)).collect();
+                for (what, rows) in [("every row kept", &all), ("a row in three missing", &some)] {
+                    let got = losses_kept(&actor, &critic, None, &b, c, rows).unwrap();
+                    let at = format!("d {d}, n {n}, {what}");
+                    assert_eq!(
+                        bits(&[got.policy, got.value, got.entropy]),
+                        bits(&[want.policy, want.value, want.entropy]),
+                        "{at}"
+                    );
+                    for (k, (g, w)) in got.ac_grads.iter().zip(&want.ac_grads).enumerate() {
+                        assert_eq!(bits(&g.data), bits(&w.data), "gradient {k}, {at}");
+                    }
+                }
+            }
+            // Once the networks change, the kept rows are not theirs: the losses are the new
+            // networks' (here the same values set again, a new generation all the same).
+            let group = Group { nets: vec![&actor, &critic] };
+            let before = actor.generation();
+            group.set(&group.values().unwrap()).unwrap();
+            assert_ne!(actor.generation(), before);
         }
     }
 

@@ -9,6 +9,8 @@
 //! same expression evaluated in the same order, including where a node's gradient is summed
 //! from several uses. The tests in `nn` compare both versions bit for bit.
 
+use std::sync::Arc;
+
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, Layout, Shape, Storage, Tensor};
 
@@ -39,6 +41,79 @@ fn matmul(
     match lhs.matmul(rhs, (1, m, n, k), lhs_l, rhs_l)? {
         CpuStorage::F32(v) => Ok(v),
         _ => Err(candle_core::Error::Msg("a matrix product of f32 gave another type".into()).into()),
+    }
+}
+
+/// Which of candle's CPU kernels (the `gemm` crate's) computes a layer's product
+/// `[m × k] · [k × n]` with the layouts here: its small-product kernels (one dot product per
+/// number, `m·n ≤ 256`) or its packed one (a running sum over `k` per number). Within one
+/// kind a row's numbers do not depend on the other rows nor on their count, so a row computed
+/// while acting can stand for the same row of an update's batch when both products are of the
+/// same kind (`rows_keep_their_bits_within_a_kernel` in `nn` checks it on the shipped sizes).
+/// `Other` are the shapes that take other paths (a depth of 2 or less, a single row or
+/// column, depths that are split in blocks): never reused.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum Kernel {
+    Small,
+    Packed,
+    Other,
+}
+
+pub(super) fn kernel(m: usize, n: usize, k: usize) -> Kernel {
+    if m * n <= 256 {
+        if k <= 1024 {
+            Kernel::Small
+        } else {
+            Kernel::Other
+        }
+    } else if k <= 2 || m <= 1 || n <= 1 || k > 512 {
+        Kernel::Other
+    } else {
+        Kernel::Packed
+    }
+}
+
+/// One network's layer outputs in an acting call: per layer the kernel that computed it and
+/// its `[m × out]` numbers (after the tanh on hidden layers), and the network's generation
+/// then.
+#[derive(Debug)]
+pub(super) struct NetActs {
+    generation: u64,
+    layers: Vec<(Kernel, Vec<f32>)>,
+}
+
+/// The layer outputs of one acting call of an actor and its critic.
+#[derive(Debug)]
+pub struct Acts {
+    nets: [NetActs; 2],
+}
+
+/// One row of an acting call's layer outputs: what the update's forward pass takes instead of
+/// computing that row again, while the networks are unchanged.
+#[derive(Clone, Debug)]
+pub struct RowActs {
+    acts: Arc<Acts>,
+    row: usize,
+}
+
+impl RowActs {
+    /// The rows `0..m` of an acting call.
+    pub(super) fn rows(acts: Acts, m: usize) -> Vec<RowActs> {
+        let acts = Arc::new(acts);
+        (0..m).map(|row| RowActs { acts: Arc::clone(&acts), row }).collect()
+    }
+
+    /// Network `net`'s (0 the actor, 1 the critic) outputs for this row, if that network is
+    /// still the one that computed them.
+    fn of(&self, net: usize, generation: u64) -> Option<(&NetActs, usize)> {
+        let a = &self.acts.nets[net];
+        (a.generation == generation).then_some((a, self.row))
+    }
+}
+
+impl Acts {
+    pub(super) fn new(actor: NetActs, critic: NetActs) -> Acts {
+        Acts { nets: [actor, critic] }
     }
 }
 
@@ -102,6 +177,26 @@ pub(super) fn forward_rows(net: &Mlp, x: &[f32], m: usize) -> Result<Vec<f32>> {
     Ok(h)
 }
 
+/// [`forward_rows`], keeping every layer's output and the kernel that computed it.
+pub(super) fn forward_rows_kept(net: &Mlp, x: &[f32], m: usize) -> Result<(Vec<f32>, NetActs)> {
+    let n = net.layers.len();
+    let mut h = x[..m * net.input_size()].to_vec();
+    let mut layers = Vec::with_capacity(n);
+    for (i, (w, b)) in net.layers.iter().enumerate() {
+        h = with_f32(b.as_tensor(), |bias| {
+            with_storage(w.as_tensor(), |s, l| {
+                let (n_out, n_in) = (l.dims()[0], l.dims()[1]);
+                layers.push((kernel(m, n_out, n_in), Vec::new()));
+                layer_forward(h, m, (s, l), bias, i + 1 == n)
+            })
+        })??;
+        if let Some(last) = layers.last_mut() {
+            last.1.clone_from(&h);
+        }
+    }
+    Ok((h, NetActs { generation: net.generation(), layers }))
+}
+
 /// Row-wise log-softmax in place, as `candle_nn::ops::log_softmax` computes it: the row's
 /// (first) maximum, `d = x − max`, the sum of `exp(d)` from left to right, `d − ln(sum)`.
 pub(super) fn log_softmax_rows(x: &mut [f32], cols: usize) {
@@ -142,16 +237,95 @@ fn layers(net: &Mlp) -> Result<Vec<Layer>> {
 
 /// The forward pass keeping every layer's input: `acts[0] = x`, `acts[l]` the output of layer
 /// `l − 1` (after its tanh); returns the output of the last layer too.
-fn forward_trace(ls: &[Layer], x: &[f32], m: usize) -> Result<(Vec<Vec<f32>>, Vec<f32>)> {
+///
+/// `kept` holds, per row, the acting call's outputs for that row, if it has them: a row takes
+/// a layer's output from there while every layer up to it ran on the kernel this batch runs
+/// it on (the same input, the same kernel: the same numbers). The other rows are computed on
+/// that kernel, with rows of zeros added or in groups where their count alone would choose
+/// another.
+fn forward_trace(
+    ls: &[Layer],
+    x: &[f32],
+    m: usize,
+    kept: &[Option<(&NetActs, usize)>],
+) -> Result<(Vec<Vec<f32>>, Vec<f32>)> {
     let mut acts = vec![x.to_vec()];
     let mut h = x.to_vec();
-    for (i, (w, b, n_in, n_out)) in ls.iter().enumerate() {
-        h = layer_forward(h, m, (w, &rows(*n_out, *n_in)), b, i + 1 == ls.len())?;
-        if i + 1 < ls.len() {
+    let mut reuse: Vec<bool> = (0..m).map(|i| matches!(kept.get(i), Some(Some(_)))).collect();
+    for (l, (w, b, n_in, n_out)) in ls.iter().enumerate() {
+        let last = l + 1 == ls.len();
+        let class = kernel(m, *n_out, *n_in);
+        for (i, r) in reuse.iter_mut().enumerate() {
+            *r = *r
+                && class != Kernel::Other
+                && kept[i].is_some_and(|(a, _)| a.layers.get(l).is_some_and(|(k, _)| *k == class));
+        }
+        let layer = (w, &rows(*n_out, *n_in));
+        if !reuse.contains(&true) {
+            h = layer_forward(h, m, layer, b, last)?;
+        } else {
+            let todo: Vec<usize> = (0..m).filter(|&i| !reuse[i]).collect();
+            let mut out = vec![0.0f32; m * n_out];
+            if !todo.is_empty() {
+                let computed = rows_on(class, &h, &todo, layer, b, last)?;
+                for (j, &i) in todo.iter().enumerate() {
+                    out[i * n_out..(i + 1) * n_out].copy_from_slice(&computed[j * n_out..(j + 1) * n_out]);
+                }
+            }
+            for (i, _) in reuse.iter().enumerate().filter(|(_, r)| **r) {
+                if let Some((a, row)) = kept[i] {
+                    out[i * n_out..(i + 1) * n_out]
+                        .copy_from_slice(&a.layers[l].1[row * n_out..(row + 1) * n_out]);
+                }
+            }
+            h = out;
+        }
+        if !last {
             acts.push(h.clone());
         }
     }
     Ok((acts, h))
+}
+
+/// Layer `layer` on the rows `todo` of `x`, on kernel `class` (`Small` or `Packed`): with rows
+/// of zeros added when too few rows would run on the small kernels, in groups when too many
+/// would run on the packed one.
+fn rows_on(
+    class: Kernel,
+    x: &[f32],
+    todo: &[usize],
+    (w, w_l): (&CpuStorage, &Layout),
+    b: &[f32],
+    last: bool,
+) -> Result<Vec<f32>> {
+    let (n_out, n_in) = (w_l.dims()[0], w_l.dims()[1]);
+    let gather = |ids: &[usize], pad: usize| {
+        let mut g = Vec::with_capacity((ids.len() + pad) * n_in);
+        for &i in ids {
+            g.extend_from_slice(&x[i * n_in..(i + 1) * n_in]);
+        }
+        g.resize((ids.len() + pad) * n_in, 0.0);
+        g
+    };
+    let mismatch =
+        || candle_core::Error::Msg("a layer's rows cannot run on the kernel of their batch".into());
+    let mut out = Vec::with_capacity(todo.len() * n_out);
+    if class == Kernel::Packed {
+        let m = todo.len().max(256 / n_out.max(1) + 1);
+        if kernel(m, n_out, n_in) != class {
+            return Err(mismatch().into());
+        }
+        let y = layer_forward(gather(todo, m - todo.len()), m, (w, w_l), b, last)?;
+        out.extend_from_slice(&y[..todo.len() * n_out]);
+    } else {
+        for group in todo.chunks((256 / n_out.max(1)).max(1)) {
+            if kernel(group.len(), n_out, n_in) != class {
+                return Err(mismatch().into());
+            }
+            out.extend(layer_forward(gather(group, 0), group.len(), (w, w_l), b, last)?);
+        }
+    }
+    Ok(out)
 }
 
 /// The backward pass through the layers, from `g` (the loss's gradient at the last layer's
@@ -210,12 +384,14 @@ fn mean(xs: &[f32]) -> f32 {
 }
 
 /// The actor-critic loss `−(A · log π(a|s)).mean() − ent_coef · H + vf_coef · (R − V)²` and its
-/// gradients, without ICM: `losses` with `icm: None`, number for number.
+/// gradients, without ICM: `losses` with `icm: None`, number for number. `kept` holds, per row
+/// (or none), the acting forward's outputs for that row's observation.
 pub(super) fn ac_losses(
     actor: &Mlp,
     critic: &Mlp,
     b: &Batch,
     c: LossCoefs,
+    kept: &[Option<&RowActs>],
 ) -> Result<(f32, f32, f32, Vec<Slot>)> {
     let (m, na) = (b.n, b.n_actions);
     let inv_m = (1.0 / m as f64) as f32;
@@ -224,7 +400,10 @@ pub(super) fn ac_losses(
     let x = &b.obs[..m * b.obs_dim];
 
     // Actor forward: logits, log-softmax, with the intermediates the backward needs.
-    let (a_acts, out) = forward_trace(&al, x, m)?;
+    let of = |net: usize, generation: u64| -> Vec<Option<(&NetActs, usize)>> {
+        kept.iter().map(|r| r.and_then(|r| r.of(net, generation))).collect()
+    };
+    let (a_acts, out) = forward_trace(&al, x, m, &of(0, actor.generation()))?;
     let logits: Vec<f32> = out.iter().zip(b.mask_add).map(|(o, k)| o + k).collect();
     let mut maxes = Vec::with_capacity(m);
     let mut diff = vec![0.0f32; m * na];
@@ -259,7 +438,7 @@ pub(super) fn ac_losses(
     let entropy = -mean(&rowsum);
 
     // Critic forward and the value loss.
-    let (c_acts, value) = forward_trace(&cl, x, m)?;
+    let (c_acts, value) = forward_trace(&cl, x, m, &of(1, critic.generation()))?;
     let dv: Vec<f32> = value.iter().zip(b.returns).map(|(v, r)| v - r).collect();
     let sq: Vec<f32> = dv.iter().map(|d| d * d).collect();
     let value_loss = mean(&sq);
@@ -309,4 +488,47 @@ pub(super) fn ac_losses(
         }));
     }
     Ok((policy, value_loss, entropy, grads))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The update takes a row's layer output from the acting call exactly where the kernels
+    /// agree: marked (NaN) kept outputs show which ones it took.
+    #[test]
+    fn kept_rows_are_taken_where_the_kernels_agree() {
+        let mut init = rmc_engine::rng::stream(1, "test/init");
+        let net = Mlp::new(&[11, 64, 64, 9], 0.5, &mut init).unwrap();
+        let x: Vec<f32> = (0..8 * 11).map(|i| (i % 7) as f32 * 0.3 - 0.9).collect();
+        let (_, acted) = forward_rows_kept(&net, &x, 8).unwrap();
+        // Acting on 8 rows: the hidden layers on the packed kernel, the last (8 × 9) on the small.
+        let kinds: Vec<Kernel> = acted.layers.iter().map(|(k, _)| *k).collect();
+        assert_eq!(kinds, [Kernel::Packed, Kernel::Packed, Kernel::Small]);
+        let marked = NetActs {
+            generation: acted.generation,
+            layers: acted.layers.iter().map(|(k, v)| (*k, vec![f32::NAN; v.len()])).collect(),
+        };
+        // A batch of 40: the 8 rows five times; rows 0..8 kept, the others not.
+        let batch: Vec<f32> = x.iter().copied().cycle().take(40 * 11).collect();
+        let kept: Vec<Option<(&NetActs, usize)>> = (0..40).map(|i| (i < 8).then_some((&marked, i))).collect();
+        let ls = layers(&net).unwrap();
+        let (acts, out) = forward_trace(&ls, &batch, 40, &kept).unwrap();
+        let nan_rows =
+            |v: &[f32], n: usize| (0..v.len() / n).filter(|&i| v[i * n].is_nan()).collect::<Vec<_>>();
+        // Both hidden layers' outputs come from the kept rows (packed in the batch too); the last
+        // layer runs on the packed kernel in a batch of 40 and is computed, from those NaNs.
+        assert_eq!(nan_rows(&acts[1], 64), (0..8).collect::<Vec<_>>());
+        assert_eq!(nan_rows(&acts[2], 64), (0..8).collect::<Vec<_>>());
+        assert_eq!(nan_rows(&out, 9), (0..8).collect::<Vec<_>>());
+        // The rows computed are the fresh forward's, to the bit.
+        let (fresh_acts, fresh) = forward_trace(&ls, &batch, 40, &[]).unwrap();
+        let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&out[8 * 9..]), bits(&fresh[8 * 9..]));
+        assert_eq!(bits(&acts[2][8 * 64..]), bits(&fresh_acts[2][8 * 64..]));
+        // Kept rows of an older generation are not taken.
+        let old = NetActs { generation: acted.generation + 1, layers: marked.layers.clone() };
+        let row = RowActs::rows(Acts::new(old, NetActs { generation: 0, layers: Vec::new() }), 1);
+        assert!(row[0].of(0, net.generation()).is_none());
+    }
 }

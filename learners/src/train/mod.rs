@@ -24,7 +24,7 @@ pub use checkpoint::{
 pub(crate) use env::{agent_of, sample};
 pub use env::{episode_seed, observe, restrict_wait, to_action};
 
-use crate::agent::{Agent, Transition, UpdateStats};
+use crate::agent::{Agent, Kept, Transition, UpdateStats};
 use crate::best::{self, Best, Evaluation};
 use crate::config::TrainConfig;
 use crate::imitate::Imitation;
@@ -79,6 +79,9 @@ struct Pending {
     reward: f32,
     /// Simulated time of the decision, ticks.
     at: u64,
+    /// The acting forward's layer outputs for `obs`.
+    #[serde(skip)]
+    kept: Kept,
 }
 
 impl Pending {
@@ -102,6 +105,7 @@ impl Pending {
             done,
             dt: now.saturating_sub(self.at) as f32 / 1000.0,
             episode,
+            kept: self.kept,
         }
     }
 }
@@ -414,8 +418,8 @@ impl Trainer {
                 obs.extend_from_slice(&self.envs[i].obs);
                 masks.extend_from_slice(&self.envs[i].mask_add);
             }
-            let (logp, values) = self.agents[a].act(&obs, &masks, idx.len())?;
-            for (k, &i) in idx.iter().enumerate() {
+            let (logp, values, kept) = self.agents[a].act_kept(&obs, &masks, idx.len())?;
+            for ((k, &i), kept) in idx.iter().enumerate().zip(kept) {
                 let env = &mut self.envs[i];
                 let row = &logp[k * na..(k + 1) * na];
                 let action = sample(row, &mut env.st.rng);
@@ -437,6 +441,7 @@ impl Trainer {
                     value: values[k],
                     reward: 0.0,
                     at: env.sim.now(),
+                    kept: Kept(Some(kept)),
                 });
                 chosen[i] = Some(action);
             }
