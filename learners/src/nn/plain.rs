@@ -152,12 +152,23 @@ fn add_bias(x: &mut [f32], b: &[f32]) {
 fn layer_forward(
     x: Vec<f32>,
     m: usize,
+    w: (&CpuStorage, &Layout),
+    b: &[f32],
+    last: bool,
+) -> Result<Vec<f32>> {
+    layer_forward_on(&CpuStorage::F32(x), m, w, b, last)
+}
+
+/// [`layer_forward`] on an input already in a storage.
+fn layer_forward_on(
+    x: &CpuStorage,
+    m: usize,
     (w, w_l): (&CpuStorage, &Layout),
     b: &[f32],
     last: bool,
 ) -> Result<Vec<f32>> {
     let (n_out, n_in) = (w_l.dims()[0], w_l.dims()[1]);
-    let mut out = matmul(&CpuStorage::F32(x), &rows(m, n_in), w, &w_l.transpose(0, 1)?, (m, n_out, n_in))?;
+    let mut out = matmul(x, &rows(m, n_in), w, &w_l.transpose(0, 1)?, (m, n_out, n_in))?;
     add_bias(&mut out, b);
     if !last {
         super::tanh_slice(&mut out);
@@ -248,9 +259,8 @@ fn forward_trace(
     x: &[f32],
     m: usize,
     kept: &[Option<(&NetActs, usize)>],
-) -> Result<(Vec<Vec<f32>>, Vec<f32>)> {
-    let mut acts = vec![x.to_vec()];
-    let mut h = x.to_vec();
+) -> Result<(Vec<CpuStorage>, Vec<f32>)> {
+    let mut acts = vec![CpuStorage::F32(x.to_vec())];
     let mut reuse: Vec<bool> = (0..m).map(|i| matches!(kept.get(i), Some(Some(_)))).collect();
     for (l, (w, b, n_in, n_out)) in ls.iter().enumerate() {
         let last = l + 1 == ls.len();
@@ -261,13 +271,13 @@ fn forward_trace(
                 && kept[i].is_some_and(|(a, _)| a.layers.get(l).is_some_and(|(k, _)| *k == class));
         }
         let layer = (w, &rows(*n_out, *n_in));
-        if !reuse.contains(&true) {
-            h = layer_forward(h, m, layer, b, last)?;
+        let h = if !reuse.contains(&true) {
+            layer_forward_on(&acts[l], m, layer, b, last)?
         } else {
             let todo: Vec<usize> = (0..m).filter(|&i| !reuse[i]).collect();
             let mut out = vec![0.0f32; m * n_out];
             if !todo.is_empty() {
-                let computed = rows_on(class, &h, &todo, layer, b, last)?;
+                let computed = rows_on(class, f32s(&acts[l])?, &todo, layer, b, last)?;
                 for (j, &i) in todo.iter().enumerate() {
                     out[i * n_out..(i + 1) * n_out].copy_from_slice(&computed[j * n_out..(j + 1) * n_out]);
                 }
@@ -278,13 +288,23 @@ fn forward_trace(
                         .copy_from_slice(&a.layers[l].1[row * n_out..(row + 1) * n_out]);
                 }
             }
-            h = out;
+            out
+        };
+        if last {
+            return Ok((acts, h));
         }
-        if !last {
-            acts.push(h.clone());
-        }
+        acts.push(CpuStorage::F32(h));
     }
-    Ok((acts, h))
+    // No layers: the output is the input.
+    Ok((acts, x.to_vec()))
+}
+
+/// The numbers of an `f32` storage.
+fn f32s(s: &CpuStorage) -> Result<&[f32]> {
+    match s {
+        CpuStorage::F32(v) => Ok(v),
+        _ => Err(candle_core::Error::Msg("a layer's input is not f32".into()).into()),
+    }
 }
 
 /// Layer `layer` on the rows `todo` of `x`, on kernel `class` (`Small` or `Packed`): with rows
@@ -334,7 +354,7 @@ fn rows_on(
 /// Per layer (`u = a·Wᵀ + b`, `a' = tanh(u)`): the bias gradient is `Σ_rows g` (rows in order);
 /// the product's gradients are `aᵀ·g` (then transposed into `W`'s shape) and `g·W`; through the
 /// tanh `0 − g·(a'² − 1)`.
-fn backward(ls: &[Layer], acts: &[Vec<f32>], mut g: Vec<f32>, m: usize) -> Result<Vec<Slot>> {
+fn backward(ls: &[Layer], acts: &[CpuStorage], mut g: Vec<f32>, m: usize) -> Result<Vec<Slot>> {
     let mut out = vec![Vec::new(); 2 * ls.len()];
     for (l, (w, _, n_in, n_out)) in ls.iter().enumerate().rev() {
         let (k, n) = (*n_in, *n_out);
@@ -347,8 +367,7 @@ fn backward(ls: &[Layer], acts: &[Vec<f32>], mut g: Vec<f32>, m: usize) -> Resul
         // (Wᵀ)'s gradient `aᵀ · g`, `[k × n]`, with `aᵀ` the strided view of `a`; candle adds
         // it to a zero gradient (so a −0 becomes +0) and transposes it into `W`'s shape.
         let g_st = CpuStorage::F32(std::mem::take(&mut g));
-        let a_st = CpuStorage::F32(acts[l].clone());
-        let gwt = matmul(&a_st, &transposed(k, m), &g_st, &rows(m, n), (k, n, m))?;
+        let gwt = matmul(&acts[l], &transposed(k, m), &g_st, &rows(m, n), (k, n, m))?;
         let mut gw = vec![0.0f32; n * k];
         for (kk, row) in gwt.chunks_exact(n).enumerate() {
             for (j, &x) in row.iter().enumerate() {
@@ -359,7 +378,7 @@ fn backward(ls: &[Layer], acts: &[Vec<f32>], mut g: Vec<f32>, m: usize) -> Resul
         out[2 * l + 1] = gb;
         if l > 0 {
             let mut ga = matmul(&g_st, &rows(m, n), w, &rows(n, k), (m, k, n))?;
-            for (x, &a) in ga.iter_mut().zip(&acts[l]) {
+            for (x, &a) in ga.iter_mut().zip(f32s(&acts[l])?) {
                 // candle: `0 − g·(a² − 1)`, the `− 1` an affine `a²·1 + (−1)` (the same number).
                 *x = 0.0 - *x * (a * a - 1.0);
             }
@@ -516,13 +535,15 @@ mod tests {
         let (acts, out) = forward_trace(&ls, &batch, 40, &kept).unwrap();
         let nan_rows =
             |v: &[f32], n: usize| (0..v.len() / n).filter(|&i| v[i * n].is_nan()).collect::<Vec<_>>();
+        let acts: Vec<&[f32]> = acts.iter().map(|a| f32s(a).unwrap()).collect();
         // Both hidden layers' outputs come from the kept rows (packed in the batch too); the last
         // layer runs on the packed kernel in a batch of 40 and is computed, from those NaNs.
-        assert_eq!(nan_rows(&acts[1], 64), (0..8).collect::<Vec<_>>());
-        assert_eq!(nan_rows(&acts[2], 64), (0..8).collect::<Vec<_>>());
+        assert_eq!(nan_rows(acts[1], 64), (0..8).collect::<Vec<_>>());
+        assert_eq!(nan_rows(acts[2], 64), (0..8).collect::<Vec<_>>());
         assert_eq!(nan_rows(&out, 9), (0..8).collect::<Vec<_>>());
         // The rows computed are the fresh forward's, to the bit.
         let (fresh_acts, fresh) = forward_trace(&ls, &batch, 40, &[]).unwrap();
+        let fresh_acts: Vec<&[f32]> = fresh_acts.iter().map(|a| f32s(a).unwrap()).collect();
         let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(&out[8 * 9..]), bits(&fresh[8 * 9..]));
         assert_eq!(bits(&acts[2][8 * 64..]), bits(&fresh_acts[2][8 * 64..]));
