@@ -297,7 +297,7 @@ impl Agent {
             gm.apply(&mut grads, &values, recent_return);
         }
         self.ac_opt.step(&mut values, &grads);
-        ac.set(&values)?;
+        ac.set_owned(values)?;
         if let (Some(icm), Some(opt), Some(g)) = (&self.icm, &mut self.icm_opt, out.icm_grads) {
             let group = Group { nets: vec![&icm.encoder, &icm.inverse, &icm.forward] };
             let mut v = group.values()?;

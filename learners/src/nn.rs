@@ -18,6 +18,7 @@
 //! fdlibm's `tanhf`, the bits of glibc's (checked on all 2³² inputs), eight lanes at a time.
 
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, PoisonError};
 
 use candle_core::{DType, Device, Tensor, Var, D};
 use rand_core::RngCore;
@@ -82,6 +83,17 @@ pub struct Mlp {
     /// Which values the parameters hold: a number no other network and no other values of
     /// this one have had (see [`RowActs`]).
     generation: AtomicU64,
+    /// The parameters as plain numbers, for the tensor-free path: made from the tensors once
+    /// per generation, or given by an update, in which case the tensors are written only
+    /// when something reads them.
+    numbers: Mutex<Numbers>,
+}
+
+#[derive(Debug, Default)]
+struct Numbers {
+    layers: Option<Arc<Vec<plain::Layer>>>,
+    /// The tensors hold older values than `layers`.
+    tensors_behind: bool,
 }
 
 /// A new network generation: a number never given before in this process.
@@ -127,22 +139,52 @@ impl Mlp {
                 Var::from_tensor(&Tensor::from_slice(b, *n_out, &device())?)?,
             ));
         }
-        Ok(Mlp { layers, generation: AtomicU64::new(next_generation()) })
+        Ok(Mlp {
+            layers,
+            generation: AtomicU64::new(next_generation()),
+            numbers: Mutex::new(Numbers::default()),
+        })
     }
 
     pub fn params(&self) -> Result<MlpParams> {
-        let mut layers = Vec::new();
-        for (w, b) in &self.layers {
-            let (n_out, n_in) = w.as_tensor().dims2()?;
-            layers.push((to_vec(w.as_tensor())?, to_vec(b.as_tensor())?, n_in, n_out));
-        }
+        let numbers = self.numbers()?;
+        let layers = numbers
+            .iter()
+            .map(|(w, b, n_in, n_out)| Ok((plain::f32s(&w.rows)?.to_vec(), b.clone(), *n_in, *n_out)))
+            .collect::<Result<_>>()?;
         Ok(MlpParams { layers })
+    }
+
+    /// The parameters as plain numbers, per layer `(weights, bias, in, out)`.
+    fn numbers(&self) -> Result<Arc<Vec<plain::Layer>>> {
+        let mut n = self.numbers.lock().unwrap_or_else(PoisonError::into_inner);
+        if let Some(l) = &n.layers {
+            return Ok(Arc::clone(l));
+        }
+        let layers = Arc::new(plain::layers(&self.layers)?);
+        n.layers = Some(Arc::clone(&layers));
+        Ok(layers)
+    }
+
+    /// The tensors, brought up to the current values first if an update left them behind.
+    fn tensors(&self) -> Result<&[(Var, Var)]> {
+        let mut n = self.numbers.lock().unwrap_or_else(PoisonError::into_inner);
+        if n.tensors_behind {
+            if let Some(layers) = &n.layers {
+                for ((w, b), (wn, bn, _, _)) in self.layers.iter().zip(layers.iter()) {
+                    w.set(&Tensor::from_slice(plain::f32s(&wn.rows)?, w.as_tensor().shape(), &device())?)?;
+                    b.set(&Tensor::from_slice(bn, b.as_tensor().shape(), &device())?)?;
+                }
+            }
+            n.tensors_behind = false;
+        }
+        Ok(&self.layers)
     }
 
     pub(crate) fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let mut h = x.clone();
         let n = self.layers.len();
-        for (i, (w, b)) in self.layers.iter().enumerate() {
+        for (i, (w, b)) in self.tensors()?.iter().enumerate() {
             h = h.matmul(&w.as_tensor().t()?)?.broadcast_add(b.as_tensor())?;
             if i + 1 < n {
                 h = h.tanh()?;
@@ -164,8 +206,8 @@ impl Mlp {
         self.layers.last().map_or(0, |(w, _)| w.as_tensor().dims()[0])
     }
 
-    fn vars(&self) -> impl Iterator<Item = (&Var, bool)> {
-        self.layers.iter().flat_map(|(w, b)| [(w, true), (b, false)])
+    fn vars(&self) -> Result<impl Iterator<Item = (&Var, bool)>> {
+        Ok(self.tensors()?.iter().flat_map(|(w, b)| [(w, true), (b, false)]))
     }
 }
 
@@ -187,8 +229,9 @@ impl Group<'_> {
     pub fn values(&self) -> Result<Vec<Slot>> {
         let mut out = Vec::new();
         for net in &self.nets {
-            for (v, is_weight) in net.vars() {
-                out.push(Slot { data: to_vec(v.as_tensor())?, is_weight });
+            for (w, b, _, _) in net.numbers()?.iter() {
+                out.push(Slot { data: plain::f32s(&w.rows)?.to_vec(), is_weight: true });
+                out.push(Slot { data: b.clone(), is_weight: false });
             }
         }
         Ok(out)
@@ -198,7 +241,7 @@ impl Group<'_> {
     pub(crate) fn grads(&self, store: &candle_core::backprop::GradStore) -> Result<Vec<Slot>> {
         let mut out = Vec::new();
         for net in &self.nets {
-            for (v, is_weight) in net.vars() {
+            for (v, is_weight) in net.vars()? {
                 let data = match store.get(v.as_tensor()) {
                     Some(g) => to_vec(g)?,
                     None => vec![0.0; v.as_tensor().elem_count()],
@@ -213,11 +256,35 @@ impl Group<'_> {
     pub fn set(&self, values: &[Slot]) -> Result<()> {
         let mut it = values.iter();
         for net in &self.nets {
-            for (v, _) in net.vars() {
+            for (v, _) in net.vars()? {
                 let s = it.next().ok_or_else(|| LearnError::Checkpoint("too few tensors".into()))?;
                 let t = Tensor::from_slice(&s.data, v.as_tensor().shape(), &device())?;
                 v.set(&t)?;
             }
+            *net.numbers.lock().unwrap_or_else(PoisonError::into_inner) = Numbers::default();
+            net.generation.store(next_generation(), Ordering::Relaxed);
+        }
+        Ok(())
+    }
+
+    /// [`Group::set`] taking the values: they become the networks' plain numbers as they are,
+    /// and the tensors are written only when something reads them (the ICM's tensor path, not
+    /// the actor-critic's).
+    pub(crate) fn set_owned(&self, values: Vec<Slot>) -> Result<()> {
+        let mut it = values.into_iter();
+        let mut next = || it.next().ok_or_else(|| LearnError::Checkpoint("too few tensors".into()));
+        for net in &self.nets {
+            let mut layers = Vec::with_capacity(net.layers.len());
+            for (w, b) in &net.layers {
+                let (n_out, n_in) = w.as_tensor().dims2()?;
+                let (ws, bs) = (next()?, next()?);
+                if ws.data.len() != n_out * n_in || bs.data.len() != b.as_tensor().elem_count() {
+                    return Err(LearnError::Checkpoint("a tensor's size does not match its shape".into()));
+                }
+                layers.push((plain::Weights::new(ws.data, n_in, n_out), bs.data, n_in, n_out));
+            }
+            *net.numbers.lock().unwrap_or_else(PoisonError::into_inner) =
+                Numbers { layers: Some(Arc::new(layers)), tensors_behind: true };
             net.generation.store(next_generation(), Ordering::Relaxed);
         }
         Ok(())

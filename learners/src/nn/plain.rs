@@ -16,8 +16,28 @@ use candle_core::{CpuStorage, Layout, Shape, Storage, Tensor};
 
 use super::{to_vec, Batch, LossCoefs, Mlp, Result, Slot};
 
-/// One layer's numbers: weights `[out × in]` row-major (as candle stores them), bias, `in`, `out`.
-type Layer = (CpuStorage, Vec<f32>, usize, usize);
+/// One layer's numbers: weights, bias, `in`, `out`.
+pub(super) type Layer = (Weights, Vec<f32>, usize, usize);
+
+/// A layer's weights as candle's storages: `[out × in]` row-major, as candle stores them, and
+/// their transpose `[in × out]` row-major, which candle's packed kernel reads as it is where it
+/// would copy `W` into its packed order first (the same products and sums: only where it reads
+/// them from differs; the tests in `nn` compare every number with the tensor version's).
+#[derive(Debug)]
+pub(super) struct Weights {
+    pub(super) rows: CpuStorage,
+    cols: CpuStorage,
+}
+
+impl Weights {
+    pub(super) fn new(w: Vec<f32>, n_in: usize, n_out: usize) -> Weights {
+        let mut t = Vec::with_capacity(w.len());
+        for i in 0..n_in {
+            t.extend(w.chunks_exact(n_in).take(n_out).map(|row| row[i]));
+        }
+        Weights { rows: CpuStorage::F32(w), cols: CpuStorage::F32(t) }
+    }
+}
 
 /// A row-major `[rows × cols]` layout.
 fn rows(rows: usize, cols: usize) -> Layout {
@@ -117,15 +137,6 @@ impl Acts {
     }
 }
 
-/// Runs `f` on the CPU storage and layout of a tensor, without copying it.
-fn with_storage<R>(t: &Tensor, f: impl FnOnce(&CpuStorage, &Layout) -> Result<R>) -> Result<R> {
-    let (storage, layout) = t.storage_and_layout();
-    match &*storage {
-        Storage::Cpu(cpu) => f(cpu, layout),
-        _ => Err(candle_core::Error::Msg("a network's tensor is not on the CPU".into()).into()),
-    }
-}
-
 /// Runs `f` on the numbers of a contiguous `f32` tensor without copying them.
 fn with_f32<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> R) -> Result<R> {
     let (storage, layout) = t.storage_and_layout();
@@ -148,14 +159,8 @@ fn add_bias(x: &mut [f32], b: &[f32]) {
 }
 
 /// One layer forward: `tanh(x · wᵀ + b)`, without the tanh on the last layer; `w` is the
-/// weights' storage with its layout (`[out × in]`).
-fn layer_forward(
-    x: Vec<f32>,
-    m: usize,
-    w: (&CpuStorage, &Layout),
-    b: &[f32],
-    last: bool,
-) -> Result<Vec<f32>> {
+/// weights with the layout of `W` (`[out × in]`).
+fn layer_forward(x: Vec<f32>, m: usize, w: (&Weights, &Layout), b: &[f32], last: bool) -> Result<Vec<f32>> {
     layer_forward_on(&CpuStorage::F32(x), m, w, b, last)
 }
 
@@ -163,12 +168,16 @@ fn layer_forward(
 fn layer_forward_on(
     x: &CpuStorage,
     m: usize,
-    (w, w_l): (&CpuStorage, &Layout),
+    (w, w_l): (&Weights, &Layout),
     b: &[f32],
     last: bool,
 ) -> Result<Vec<f32>> {
     let (n_out, n_in) = (w_l.dims()[0], w_l.dims()[1]);
-    let mut out = matmul(x, &rows(m, n_in), w, &w_l.transpose(0, 1)?, (m, n_out, n_in))?;
+    let mut out = if kernel(m, n_out, n_in) == Kernel::Packed {
+        matmul(x, &rows(m, n_in), &w.cols, &rows(n_in, n_out), (m, n_out, n_in))?
+    } else {
+        matmul(x, &rows(m, n_in), &w.rows, &w_l.transpose(0, 1)?, (m, n_out, n_in))?
+    };
     add_bias(&mut out, b);
     if !last {
         super::tanh_slice(&mut out);
@@ -176,36 +185,27 @@ fn layer_forward_on(
     Ok(out)
 }
 
-/// The forward pass of `net` on `m` rows of `x`, reading the weights in place.
+/// The forward pass of `net` on `m` rows of `x`.
 pub(super) fn forward_rows(net: &Mlp, x: &[f32], m: usize) -> Result<Vec<f32>> {
-    let n = net.layers.len();
+    let ls = net.numbers()?;
     let mut h = x[..m * net.input_size()].to_vec();
-    for (i, (w, b)) in net.layers.iter().enumerate() {
-        h = with_f32(b.as_tensor(), |bias| {
-            with_storage(w.as_tensor(), |s, l| layer_forward(h, m, (s, l), bias, i + 1 == n))
-        })??;
+    for (i, (w, b, n_in, n_out)) in ls.iter().enumerate() {
+        h = layer_forward(h, m, (w, &rows(*n_out, *n_in)), b, i + 1 == ls.len())?;
     }
     Ok(h)
 }
 
 /// [`forward_rows`], keeping every layer's output and the kernel that computed it.
 pub(super) fn forward_rows_kept(net: &Mlp, x: &[f32], m: usize) -> Result<(Vec<f32>, NetActs)> {
-    let n = net.layers.len();
+    let generation = net.generation();
+    let ls = net.numbers()?;
     let mut h = x[..m * net.input_size()].to_vec();
-    let mut layers = Vec::with_capacity(n);
-    for (i, (w, b)) in net.layers.iter().enumerate() {
-        h = with_f32(b.as_tensor(), |bias| {
-            with_storage(w.as_tensor(), |s, l| {
-                let (n_out, n_in) = (l.dims()[0], l.dims()[1]);
-                layers.push((kernel(m, n_out, n_in), Vec::new()));
-                layer_forward(h, m, (s, l), bias, i + 1 == n)
-            })
-        })??;
-        if let Some(last) = layers.last_mut() {
-            last.1.clone_from(&h);
-        }
+    let mut layers = Vec::with_capacity(ls.len());
+    for (i, (w, b, n_in, n_out)) in ls.iter().enumerate() {
+        h = layer_forward(h, m, (w, &rows(*n_out, *n_in)), b, i + 1 == ls.len())?;
+        layers.push((kernel(m, *n_out, *n_in), h.clone()));
     }
-    Ok((h, NetActs { generation: net.generation(), layers }))
+    Ok((h, NetActs { generation, layers }))
 }
 
 /// Row-wise log-softmax in place, as `candle_nn::ops::log_softmax` computes it: the row's
@@ -235,12 +235,11 @@ pub(super) fn log_softmax_rows(x: &mut [f32], cols: usize) {
 }
 
 /// A network's layers copied out of their tensors.
-fn layers(net: &Mlp) -> Result<Vec<Layer>> {
-    net.layers
-        .iter()
+pub(super) fn layers(net: &[(candle_core::Var, candle_core::Var)]) -> Result<Vec<Layer>> {
+    net.iter()
         .map(|(w, b)| {
             let (n_out, n_in) = w.as_tensor().dims2()?;
-            let w = CpuStorage::F32(with_f32(w.as_tensor(), <[f32]>::to_vec)?);
+            let w = Weights::new(with_f32(w.as_tensor(), <[f32]>::to_vec)?, n_in, n_out);
             Ok((w, with_f32(b.as_tensor(), <[f32]>::to_vec)?, n_in, n_out))
         })
         .collect()
@@ -275,17 +274,20 @@ fn forward_trace(
             layer_forward_on(&acts[l], m, layer, b, last)?
         } else {
             let todo: Vec<usize> = (0..m).filter(|&i| !reuse[i]).collect();
-            let mut out = vec![0.0f32; m * n_out];
-            if !todo.is_empty() {
-                let computed = rows_on(class, f32s(&acts[l])?, &todo, layer, b, last)?;
-                for (j, &i) in todo.iter().enumerate() {
-                    out[i * n_out..(i + 1) * n_out].copy_from_slice(&computed[j * n_out..(j + 1) * n_out]);
-                }
-            }
-            for (i, _) in reuse.iter().enumerate().filter(|(_, r)| **r) {
-                if let Some((a, row)) = kept[i] {
-                    out[i * n_out..(i + 1) * n_out]
-                        .copy_from_slice(&a.layers[l].1[row * n_out..(row + 1) * n_out]);
+            let computed = if todo.is_empty() {
+                Vec::new()
+            } else {
+                rows_on(class, f32s(&acts[l])?, &todo, layer, b, last)?
+            };
+            // The rows in order: the kept ones, and the computed ones in turn between them.
+            let mut computed = computed.chunks_exact(*n_out);
+            let mut out = Vec::with_capacity(m * n_out);
+            for (i, &r) in reuse.iter().enumerate() {
+                match (r, kept[i]) {
+                    (true, Some((a, row))) => {
+                        out.extend_from_slice(&a.layers[l].1[row * n_out..(row + 1) * n_out])
+                    }
+                    _ => out.extend_from_slice(computed.next().unwrap_or_default()),
                 }
             }
             out
@@ -300,7 +302,7 @@ fn forward_trace(
 }
 
 /// The numbers of an `f32` storage.
-fn f32s(s: &CpuStorage) -> Result<&[f32]> {
+pub(super) fn f32s(s: &CpuStorage) -> Result<&[f32]> {
     match s {
         CpuStorage::F32(v) => Ok(v),
         _ => Err(candle_core::Error::Msg("a layer's input is not f32".into()).into()),
@@ -314,7 +316,7 @@ fn rows_on(
     class: Kernel,
     x: &[f32],
     todo: &[usize],
-    (w, w_l): (&CpuStorage, &Layout),
+    (w, w_l): (&Weights, &Layout),
     b: &[f32],
     last: bool,
 ) -> Result<Vec<f32>> {
@@ -368,16 +370,14 @@ fn backward(ls: &[Layer], acts: &[CpuStorage], mut g: Vec<f32>, m: usize) -> Res
         // it to a zero gradient (so a −0 becomes +0) and transposes it into `W`'s shape.
         let g_st = CpuStorage::F32(std::mem::take(&mut g));
         let gwt = matmul(&acts[l], &transposed(k, m), &g_st, &rows(m, n), (k, n, m))?;
-        let mut gw = vec![0.0f32; n * k];
-        for (kk, row) in gwt.chunks_exact(n).enumerate() {
-            for (j, &x) in row.iter().enumerate() {
-                gw[j * k + kk] = 0.0 + x;
-            }
+        let mut gw = Vec::with_capacity(n * k);
+        for j in 0..n {
+            gw.extend(gwt.chunks_exact(n).take(k).map(|row| 0.0 + row[j]));
         }
         out[2 * l] = gw;
         out[2 * l + 1] = gb;
         if l > 0 {
-            let mut ga = matmul(&g_st, &rows(m, n), w, &rows(n, k), (m, k, n))?;
+            let mut ga = matmul(&g_st, &rows(m, n), &w.rows, &rows(n, k), (m, k, n))?;
             for (x, &a) in ga.iter_mut().zip(f32s(&acts[l])?) {
                 // candle: `0 − g·(a² − 1)`, the `− 1` an affine `a²·1 + (−1)` (the same number).
                 *x = 0.0 - *x * (a * a - 1.0);
@@ -414,15 +414,16 @@ pub(super) fn ac_losses(
 ) -> Result<(f32, f32, f32, Vec<Slot>)> {
     let (m, na) = (b.n, b.n_actions);
     let inv_m = (1.0 / m as f64) as f32;
-    let al = layers(actor)?;
-    let cl = layers(critic)?;
+    let (a_generation, c_generation) = (actor.generation(), critic.generation());
+    let al = actor.numbers()?;
+    let cl = critic.numbers()?;
     let x = &b.obs[..m * b.obs_dim];
 
     // Actor forward: logits, log-softmax, with the intermediates the backward needs.
     let of = |net: usize, generation: u64| -> Vec<Option<(&NetActs, usize)>> {
         kept.iter().map(|r| r.and_then(|r| r.of(net, generation))).collect()
     };
-    let (a_acts, out) = forward_trace(&al, x, m, &of(0, actor.generation()))?;
+    let (a_acts, out) = forward_trace(&al, x, m, &of(0, a_generation))?;
     let logits: Vec<f32> = out.iter().zip(b.mask_add).map(|(o, k)| o + k).collect();
     let mut maxes = Vec::with_capacity(m);
     let mut diff = vec![0.0f32; m * na];
@@ -457,7 +458,7 @@ pub(super) fn ac_losses(
     let entropy = -mean(&rowsum);
 
     // Critic forward and the value loss.
-    let (c_acts, value) = forward_trace(&cl, x, m, &of(1, critic.generation()))?;
+    let (c_acts, value) = forward_trace(&cl, x, m, &of(1, c_generation))?;
     let dv: Vec<f32> = value.iter().zip(b.returns).map(|(v, r)| v - r).collect();
     let sq: Vec<f32> = dv.iter().map(|d| d * d).collect();
     let value_loss = mean(&sq);
@@ -531,7 +532,7 @@ mod tests {
         // A batch of 40: the 8 rows five times; rows 0..8 kept, the others not.
         let batch: Vec<f32> = x.iter().copied().cycle().take(40 * 11).collect();
         let kept: Vec<Option<(&NetActs, usize)>> = (0..40).map(|i| (i < 8).then_some((&marked, i))).collect();
-        let ls = layers(&net).unwrap();
+        let ls = net.numbers().unwrap();
         let (acts, out) = forward_trace(&ls, &batch, 40, &kept).unwrap();
         let nan_rows =
             |v: &[f32], n: usize| (0..v.len() / n).filter(|&i| v[i * n].is_nan()).collect::<Vec<_>>();
