@@ -31,9 +31,14 @@ pub(super) struct Weights {
 
 impl Weights {
     pub(super) fn new(w: Vec<f32>, n_in: usize, n_out: usize) -> Weights {
-        let mut t = Vec::with_capacity(w.len());
-        for i in 0..n_in {
-            t.extend(w.chunks_exact(n_in).take(n_out).map(|row| row[i]));
+        // Column by column of `t`, eight rows of `w` at a time: each row read in order.
+        let mut t = vec![0.0f32; w.len()];
+        for (j0, rows) in w.chunks(8 * n_in.max(1)).enumerate() {
+            for (dj, row) in rows.chunks_exact(n_in.max(1)).enumerate() {
+                for (x, out) in row.iter().zip(t.chunks_exact_mut(n_out.max(1))) {
+                    out[8 * j0 + dj] = *x;
+                }
+            }
         }
         Weights { rows: CpuStorage::F32(w), cols: CpuStorage::F32(t) }
     }
