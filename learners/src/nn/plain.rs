@@ -9,13 +9,40 @@
 //! same expression evaluated in the same order, including where a node's gradient is summed
 //! from several uses. The tests in `nn` compare both versions bit for bit.
 
+use std::sync::Arc;
+
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, Layout, Shape, Storage, Tensor};
 
 use super::{to_vec, Batch, LossCoefs, Mlp, Result, Slot};
 
-/// One layer's numbers: weights `[out × in]` row-major (as candle stores them), bias, `in`, `out`.
-type Layer = (CpuStorage, Vec<f32>, usize, usize);
+/// One layer's numbers: weights, bias, `in`, `out`.
+pub(super) type Layer = (Weights, Vec<f32>, usize, usize);
+
+/// A layer's weights as candle's storages: `[out × in]` row-major, as candle stores them, and
+/// their transpose `[in × out]` row-major, which candle's packed kernel reads as it is where it
+/// would copy `W` into its packed order first (the same products and sums: only where it reads
+/// them from differs; the tests in `nn` compare every number with the tensor version's).
+#[derive(Debug)]
+pub(super) struct Weights {
+    pub(super) rows: CpuStorage,
+    cols: CpuStorage,
+}
+
+impl Weights {
+    pub(super) fn new(w: Vec<f32>, n_in: usize, n_out: usize) -> Weights {
+        // Column by column of `t`, eight rows of `w` at a time: each row read in order.
+        let mut t = vec![0.0f32; w.len()];
+        for (j0, rows) in w.chunks(8 * n_in.max(1)).enumerate() {
+            for (dj, row) in rows.chunks_exact(n_in.max(1)).enumerate() {
+                for (x, out) in row.iter().zip(t.chunks_exact_mut(n_out.max(1))) {
+                    out[8 * j0 + dj] = *x;
+                }
+            }
+        }
+        Weights { rows: CpuStorage::F32(w), cols: CpuStorage::F32(t) }
+    }
+}
 
 /// A row-major `[rows × cols]` layout.
 fn rows(rows: usize, cols: usize) -> Layout {
@@ -42,12 +69,76 @@ fn matmul(
     }
 }
 
-/// Runs `f` on the CPU storage and layout of a tensor, without copying it.
-fn with_storage<R>(t: &Tensor, f: impl FnOnce(&CpuStorage, &Layout) -> Result<R>) -> Result<R> {
-    let (storage, layout) = t.storage_and_layout();
-    match &*storage {
-        Storage::Cpu(cpu) => f(cpu, layout),
-        _ => Err(candle_core::Error::Msg("a network's tensor is not on the CPU".into()).into()),
+/// Which of candle's CPU kernels (the `gemm` crate's) computes a layer's product
+/// `[m × k] · [k × n]` with the layouts here: its small-product kernels (one dot product per
+/// number, `m·n ≤ 256`) or its packed one (a running sum over `k` per number). Within one
+/// kind a row's numbers do not depend on the other rows nor on their count, so a row computed
+/// while acting can stand for the same row of an update's batch when both products are of the
+/// same kind (`rows_keep_their_bits_within_a_kernel` in `nn` checks it on the shipped sizes).
+/// `Other` are the shapes that take other paths (a depth of 2 or less, a single row or
+/// column, depths that are split in blocks): never reused.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum Kernel {
+    Small,
+    Packed,
+    Other,
+}
+
+pub(super) fn kernel(m: usize, n: usize, k: usize) -> Kernel {
+    if m * n <= 256 {
+        if k <= 1024 {
+            Kernel::Small
+        } else {
+            Kernel::Other
+        }
+    } else if k <= 2 || m <= 1 || n <= 1 || k > 512 {
+        Kernel::Other
+    } else {
+        Kernel::Packed
+    }
+}
+
+/// One network's layer outputs in an acting call: per layer the kernel that computed it and
+/// its `[m × out]` numbers (after the tanh on hidden layers), and the network's generation
+/// then.
+#[derive(Debug)]
+pub(super) struct NetActs {
+    generation: u64,
+    layers: Vec<(Kernel, Vec<f32>)>,
+}
+
+/// The layer outputs of one acting call of an actor and its critic.
+#[derive(Debug)]
+pub struct Acts {
+    nets: [NetActs; 2],
+}
+
+/// One row of an acting call's layer outputs: what the update's forward pass takes instead of
+/// computing that row again, while the networks are unchanged.
+#[derive(Clone, Debug)]
+pub struct RowActs {
+    acts: Arc<Acts>,
+    row: usize,
+}
+
+impl RowActs {
+    /// The rows `0..m` of an acting call.
+    pub(super) fn rows(acts: Acts, m: usize) -> Vec<RowActs> {
+        let acts = Arc::new(acts);
+        (0..m).map(|row| RowActs { acts: Arc::clone(&acts), row }).collect()
+    }
+
+    /// Network `net`'s (0 the actor, 1 the critic) outputs for this row, if that network is
+    /// still the one that computed them.
+    fn of(&self, net: usize, generation: u64) -> Option<(&NetActs, usize)> {
+        let a = &self.acts.nets[net];
+        (a.generation == generation).then_some((a, self.row))
+    }
+}
+
+impl Acts {
+    pub(super) fn new(actor: NetActs, critic: NetActs) -> Acts {
+        Acts { nets: [actor, critic] }
     }
 }
 
@@ -73,35 +164,53 @@ fn add_bias(x: &mut [f32], b: &[f32]) {
 }
 
 /// One layer forward: `tanh(x · wᵀ + b)`, without the tanh on the last layer; `w` is the
-/// weights' storage with its layout (`[out × in]`).
-fn layer_forward(
-    x: Vec<f32>,
+/// weights with the layout of `W` (`[out × in]`).
+fn layer_forward(x: Vec<f32>, m: usize, w: (&Weights, &Layout), b: &[f32], last: bool) -> Result<Vec<f32>> {
+    layer_forward_on(&CpuStorage::F32(x), m, w, b, last)
+}
+
+/// [`layer_forward`] on an input already in a storage.
+fn layer_forward_on(
+    x: &CpuStorage,
     m: usize,
-    (w, w_l): (&CpuStorage, &Layout),
+    (w, w_l): (&Weights, &Layout),
     b: &[f32],
     last: bool,
 ) -> Result<Vec<f32>> {
     let (n_out, n_in) = (w_l.dims()[0], w_l.dims()[1]);
-    let mut out = matmul(&CpuStorage::F32(x), &rows(m, n_in), w, &w_l.transpose(0, 1)?, (m, n_out, n_in))?;
+    let mut out = if kernel(m, n_out, n_in) == Kernel::Packed {
+        matmul(x, &rows(m, n_in), &w.cols, &rows(n_in, n_out), (m, n_out, n_in))?
+    } else {
+        matmul(x, &rows(m, n_in), &w.rows, &w_l.transpose(0, 1)?, (m, n_out, n_in))?
+    };
     add_bias(&mut out, b);
     if !last {
-        for o in &mut out {
-            *o = o.tanh();
-        }
+        super::tanh_slice(&mut out);
     }
     Ok(out)
 }
 
-/// The forward pass of `net` on `m` rows of `x`, reading the weights in place.
+/// The forward pass of `net` on `m` rows of `x`.
 pub(super) fn forward_rows(net: &Mlp, x: &[f32], m: usize) -> Result<Vec<f32>> {
-    let n = net.layers.len();
+    let ls = net.numbers()?;
     let mut h = x[..m * net.input_size()].to_vec();
-    for (i, (w, b)) in net.layers.iter().enumerate() {
-        h = with_f32(b.as_tensor(), |bias| {
-            with_storage(w.as_tensor(), |s, l| layer_forward(h, m, (s, l), bias, i + 1 == n))
-        })??;
+    for (i, (w, b, n_in, n_out)) in ls.iter().enumerate() {
+        h = layer_forward(h, m, (w, &rows(*n_out, *n_in)), b, i + 1 == ls.len())?;
     }
     Ok(h)
+}
+
+/// [`forward_rows`], keeping every layer's output and the kernel that computed it.
+pub(super) fn forward_rows_kept(net: &Mlp, x: &[f32], m: usize) -> Result<(Vec<f32>, NetActs)> {
+    let generation = net.generation();
+    let ls = net.numbers()?;
+    let mut h = x[..m * net.input_size()].to_vec();
+    let mut layers = Vec::with_capacity(ls.len());
+    for (i, (w, b, n_in, n_out)) in ls.iter().enumerate() {
+        h = layer_forward(h, m, (w, &rows(*n_out, *n_in)), b, i + 1 == ls.len())?;
+        layers.push((kernel(m, *n_out, *n_in), h.clone()));
+    }
+    Ok((h, NetActs { generation, layers }))
 }
 
 /// Row-wise log-softmax in place, as `candle_nn::ops::log_softmax` computes it: the row's
@@ -131,12 +240,11 @@ pub(super) fn log_softmax_rows(x: &mut [f32], cols: usize) {
 }
 
 /// A network's layers copied out of their tensors.
-fn layers(net: &Mlp) -> Result<Vec<Layer>> {
-    net.layers
-        .iter()
+pub(super) fn layers(net: &[(candle_core::Var, candle_core::Var)]) -> Result<Vec<Layer>> {
+    net.iter()
         .map(|(w, b)| {
             let (n_out, n_in) = w.as_tensor().dims2()?;
-            let w = CpuStorage::F32(with_f32(w.as_tensor(), <[f32]>::to_vec)?);
+            let w = Weights::new(with_f32(w.as_tensor(), <[f32]>::to_vec)?, n_in, n_out);
             Ok((w, with_f32(b.as_tensor(), <[f32]>::to_vec)?, n_in, n_out))
         })
         .collect()
@@ -144,16 +252,107 @@ fn layers(net: &Mlp) -> Result<Vec<Layer>> {
 
 /// The forward pass keeping every layer's input: `acts[0] = x`, `acts[l]` the output of layer
 /// `l − 1` (after its tanh); returns the output of the last layer too.
-fn forward_trace(ls: &[Layer], x: &[f32], m: usize) -> Result<(Vec<Vec<f32>>, Vec<f32>)> {
-    let mut acts = vec![x.to_vec()];
-    let mut h = x.to_vec();
-    for (i, (w, b, n_in, n_out)) in ls.iter().enumerate() {
-        h = layer_forward(h, m, (w, &rows(*n_out, *n_in)), b, i + 1 == ls.len())?;
-        if i + 1 < ls.len() {
-            acts.push(h.clone());
+///
+/// `kept` holds, per row, the acting call's outputs for that row, if it has them: a row takes
+/// a layer's output from there while every layer up to it ran on the kernel this batch runs
+/// it on (the same input, the same kernel: the same numbers). The other rows are computed on
+/// that kernel, with rows of zeros added or in groups where their count alone would choose
+/// another.
+fn forward_trace(
+    ls: &[Layer],
+    x: &[f32],
+    m: usize,
+    kept: &[Option<(&NetActs, usize)>],
+) -> Result<(Vec<CpuStorage>, Vec<f32>)> {
+    let mut acts = vec![CpuStorage::F32(x.to_vec())];
+    let mut reuse: Vec<bool> = (0..m).map(|i| matches!(kept.get(i), Some(Some(_)))).collect();
+    for (l, (w, b, n_in, n_out)) in ls.iter().enumerate() {
+        let last = l + 1 == ls.len();
+        let class = kernel(m, *n_out, *n_in);
+        for (i, r) in reuse.iter_mut().enumerate() {
+            *r = *r
+                && class != Kernel::Other
+                && kept[i].is_some_and(|(a, _)| a.layers.get(l).is_some_and(|(k, _)| *k == class));
+        }
+        let layer = (w, &rows(*n_out, *n_in));
+        let h = if !reuse.contains(&true) {
+            layer_forward_on(&acts[l], m, layer, b, last)?
+        } else {
+            let todo: Vec<usize> = (0..m).filter(|&i| !reuse[i]).collect();
+            let computed = if todo.is_empty() {
+                Vec::new()
+            } else {
+                rows_on(class, f32s(&acts[l])?, &todo, layer, b, last)?
+            };
+            // The rows in order: the kept ones, and the computed ones in turn between them.
+            let mut computed = computed.chunks_exact(*n_out);
+            let mut out = Vec::with_capacity(m * n_out);
+            for (i, &r) in reuse.iter().enumerate() {
+                match (r, kept[i]) {
+                    (true, Some((a, row))) => {
+                        out.extend_from_slice(&a.layers[l].1[row * n_out..(row + 1) * n_out])
+                    }
+                    _ => out.extend_from_slice(computed.next().unwrap_or_default()),
+                }
+            }
+            out
+        };
+        if last {
+            return Ok((acts, h));
+        }
+        acts.push(CpuStorage::F32(h));
+    }
+    // No layers: the output is the input.
+    Ok((acts, x.to_vec()))
+}
+
+/// The numbers of an `f32` storage.
+pub(super) fn f32s(s: &CpuStorage) -> Result<&[f32]> {
+    match s {
+        CpuStorage::F32(v) => Ok(v),
+        _ => Err(candle_core::Error::Msg("a layer's input is not f32".into()).into()),
+    }
+}
+
+/// Layer `layer` on the rows `todo` of `x`, on kernel `class` (`Small` or `Packed`): with rows
+/// of zeros added when too few rows would run on the small kernels, in groups when too many
+/// would run on the packed one.
+fn rows_on(
+    class: Kernel,
+    x: &[f32],
+    todo: &[usize],
+    (w, w_l): (&Weights, &Layout),
+    b: &[f32],
+    last: bool,
+) -> Result<Vec<f32>> {
+    let (n_out, n_in) = (w_l.dims()[0], w_l.dims()[1]);
+    let gather = |ids: &[usize], pad: usize| {
+        let mut g = Vec::with_capacity((ids.len() + pad) * n_in);
+        for &i in ids {
+            g.extend_from_slice(&x[i * n_in..(i + 1) * n_in]);
+        }
+        g.resize((ids.len() + pad) * n_in, 0.0);
+        g
+    };
+    let mismatch =
+        || candle_core::Error::Msg("a layer's rows cannot run on the kernel of their batch".into());
+    let mut out = Vec::with_capacity(todo.len() * n_out);
+    if class == Kernel::Packed {
+        let m = todo.len().max(256 / n_out.max(1) + 1);
+        if kernel(m, n_out, n_in) != class {
+            return Err(mismatch().into());
+        }
+        let y = layer_forward(gather(todo, m - todo.len()), m, (w, w_l), b, last)?;
+        out.extend_from_slice(&y[..todo.len() * n_out]);
+    } else {
+        for group in todo.chunks((256 / n_out.max(1)).max(1)) {
+            if kernel(group.len(), n_out, n_in) != class {
+                return Err(mismatch().into());
+            }
+            out.extend(layer_forward(gather(group, 0), group.len(), (w, w_l), b, last)?);
         }
     }
-    Ok((acts, h))
+    Ok(out)
 }
 
 /// The backward pass through the layers, from `g` (the loss's gradient at the last layer's
@@ -162,7 +361,7 @@ fn forward_trace(ls: &[Layer], x: &[f32], m: usize) -> Result<(Vec<Vec<f32>>, Ve
 /// Per layer (`u = a·Wᵀ + b`, `a' = tanh(u)`): the bias gradient is `Σ_rows g` (rows in order);
 /// the product's gradients are `aᵀ·g` (then transposed into `W`'s shape) and `g·W`; through the
 /// tanh `0 − g·(a'² − 1)`.
-fn backward(ls: &[Layer], acts: &[Vec<f32>], mut g: Vec<f32>, m: usize) -> Result<Vec<Slot>> {
+fn backward(ls: &[Layer], acts: &[CpuStorage], mut g: Vec<f32>, m: usize) -> Result<Vec<Slot>> {
     let mut out = vec![Vec::new(); 2 * ls.len()];
     for (l, (w, _, n_in, n_out)) in ls.iter().enumerate().rev() {
         let (k, n) = (*n_in, *n_out);
@@ -175,19 +374,16 @@ fn backward(ls: &[Layer], acts: &[Vec<f32>], mut g: Vec<f32>, m: usize) -> Resul
         // (Wᵀ)'s gradient `aᵀ · g`, `[k × n]`, with `aᵀ` the strided view of `a`; candle adds
         // it to a zero gradient (so a −0 becomes +0) and transposes it into `W`'s shape.
         let g_st = CpuStorage::F32(std::mem::take(&mut g));
-        let a_st = CpuStorage::F32(acts[l].clone());
-        let gwt = matmul(&a_st, &transposed(k, m), &g_st, &rows(m, n), (k, n, m))?;
-        let mut gw = vec![0.0f32; n * k];
-        for (kk, row) in gwt.chunks_exact(n).enumerate() {
-            for (j, &x) in row.iter().enumerate() {
-                gw[j * k + kk] = 0.0 + x;
-            }
+        let gwt = matmul(&acts[l], &transposed(k, m), &g_st, &rows(m, n), (k, n, m))?;
+        let mut gw = Vec::with_capacity(n * k);
+        for j in 0..n {
+            gw.extend(gwt.chunks_exact(n).take(k).map(|row| 0.0 + row[j]));
         }
         out[2 * l] = gw;
         out[2 * l + 1] = gb;
         if l > 0 {
-            let mut ga = matmul(&g_st, &rows(m, n), w, &rows(n, k), (m, k, n))?;
-            for (x, &a) in ga.iter_mut().zip(&acts[l]) {
+            let mut ga = matmul(&g_st, &rows(m, n), &w.rows, &rows(n, k), (m, k, n))?;
+            for (x, &a) in ga.iter_mut().zip(f32s(&acts[l])?) {
                 // candle: `0 − g·(a² − 1)`, the `− 1` an affine `a²·1 + (−1)` (the same number).
                 *x = 0.0 - *x * (a * a - 1.0);
             }
@@ -212,21 +408,27 @@ fn mean(xs: &[f32]) -> f32 {
 }
 
 /// The actor-critic loss `−(A · log π(a|s)).mean() − ent_coef · H + vf_coef · (R − V)²` and its
-/// gradients, without ICM: `losses` with `icm: None`, number for number.
+/// gradients, without ICM: `losses` with `icm: None`, number for number. `kept` holds, per row
+/// (or none), the acting forward's outputs for that row's observation.
 pub(super) fn ac_losses(
     actor: &Mlp,
     critic: &Mlp,
     b: &Batch,
     c: LossCoefs,
+    kept: &[Option<&RowActs>],
 ) -> Result<(f32, f32, f32, Vec<Slot>)> {
     let (m, na) = (b.n, b.n_actions);
     let inv_m = (1.0 / m as f64) as f32;
-    let al = layers(actor)?;
-    let cl = layers(critic)?;
+    let (a_generation, c_generation) = (actor.generation(), critic.generation());
+    let al = actor.numbers()?;
+    let cl = critic.numbers()?;
     let x = &b.obs[..m * b.obs_dim];
 
     // Actor forward: logits, log-softmax, with the intermediates the backward needs.
-    let (a_acts, out) = forward_trace(&al, x, m)?;
+    let of = |net: usize, generation: u64| -> Vec<Option<(&NetActs, usize)>> {
+        kept.iter().map(|r| r.and_then(|r| r.of(net, generation))).collect()
+    };
+    let (a_acts, out) = forward_trace(&al, x, m, &of(0, a_generation))?;
     let logits: Vec<f32> = out.iter().zip(b.mask_add).map(|(o, k)| o + k).collect();
     let mut maxes = Vec::with_capacity(m);
     let mut diff = vec![0.0f32; m * na];
@@ -261,7 +463,7 @@ pub(super) fn ac_losses(
     let entropy = -mean(&rowsum);
 
     // Critic forward and the value loss.
-    let (c_acts, value) = forward_trace(&cl, x, m)?;
+    let (c_acts, value) = forward_trace(&cl, x, m, &of(1, c_generation))?;
     let dv: Vec<f32> = value.iter().zip(b.returns).map(|(v, r)| v - r).collect();
     let sq: Vec<f32> = dv.iter().map(|d| d * d).collect();
     let value_loss = mean(&sq);
@@ -311,4 +513,49 @@ pub(super) fn ac_losses(
         }));
     }
     Ok((policy, value_loss, entropy, grads))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The update takes a row's layer output from the acting call exactly where the kernels
+    /// agree: marked (NaN) kept outputs show which ones it took.
+    #[test]
+    fn kept_rows_are_taken_where_the_kernels_agree() {
+        let mut init = rmc_engine::rng::stream(1, "test/init");
+        let net = Mlp::new(&[11, 64, 64, 9], 0.5, &mut init).unwrap();
+        let x: Vec<f32> = (0..8 * 11).map(|i| (i % 7) as f32 * 0.3 - 0.9).collect();
+        let (_, acted) = forward_rows_kept(&net, &x, 8).unwrap();
+        // Acting on 8 rows: the hidden layers on the packed kernel, the last (8 × 9) on the small.
+        let kinds: Vec<Kernel> = acted.layers.iter().map(|(k, _)| *k).collect();
+        assert_eq!(kinds, [Kernel::Packed, Kernel::Packed, Kernel::Small]);
+        let marked = NetActs {
+            generation: acted.generation,
+            layers: acted.layers.iter().map(|(k, v)| (*k, vec![f32::NAN; v.len()])).collect(),
+        };
+        // A batch of 40: the 8 rows five times; rows 0..8 kept, the others not.
+        let batch: Vec<f32> = x.iter().copied().cycle().take(40 * 11).collect();
+        let kept: Vec<Option<(&NetActs, usize)>> = (0..40).map(|i| (i < 8).then_some((&marked, i))).collect();
+        let ls = net.numbers().unwrap();
+        let (acts, out) = forward_trace(&ls, &batch, 40, &kept).unwrap();
+        let nan_rows =
+            |v: &[f32], n: usize| (0..v.len() / n).filter(|&i| v[i * n].is_nan()).collect::<Vec<_>>();
+        let acts: Vec<&[f32]> = acts.iter().map(|a| f32s(a).unwrap()).collect();
+        // Both hidden layers' outputs come from the kept rows (packed in the batch too); the last
+        // layer runs on the packed kernel in a batch of 40 and is computed, from those NaNs.
+        assert_eq!(nan_rows(acts[1], 64), (0..8).collect::<Vec<_>>());
+        assert_eq!(nan_rows(acts[2], 64), (0..8).collect::<Vec<_>>());
+        assert_eq!(nan_rows(&out, 9), (0..8).collect::<Vec<_>>());
+        // The rows computed are the fresh forward's, to the bit.
+        let (fresh_acts, fresh) = forward_trace(&ls, &batch, 40, &[]).unwrap();
+        let fresh_acts: Vec<&[f32]> = fresh_acts.iter().map(|a| f32s(a).unwrap()).collect();
+        let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&out[8 * 9..]), bits(&fresh[8 * 9..]));
+        assert_eq!(bits(&acts[2][8 * 64..]), bits(&fresh_acts[2][8 * 64..]));
+        // Kept rows of an older generation are not taken.
+        let old = NetActs { generation: acted.generation + 1, layers: marked.layers.clone() };
+        let row = RowActs::rows(Acts::new(old, NetActs { generation: 0, layers: Vec::new() }), 1);
+        assert!(row[0].of(0, net.generation()).is_none());
+    }
 }
