@@ -394,6 +394,11 @@ fn bounds_only(args: &OptimalArgs, sc: &Scenario) -> Result<()> {
     // Entries made before the solver's bound was kept apart hold it as their lower bound.
     let solver = entry.solver_bound.or(Some(entry.lower_bound).filter(|_| entry.lower_bound_by.is_none()));
     let (bound, bound_by) = reference::strongest(solver, &bounds);
+    // A stronger bound the entry holds from another proof (the exact search) stands.
+    let (bound, bound_by) = match &entry.lower_bound_by {
+        Some(by) if entry.lower_bound > bound => (entry.lower_bound, by.clone()),
+        _ => (bound, bound_by),
+    };
     if bound > entry.best {
         bail!("the lower bound {bound} ({bound_by}) exceeds the best known {}: a bound is wrong", entry.best);
     }

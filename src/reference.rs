@@ -66,11 +66,16 @@ pub struct Reference {
 
 impl Reference {
     /// Marks the entry optimal when its lower bound meets its best; a status that says less
-    /// becomes `OPTIMAL` and is kept as `solver_status`.
+    /// becomes `OPTIMAL` and is kept as `solver_status`, and an entry no longer optimal gets
+    /// that status back.
     pub fn set_optimal(&mut self) {
         self.optimal = self.lower_bound == self.best;
         if self.optimal && self.status != "OPTIMAL" {
             self.solver_status = Some(std::mem::replace(&mut self.status, "OPTIMAL".into()));
+        } else if !self.optimal && self.status == "OPTIMAL" {
+            if let Some(was) = self.solver_status.take() {
+                self.status = was;
+            }
         }
     }
 }

@@ -19,7 +19,7 @@ mod safety;
 pub use parts::{cell_parts, PartedSafety};
 pub use rollout::{RolloutConfig, RolloutPolicy};
 pub use rules::{Rule, RulePolicy};
-pub use safety::{after_move, after_move_into, SafetyCheck};
+pub use safety::{after_move, after_move_by_into, after_move_into, SafetyCheck};
 
 /// Decides for a robot at a decision point. It reads the simulation and returns an action as
 /// data; it cannot change the simulation.
@@ -336,7 +336,7 @@ fn later_robot_has_safe_move(
                 step: w.next_step,
                 came_from: None,
             };
-            if parts.is_safe_after(sim, check, &c) {
+            if parts.is_safe_after_by(sim, check, o, &c) {
                 return true;
             }
         }

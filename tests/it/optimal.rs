@@ -272,3 +272,27 @@ fn eval_shows_the_reference_and_every_policys_gap() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `--bounds` on a cell whose stored bound was proven by the exact search keeps that bound:
+/// the combinatorial bounds (the sRMC's deadlock pair, 809.246 s) are weaker, and the entry
+/// stays optimal with its status and proof.
+#[test]
+fn bounds_keep_a_stronger_stored_proof() {
+    let dir = tmp("bounds-keep");
+    let index = dir.join("index.json");
+    std::fs::copy(root().join("scenarios/reference/index.json"), &index).unwrap();
+    let entry = |p: &Path| -> serde_json::Value {
+        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap();
+        v["cells"].as_array().unwrap().iter().find(|c| c["scenario"] == "srmc").unwrap().clone()
+    };
+    let before = entry(&index);
+    assert_eq!(before["optimal"], true);
+    let o = rmc(&["optimal", "scenarios/srmc.ron", "--bounds", "--index", s(&index)]);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{out}{err}");
+    let after = entry(&index);
+    for key in ["lower_bound", "lower_bound_by", "optimal", "status", "solver_status", "best"] {
+        assert_eq!(after[key], before[key], "{key} changed: {out}");
+    }
+    assert_eq!(after["status"], "OPTIMAL");
+}

@@ -272,3 +272,45 @@ fn a_clone_and_an_episode_stamp_in_a_lineage_of_their_own() {
     sim.reset(1);
     assert_ne!(lineage, sim.workpiece_stamps().0);
 }
+
+/// A move of a robot other than the deciding one is timed with that robot's own position and
+/// actions (`Sim::duration_by`), as `greedy`'s rule for the later robots of a round asks it:
+/// at t = 0 of the sRMC cobra decides first and may wait, then irb1400 decides at the same
+/// instant in the same state, and its own `duration` of each of its moves must be what
+/// `duration_by` said before. Timing them as the deciding robot's (`duration`, which reads
+/// cobra's actions at irb1400's indices) gives another answer for some of them.
+#[test]
+fn a_later_robots_move_is_timed_with_its_own_actions() {
+    let sc = crate::scenario("scenarios/srmc.ron");
+    let mut sim = Sim::new(Arc::clone(&sc), SimConfig::default());
+    let Status::Decide(first) = sim.reset(1).status else { panic!("no decision at t = 0") };
+    let later = sc.robot_ids().find(|&o| o > first.robot).expect("a second robot");
+    let cands: Vec<rmc_engine::sim::Candidate> = sc
+        .robot(later)
+        .actions
+        .iter()
+        .enumerate()
+        .map(|(i, mv)| {
+            let l = sc.link(mv.link);
+            rmc_engine::sim::Candidate {
+                action: i,
+                mv: *mv,
+                from: l.from,
+                to: l.to,
+                ready: 0,
+                step: 0,
+                came_from: None,
+            }
+        })
+        .filter(|c| c.action < sc.robot(first.robot).actions.len())
+        .collect();
+    assert!(!cands.is_empty());
+    let by: Vec<u64> = cands.iter().map(|c| sim.duration_by(later, c)).collect();
+    let as_first: Vec<u64> = cands.iter().map(|c| sim.duration(c)).collect();
+    assert!(first.wait_allowed);
+    let Status::Decide(dp) = sim.step(Action::Wait).unwrap().status else { panic!("no second decision") };
+    assert_eq!((dp.robot, sim.now()), (later, 0));
+    let own: Vec<u64> = cands.iter().map(|c| sim.duration(c)).collect();
+    assert_eq!(by, own);
+    assert_ne!(as_first, own, "the deciding robot's timing should differ on this cell");
+}

@@ -4,8 +4,8 @@
 
 use std::sync::Arc;
 
-use super::safety::{after_move_into, SafetyCheck};
-use crate::cell::{StationId, StationKind};
+use super::safety::{after_move_by_into, after_move_into, SafetyCheck};
+use crate::cell::{RobotId, StationId, StationKind};
 use crate::scenario::Scenario;
 use crate::sim::{Candidate, CellWp, Sim};
 
@@ -99,6 +99,28 @@ impl PartedSafety {
     /// Whether the cell is safe once move `c` of the deciding robot is made:
     /// [`SafetyCheck::is_safe_after`] over the whole cell.
     pub fn is_safe_after(&mut self, sim: &Sim, check: &mut SafetyCheck, c: &Candidate) -> bool {
+        self.is_safe_after_of(sim, check, None, c)
+    }
+
+    /// [`PartedSafety::is_safe_after`] for move `c` of robot `r` (an index into `r`'s own
+    /// actions), which need not be the deciding robot.
+    pub fn is_safe_after_by(
+        &mut self,
+        sim: &Sim,
+        check: &mut SafetyCheck,
+        r: RobotId,
+        c: &Candidate,
+    ) -> bool {
+        self.is_safe_after_of(sim, check, Some(r), c)
+    }
+
+    fn is_safe_after_of(
+        &mut self,
+        sim: &Sim,
+        check: &mut SafetyCheck,
+        by: Option<RobotId>,
+        c: &Candidate,
+    ) -> bool {
         self.sync(sim);
         let p = match (self.part[c.to.index()], self.part[c.from.index()]) {
             (NONE, NONE) => None,
@@ -107,7 +129,10 @@ impl PartedSafety {
         if let Some(p) = p {
             let mut list = std::mem::take(&mut self.list);
             self.list_part(sim, p, &mut list);
-            after_move_into(sim, &list, c, &mut self.after);
+            match by {
+                Some(r) => after_move_by_into(sim, r, &list, c, &mut self.after),
+                None => after_move_into(sim, &list, c, &mut self.after),
+            }
             self.list = list;
             if !check.is_safe(sim.scenario(), &self.after) {
                 return false;

@@ -2,9 +2,10 @@
 //! rule: the cell's workpieces after a move (`after_move`) and the banker's-algorithm test of
 //! whether they can all still finish (`SafetyCheck`).
 
-use crate::cell::{StationKind, WpType};
+use crate::cell::{RobotId, StationKind, WpType};
 use crate::scenario::Scenario;
 use crate::sim::{next_step, Candidate, CellWp, Sim};
+use crate::time::Tick;
 
 /// The cell's workpieces as they will be once move `c`, decided now, is made: what the
 /// safety check of `greedy`, of the dispatching rules and of the learners' `Safe` rule tests.
@@ -16,9 +17,21 @@ pub fn after_move(sim: &Sim, base: &[CellWp], c: &Candidate) -> Vec<CellWp> {
 
 /// [`after_move`] into `out` (cleared first), so that a policy can reuse one buffer.
 pub fn after_move_into(sim: &Sim, base: &[CellWp], c: &Candidate, out: &mut Vec<CellWp>) {
+    after_move_after(sim, sim.duration(c), base, c, out);
+}
+
+/// [`after_move_into`] for move `c` of robot `r` (an index into `r`'s own actions), which need
+/// not be the deciding robot: what a policy tests when it asks whether a later robot of the
+/// round has a safe move.
+pub fn after_move_by_into(sim: &Sim, r: RobotId, base: &[CellWp], c: &Candidate, out: &mut Vec<CellWp>) {
+    after_move_after(sim, sim.duration_by(r, c), base, c, out);
+}
+
+/// The workpieces after move `c`, its workpiece placed `duration` ticks from now.
+fn after_move_after(sim: &Sim, duration: Tick, base: &[CellWp], c: &Candidate, out: &mut Vec<CellWp>) {
     let sc = sim.scenario();
     out.clear();
-    let since = sim.now().saturating_add(sim.duration(c));
+    let since = sim.now().saturating_add(duration);
     let taken = if sc.station(c.from).is_bounded() {
         base.iter().position(|w| w.ty == c.mv.ty && w.at == c.from && w.next_step == c.step)
     } else {

@@ -113,8 +113,14 @@ impl Sim {
     /// Ticks from now until the deciding robot, making move `c`, would place the workpiece
     /// (empty travel, pick, loaded travel, place); 0 when no decision is pending.
     pub fn duration(&self, c: &Candidate) -> Tick {
-        let Some(dp) = self.current else { return 0 };
-        let (_, end) = self.plan(dp.robot, self.hot.range(dp.robot).start + c.action);
+        self.current.map_or(0, |dp| self.duration_by(dp.robot, c))
+    }
+
+    /// Ticks from now until robot `r`, making move `c` (`c.action` an index into `r`'s own
+    /// actions) from where it stands, would place the workpiece: what a policy asks about a
+    /// robot other than the deciding one.
+    pub fn duration_by(&self, r: RobotId, c: &Candidate) -> Tick {
+        let (_, end) = self.plan(r, self.hot.range(r).start + c.action);
         end - self.now
     }
 
