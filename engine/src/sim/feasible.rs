@@ -13,6 +13,22 @@ use crate::cell::{RobotId, StationId, StationKind, WpType};
 use crate::scenario::Scenario;
 use crate::time::Tick;
 
+/// What a feasibility check reads, borrowed field by field: a macro, not a method, so that a
+/// refresh can hold its robot's flags and actions mutably beside it.
+macro_rules! reads {
+    ($s:expr) => {
+        Reads {
+            sc: &$s.sc,
+            kind: &$s.hot.kind,
+            fill: &$s.fill,
+            sources: &$s.sources,
+            machines: &$s.machines,
+            wps: &$s.wps,
+            items: &$s.items,
+        }
+    };
+}
+
 /// The one rule for what a move does to a workpiece's route (CELL-MODEL.md §4): a workpiece of
 /// `ty` that needs route step `step` next, moved into station `to`, needs this step next once
 /// there, or `None` where the move is not allowed. Into a machine of that step: `step + 1` (the
@@ -143,19 +159,10 @@ impl Sim {
         release_time(&self.sc, ty, k)
     }
 
-    /// What a feasibility check reads, borrowed field by field, so that a refresh can hold its
-    /// robot's flags and actions mutably beside it.
+    /// What a feasibility check reads (see `reads!`).
     #[inline(always)]
     fn reads(&self) -> Reads<'_> {
-        Reads {
-            sc: &self.sc,
-            kind: &self.hot.kind,
-            fill: &self.fill,
-            sources: &self.sources,
-            machines: &self.machines,
-            wps: &self.wps,
-            items: &self.items,
-        }
+        reads!(self)
     }
 
     /// What feasible move `act` would take (as `check_move` found it): the workpiece's slot,
@@ -182,15 +189,7 @@ impl Sim {
     #[inline(always)]
     pub(super) fn refresh(&mut self, r: RobotId) -> bool {
         let range = self.hot.range(r);
-        let reads = Reads {
-            sc: &self.sc,
-            kind: &self.hot.kind,
-            fill: &self.fill,
-            sources: &self.sources,
-            machines: &self.machines,
-            wps: &self.wps,
-            items: &self.items,
-        };
+        let reads = reads!(self);
         // The robot's runs as slices walked together: no bounds check per action.
         let acts = &mut self.acts[range.clone()];
         let stale = &mut self.stale[range.clone()];
