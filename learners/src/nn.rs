@@ -256,13 +256,15 @@ impl Group<'_> {
     pub fn set(&self, values: &[Slot]) -> Result<()> {
         let mut it = values.iter();
         for net in &self.nets {
+            // Before the first write, so that a write that fails half-way leaves no plain
+            // numbers or kept rows of the values before it.
+            *net.numbers.lock().unwrap_or_else(PoisonError::into_inner) = Numbers::default();
+            net.generation.store(next_generation(), Ordering::Relaxed);
             for (v, _) in net.vars()? {
                 let s = it.next().ok_or_else(|| LearnError::Checkpoint("too few tensors".into()))?;
                 let t = Tensor::from_slice(&s.data, v.as_tensor().shape(), &device())?;
                 v.set(&t)?;
             }
-            *net.numbers.lock().unwrap_or_else(PoisonError::into_inner) = Numbers::default();
-            net.generation.store(next_generation(), Ordering::Relaxed);
         }
         Ok(())
     }
