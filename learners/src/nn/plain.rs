@@ -9,10 +9,11 @@
 //! same expression evaluated in the same order, including where a node's gradient is summed
 //! from several uses. The tests in `nn` compare both versions bit for bit.
 
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 use candle_core::backend::BackendStorage;
-use candle_core::{CpuStorage, Layout, Shape, Storage, Tensor};
+use candle_core::{CpuStorage, Storage, Tensor};
+use gemm::Parallelism;
 
 use super::{to_vec, Batch, LossCoefs, Mlp, Result, Slot};
 
@@ -44,29 +45,82 @@ impl Weights {
     }
 }
 
-/// A row-major `[rows × cols]` layout.
-fn rows(rows: usize, cols: usize) -> Layout {
-    Layout::contiguous((rows, cols))
+/// A row-major `[rows × cols]` matrix's strides: (row, column).
+fn rows(_rows: usize, cols: usize) -> (usize, usize) {
+    (cols, 1)
 }
 
-/// The transpose of a row-major `[cols × rows]` matrix, as candle's `t()` views it.
-fn transposed(rows: usize, cols: usize) -> Layout {
-    Layout::new(Shape::from((rows, cols)), vec![1, rows], 0)
+/// The strides of the transpose of a row-major `[cols × rows]` matrix, as candle's `t()` views
+/// it.
+fn transposed(rows: usize, _cols: usize) -> (usize, usize) {
+    (1, rows)
 }
 
-/// `lhs [m × k] · rhs [k × n]` by candle's own CPU matrix product (the kernel, arguments and
-/// strides of `Tensor::matmul`), on plain numbers.
-fn matmul(
-    lhs: &CpuStorage,
-    lhs_l: &Layout,
-    rhs: &CpuStorage,
-    rhs_l: &Layout,
-    (m, n, k): (usize, usize, usize),
-) -> Result<Vec<f32>> {
-    match lhs.matmul(rhs, (1, m, n, k), lhs_l, rhs_l)? {
-        CpuStorage::F32(v) => Ok(v),
-        _ => Err(candle_core::Error::Msg("a matrix product of f32 gave another type".into()).into()),
+/// The `Parallelism` candle's CPU product passes to `gemm`: from `RAYON_NUM_THREADS` (or the
+/// core count without it), as `candle_core::utils::get_num_threads` gives it, read once per
+/// process rather than once per product; one thread is `Parallelism::None`.
+fn parallelism() -> Parallelism {
+    static THREADS: OnceLock<usize> = OnceLock::new();
+    match *THREADS.get_or_init(candle_core::utils::get_num_threads) {
+        n if n > 1 => Parallelism::Rayon(n),
+        _ => Parallelism::None,
     }
+}
+
+/// `dst = lhs [m × k] · rhs [k × n]` (row-major `dst`, resized to `m·n`; what it held is
+/// overwritten, never read) by the `gemm` call of candle's CPU `MatMul` for `f32`, with its
+/// arguments: `dst` strides `(n, 1)`, `read_dst` false, `alpha` 0, `beta` 1, no conjugation,
+/// the operands' (row, column) strides as given. The same kernel with the same arguments: the
+/// same numbers as `Tensor::matmul` (`gemm_is_candles_product_to_the_bit` checks it).
+///
+/// The crate's one `unsafe` block: `gemm` takes raw pointers and strides, as candle calls it.
+#[allow(unsafe_code)]
+fn matmul(
+    dst: &mut Vec<f32>,
+    lhs: &[f32],
+    (lhs_rs, lhs_cs): (usize, usize),
+    rhs: &[f32],
+    (rhs_rs, rhs_cs): (usize, usize),
+    (m, n, k): (usize, usize, usize),
+) -> Result<()> {
+    // The last number each operand's strides reach, which must be in the slice.
+    let reach = |r: usize, rs: usize, c: usize, cs: usize| (r.max(1) - 1) * rs + (c.max(1) - 1) * cs + 1;
+    if m * n * k > 0 && (reach(m, lhs_rs, k, lhs_cs) > lhs.len() || reach(k, rhs_rs, n, rhs_cs) > rhs.len()) {
+        return Err(candle_core::Error::Msg(format!(
+            "a matrix product [{m} × {k}] · [{k} × {n}] reads past its operands ({} and {} numbers)",
+            lhs.len(),
+            rhs.len()
+        ))
+        .into());
+    }
+    dst.resize(m * n, 0.0);
+    // SAFETY: `dst` holds `m·n` numbers, written at row stride `n` and column stride 1; the
+    // operands hold every number their strides reach (checked above); nothing else aliases
+    // `dst` while this runs.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            n as isize,
+            false,
+            lhs.as_ptr(),
+            lhs_cs as isize,
+            lhs_rs as isize,
+            rhs.as_ptr(),
+            rhs_cs as isize,
+            rhs_rs as isize,
+            0.0,
+            1.0,
+            false,
+            false,
+            false,
+            parallelism(),
+        );
+    }
+    Ok(())
 }
 
 /// Which of candle's CPU kernels (the `gemm` crate's) computes a layer's product
@@ -163,39 +217,46 @@ fn add_bias(x: &mut [f32], b: &[f32]) {
     }
 }
 
-/// One layer forward: `tanh(x · wᵀ + b)`, without the tanh on the last layer; `w` is the
-/// weights with the layout of `W` (`[out × in]`).
-fn layer_forward(x: Vec<f32>, m: usize, w: (&Weights, &Layout), b: &[f32], last: bool) -> Result<Vec<f32>> {
-    layer_forward_on(&CpuStorage::F32(x), m, w, b, last)
+/// A layer's weights with their `in` and `out` sizes.
+type LayerRef<'a> = (&'a Weights, usize, usize);
+
+/// One layer forward: `tanh(x · wᵀ + b)`, without the tanh on the last layer.
+fn layer_forward(x: &[f32], m: usize, w: LayerRef, b: &[f32], last: bool) -> Result<Vec<f32>> {
+    let mut out = Vec::new();
+    layer_forward_into(&mut out, x, m, w, b, last)?;
+    Ok(out)
 }
 
-/// [`layer_forward`] on an input already in a storage.
-fn layer_forward_on(
-    x: &CpuStorage,
+/// [`layer_forward`] into `out` (resized to `[m × out]`; what it held is overwritten).
+fn layer_forward_into(
+    out: &mut Vec<f32>,
+    x: &[f32],
     m: usize,
-    (w, w_l): (&Weights, &Layout),
+    (w, n_in, n_out): LayerRef,
     b: &[f32],
     last: bool,
-) -> Result<Vec<f32>> {
-    let (n_out, n_in) = (w_l.dims()[0], w_l.dims()[1]);
-    let mut out = if kernel(m, n_out, n_in) == Kernel::Packed {
-        matmul(x, &rows(m, n_in), &w.cols, &rows(n_in, n_out), (m, n_out, n_in))?
+) -> Result<()> {
+    if kernel(m, n_out, n_in) == Kernel::Packed {
+        matmul(out, x, rows(m, n_in), f32s(&w.cols)?, rows(n_in, n_out), (m, n_out, n_in))?;
     } else {
-        matmul(x, &rows(m, n_in), &w.rows, &w_l.transpose(0, 1)?, (m, n_out, n_in))?
-    };
-    add_bias(&mut out, b);
-    if !last {
-        super::tanh_slice(&mut out);
+        matmul(out, x, rows(m, n_in), f32s(&w.rows)?, transposed(n_in, n_out), (m, n_out, n_in))?;
     }
-    Ok(out)
+    add_bias(out, b);
+    if !last {
+        super::tanh_slice(out);
+    }
+    Ok(())
 }
 
 /// The forward pass of `net` on `m` rows of `x`.
 pub(super) fn forward_rows(net: &Mlp, x: &[f32], m: usize) -> Result<Vec<f32>> {
     let ls = net.numbers()?;
     let mut h = x[..m * net.input_size()].to_vec();
+    // Two buffers in turn: a layer's input and its output.
+    let mut next = Vec::new();
     for (i, (w, b, n_in, n_out)) in ls.iter().enumerate() {
-        h = layer_forward(h, m, (w, &rows(*n_out, *n_in)), b, i + 1 == ls.len())?;
+        layer_forward_into(&mut next, &h, m, (w, *n_in, *n_out), b, i + 1 == ls.len())?;
+        std::mem::swap(&mut h, &mut next);
     }
     Ok(h)
 }
@@ -204,13 +265,15 @@ pub(super) fn forward_rows(net: &Mlp, x: &[f32], m: usize) -> Result<Vec<f32>> {
 pub(super) fn forward_rows_kept(net: &Mlp, x: &[f32], m: usize) -> Result<(Vec<f32>, NetActs)> {
     let generation = net.generation();
     let ls = net.numbers()?;
-    let mut h = x[..m * net.input_size()].to_vec();
-    let mut layers = Vec::with_capacity(ls.len());
+    let x = &x[..m * net.input_size()];
+    let mut layers: Vec<(Kernel, Vec<f32>)> = Vec::with_capacity(ls.len());
     for (i, (w, b, n_in, n_out)) in ls.iter().enumerate() {
-        h = layer_forward(h, m, (w, &rows(*n_out, *n_in)), b, i + 1 == ls.len())?;
-        layers.push((kernel(m, *n_out, *n_in), h.clone()));
+        let input = layers.last().map_or(x, |(_, h)| h);
+        let h = layer_forward(input, m, (w, *n_in, *n_out), b, i + 1 == ls.len())?;
+        layers.push((kernel(m, *n_out, *n_in), h));
     }
-    Ok((h, NetActs { generation, layers }))
+    let out = layers.last().map_or_else(|| x.to_vec(), |(_, h)| h.clone());
+    Ok((out, NetActs { generation, layers }))
 }
 
 /// Row-wise log-softmax in place, as `candle_nn::ops::log_softmax` computes it: the row's
@@ -263,8 +326,8 @@ fn forward_trace(
     x: &[f32],
     m: usize,
     kept: &[Option<(&NetActs, usize)>],
-) -> Result<(Vec<CpuStorage>, Vec<f32>)> {
-    let mut acts = vec![CpuStorage::F32(x.to_vec())];
+) -> Result<(Vec<Vec<f32>>, Vec<f32>)> {
+    let mut acts = vec![x.to_vec()];
     let mut reuse: Vec<bool> = (0..m).map(|i| matches!(kept.get(i), Some(Some(_)))).collect();
     for (l, (w, b, n_in, n_out)) in ls.iter().enumerate() {
         let last = l + 1 == ls.len();
@@ -274,16 +337,13 @@ fn forward_trace(
                 && class != Kernel::Other
                 && kept[i].is_some_and(|(a, _)| a.layers.get(l).is_some_and(|(k, _)| *k == class));
         }
-        let layer = (w, &rows(*n_out, *n_in));
+        let layer = (w, *n_in, *n_out);
         let h = if !reuse.contains(&true) {
-            layer_forward_on(&acts[l], m, layer, b, last)?
+            layer_forward(&acts[l], m, layer, b, last)?
         } else {
             let todo: Vec<usize> = (0..m).filter(|&i| !reuse[i]).collect();
-            let computed = if todo.is_empty() {
-                Vec::new()
-            } else {
-                rows_on(class, f32s(&acts[l])?, &todo, layer, b, last)?
-            };
+            let computed =
+                if todo.is_empty() { Vec::new() } else { rows_on(class, &acts[l], &todo, layer, b, last)? };
             // The rows in order: the kept ones, and the computed ones in turn between them.
             let mut computed = computed.chunks_exact(*n_out);
             let mut out = Vec::with_capacity(m * n_out);
@@ -300,7 +360,7 @@ fn forward_trace(
         if last {
             return Ok((acts, h));
         }
-        acts.push(CpuStorage::F32(h));
+        acts.push(h);
     }
     // No layers: the output is the input.
     Ok((acts, x.to_vec()))
@@ -321,11 +381,10 @@ fn rows_on(
     class: Kernel,
     x: &[f32],
     todo: &[usize],
-    (w, w_l): (&Weights, &Layout),
+    (w, n_in, n_out): LayerRef,
     b: &[f32],
     last: bool,
 ) -> Result<Vec<f32>> {
-    let (n_out, n_in) = (w_l.dims()[0], w_l.dims()[1]);
     let gather = |ids: &[usize], pad: usize| {
         let mut g = Vec::with_capacity((ids.len() + pad) * n_in);
         for &i in ids {
@@ -342,14 +401,14 @@ fn rows_on(
         if kernel(m, n_out, n_in) != class {
             return Err(mismatch().into());
         }
-        let y = layer_forward(gather(todo, m - todo.len()), m, (w, w_l), b, last)?;
+        let y = layer_forward(&gather(todo, m - todo.len()), m, (w, n_in, n_out), b, last)?;
         out.extend_from_slice(&y[..todo.len() * n_out]);
     } else {
         for group in todo.chunks((256 / n_out.max(1)).max(1)) {
             if kernel(group.len(), n_out, n_in) != class {
                 return Err(mismatch().into());
             }
-            out.extend(layer_forward(gather(group, 0), group.len(), (w, w_l), b, last)?);
+            out.extend(layer_forward(&gather(group, 0), group.len(), (w, n_in, n_out), b, last)?);
         }
     }
     Ok(out)
@@ -361,8 +420,10 @@ fn rows_on(
 /// Per layer (`u = a·Wᵀ + b`, `a' = tanh(u)`): the bias gradient is `Σ_rows g` (rows in order);
 /// the product's gradients are `aᵀ·g` (then transposed into `W`'s shape) and `g·W`; through the
 /// tanh `0 − g·(a'² − 1)`.
-fn backward(ls: &[Layer], acts: &[CpuStorage], mut g: Vec<f32>, m: usize) -> Result<Vec<Slot>> {
+fn backward(ls: &[Layer], acts: &[Vec<f32>], mut g: Vec<f32>, m: usize) -> Result<Vec<Slot>> {
     let mut out = vec![Vec::new(); 2 * ls.len()];
+    // Reused from layer to layer: `(Wᵀ)`'s gradient and the gradient at the layer's input.
+    let (mut gwt, mut ga) = (Vec::new(), Vec::new());
     for (l, (w, _, n_in, n_out)) in ls.iter().enumerate().rev() {
         let (k, n) = (*n_in, *n_out);
         let mut gb = vec![0.0f32; n];
@@ -373,8 +434,7 @@ fn backward(ls: &[Layer], acts: &[CpuStorage], mut g: Vec<f32>, m: usize) -> Res
         }
         // (Wᵀ)'s gradient `aᵀ · g`, `[k × n]`, with `aᵀ` the strided view of `a`; candle adds
         // it to a zero gradient (so a −0 becomes +0) and transposes it into `W`'s shape.
-        let g_st = CpuStorage::F32(std::mem::take(&mut g));
-        let gwt = matmul(&acts[l], &transposed(k, m), &g_st, &rows(m, n), (k, n, m))?;
+        matmul(&mut gwt, &acts[l], transposed(k, m), &g, rows(m, n), (k, n, m))?;
         let mut gw = Vec::with_capacity(n * k);
         for j in 0..n {
             gw.extend(gwt.chunks_exact(n).take(k).map(|row| 0.0 + row[j]));
@@ -382,12 +442,12 @@ fn backward(ls: &[Layer], acts: &[CpuStorage], mut g: Vec<f32>, m: usize) -> Res
         out[2 * l] = gw;
         out[2 * l + 1] = gb;
         if l > 0 {
-            let mut ga = matmul(&g_st, &rows(m, n), &w.rows, &rows(n, k), (m, k, n))?;
-            for (x, &a) in ga.iter_mut().zip(f32s(&acts[l])?) {
+            matmul(&mut ga, &g, rows(m, n), f32s(&w.rows)?, rows(n, k), (m, k, n))?;
+            for (x, &a) in ga.iter_mut().zip(&acts[l]) {
                 // candle: `0 − g·(a² − 1)`, the `− 1` an affine `a²·1 + (−1)` (the same number).
                 *x = 0.0 - *x * (a * a - 1.0);
             }
-            g = ga;
+            std::mem::swap(&mut g, &mut ga);
         }
     }
     Ok(out.into_iter().enumerate().map(|(i, data)| Slot { data, is_weight: i % 2 == 0 }).collect())
@@ -519,6 +579,74 @@ pub(super) fn ac_losses(
 mod tests {
     use super::*;
 
+    /// `matmul` gives candle's CPU product (`BackendStorage::matmul`, which `Tensor::matmul`
+    /// runs) to the bit, on the four stride patterns used here, the layer sizes of the shipped
+    /// configs and around them, and batches of 1 to 72 rows: the small-product kernels, the
+    /// packed one and the shapes that take other paths (a depth of 2 or less, one row or column).
+    #[test]
+    fn gemm_is_candles_product_to_the_bit() {
+        use candle_core::{Layout, Shape};
+        let mut rng = rmc_engine::rng::stream(5, "test/gemm");
+        let mut unit = move || 4.0 * rmc_engine::rng::unit_f64(&mut rng) as f32 - 2.0;
+        let layout =
+            |r: usize, c: usize, (rs, cs): (usize, usize)| Layout::new(Shape::from((r, c)), vec![rs, cs], 0);
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        let mut kinds = std::collections::BTreeSet::new();
+        let mut dst = Vec::new();
+        let mut checked = 0;
+        for a in [3usize, 5, 11, 23, 29, 37, 41, 52, 64] {
+            for b in [1usize, 2, 3, 5, 6, 7, 9, 13, 17, 25, 32, 33, 64] {
+                for m in 1..=72usize {
+                    // (m, n, k) and the operands' strides: the forward on the packed kernel
+                    // (`W`'s transpose stored), on the others (`W` read transposed), and the
+                    // backward's `aᵀ · g` and `g · W`.
+                    let cases = [
+                        ((m, b, a), rows(m, a), rows(a, b)),
+                        ((m, b, a), rows(m, a), transposed(a, b)),
+                        ((a, b, m), transposed(a, m), rows(m, b)),
+                        ((m, a, b), rows(m, b), rows(b, a)),
+                    ];
+                    for ((mm, n, k), lhs_s, rhs_s) in cases {
+                        let lhs: Vec<f32> = (0..mm * k).map(|_| unit()).collect();
+                        let rhs: Vec<f32> = (0..k * n).map(|_| unit()).collect();
+                        let want = CpuStorage::F32(lhs.clone())
+                            .matmul(
+                                &CpuStorage::F32(rhs.clone()),
+                                (1, mm, n, k),
+                                &layout(mm, k, lhs_s),
+                                &layout(k, n, rhs_s),
+                            )
+                            .unwrap();
+                        // A reused buffer holding other numbers (and NaNs) first.
+                        dst.clear();
+                        dst.resize(2 * mm * n + 1, f32::NAN);
+                        matmul(&mut dst, &lhs, lhs_s, &rhs, rhs_s, (mm, n, k)).unwrap();
+                        assert_eq!(
+                            bits(&dst),
+                            bits(f32s(&want).unwrap()),
+                            "[{mm} × {k}] · [{k} × {n}], {lhs_s:?} {rhs_s:?}"
+                        );
+                        kinds.insert(format!("{:?}", kernel(mm, n, k)));
+                        checked += 1;
+                    }
+                }
+            }
+        }
+        assert_eq!(checked, 4 * 9 * 13 * 72);
+        assert_eq!(kinds.len(), 3, "{kinds:?}");
+    }
+
+    /// An operand too short for its strides is an error, not a read past its end.
+    #[test]
+    fn a_product_past_its_operands_is_an_error() {
+        let mut dst = Vec::new();
+        let err = matmul(&mut dst, &[1.0; 5], rows(2, 3), &[1.0; 6], rows(3, 2), (2, 2, 3)).unwrap_err();
+        let source = std::error::Error::source(&err).map(ToString::to_string).unwrap_or_default();
+        assert!(source.contains("[2 × 3] · [3 × 2] reads past its operands (5 and 6 numbers)"), "{source}");
+        matmul(&mut dst, &[1.0; 6], rows(2, 3), &[1.0; 6], rows(3, 2), (2, 2, 3)).unwrap();
+        assert_eq!(dst, [3.0; 4]);
+    }
+
     /// The update takes a row's layer output from the acting call exactly where the kernels
     /// agree: marked (NaN) kept outputs show which ones it took.
     #[test]
@@ -541,7 +669,7 @@ mod tests {
         let (acts, out) = forward_trace(&ls, &batch, 40, &kept).unwrap();
         let nan_rows =
             |v: &[f32], n: usize| (0..v.len() / n).filter(|&i| v[i * n].is_nan()).collect::<Vec<_>>();
-        let acts: Vec<&[f32]> = acts.iter().map(|a| f32s(a).unwrap()).collect();
+        let acts: Vec<&[f32]> = acts.iter().map(Vec::as_slice).collect();
         // Both hidden layers' outputs come from the kept rows (packed in the batch too); the last
         // layer runs on the packed kernel in a batch of 40 and is computed, from those NaNs.
         assert_eq!(nan_rows(acts[1], 64), (0..8).collect::<Vec<_>>());
@@ -549,7 +677,7 @@ mod tests {
         assert_eq!(nan_rows(&out, 9), (0..8).collect::<Vec<_>>());
         // The rows computed are the fresh forward's, to the bit.
         let (fresh_acts, fresh) = forward_trace(&ls, &batch, 40, &[]).unwrap();
-        let fresh_acts: Vec<&[f32]> = fresh_acts.iter().map(|a| f32s(a).unwrap()).collect();
+        let fresh_acts: Vec<&[f32]> = fresh_acts.iter().map(Vec::as_slice).collect();
         let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(&out[8 * 9..]), bits(&fresh[8 * 9..]));
         assert_eq!(bits(&acts[2][8 * 64..]), bits(&fresh_acts[2][8 * 64..]));
