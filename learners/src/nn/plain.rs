@@ -3,15 +3,16 @@
 //! candle's order, so that every number is the one the tensor version gives.
 //!
 //! Why: on batches of a few rows candle's fixed cost per op (allocation, dispatch, the
-//! backprop graph) is most of a training step. Here a matrix product is candle's CPU product
-//! itself (`BackendStorage::matmul` on the storage, with the layouts `Tensor::matmul` passes:
-//! same kernel, same order of summation), and the rest is loops over plain numbers. The backward pass follows `candle_core::backprop` op by op: each gradient is the
+//! backprop graph) is most of a training step. Here a matrix product is the `gemm` call of
+//! candle's CPU product itself (the arguments its `MatMul` passes for the strides
+//! `Tensor::matmul` gives: same kernel, same order of summation), written into reused buffers
+//! rather than a zeroed new one per product, and the rest is loops over plain numbers. The
+//! backward pass follows `candle_core::backprop` op by op: each gradient is the
 //! same expression evaluated in the same order, including where a node's gradient is summed
 //! from several uses. The tests in `nn` compare both versions bit for bit.
 
 use std::sync::{Arc, OnceLock};
 
-use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, Storage, Tensor};
 use gemm::Parallelism;
 
@@ -585,6 +586,7 @@ mod tests {
     /// packed one and the shapes that take other paths (a depth of 2 or less, one row or column).
     #[test]
     fn gemm_is_candles_product_to_the_bit() {
+        use candle_core::backend::BackendStorage;
         use candle_core::{Layout, Shape};
         let mut rng = rmc_engine::rng::stream(5, "test/gemm");
         let mut unit = move || 4.0 * rmc_engine::rng::unit_f64(&mut rng) as f32 - 2.0;
