@@ -289,8 +289,37 @@ fn tanh_from(x: f32, t: f32) -> f32 {
 /// [`tanh`] of every number in `xs`, in place, with the same bits, several at a time: the
 /// common inputs (`2⁻²⁶ ≤ |x| < 22`) through the branch-free version, which the compiler puts
 /// on vector lanes, the others (zeros, the tiny and the saturated, infinities, NaN) through
-/// the scalar one.
+/// the scalar one. On an x86-64 processor with AVX2 the lanes are its eight-wide registers
+/// (chosen when the program runs); elsewhere the baseline's four-wide ones. The operations are
+/// the same either way (each rounds as IEEE 754 says, none is fused), and so are the bits.
 pub fn tanh_slice(xs: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the processor has AVX2, checked just above.
+        #[allow(unsafe_code)]
+        unsafe {
+            tanh_slice_avx2(xs)
+        };
+        return;
+    }
+    tanh_slice_lanes(xs);
+}
+
+/// [`tanh_slice_lanes`] compiled for AVX2.
+///
+/// # Safety
+///
+/// The processor must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[allow(unsafe_code)]
+#[target_feature(enable = "avx2")]
+unsafe fn tanh_slice_avx2(xs: &mut [f32]) {
+    tanh_slice_lanes(xs);
+}
+
+/// The body of [`tanh_slice`], inlined into each of its instruction-set versions.
+#[inline(always)]
+fn tanh_slice_lanes(xs: &mut [f32]) {
     const LANES: usize = 8;
     let common = |x: f32| (0x3280_0000..0x41b0_0000).contains(&(x.to_bits() & 0x7fff_ffff));
     let mut chunks = xs.chunks_exact_mut(LANES);
@@ -378,10 +407,15 @@ mod tests {
         let xs = sample();
         let mut sliced = xs.clone();
         tanh_slice(&mut sliced);
-        for (&x, &s) in xs.iter().zip(&sliced) {
+        // The baseline build of the lanes too, which `tanh_slice` does not run on a processor
+        // with AVX2.
+        let mut baseline = xs.clone();
+        tanh_slice_lanes(&mut baseline);
+        for ((&x, &s), &b) in xs.iter().zip(&sliced).zip(&baseline) {
             let want = x.tanh().to_bits();
             assert_eq!(tanh(x).to_bits(), want, "tanh({x:e}) ({:#010x})", x.to_bits());
             assert_eq!(s.to_bits(), want, "tanh_slice at {x:e} ({:#010x})", x.to_bits());
+            assert_eq!(b.to_bits(), want, "the baseline lanes at {x:e} ({:#010x})", x.to_bits());
         }
     }
 
