@@ -668,6 +668,49 @@ mod tests {
         }
     }
 
+    /// A batch without an ICM (`next_obs` is `obs`) over the given rows, with advantages and
+    /// returns drawn from `unit`.
+    struct Drawn {
+        n: usize,
+        d: usize,
+        na: usize,
+        obs: Vec<f32>,
+        actions: Vec<u32>,
+        mask_add: Vec<f32>,
+        advantages: Vec<f32>,
+        returns: Vec<f32>,
+    }
+
+    impl Drawn {
+        fn new(
+            n: usize,
+            d: usize,
+            na: usize,
+            obs: Vec<f32>,
+            actions: Vec<u32>,
+            mask_add: Vec<f32>,
+            unit: &mut impl FnMut() -> f32,
+        ) -> Drawn {
+            let advantages = (0..n).map(|_| 2.0 * unit() - 1.0).collect();
+            let returns = (0..n).map(|_| 3.0 * unit() - 1.0).collect();
+            Drawn { n, d, na, obs, actions, mask_add, advantages, returns }
+        }
+
+        fn batch(&self) -> Batch<'_> {
+            Batch {
+                n: self.n,
+                obs_dim: self.d,
+                n_actions: self.na,
+                obs: &self.obs,
+                next_obs: &self.obs,
+                actions: &self.actions,
+                mask_add: &self.mask_add,
+                advantages: &self.advantages,
+                returns: &self.returns,
+            }
+        }
+    }
+
     #[test]
     fn actor_critic_losses_and_gradients_are_the_tensor_ones_to_the_bit() {
         let mut rng = rmc_engine::rng::stream(11, "test/batch");
@@ -693,19 +736,8 @@ mod tests {
                         (0..na as u32).filter(|&j| mask_add[i * na + j as usize] == 0.0).collect();
                     actions.push(valid[(unit() * valid.len() as f32) as usize % valid.len()]);
                 }
-                let advantages: Vec<f32> = (0..n).map(|_| 2.0 * unit() - 1.0).collect();
-                let returns: Vec<f32> = (0..n).map(|_| 3.0 * unit() - 1.0).collect();
-                let b = Batch {
-                    n,
-                    obs_dim: d,
-                    n_actions: na,
-                    obs: &obs,
-                    next_obs: &obs,
-                    actions: &actions,
-                    mask_add: &mask_add,
-                    advantages: &advantages,
-                    returns: &returns,
-                };
+                let owned = Drawn::new(n, d, na, obs, actions, mask_add, &mut unit);
+                let b = owned.batch();
                 for (ent_coef, vf_coef) in [(0.01, 0.5), (0.0, 0.5), (0.05, 0.0)] {
                     let c = LossCoefs { ent_coef, vf_coef, lambda: 1.0, beta: 0.2 };
                     let got = losses(&actor, &critic, None, &b, c).unwrap();
@@ -797,19 +829,8 @@ mod tests {
                         (0..na as u32).rev().find(|&j| mask_add[i * na + j as usize] == 0.0).unwrap_or(0)
                     })
                     .collect();
-                let advantages: Vec<f32> = (0..n).map(|_| 2.0 * unit() - 1.0).collect();
-                let returns: Vec<f32> = (0..n).map(|_| 3.0 * unit() - 1.0).collect();
-                let b = Batch {
-                    n,
-                    obs_dim: d,
-                    n_actions: na,
-                    obs: &obs,
-                    next_obs: &obs,
-                    actions: &actions,
-                    mask_add: &mask_add,
-                    advantages: &advantages,
-                    returns: &returns,
-                };
+                let owned = Drawn::new(n, d, na, obs, actions, mask_add, &mut unit);
+                let b = owned.batch();
                 let c = LossCoefs { ent_coef: 0.01, vf_coef: 0.5, lambda: 1.0, beta: 0.2 };
                 let want = losses(&actor, &critic, None, &b, c).unwrap();
                 let all: Vec<Option<&RowActs>> = kept.iter().map(Some).collect();
