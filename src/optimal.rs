@@ -394,9 +394,12 @@ fn bounds_only(args: &OptimalArgs, sc: &Scenario) -> Result<()> {
     // Entries made before the solver's bound was kept apart hold it as their lower bound.
     let solver = entry.solver_bound.or(Some(entry.lower_bound).filter(|_| entry.lower_bound_by.is_none()));
     let (bound, bound_by) = reference::strongest(solver, &bounds);
-    // A stronger bound the entry holds from another proof (the exact search) stands.
+    // A stronger bound the entry holds from a proof this does not redo (the exact search)
+    // stands; one of the bounds recomputed here, or the solver's, is replaced.
     let (bound, bound_by) = match &entry.lower_bound_by {
-        Some(by) if entry.lower_bound > bound => (entry.lower_bound, by.clone()),
+        Some(by) if entry.lower_bound > bound && by != "cp-sat" && !bounds.iter().any(|b| &b.name == by) => {
+            (entry.lower_bound, by.clone())
+        }
         _ => (bound, bound_by),
     };
     if bound > entry.best {
