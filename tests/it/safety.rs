@@ -314,3 +314,50 @@ fn a_later_robots_move_is_timed_with_its_own_actions() {
     assert_eq!(by, own);
     assert_ne!(as_first, own, "the deciding robot's timing should differ on this cell");
 }
+
+/// One `PartedSafety` asked in turn about an episode and about clones of it that take other
+/// moves (as a search asks a policy about the states it tries) answers each as the reference
+/// does. (Its answers are guarded twice: by the clone's own stamp lineage and by comparing a
+/// part's workpieces with those its answer was about; this checks the answers, not which of
+/// the two guards gave them.)
+#[test]
+fn parted_answers_follow_clones_that_diverge() {
+    let mut clones_of = Vec::new();
+    for file in ["scenarios/grmc.ron", "scenarios/srmc.ron", "scenarios/srmc-shared.ron"] {
+        let sc = crate::scenario(file);
+        let mut sim = Sim::new(Arc::clone(&sc), SimConfig::default());
+        let (mut check, mut kept, mut buf) = (SafetyCheck::default(), SafetyCheck::default(), Vec::new());
+        let mut parts = PartedSafety::default();
+        let mut rng = rng::stream(7, "test/safety-clones");
+        let mut clones = 0;
+        for seed in 1..=20 {
+            let mut step = sim.reset(seed);
+            while let Status::Decide(_) = step.status {
+                let feasible: Vec<usize> =
+                    sim.mask().iter().enumerate().filter(|(_, &f)| f).map(|(i, _)| i).collect();
+                if feasible.len() > 1 {
+                    // The clone takes the last feasible move, the episode the first; the same
+                    // policy state is asked about the clone, then the episode, then the clone's
+                    // next state, then the episode again.
+                    let mut other = sim.clone();
+                    agree_here(&other, &mut check, &mut kept, &mut parts, &mut buf).unwrap();
+                    let next = other.step(Action::Move(feasible[feasible.len() - 1])).unwrap();
+                    agree_here(&sim, &mut check, &mut kept, &mut parts, &mut buf).unwrap();
+                    if let Status::Decide(_) = next.status {
+                        agree_here(&other, &mut check, &mut kept, &mut parts, &mut buf).unwrap();
+                    }
+                    clones += 1;
+                }
+                agree_here(&sim, &mut check, &mut kept, &mut parts, &mut buf).unwrap();
+                let a = match feasible.len() {
+                    0 => Action::Wait,
+                    n => Action::Move(feasible[below(&mut rng, n as u64) as usize]),
+                };
+                step = sim.step(a).unwrap();
+            }
+        }
+        clones_of.push(clones);
+    }
+    // The sRMC's robots seldom have two moves at once; the gRMC's often do.
+    assert!(clones_of[0] > 50 && clones_of[2] > 10, "states with a choice per cell: {clones_of:?}");
+}
