@@ -12,6 +12,11 @@ use rmc_engine::{Action, EndReason, Plan, PlanPolicy, Scenario, Sim, SimConfig, 
 use crate::physics::check_trace;
 use crate::root;
 
+/// Runs the `rmc` binary from the repository's root.
+fn rmc(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_rmc")).args(args).current_dir(root()).output().unwrap()
+}
+
 /// A shipped cell with `n` workpieces of each type instead of its target.
 fn small(file: &str, n: u32) -> Arc<Scenario> {
     let src = std::fs::read_to_string(root().join(file)).unwrap();
@@ -168,12 +173,15 @@ fn optimal_exact_proves_the_line_and_writes_a_plan_that_replays() {
     let dir = std::env::temp_dir().join(format!("rmc-exact-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let plan = dir.join("line.plan.json");
-    let o = Command::new(env!("CARGO_BIN_EXE_rmc"))
-        .args(["optimal", "tests/data/optimal/line.ron", "--exact", "--time", "10", "--plan"])
-        .arg(&plan)
-        .current_dir(root())
-        .output()
-        .unwrap();
+    let o = rmc(&[
+        "optimal",
+        "tests/data/optimal/line.ron",
+        "--exact",
+        "--time",
+        "10",
+        "--plan",
+        plan.to_str().unwrap(),
+    ]);
     let out = String::from_utf8_lossy(&o.stdout);
     assert_eq!(o.status.code(), Some(0), "{out}{}", String::from_utf8_lossy(&o.stderr));
     // The optimum worked out by hand in line.ron's header.
@@ -193,11 +201,7 @@ fn optimal_exact_proves_the_line_and_writes_a_plan_that_replays() {
 /// `--max-nodes` stops the search when more nodes are open, and the status names the option.
 #[test]
 fn optimal_exact_stops_at_max_nodes_and_says_so() {
-    let o = Command::new(env!("CARGO_BIN_EXE_rmc"))
-        .args(["optimal", "scenarios/srmc.ron", "--exact", "--time", "600", "--max-nodes", "1000"])
-        .current_dir(root())
-        .output()
-        .unwrap();
+    let o = rmc(&["optimal", "scenarios/srmc.ron", "--exact", "--time", "600", "--max-nodes", "1000"]);
     let out = String::from_utf8_lossy(&o.stdout);
     assert_eq!(o.status.code(), Some(0), "{out}{}", String::from_utf8_lossy(&o.stderr));
     assert!(out.contains("status        stopped by the open nodes limit (--max-nodes 1000) after"), "{out}");
@@ -210,16 +214,16 @@ fn optimal_exact_stops_at_max_nodes_and_says_so() {
 fn optimal_exact_records_the_proof_in_the_index_status() {
     let dir = std::env::temp_dir().join(format!("rmc-exact-index-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let rmc = |args: &[&str]| {
-        let o = Command::new(env!("CARGO_BIN_EXE_rmc")).args(args).current_dir(root()).output().unwrap();
+    let ok = |args: &[&str]| {
+        let o = rmc(args);
         let (out, err) = (String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
         assert_eq!(o.status.code(), Some(0), "{out}{err}");
         out.into_owned()
     };
     let cell = "tests/data/optimal/line.ron";
-    let inspect: serde_json::Value = serde_json::from_str(&rmc(&["inspect", cell, "--json"])).unwrap();
+    let inspect: serde_json::Value = serde_json::from_str(&ok(&["inspect", cell, "--json"])).unwrap();
     let plan = dir.join("line.plan.json");
-    rmc(&["simulate", cell, "--policy", "greedy", "--plan", plan.to_str().unwrap()]);
+    ok(&["simulate", cell, "--policy", "greedy", "--plan", plan.to_str().unwrap()]);
     // An entry as a solver run that proved only the machine's bound leaves it.
     let entry = serde_json::json!({
         "scenario": "line", "fingerprint": inspect["fingerprint"], "best": 16_800, "lower_bound": 10_000,
@@ -229,7 +233,7 @@ fn optimal_exact_records_the_proof_in_the_index_status() {
     let index = dir.join("index.json");
     let text = serde_json::json!({"format": "rmc-reference", "version": 1, "cells": [entry]});
     std::fs::write(&index, text.to_string()).unwrap();
-    let out = rmc(&["optimal", cell, "--exact", "--time", "10", "--index", index.to_str().unwrap()]);
+    let out = ok(&["optimal", cell, "--exact", "--time", "10", "--index", index.to_str().unwrap()]);
     assert!(out.contains("status        proven optimal: 16.8 after"), "{out}");
     let idx: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&index).unwrap()).unwrap();
     let e = &idx["cells"][0];

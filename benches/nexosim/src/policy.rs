@@ -229,21 +229,8 @@ fn greedy_key(cell: &Cell, r: usize, c: &Candidate) -> (u8, usize, u8, u64, u64,
 
 /// The engine's `after_move`: the cell's workpieces once move `c` of robot `r` is made.
 fn after_move(cell: &Cell, r: usize, base: &[CellWp], c: &Candidate) -> Vec<CellWp> {
-    let t = &cell.t;
-    let act = t.acts[r][c.action];
-    let (ty, from, to) = (t.type_ids[act.ty], t.station_ids[act.from], t.station_ids[act.to]);
-    let mut wps = base.to_vec();
-    let since = cell.now + cell.duration(r, c.action);
-    if t.bounded[act.from] {
-        if let Some(i) = wps.iter().position(|w| w.ty == ty && w.at == from && w.next_step == c.step) {
-            wps.remove(i);
-        }
-    }
-    match t.kind[act.to] {
-        StationKind::Machine => wps.push(CellWp { ty, at: to, next_step: c.step + 1, since }),
-        StationKind::Buffer => wps.push(CellWp { ty, at: to, next_step: c.step, since }),
-        _ => {}
-    }
+    let mut wps = Vec::with_capacity(base.len() + 1);
+    after_move_into(cell, r, base, c, &mut wps);
     wps
 }
 
