@@ -302,7 +302,7 @@ impl Agent {
             let group = Group { nets: vec![&icm.encoder, &icm.inverse, &icm.forward] };
             let mut v = group.values()?;
             opt.step(&mut v, &g);
-            group.set(&v)?;
+            group.set_owned(v)?;
         }
         self.updates += 1;
         let stats = UpdateStats {

@@ -1,6 +1,9 @@
-//! The one module that touches candle: tanh MLPs whose forward and backward run in candle, with
-//! parameters, gradients and optimizer state exchanged with the rest of the crate as plain
-//! `Vec<f32>` so that gradient monitoring, optimizers and checkpoints stay simple and exact.
+//! The one module that touches candle: tanh MLPs, their forward and backward, with parameters,
+//! gradients and optimizer state exchanged with the rest of the crate as plain `Vec<f32>` so
+//! that gradient monitoring, optimizers and checkpoints stay simple and exact. Training runs on
+//! plain numbers (below); the networks still hold their parameters as candle tensors too
+//! (written only when something reads them), and the tensor versions of the forward and the
+//! losses are the tests' reference.
 //!
 //! Threads: candle's CPU kernels read `RAYON_NUM_THREADS` on every matrix product and, without
 //! it, ask the OS for the core count each time, which is slow. This library does not touch the
@@ -10,22 +13,25 @@
 //! environments are what runs in parallel, so one thread per product is the fast choice;
 //! results do not depend on it.
 //!
-//! Acting (`policy_forward`) and the actor-critic update without ICM (`losses`) run without
-//! tensors, in `plain`: on batches of a few rows candle's fixed cost per op is most of the
-//! work, so they call candle's own matrix kernel directly and do candle's element-wise
-//! operations in candle's order. Their numbers are the tensor version's to the bit (tested
-//! here against it); the ICM's losses still run on tensors. Their `tanh` is `tanh`'s port of
-//! fdlibm's `tanhf`, the bits of glibc's (checked on all 2³² inputs), eight lanes at a time.
+//! Acting (`policy_forward`), the actor-critic update (`losses`, in `plain`) and the ICM's
+//! errors, losses and gradients (`icm_errors` and `losses` with an ICM, in `icm`) run without
+//! tensors: on batches of a few rows candle's fixed cost per op is most of the work, so they
+//! call candle's own matrix kernel directly and do candle's element-wise operations in
+//! candle's order, the backward as candle's backprop does it. Their numbers are the tensor
+//! version's to the bit (tested here against it). Their `tanh` is `tanh`'s port of fdlibm's
+//! `tanhf`, the bits of glibc's (checked on all 2³² inputs), eight lanes at a time, so that
+//! acting and updating use the same `tanh` whatever the platform's libm.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
 
-use candle_core::{DType, Device, Tensor, Var, D};
+use candle_core::{DType, Device, Tensor, Var};
 use rand_core::RngCore;
 use serde::{Deserialize, Serialize};
 
 use crate::LearnError;
 
+mod icm;
 mod plain;
 mod tanh;
 
@@ -38,16 +44,19 @@ fn device() -> Device {
     Device::Cpu
 }
 
+#[cfg(test)]
 /// A batch as a `[rows, cols]` tensor.
 pub(crate) fn matrix(data: &[f32], rows: usize, cols: usize) -> Result<Tensor> {
     Ok(Tensor::from_slice(data, (rows, cols), &device())?)
 }
 
+#[cfg(test)]
 /// A `[rows]` tensor.
 pub(crate) fn vector(data: &[f32]) -> Result<Tensor> {
     Ok(Tensor::from_slice(data, data.len(), &device())?)
 }
 
+#[cfg(test)]
 /// A `[rows, 1]` tensor of indices.
 pub(crate) fn indices(data: &[u32]) -> Result<Tensor> {
     Ok(Tensor::from_slice(data, (data.len(), 1), &device())?)
@@ -67,13 +76,15 @@ pub(crate) fn to_vec(t: &Tensor) -> Result<Vec<f32>> {
     Ok(t.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?)
 }
 
+#[cfg(test)]
 pub(crate) fn scalar(t: &Tensor) -> Result<f32> {
     Ok(t.to_dtype(DType::F32)?.to_scalar::<f32>()?)
 }
 
+#[cfg(test)]
 /// Row-wise log-softmax.
 pub(crate) fn log_softmax(t: &Tensor) -> Result<Tensor> {
-    Ok(candle_nn::ops::log_softmax(t, D::Minus1)?)
+    Ok(candle_nn::ops::log_softmax(t, candle_core::D::Minus1)?)
 }
 
 /// A fully connected tanh network; the last layer is linear.
@@ -181,6 +192,7 @@ impl Mlp {
         Ok(&self.layers)
     }
 
+    #[cfg(test)]
     pub(crate) fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let mut h = x.clone();
         let n = self.layers.len();
@@ -238,6 +250,7 @@ impl Group<'_> {
     }
 
     /// The gradient of every tensor (zero where the loss does not depend on it).
+    #[cfg(test)]
     pub(crate) fn grads(&self, store: &candle_core::backprop::GradStore) -> Result<Vec<Slot>> {
         let mut out = Vec::new();
         for net in &self.nets {
@@ -270,8 +283,8 @@ impl Group<'_> {
     }
 
     /// [`Group::set`] taking the values: they become the networks' plain numbers as they are,
-    /// and the tensors are written only when something reads them (the ICM's tensor path, not
-    /// the actor-critic's).
+    /// and the tensors are written only when something reads them (the tensor versions the
+    /// tests compare with; training reads only the plain numbers).
     pub(crate) fn set_owned(&self, values: Vec<Slot>) -> Result<()> {
         let mut it = values.into_iter();
         let mut next = || it.next().ok_or_else(|| LearnError::Checkpoint("too few tensors".into()));
@@ -451,17 +464,25 @@ pub fn policy_forward_kept(
 
 /// The forward model's squared prediction error `‖φ̂(s') − φ(s')‖²` per sample.
 pub fn icm_errors(icm: &IcmNets, b: &Batch) -> Result<Vec<f32>> {
+    icm::errors(icm, b)
+}
+
+/// [`icm_errors`] on candle tensors: the reference of the tensor-free version.
+#[cfg(test)]
+fn icm_errors_tensors(icm: &IcmNets, b: &Batch) -> Result<Vec<f32>> {
     let (phi, phi_next) = icm_features(icm, b)?;
     let pred = icm.forward.forward(&Tensor::cat(&[&phi, &one_hot(b)?], 1)?)?;
     to_vec(&pred.sub(&phi_next)?.sqr()?.sum(1)?)
 }
 
+#[cfg(test)]
 fn icm_features(icm: &IcmNets, b: &Batch) -> Result<(Tensor, Tensor)> {
     let phi = icm.encoder.forward(&matrix(b.obs, b.n, b.obs_dim)?)?;
     let phi_next = icm.encoder.forward(&matrix(b.next_obs, b.n, b.obs_dim)?)?;
     Ok((phi, phi_next))
 }
 
+#[cfg(test)]
 fn one_hot(b: &Batch) -> Result<Tensor> {
     let mut oh = vec![0.0f32; b.n * b.n_actions];
     for (i, &a) in b.actions.iter().enumerate() {
@@ -486,15 +507,29 @@ pub fn losses_kept(
     c: LossCoefs,
     kept: &[Option<&RowActs>],
 ) -> Result<LossOut> {
-    if icm.is_none() && b.n > 0 {
-        let (policy, value, entropy, ac_grads) = plain::ac_losses(actor, critic, b, c, kept)?;
-        return Ok(LossOut { policy, value, entropy, inverse: 0.0, forward: 0.0, ac_grads, icm_grads: None });
+    if b.n == 0 {
+        return Err(candle_core::Error::Msg("an update needs at least one transition".into()).into());
     }
-    losses_tensors(actor, critic, icm, b, c)
+    let Some(icm) = icm else {
+        let (policy, value, entropy, ac_grads) = plain::ac_losses(actor, critic, b, c, kept, 1.0)?;
+        return Ok(LossOut { policy, value, entropy, inverse: 0.0, forward: 0.0, ac_grads, icm_grads: None });
+    };
+    // The actor-critic loss's gradient under `λ·L_AC + L_ICM`: the sum's 1 through `λ·`.
+    let seed = 0.0 + (1.0 * c.lambda + 0.0);
+    let (policy, value, entropy, mut ac_grads) = plain::ac_losses(actor, critic, b, c, kept, seed)?;
+    if c.lambda == 0.0 {
+        // `0·L_AC` is cut out of candle's graph: no gradient reaches the actor or the critic.
+        for g in &mut ac_grads {
+            g.data.fill(0.0);
+        }
+    }
+    let (inverse, forward, icm_grads) = icm::losses(icm, b, c.beta)?;
+    Ok(LossOut { policy, value, entropy, inverse, forward, ac_grads, icm_grads: Some(icm_grads) })
 }
 
-/// `losses` on candle tensors and candle's backprop: the ICM's path, and the reference that the
-/// tensor-free path is tested against.
+/// `losses` on candle tensors and candle's backprop: the reference that the tensor-free path is
+/// tested against.
+#[cfg(test)]
 fn losses_tensors(
     actor: &Mlp,
     critic: &Mlp,
@@ -856,6 +891,123 @@ mod tests {
             group.set(&group.values().unwrap()).unwrap();
             assert_ne!(actor.generation(), before);
         }
+    }
+
+    /// The ICM's errors, losses and gradients, and the actor-critic's under the joint loss, are
+    /// the tensor version's to the bit: on the shipped cells' sizes (the ICM as configured, 32
+    /// features and 64 hidden) and small ones, batches of 1 to 80 rows (both of the product's
+    /// kernels), β inside (0, 1) and at both ends (a branch cut out), with and without kept rows.
+    #[test]
+    fn icm_losses_and_gradients_are_the_tensor_ones_to_the_bit() {
+        let mut rng = rmc_engine::rng::stream(17, "test/icm");
+        let mut unit = move || rmc_engine::rng::unit_f64(&mut rng) as f32;
+        let bits = |x: &[f32]| x.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+        let mut cases = 0;
+        for (d, na, features, hidden) in [(37, 9, 32, 64), (23, 5, 32, 64), (15, 30, 32, 64), (6, 3, 4, 8)] {
+            let mut init = rmc_engine::rng::stream(d as u64, "test/init");
+            let actor = Mlp::new(&[d, 64, 64, na], 0.01, &mut init).unwrap();
+            let critic = Mlp::new(&[d, 64, 64, 1], 1.0, &mut init).unwrap();
+            let icm = IcmNets {
+                encoder: Mlp::new(&[d, hidden, features], 1.0, &mut init).unwrap(),
+                inverse: Mlp::new(&[2 * features, hidden, na], 1.0, &mut init).unwrap(),
+                forward: Mlp::new(&[features + na, hidden, features], 1.0, &mut init).unwrap(),
+            };
+            for n in [1, 2, 3, 5, 8, 17, 40, 47, 80] {
+                let obs: Vec<f32> = (0..n * d).map(|_| 4.0 * unit() - 2.0).collect();
+                // Mostly a small change of `obs`, now and then the same row or a new one.
+                let next_obs: Vec<f32> = obs
+                    .chunks_exact(d)
+                    .flat_map(|row| {
+                        let r = unit();
+                        row.iter()
+                            .map(|&x| {
+                                if r < 0.1 {
+                                    x
+                                } else if r < 0.2 {
+                                    4.0 * unit() - 2.0
+                                } else {
+                                    x + 0.3 * unit() - 0.15
+                                }
+                            })
+                            .collect::<Vec<_>>()
+                    })
+                    .collect();
+                let mut mask_add = vec![0.0f32; n * na];
+                let mut actions = Vec::new();
+                for i in 0..n {
+                    for m in &mut mask_add[i * na + 1..(i + 1) * na] {
+                        if unit() < 0.4 {
+                            *m = crate::agent::MASKED;
+                        }
+                    }
+                    let valid: Vec<u32> =
+                        (0..na as u32).filter(|&j| mask_add[i * na + j as usize] == 0.0).collect();
+                    actions.push(valid[(unit() * valid.len() as f32) as usize % valid.len()]);
+                }
+                let advantages: Vec<f32> = (0..n).map(|_| 2.0 * unit() - 1.0).collect();
+                let returns: Vec<f32> = (0..n).map(|_| 3.0 * unit() - 1.0).collect();
+                let b = Batch {
+                    n,
+                    obs_dim: d,
+                    n_actions: na,
+                    obs: &obs,
+                    next_obs: &next_obs,
+                    actions: &actions,
+                    mask_add: &mask_add,
+                    advantages: &advantages,
+                    returns: &returns,
+                };
+                let at = format!("d {d}, na {na}, features {features}, n {n}");
+                assert_eq!(
+                    bits(&icm_errors(&icm, &b).unwrap()),
+                    bits(&icm_errors_tensors(&icm, &b).unwrap()),
+                    "errors, {at}"
+                );
+                // The acting forward's rows for the first half of the batch, acted on in twos.
+                let mut kept = Vec::new();
+                for at in (0..n / 2).step_by(2) {
+                    let size = 2.min(n / 2 - at);
+                    let (.., rows) = policy_forward_kept(
+                        &actor,
+                        &critic,
+                        &obs[at * d..(at + size) * d],
+                        size,
+                        &mask_add[at * na..(at + size) * na],
+                    )
+                    .unwrap();
+                    kept.extend(rows);
+                }
+                let kept: Vec<Option<&RowActs>> = (0..n).map(|i| kept.get(i)).collect();
+                for (beta, lambda, ent_coef, vf_coef) in [
+                    (0.2, 0.1, 0.01, 0.5),
+                    (0.0, 1.0, 0.01, 0.5),
+                    (1.0, 0.1, 0.0, 0.5),
+                    (0.5, 2.0, 0.05, 0.0),
+                ] {
+                    let c = LossCoefs { ent_coef, vf_coef, lambda, beta };
+                    let want = losses_tensors(&actor, &critic, Some(&icm), &b, c).unwrap();
+                    for (what, rows) in [("no rows kept", &[][..]), ("half the rows kept", &kept[..])] {
+                        let got = losses_kept(&actor, &critic, Some(&icm), &b, c, rows).unwrap();
+                        let at = format!("{at}, β {beta}, λ {lambda}, ent {ent_coef}, vf {vf_coef}, {what}");
+                        assert_eq!(
+                            bits(&[got.policy, got.value, got.entropy, got.inverse, got.forward]),
+                            bits(&[want.policy, want.value, want.entropy, want.inverse, want.forward]),
+                            "losses, {at}"
+                        );
+                        let (g_icm, w_icm) =
+                            (got.icm_grads.unwrap(), want.icm_grads.as_ref().unwrap().clone());
+                        assert_eq!((got.ac_grads.len(), g_icm.len()), (want.ac_grads.len(), w_icm.len()));
+                        let pairs = got.ac_grads.iter().zip(&want.ac_grads).chain(g_icm.iter().zip(&w_icm));
+                        for (k, (g, w)) in pairs.enumerate() {
+                            assert_eq!(g.is_weight, w.is_weight);
+                            assert_eq!(bits(&g.data), bits(&w.data), "gradient {k}, {at}");
+                        }
+                        cases += 1;
+                    }
+                }
+            }
+        }
+        assert_eq!(cases, 4 * 9 * 4 * 2);
     }
 
     #[test]

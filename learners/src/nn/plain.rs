@@ -303,6 +303,68 @@ pub(super) fn log_softmax_rows(x: &mut [f32], cols: usize) {
     }
 }
 
+/// A row-wise log-softmax kept for its backward: `candle_nn::ops::log_softmax` as
+/// [`log_softmax_rows`] computes it, `lp = d − ln(Σ exp(d))` with `d = x − max`.
+pub(super) struct LogSoftmax {
+    cols: usize,
+    maxes: Vec<f32>,
+    /// `exp(d)`.
+    e: Vec<f32>,
+    /// Per row `Σ exp(d)`.
+    s: Vec<f32>,
+    /// The log-probabilities.
+    pub(super) lp: Vec<f32>,
+}
+
+impl LogSoftmax {
+    pub(super) fn new(x: &[f32], cols: usize) -> LogSoftmax {
+        let m = x.len() / cols.max(1);
+        let (mut maxes, mut s) = (Vec::with_capacity(m), Vec::with_capacity(m));
+        let mut e = vec![0.0f32; m * cols];
+        let mut lp = vec![0.0f32; m * cols];
+        for (i, row) in x.chunks_exact(cols.max(1)).enumerate() {
+            let mut max = row[0];
+            for &v in &row[1..] {
+                if max < v {
+                    max = v;
+                }
+            }
+            maxes.push(max);
+            let r = i * cols..(i + 1) * cols;
+            for ((l, ev), &v) in lp[r.clone()].iter_mut().zip(&mut e[r.clone()]).zip(row) {
+                *l = v - max;
+                *ev = l.exp();
+            }
+            s.push(sum(&e[r.clone()]));
+            let ln = s[i].ln();
+            for l in &mut lp[r] {
+                *l -= ln;
+            }
+        }
+        LogSoftmax { cols, maxes, e, s, lp }
+    }
+
+    /// The gradient at the input `x` from the gradient at `lp`, as candle's backprop gives it:
+    /// through `d − ln(s)` (`d`'s share first, then the log's, through the sum and the exp),
+    /// then through `x − max` (the first maximum's share added where `x` equals the maximum).
+    pub(super) fn backward(&self, x: &[f32], g_lp: &[f32]) -> Vec<f32> {
+        let na = self.cols;
+        let mut g_x = vec![0.0f32; x.len()];
+        for (i, (&s_i, &max)) in self.s.iter().zip(&self.maxes).enumerate() {
+            let r = i * na..(i + 1) * na;
+            let g_ls = 0.0 + sum(&g_lp[r.clone()].iter().map(|g| 0.0 - g).collect::<Vec<_>>());
+            let g_s = 0.0 + g_ls / s_i;
+            let g_diff: Vec<f32> = r.clone().map(|k| (0.0 + g_lp[k]) + (0.0 + g_s) * self.e[k]).collect();
+            let g_max = 0.0 + sum(&g_diff.iter().map(|g| 0.0 - g).collect::<Vec<_>>());
+            for (j, k) in r.enumerate() {
+                let hit = if max == x[k] { 1.0f32 } else { 0.0 };
+                g_x[k] = (0.0 + g_diff[j]) + hit * g_max;
+            }
+        }
+        g_x
+    }
+}
+
 /// A network's layers copied out of their tensors.
 pub(super) fn layers(net: &[(candle_core::Var, candle_core::Var)]) -> Result<Vec<Layer>> {
     net.iter()
@@ -322,7 +384,7 @@ pub(super) fn layers(net: &[(candle_core::Var, candle_core::Var)]) -> Result<Vec
 /// it on (the same input, the same kernel: the same numbers). The other rows are computed on
 /// that kernel, with rows of zeros added or in groups where their count alone would choose
 /// another.
-fn forward_trace(
+pub(super) fn forward_trace(
     ls: &[Layer],
     x: &[f32],
     m: usize,
@@ -416,12 +478,19 @@ fn rows_on(
 }
 
 /// The backward pass through the layers, from `g` (the loss's gradient at the last layer's
-/// output, `[m × out]`), as candle's backprop does it; returns `[W, b]` per layer, in order.
+/// output, `[m × out]`), as candle's backprop does it; returns `[W, b]` per layer, in order,
+/// and with `input` the gradient at the first layer's input (`0 + g·W`, `[m × in]`).
 ///
 /// Per layer (`u = a·Wᵀ + b`, `a' = tanh(u)`): the bias gradient is `Σ_rows g` (rows in order);
 /// the product's gradients are `aᵀ·g` (then transposed into `W`'s shape) and `g·W`; through the
 /// tanh `0 − g·(a'² − 1)`.
-fn backward(ls: &[Layer], acts: &[Vec<f32>], mut g: Vec<f32>, m: usize) -> Result<Vec<Slot>> {
+pub(super) fn backward(
+    ls: &[Layer],
+    acts: &[Vec<f32>],
+    mut g: Vec<f32>,
+    m: usize,
+    input: bool,
+) -> Result<(Vec<Slot>, Option<Vec<f32>>)> {
     let mut out = vec![Vec::new(); 2 * ls.len()];
     // Reused from layer to layer: `(Wᵀ)`'s gradient and the gradient at the layer's input.
     let (mut gwt, mut ga) = (Vec::new(), Vec::new());
@@ -449,13 +518,32 @@ fn backward(ls: &[Layer], acts: &[Vec<f32>], mut g: Vec<f32>, m: usize) -> Resul
                 *x = 0.0 - *x * (a * a - 1.0);
             }
             std::mem::swap(&mut g, &mut ga);
+        } else if input {
+            matmul(&mut ga, &g, rows(m, n), f32s(&w.rows)?, rows(n, k), (m, k, n))?;
+            // Added to the input's zero gradient: a −0 becomes +0.
+            for x in &mut ga {
+                *x += 0.0;
+            }
         }
     }
-    Ok(out.into_iter().enumerate().map(|(i, data)| Slot { data, is_weight: i % 2 == 0 }).collect())
+    let slots = out.into_iter().enumerate().map(|(i, data)| Slot { data, is_weight: i % 2 == 0 });
+    Ok((slots.collect(), input.then_some(ga)))
+}
+
+/// The gradients of a network the loss does not depend on: zeros, as `Group::grads` gives them.
+pub(super) fn zero_grads(ls: &[Layer]) -> Vec<Slot> {
+    ls.iter()
+        .flat_map(|(_, bias, n_in, n_out)| {
+            [
+                Slot { data: vec![0.0; n_in * n_out], is_weight: true },
+                Slot { data: vec![0.0; bias.len()], is_weight: false },
+            ]
+        })
+        .collect()
 }
 
 /// `Σ xs` from left to right, from zero: candle's sum over a contiguous last dimension.
-fn sum(xs: &[f32]) -> f32 {
+pub(super) fn sum(xs: &[f32]) -> f32 {
     let mut s = 0.0f32;
     for &x in xs {
         s += x;
@@ -464,19 +552,21 @@ fn sum(xs: &[f32]) -> f32 {
 }
 
 /// candle's `mean_all`: the sum times `1/n` (an affine op, in `f32`).
-fn mean(xs: &[f32]) -> f32 {
+pub(super) fn mean(xs: &[f32]) -> f32 {
     sum(xs) * (1.0 / xs.len() as f64) as f32 + 0.0
 }
 
 /// The actor-critic loss `−(A · log π(a|s)).mean() − ent_coef · H + vf_coef · (R − V)²` and its
-/// gradients, without ICM: `losses` with `icm: None`, number for number. `kept` holds, per row
-/// (or none), the acting forward's outputs for that row's observation.
+/// gradients, the loss's own gradient being `seed` (1 alone, `λ` under the ICM's joint loss),
+/// as `losses` gives them, number for number. `kept` holds, per row (or none), the acting
+/// forward's outputs for that row's observation.
 pub(super) fn ac_losses(
     actor: &Mlp,
     critic: &Mlp,
     b: &Batch,
     c: LossCoefs,
     kept: &[Option<&RowActs>],
+    seed: f32,
 ) -> Result<(f32, f32, f32, Vec<Slot>)> {
     let (m, na) = (b.n, b.n_actions);
     let inv_m = (1.0 / m as f64) as f32;
@@ -491,35 +581,13 @@ pub(super) fn ac_losses(
     };
     let (a_acts, out) = forward_trace(&al, x, m, &of(0, a_generation))?;
     let logits: Vec<f32> = out.iter().zip(b.mask_add).map(|(o, k)| o + k).collect();
-    let mut maxes = Vec::with_capacity(m);
-    let mut diff = vec![0.0f32; m * na];
-    let mut e = vec![0.0f32; m * na];
-    let mut s = vec![0.0f32; m];
-    let mut lp = vec![0.0f32; m * na];
-    for (i, row) in logits.chunks_exact(na).enumerate() {
-        let mut max = row[0];
-        for &v in &row[1..] {
-            if max < v {
-                max = v;
-            }
-        }
-        maxes.push(max);
-        let r = i * na..(i + 1) * na;
-        for ((d, ev), &v) in diff[r.clone()].iter_mut().zip(&mut e[r.clone()]).zip(row) {
-            *d = v - max;
-            *ev = d.exp();
-        }
-        s[i] = sum(&e[r.clone()]);
-        let ln = s[i].ln();
-        for (l, &d) in lp[r.clone()].iter_mut().zip(&diff[r]) {
-            *l = d - ln;
-        }
-    }
+    let ls = LogSoftmax::new(&logits, na);
+    let lp = &ls.lp;
     let acts_of = |i: usize| i * na + b.actions[i] as usize;
     let pa: Vec<f32> = (0..m).map(|i| lp[acts_of(i)] * b.advantages[i]).collect();
     let policy = -mean(&pa);
     let e2: Vec<f32> = lp.iter().map(|v| v.exp()).collect();
-    let p: Vec<f32> = e2.iter().zip(&lp).map(|(a, l)| a * l).collect();
+    let p: Vec<f32> = e2.iter().zip(lp).map(|(a, l)| a * l).collect();
     let rowsum: Vec<f32> = p.chunks_exact(na).map(sum).collect();
     let entropy = -mean(&rowsum);
 
@@ -531,15 +599,18 @@ pub(super) fn ac_losses(
 
     // Backward. A coefficient of 0 cuts its branch out of candle's graph: no gradient at all.
     let mut grads = Vec::new();
-    // ∂/∂policy = 1, through its neg (0 − 1) and its mean (· 1/m).
-    let g_policy_mean = -inv_m;
+    // `seed` arrives at `ac = (policy − ent_coef·H) + vf_coef·V` and at each of its two terms
+    // (`0 + seed`), then at `policy` (`0 + ·`) and at `ent_coef·H` (`0 − ·`).
+    let g_terms = 0.0 + seed;
+    // Through policy's neg and its mean (· 1/m).
+    let g_policy_mean = 0.0 + ((0.0 - (0.0 + g_terms)) * inv_m + 0.0);
     let mut g_lp = vec![0.0f32; m * na];
     if c.ent_coef != 0.0 {
-        // ∂/∂entropy = −ent_coef; through its neg and mean: ent_coef/m per row.
-        let g_entropy = 0.0 + (-c.ent_coef + 0.0);
+        // ∂/∂entropy = −seed·ent_coef; through its neg and mean: seed·ent_coef/m per row.
+        let g_entropy = 0.0 + ((0.0 - g_terms) * c.ent_coef + 0.0);
         let g_rowsum = (0.0 - g_entropy) * inv_m + 0.0;
         // P = exp(lp)·lp: its rhs first, then the exp.
-        for ((g, &a), &l) in g_lp.iter_mut().zip(&e2).zip(&lp) {
+        for ((g, &a), &l) in g_lp.iter_mut().zip(&e2).zip(lp) {
             let g_e2 = 0.0 + g_rowsum * l;
             *g = (0.0 + g_rowsum * a) + g_e2 * a;
         }
@@ -547,31 +618,14 @@ pub(super) fn ac_losses(
     for (i, &adv) in b.advantages[..m].iter().enumerate() {
         g_lp[acts_of(i)] += g_policy_mean * adv;
     }
-    // log-softmax backward: lp = diff − ln(Σ exp(diff)), diff = logits − max.
-    let mut g_logits = vec![0.0f32; m * na];
-    for (i, (&s_i, &max)) in s.iter().zip(&maxes).enumerate() {
-        let r = i * na..(i + 1) * na;
-        let g_ls = 0.0 + sum(&g_lp[r.clone()].iter().map(|g| 0.0 - g).collect::<Vec<_>>());
-        let g_s = 0.0 + g_ls / s_i;
-        let g_diff: Vec<f32> = r.clone().map(|k| (0.0 + g_lp[k]) + (0.0 + g_s) * e[k]).collect();
-        let g_max = 0.0 + sum(&g_diff.iter().map(|g| 0.0 - g).collect::<Vec<_>>());
-        for (j, k) in r.enumerate() {
-            let hit = if max == logits[k] { 1.0f32 } else { 0.0 };
-            g_logits[k] = (0.0 + g_diff[j]) + hit * g_max;
-        }
-    }
-    grads.extend(backward(&al, &a_acts, g_logits, m)?);
+    let g_logits = ls.backward(&logits, &g_lp);
+    grads.extend(backward(&al, &a_acts, g_logits, m, false)?.0);
     if c.vf_coef != 0.0 {
-        let g_sq = (0.0 + (c.vf_coef + 0.0)) * inv_m + 0.0;
+        let g_sq = 0.0 + ((0.0 + (g_terms * c.vf_coef + 0.0)) * inv_m + 0.0);
         let g_value: Vec<f32> = dv.iter().map(|d| 0.0 + (d * g_sq * 2.0 + 0.0)).collect();
-        grads.extend(backward(&cl, &c_acts, g_value, m)?);
+        grads.extend(backward(&cl, &c_acts, g_value, m, false)?.0);
     } else {
-        grads.extend(cl.iter().flat_map(|(_, bias, n_in, n_out)| {
-            [
-                Slot { data: vec![0.0; n_in * n_out], is_weight: true },
-                Slot { data: vec![0.0; bias.len()], is_weight: false },
-            ]
-        }));
+        grads.extend(zero_grads(&cl));
     }
     Ok((policy, value_loss, entropy, grads))
 }

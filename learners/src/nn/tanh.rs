@@ -5,11 +5,11 @@
 //!
 //! Why: the hidden layers' `tanh` was about 40 % of a training step, nearly all of it the call
 //! through the dynamic linker's table into libm and the branches of its entry; this one is
-//! inlined into the layer's loop. And the tensor-free path (acting, and the actor-critic
-//! update) no longer depends on the platform's libm: newer glibc releases have a correctly
-//! rounded `tanhf`, which rounds some inputs differently, and other platforms have their own.
-//! The ICM's loss still runs on candle's tensors, whose `tanh` is libm's: on such a platform a
-//! config with an ICM would act with these bits and update with libm's.
+//! inlined into the layer's loop. And training (acting, the actor-critic update and the ICM's,
+//! all on plain numbers) no longer depends on the platform's libm: newer glibc releases have a
+//! correctly rounded `tanhf`, which rounds some inputs differently, and other platforms have
+//! their own. Only the tensor versions the tests compare with call libm's (candle's `tanh`),
+//! which is why those tests expect glibc up to 2.40.
 //!
 //! Rust never contracts `a * b + c` into a fused multiply-add, so each operation below rounds
 //! exactly as the C code's does when compiled without contraction (as glibc's generic `f32`
