@@ -12,13 +12,15 @@
 //! kept) and `greedy-whole` (the whole cell for every candidate); every `greedy` is measured
 //! against rmc's `greedy`. `check` counts every difference in outcome, makespan, events, decisions or
 //! parts out between this model and rmc's engine on the same scenario, policy and seed, and
-//! exits 1 if there is one.
+//! exits 1 if there is one; it runs `scenarios/`, this crate's `cells/` and the files given,
+//! and prints per file how often `greedy`'s buffer-hop and later-robot rules decided.
 
 mod model;
 mod policy;
 mod tables;
 
 use std::path::{Path, PathBuf};
+use std::sync::atomic::Ordering::Relaxed;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -74,7 +76,7 @@ fn real_main() -> Result<bool> {
             let [file] = files.as_slice() else { bail!("run takes one scenario file") };
             let sc = load(file, target)?;
             let t = Arc::new(Tables::new(Arc::clone(&sc))?);
-            let ours = model::episode(&t, policy_of(&t, &policy)?, seed)?;
+            let ours = model::episode(&t, policy_of(&policy)?, seed)?;
             let theirs = rmc_episode(&sc, &policy, seed)?;
             println!("nexosim {ours:?}\nrmc     {theirs:?}");
             Ok(ours == theirs)
@@ -92,13 +94,8 @@ fn load(file: &Path, target: Option<u64>) -> Result<Arc<Scenario>> {
     }))
 }
 
-fn policy_of(t: &Tables, name: &str) -> Result<Policy> {
-    let p = Policy::from_name(name)
-        .with_context(|| format!("unknown policy {name} ({})", policy::NAMES.join(", ")))?;
-    if p.is_greedy() && t.has_hops {
-        bail!("greedy on a cell with buffer-to-buffer links is not modelled by this peer");
-    }
-    Ok(p)
+fn policy_of(name: &str) -> Result<Policy> {
+    Policy::from_name(name).with_context(|| format!("unknown policy {name} ({})", policy::NAMES.join(", ")))
 }
 
 /// rmc's baseline that decides as this model's `policy` does.
@@ -122,29 +119,36 @@ fn rmc_episode(sc: &Arc<Scenario>, policy: &str, seed: u64) -> Result<End> {
     })
 }
 
-/// The shipped scenarios (where this model covers them) and `extra`, under every policy of
-/// this model, seeds 1..=`seeds`, at their own targets and at target 2: per file, 2 targets
-/// × 4 policies × `seeds` episodes.
-fn check(extra: &[PathBuf], seeds: u64) -> Result<bool> {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let mut files: Vec<PathBuf> =
-        std::fs::read_dir(root.join("scenarios"))?.map(|e| e.map(|e| e.path())).collect::<Result<_, _>>()?;
+/// The scenarios of `dir`, sorted.
+fn ron_files(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("reading {}", dir.display()))?
+        .map(|e| e.map(|e| e.path()))
+        .collect::<Result<_, _>>()?;
     files.retain(|p| p.extension().is_some_and(|x| x == "ron"));
     files.sort();
+    Ok(files)
+}
+
+/// The shipped scenarios, this crate's own cells (`cells/`: buffers linked both ways, where
+/// `greedy`'s buffer-hop and later-robot rules decide) and `extra`, under every policy of
+/// this model, seeds 1..=`seeds`, at their own targets and at target 2: per file, 2 targets
+/// × 4 policies × `seeds` episodes. Prints per file what `greedy`'s rules decided.
+fn check(extra: &[PathBuf], seeds: u64) -> Result<bool> {
+    let manifest = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut files = ron_files(&manifest.join("../../scenarios"))?;
+    files.extend(ron_files(&manifest.join("cells"))?);
     files.extend(extra.iter().cloned());
     let (mut cases, mut bad) = (0, 0);
+    policy::COUNTING.store(true, Relaxed);
     for file in &files {
         let before = cases;
         for target in [None, Some(2)] {
             let sc = load(file, target)?;
             let t = Arc::new(Tables::new(Arc::clone(&sc))?);
             for name in policy::NAMES {
-                if let Err(e) = policy_of(&t, name) {
-                    println!("skipped {} {name}: {e:#}", file.display());
-                    continue;
-                }
                 for seed in 1..=seeds {
-                    let ours = model::episode(&t, policy_of(&t, name)?, seed)?;
+                    let ours = model::episode(&t, policy_of(name)?, seed)?;
                     let theirs = rmc_episode(&sc, name, seed)?;
                     cases += 1;
                     if ours != theirs {
@@ -155,7 +159,14 @@ fn check(extra: &[PathBuf], seeds: u64) -> Result<bool> {
                 }
             }
         }
-        println!("{}: {} episodes", file.display(), cases - before);
+        // What greedy's rules decided on this file, summed over its three variants (which
+        // take the same decisions).
+        let counts: Vec<String> = policy::COUNTS
+            .iter()
+            .zip(policy::COUNT_NAMES)
+            .map(|(n, name)| format!("{name} {}", n.swap(0, Relaxed)))
+            .collect();
+        println!("{}: {} episodes; greedy: {}", file.display(), cases - before, counts.join(", "));
     }
     println!("{cases} episodes compared, {bad} different");
     Ok(bad == 0 && cases > 0)
@@ -181,7 +192,7 @@ fn bench(file: &Path, policy: &str, episodes: u64, rounds: usize, target: Option
         per_episode = events / episodes;
         let (start, mut nexo_events, mut running) = (Instant::now(), 0, Duration::ZERO);
         for seed in 1..=episodes {
-            let (end, _, run) = model::timed_episode(&t, policy_of(&t, policy)?, seed)?;
+            let (end, _, run) = model::timed_episode(&t, policy_of(policy)?, seed)?;
             nexo_events += end.events;
             running += run;
         }

@@ -193,6 +193,8 @@ pub struct Wp {
     /// Since when it has waited where it is.
     pub ready: u64,
     pub reserved: bool,
+    /// The station it was last moved from (`None` until it is first placed).
+    pub came_from: Option<usize>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -226,6 +228,9 @@ pub struct Candidate {
     pub wp: Option<u32>,
     pub ready: u64,
     pub step: u32,
+    /// The station the workpiece was last moved from to reach the move's `from` (`None` for
+    /// one still at its source): a buffer hop back there is a return.
+    pub came_from: Option<usize>,
 }
 
 /// The cell's state, its decision rounds and its policy.
@@ -509,6 +514,7 @@ impl Cell {
                         self.reserved_in[b] -= 1;
                         self.occ[b] += 1;
                         self.wps[w as usize].reserved = false;
+                        self.wps[w as usize].came_from = Some(t.acts[r][task.act].from);
                         self.machines[b] =
                             MachineState { wp: Some(w), phase: Phase::Busy, started: self.now };
                         self.end_seq[b] = self.next_seq();
@@ -521,6 +527,7 @@ impl Cell {
                         let wp = &mut self.wps[w as usize];
                         wp.reserved = false;
                         wp.ready = self.now;
+                        wp.came_from = Some(t.acts[r][task.act].from);
                         self.items[b].push_back(w);
                         self.mark_station(b);
                     }
@@ -556,12 +563,12 @@ impl Cell {
         if t.bounded[b] && self.occ[b] + self.reserved_in[b] >= t.cap[b] {
             return None;
         }
-        let (wp, step, ready) = match t.kind[a] {
+        let (wp, step, ready, came_from) = match t.kind[a] {
             StationKind::Source => {
                 if t.source[ty] != a || self.released[ty] <= self.taken[ty] {
                     return None;
                 }
-                (None, 0, t.interval[ty].map_or(0, |iv| iv * self.taken[ty]))
+                (None, 0, t.interval[ty].map_or(0, |iv| iv * self.taken[ty]), None)
             }
             StationKind::Machine => {
                 let m = &self.machines[a];
@@ -570,7 +577,7 @@ impl Cell {
                 if wp.ty != ty || m.phase != Phase::Blocked || wp.reserved {
                     return None;
                 }
-                (Some(w), wp.step, wp.ready)
+                (Some(w), wp.step, wp.ready, wp.came_from)
             }
             StationKind::Buffer => {
                 let w = *self.items[a].iter().find(|&&w| {
@@ -578,7 +585,7 @@ impl Cell {
                     wp.ty == ty && !wp.reserved
                 })?;
                 let wp = &self.wps[w as usize];
-                (Some(w), wp.step, wp.ready)
+                (Some(w), wp.step, wp.ready, wp.came_from)
             }
             StationKind::Sink => return None,
         };
@@ -589,7 +596,7 @@ impl Cell {
             StationKind::Sink => b == t.sink[ty] && step as usize >= route.len(),
             StationKind::Source => false,
         };
-        ok.then_some(Candidate { action: i, wp, ready, step })
+        ok.then_some(Candidate { action: i, wp, ready, step, came_from })
     }
 
     pub fn any_feasible(&self, r: usize) -> bool {
@@ -612,7 +619,8 @@ impl Cell {
             None => {
                 let k = self.taken[ty];
                 self.taken[ty] += 1;
-                let wp = Wp { ty, step: 0, ready: t.interval[ty].map_or(0, |iv| iv * k), reserved: false };
+                let ready = t.interval[ty].map_or(0, |iv| iv * k);
+                let wp = Wp { ty, step: 0, ready, reserved: false, came_from: None };
                 match self.free_wps.pop() {
                     Some(w) => {
                         self.wps[w as usize] = wp;
@@ -640,14 +648,7 @@ impl Cell {
     }
 
     /// Every workpiece in the cell, as the engine's `Sim::cell_workpieces` lists them (the
-    /// order matters to the safety check's FIFO rule).
-    pub fn cell_workpieces(&self) -> Vec<CellWp> {
-        let mut out = Vec::new();
-        self.cell_workpieces_into(&mut out);
-        out
-    }
-
-    /// [`Cell::cell_workpieces`] into `out` (cleared first), to reuse its buffer.
+    /// order matters to the safety check's FIFO rule), into `out` (cleared first).
     pub fn cell_workpieces_into(&self, out: &mut Vec<CellWp>) {
         let t = &self.t;
         out.clear();

@@ -53,9 +53,12 @@ pub struct Tables {
     pub random: Vec<bool>,
     pub limit_time: u64,
     pub limit_decisions: u64,
-    /// Whether some link joins two buffers (the `greedy` of this peer does not model the
-    /// engine's buffer-hop rules, so it refuses such cells).
-    pub has_hops: bool,
+    /// Link distances for `greedy`'s buffer-hop rules, in cells with buffer-to-buffer links
+    /// (empty in others): `hops[ty][step][s]`, the number of links (allowed for type `ty`
+    /// and served by a robot) from station `s` to a machine of route step `step`, or to the
+    /// type's sink for the step after the last, passing through buffers only; `u32::MAX`
+    /// where none leads there.
+    pub hops: Vec<Vec<Vec<u32>>>,
     /// Per station, its part of the cell (`rmc_engine::policy::cell_parts`: `u32::MAX` for
     /// sources and sinks), and how many parts there are (what the parted `greedy` splits
     /// the cell's workpieces by).
@@ -116,6 +119,14 @@ impl Tables {
             bail!("robot {}: a pick or place of 0 ticks is not modelled by this peer", sc.robot(*r).name);
         }
         let has_hops = acts.iter().flatten().any(|a| a.hop);
+        let route: Vec<Vec<Vec<usize>>> = type_ids
+            .iter()
+            .map(|&t| {
+                sc.wp_type(t).route.iter().map(|alts| alts.iter().map(|m| m.index()).collect()).collect()
+            })
+            .collect();
+        let sink: Vec<usize> = type_ids.iter().map(|&t| sc.wp_type(t).sink.index()).collect();
+        let hops = if has_hops { link_distances(&kind, &acts, &route, &sink) } else { Vec::new() };
         let part = cell_parts(&sc);
         let parts = part.iter().filter(|&&p| p != u32::MAX).max().map_or(0, |&p| p as usize + 1);
         Ok(Tables {
@@ -130,20 +141,15 @@ impl Tables {
             pick,
             place,
             source: type_ids.iter().map(|&t| sc.wp_type(t).source.index()).collect(),
-            sink: type_ids.iter().map(|&t| sc.wp_type(t).sink.index()).collect(),
-            route: type_ids
-                .iter()
-                .map(|&t| {
-                    sc.wp_type(t).route.iter().map(|alts| alts.iter().map(|m| m.index()).collect()).collect()
-                })
-                .collect(),
+            sink,
+            route,
             quantity: type_ids.iter().map(|&t| sc.wp_type(t).quantity).collect(),
             interval: type_ids.iter().map(|&t| sc.wp_type(t).interval).collect(),
             random: process.iter().map(|row| row.iter().flatten().any(|d| d.is_random())).collect(),
             process,
             limit_time: sc.limits().time,
             limit_decisions: sc.limits().decisions,
-            has_hops,
+            hops,
             part,
             parts,
             kind,
@@ -156,9 +162,65 @@ impl Tables {
         })
     }
 
+    /// Whether action `i` of robot `r`, a buffer hop of a workpiece at route step `step`,
+    /// brings it strictly closer (in links) to its next step.
+    #[inline]
+    pub fn shortens(&self, r: usize, i: usize, step: u32) -> bool {
+        let act = self.acts[r][i];
+        let hops = &self.hops[act.ty][step as usize];
+        hops[act.to] < hops[act.from]
+    }
+
     /// Empty travel of robot `r` from station `s` to the start of its action `i`.
     #[inline]
     pub fn empty(&self, r: usize, s: usize, i: usize) -> u64 {
         self.empty[r][s * self.acts[r].len() + i]
     }
+}
+
+/// [`Tables::hops`]: per type and route step (the last being the sink), a breadth-first search
+/// backwards from the step's machines (or the sink) over the robots' moves of the type (each
+/// move is a link allowed for the type and served by a robot, and every such link is some
+/// robot's move), continued through buffers only.
+fn link_distances(
+    kind: &[StationKind],
+    acts: &[Vec<Act>],
+    route: &[Vec<Vec<usize>>],
+    sink: &[usize],
+) -> Vec<Vec<Vec<u32>>> {
+    let n = kind.len();
+    let mut into: Vec<Vec<(usize, usize)>> = vec![Vec::new(); n];
+    for a in acts.iter().flatten() {
+        into[a.to].push((a.from, a.ty));
+    }
+    let mut queue = std::collections::VecDeque::new();
+    (0..route.len())
+        .map(|ty| {
+            (0..=route[ty].len())
+                .map(|step| {
+                    let mut hops = vec![u32::MAX; n];
+                    queue.clear();
+                    match route[ty].get(step) {
+                        Some(alts) => queue.extend(alts.iter().copied()),
+                        None => queue.push_back(sink[ty]),
+                    }
+                    for &s in &queue {
+                        hops[s] = 0;
+                    }
+                    while let Some(s) = queue.pop_front() {
+                        for &(a, t) in &into[s] {
+                            if t != ty || hops[a] != u32::MAX {
+                                continue;
+                            }
+                            hops[a] = hops[s] + 1;
+                            if kind[a] == StationKind::Buffer {
+                                queue.push_back(a);
+                            }
+                        }
+                    }
+                    hops
+                })
+                .collect()
+        })
+        .collect()
 }
