@@ -4,7 +4,7 @@
 //! ```text
 //! rmc-nexosim check [CELL.ron ...] [--seeds 5]   # the shipped cells and any given, every policy
 //! rmc-nexosim bench CELL.ron --policy fifo --episodes 200 --rounds 7 [--target N]
-//! rmc-nexosim run CELL.ron --policy greedy --seed 1 [--target N]
+//! rmc-nexosim run CELL.ron --policy greedy --seed 1 [--target N] [--decisions]
 //! ```
 //!
 //! The policies are `fifo`, `greedy` (the safety test part by part of the cell, each part's
@@ -25,8 +25,8 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context as _, Result};
-use rmc_engine::policy::{run, Baseline};
-use rmc_engine::{Scenario, Sim, SimConfig};
+use rmc_engine::policy::{run, Baseline, Controller};
+use rmc_engine::{Action, DecisionPoint, Scenario, Sim, SimConfig};
 
 use crate::model::End;
 use crate::policy::Policy;
@@ -61,6 +61,7 @@ fn real_main() -> Result<bool> {
             "--episodes" => episodes = value("--episodes")?.parse().context("--episodes")?,
             "--rounds" => rounds = value("--rounds")?.parse().context("--rounds")?,
             "--target" => target = Some(value("--target")?.parse().context("--target")?),
+            "--decisions" => policy::DECISIONS.store(true, Relaxed),
             f if !f.starts_with("--") => files.push(PathBuf::from(f)),
             other => bail!("unknown option {other}"),
         }
@@ -108,7 +109,8 @@ fn rmc_baseline(policy: &str) -> Result<Baseline> {
 fn rmc_episode(sc: &Arc<Scenario>, policy: &str, seed: u64) -> Result<End> {
     let baseline = rmc_baseline(policy)?;
     let mut sim = Sim::new(Arc::clone(sc), SimConfig { trace: false, reward: None });
-    run(&mut sim, seed, baseline.controller().as_mut()).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut ctl = Printed(baseline.controller());
+    run(&mut sim, seed, &mut ctl).map_err(|e| anyhow::anyhow!("{e}"))?;
     let m = sim.metrics();
     Ok(End {
         outcome: serde_json::to_value(m.outcome)?.as_str().unwrap_or_default().to_string(),
@@ -128,6 +130,36 @@ fn ron_files(dir: &Path) -> Result<Vec<PathBuf>> {
     files.retain(|p| p.extension().is_some_and(|x| x == "ron"));
     files.sort();
     Ok(files)
+}
+
+/// rmc's controller, printing each decision as the `Cell` prints its own with `--decisions`.
+struct Printed(Box<dyn Controller + Send>);
+
+impl Controller for Printed {
+    fn begin(&mut self, sim: &Sim, seed: u64) {
+        self.0.begin(sim, seed);
+    }
+
+    fn decide(&mut self, sim: &Sim, point: &DecisionPoint) -> Action {
+        let a = self.0.decide(sim, point);
+        if policy::DECISIONS.load(Relaxed) {
+            let choice = match a {
+                Action::Wait => "wait".to_string(),
+                Action::Move(i) => format!("move {i}"),
+            };
+            let (now, r, w) = (sim.now(), point.robot.index(), point.wait_allowed);
+            eprintln!("rmc     {now} robot {r} wait_allowed {w}: {choice}");
+        }
+        a
+    }
+
+    fn end(&mut self, sim: &Sim) {
+        self.0.end(sim);
+    }
+
+    fn failure(&self) -> Option<String> {
+        self.0.failure()
+    }
 }
 
 /// The shipped scenarios, this crate's own cells (`cells/`: buffers linked both ways, where

@@ -395,6 +395,10 @@ impl Cell {
                     let mut policy = std::mem::take(&mut self.policy);
                     let choice = policy.decide(self, r, wait_allowed);
                     self.policy = policy;
+                    if crate::policy::DECISIONS.load(std::sync::atomic::Ordering::Relaxed) {
+                        let choice = choice.map_or("wait".to_string(), |c| format!("move {}", c.action));
+                        eprintln!("nexosim {now} robot {r} wait_allowed {wait_allowed}: {choice}");
+                    }
                     match choice {
                         Some(c) => self.start_move(r, c),
                         None => self.mark(r),

@@ -262,6 +262,9 @@ fn hop_kind(cell: &Cell, r: usize, c: &Candidate) -> Hop {
     }
 }
 
+/// Whether every decision is printed to stderr (`run --decisions`), on this model and on rmc's.
+pub static DECISIONS: AtomicBool = AtomicBool::new(false);
+
 /// Whether `greedy` counts what its rules decide ([`COUNTS`]): `check` turns it on; it costs
 /// two more decisions per decision.
 pub static COUNTING: AtomicBool = AtomicBool::new(false);
