@@ -180,7 +180,9 @@ impl<E: Copy> EventQueue<E> {
     pub fn peek_time(&self) -> Option<Tick> {
         match self.n {
             0 => self.back.peek_time(),
-            n => Some(self.front[n - 1].t),
+            // `n` is at most `FRONT`, a power of two: the mask keeps the index and drops the
+            // bounds check.
+            n => Some(self.front[(n - 1) % FRONT].t),
         }
     }
 
@@ -191,19 +193,9 @@ impl<E: Copy> EventQueue<E> {
             0 => self.back.pop().map(|e| (e.t, e.ev)),
             n => {
                 self.n = n - 1;
-                let e = self.front[n - 1];
+                let e = self.front[(n - 1) % FRONT];
                 Some((e.t, e.ev))
             }
-        }
-    }
-
-    /// Removes and returns the next event if it is at time `t`.
-    #[inline]
-    pub fn pop_at(&mut self, t: Tick) -> Option<E> {
-        if self.peek_time() == Some(t) {
-            self.pop().map(|(_, e)| e)
-        } else {
-            None
         }
     }
 
@@ -335,7 +327,7 @@ mod tests {
         q.push(5, 'c');
         q.push(3, 'd');
         q.push(0, 'e');
-        assert_eq!(q.pop_at(1), None);
+        assert_eq!(q.peek_time(), Some(0));
         let order: Vec<_> = std::iter::from_fn(|| q.pop()).collect();
         assert_eq!(order, vec![(0, 'e'), (3, 'b'), (3, 'd'), (5, 'a'), (5, 'c')]);
     }

@@ -321,9 +321,14 @@ impl Sim {
                 return self.finish(EndReason::TimeLimit);
             }
             self.accrue_time(t);
-            while let Some(ev) = self.queue.pop_at(t) {
+            // The instant's events: the first is the one peeked; after each, one look at the
+            // next (not a peek and a pop's own look).
+            while let Some((_, ev)) = self.queue.pop() {
                 self.events += 1;
                 self.apply(sc, ev);
+                if self.queue.peek_time() != Some(t) {
+                    break;
+                }
             }
             if self.types_short == 0 {
                 return self.finish(EndReason::TargetReached);
