@@ -27,7 +27,7 @@ impl Sim {
     }
 
     pub(super) fn accrue_time(&mut self, t: Tick) {
-        if self.reward_spec.per_second != 0.0 && t > self.now {
+        if self.pays_time && t > self.now {
             self.pay(self.reward_spec.per_second * (t - self.now) as f64 / 1000.0);
         }
         self.now = t;

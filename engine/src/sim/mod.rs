@@ -54,6 +54,8 @@ pub struct Sim {
     sc: Arc<Scenario>,
     hot: Hot,
     reward_spec: RewardSpec,
+    /// `reward_spec.per_second` is not 0: time passing pays (read at every instant).
+    pays_time: bool,
     seed: u64,
     n_types: usize,
 
@@ -136,6 +138,7 @@ impl Sim {
         let n_acts = acts.len();
         Sim {
             hot,
+            pays_time: reward_spec.per_second != 0.0,
             reward_spec,
             seed: 0,
             n_types,
