@@ -6,7 +6,6 @@ use super::state::{Event, MachinePhase, RobotPhase, Task, Wp, NOWHERE};
 use super::Sim;
 use crate::cell::{RobotId, StationKind};
 use crate::rng::Dist;
-use crate::scenario::Scenario;
 use crate::time::Tick;
 use crate::trace::{TraceEvent, TraceKind, WpRef};
 
@@ -38,32 +37,33 @@ impl Sim {
         WpRef { ty: wp.ty, k: wp.k }
     }
 
-    pub(super) fn apply(&mut self, sc: &Scenario, ev: Event) {
+    pub(super) fn apply(&mut self, ev: Event) {
         // Each handler takes the records it changes once, field by field, rather than through
         // `self` at every access (which would load each vector's bounds again after every store).
         let now = self.now;
         match ev {
             Event::Release(ty) => {
-                let def = sc.wp_type(ty);
+                let def = self.sc.wp_type(ty);
+                let (interval, quantity, source) = (def.interval, def.quantity, def.source);
                 let src = &mut self.sources[ty.index()];
                 let first = src.released;
-                src.released = match def.interval {
+                src.released = match interval {
                     Some(_) => first + 1,
-                    None => def.quantity,
+                    None => quantity,
                 };
                 let last = src.released;
-                if let (Some(dt), true) = (def.interval, last < def.quantity) {
+                if let (Some(dt), true) = (interval, last < quantity) {
                     self.queue.push(now.saturating_add(dt), Event::Release(ty));
                 }
                 if self.trace.events.is_some() {
                     for k in first..last {
-                        self.record(TraceKind::Release { wp: WpRef { ty, k }, station: def.source });
+                        self.record(TraceKind::Release { wp: WpRef { ty, k }, station: source });
                     }
                 }
                 // More released: the moves from the source (all its robots: a wide source's
                 // moves are not listed at it).
-                self.changed_from(def.source, ty);
-                self.mark_station(def.source);
+                self.changed_from(source, ty);
+                self.mark_station(source);
             }
             Event::Pick(r) => {
                 let st = &mut self.robots[r.index()];
@@ -127,7 +127,7 @@ impl Sim {
                         wp.came_from = a.0;
                         let m = &mut self.machines[b.index()];
                         let stream = m.rng as usize;
-                        let d = match (sc.process_time(b, wp.ty), self.rngs.get_mut(stream)) {
+                        let d = match (self.sc.process_time(b, wp.ty), self.rngs.get_mut(stream)) {
                             (Some(Dist::Fixed(t)), _) => *t,
                             (Some(dist), Some(rng)) => dist.sample(&mut self.draws[stream].with(rng)),
                             _ => 0,
@@ -160,7 +160,7 @@ impl Sim {
                     StationKind::Sink => {
                         let wp = self.wps[w as usize];
                         self.completed[wp.ty.index()] += 1;
-                        if self.completed[wp.ty.index()] == sc.wp_type(wp.ty).quantity {
+                        if self.completed[wp.ty.index()] == self.sc.wp_type(wp.ty).quantity {
                             self.types_short -= 1;
                         }
                         self.flow_sum[wp.ty.index()] += u128::from(now - self.release_time(wp.ty, wp.k));

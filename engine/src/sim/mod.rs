@@ -240,7 +240,7 @@ impl Sim {
         for r in sc.robot_ids() {
             self.mark_dirty(r);
         }
-        self.advance(&sc)
+        self.advance()
     }
 
     /// Applies the pending decision and runs to the next decision point or the episode end.
@@ -251,13 +251,10 @@ impl Sim {
             (Some(dp), None) => dp,
         };
         let r = dp.robot;
-        // One reference count for the whole step instead of one per event.
-        let sc = Arc::clone(&self.sc);
-        let robot_name = || sc.robot(r).name.clone();
         match action {
             Action::Wait => {
                 if !dp.wait_allowed {
-                    return Err(ActionError::WaitNotAllowed { robot: robot_name() });
+                    return Err(ActionError::WaitNotAllowed { robot: self.robot_name(r) });
                 }
                 self.record(TraceKind::Decide { robot: r, action: None });
                 // Asked again after the next event.
@@ -266,10 +263,10 @@ impl Sim {
             Action::Move(i) => {
                 let len = self.hot.range(r).len();
                 if i >= len {
-                    return Err(ActionError::OutOfRange { robot: robot_name(), index: i, len });
+                    return Err(ActionError::OutOfRange { robot: self.robot_name(r), index: i, len });
                 }
                 if !self.feasible[self.hot.range(r).start + i] {
-                    return Err(ActionError::Infeasible { robot: robot_name(), index: i });
+                    return Err(ActionError::Infeasible { robot: self.robot_name(r), index: i });
                 }
                 self.start_move(r, self.hot.range(r).start + i);
             }
@@ -277,17 +274,24 @@ impl Sim {
         self.decisions += 1;
         self.current = None;
         self.round_pos += 1;
-        Ok(self.advance(&sc))
+        Ok(self.advance())
+    }
+
+    /// Robot `r`'s name, for an error.
+    fn robot_name(&self, r: RobotId) -> String {
+        self.sc.robot(r).name.clone()
     }
 
     /// The event loop: finish the current decision round, then process instants until a robot
     /// must decide or the episode ends.
-    fn advance(&mut self, sc: &Scenario) -> Step {
+    fn advance(&mut self) -> Step {
+        // The scenario is read through `self.sc` field by field (no reference count per step).
+        let limits = self.sc.limits;
         loop {
             while self.round_pos < self.round.len() {
                 let r = self.round[self.round_pos];
                 if self.robots[r.index()].task().is_none() && self.refresh(r) {
-                    if self.decisions >= sc.limits.decisions {
+                    if self.decisions >= limits.decisions {
                         return self.finish(EndReason::DecisionLimit);
                     }
                     let mut wait_allowed = !self.queue.is_empty();
@@ -319,8 +323,8 @@ impl Sim {
             let Some(t) = self.queue.peek_time() else {
                 return self.finish(EndReason::Deadlock);
             };
-            if t > sc.limits.time {
-                self.accrue_time(sc.limits.time);
+            if t > limits.time {
+                self.accrue_time(limits.time);
                 return self.finish(EndReason::TimeLimit);
             }
             self.accrue_time(t);
@@ -328,7 +332,7 @@ impl Sim {
             // next (not a peek and a pop's own look).
             while let Some((_, ev)) = self.queue.pop() {
                 self.events += 1;
-                self.apply(sc, ev);
+                self.apply(ev);
                 if self.queue.peek_time() != Some(t) {
                     break;
                 }
