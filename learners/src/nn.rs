@@ -498,7 +498,7 @@ pub fn losses(actor: &Mlp, critic: &Mlp, icm: Option<&IcmNets>, b: &Batch, c: Lo
 
 /// [`losses`], with the acting forward's layer outputs for the batch's rows where it kept them
 /// (`kept[i]` for row `i`; an empty slice for none): the same numbers, without computing those
-/// rows again.
+/// rows again. A `kept` of another length than the batch's is an error.
 pub fn losses_kept(
     actor: &Mlp,
     critic: &Mlp,
@@ -509,6 +509,10 @@ pub fn losses_kept(
 ) -> Result<LossOut> {
     if b.n == 0 {
         return Err(candle_core::Error::Msg("an update needs at least one transition".into()).into());
+    }
+    if !kept.is_empty() && kept.len() != b.n {
+        let msg = format!("{} kept rows for a batch of {} (none or one per row)", kept.len(), b.n);
+        return Err(candle_core::Error::Msg(msg).into());
     }
     let Some(icm) = icm else {
         let (policy, value, entropy, ac_grads) = plain::ac_losses(actor, critic, b, c, kept, 1.0)?;
@@ -871,6 +875,10 @@ mod tests {
                 let all: Vec<Option<&RowActs>> = kept.iter().map(Some).collect();
                 let some: Vec<Option<&RowActs>> =
                     kept.iter().enumerate().map(|(i, r)| (i % 3 != 1).then_some(r)).collect();
+                // Kept rows for a part of the batch are refused, not read past their end.
+                let err =
+                    losses_kept(&actor, &critic, None, &b, c, &all[..n - 1]).err().map(|e| format!("{e:?}"));
+                assert!(err.as_deref().is_some_and(|e| e.contains("kept rows for a batch of")), "{err:?}");
                 for (what, rows) in [("every row kept", &all), ("a row in three missing", &some)] {
                     let got = losses_kept(&actor, &critic, None, &b, c, rows).unwrap();
                     let at = format!("d {d}, n {n}, {what}");
