@@ -29,7 +29,7 @@ use crate::LearnError;
 mod plain;
 mod tanh;
 
-pub use plain::RowActs;
+pub use plain::{RowActs, ShapeError, Shaped};
 pub use tanh::{tanh, tanh_slice};
 
 pub type Result<T> = std::result::Result<T, LearnError>;
@@ -424,12 +424,25 @@ pub fn policy_forward(
     mask_add: &[f32],
 ) -> Result<(Vec<f32>, Vec<f32>)> {
     let mut logp = plain::forward_rows(actor, obs, n)?;
-    for (l, &m) in logp.iter_mut().zip(mask_add) {
-        *l += m;
-    }
-    plain::log_softmax_rows(&mut logp, actor.output_size());
+    masked_log_softmax(&mut logp, mask_add, actor.output_size());
     let v = plain::forward_rows(critic, obs, n)?;
     Ok((logp, v))
+}
+
+/// [`policy_forward`]'s log-probabilities (to the bit) from an actor whose sizes are checked:
+/// nothing can fail. `obs` holds `n` rows of `actor.inputs()` numbers.
+pub fn policy_logp(actor: &Shaped, obs: &[f32], n: usize, mask_add: &[f32]) -> Vec<f32> {
+    let mut logp = actor.forward(obs, n);
+    masked_log_softmax(&mut logp, mask_add, actor.outputs());
+    logp
+}
+
+/// `logits + mask_add`, then the row-wise log-softmax, in place.
+fn masked_log_softmax(logits: &mut [f32], mask_add: &[f32], cols: usize) {
+    for (l, &m) in logits.iter_mut().zip(mask_add) {
+        *l += m;
+    }
+    plain::log_softmax_rows(logits, cols);
 }
 
 /// [`policy_forward`], keeping each row's layer outputs for the update's forward pass.
@@ -441,10 +454,7 @@ pub fn policy_forward_kept(
     mask_add: &[f32],
 ) -> Result<(Vec<f32>, Vec<f32>, Vec<RowActs>)> {
     let (mut logp, a) = plain::forward_rows_kept(actor, obs, n)?;
-    for (l, &m) in logp.iter_mut().zip(mask_add) {
-        *l += m;
-    }
-    plain::log_softmax_rows(&mut logp, actor.output_size());
+    masked_log_softmax(&mut logp, mask_add, actor.output_size());
     let (v, c) = plain::forward_rows_kept(critic, obs, n)?;
     Ok((logp, v, RowActs::rows(plain::Acts::new(a, c), n)))
 }
@@ -654,6 +664,7 @@ mod tests {
             sizes.extend(&hidden);
             let actor = Mlp::new(&[sizes.clone(), vec![na]].concat(), 0.01, &mut init).unwrap();
             let critic = Mlp::new(&[sizes, vec![1]].concat(), 1.0, &mut init).unwrap();
+            let checked = Shaped::new(&actor.params().unwrap()).unwrap();
             for n in [1, 2, 3, 4, 5, 7, 8, 16, 40, 64] {
                 let obs: Vec<f32> = (0..n * d).map(|_| 4.0 * unit() - 2.0).collect();
                 let mask: Vec<f32> = (0..n * na)
@@ -663,6 +674,9 @@ mod tests {
                 let (want_logp, want_v) = policy_forward_tensors(&actor, &critic, &obs, n, &mask);
                 let bits = |x: &[f32]| x.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
                 assert_eq!(bits(&logp), bits(&want_logp), "log-probabilities, d {d}, n {n}");
+                // The shape-checked actor a policy acts with gives the same numbers.
+                let shaped = policy_logp(&checked, &obs, n, &mask);
+                assert_eq!(bits(&shaped), bits(&want_logp), "shape-checked log-probabilities, d {d}, n {n}");
                 assert_eq!(bits(&v), bits(&want_v), "values, d {d}, n {n}");
             }
         }

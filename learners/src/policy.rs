@@ -8,9 +8,8 @@ use rand_chacha::ChaCha8Rng;
 use rmc_engine::policy::SafetyCheck;
 use rmc_engine::{Action, Controller, DecisionPoint, ObsLayout, Scenario, ScenarioErrors, Sim};
 
-use crate::agent::Agent;
 use crate::config::{AgentsMode, WaitRule};
-use crate::nn::MlpParams;
+use crate::nn::{self, MlpParams, Shaped};
 use crate::train::{
     action_lists, action_mismatch, agent_shape, observe, restrict_wait, sample, to_action, Checkpoint,
     PolicyFile, Trainer, POLICY_VERSION,
@@ -24,7 +23,8 @@ pub struct LearnedPolicy {
     mode: AgentsMode,
     wait: WaitRule,
     check: SafetyCheck,
-    agents: Vec<Agent>,
+    /// Each agent's actor, its sizes checked against the cell: acting cannot fail.
+    actors: Vec<Shaped>,
     layout: ObsLayout,
     obs: Vec<f32>,
     mask: Vec<f32>,
@@ -65,30 +65,31 @@ impl LearnedPolicy {
             };
             return Err(refuse(why));
         }
-        let agents = file.agents.iter().map(Agent::from_state).collect::<Result<Vec<_>, _>>()?;
         let expected = match file.mode {
             AgentsMode::Distributed => scenario.robots().len(),
             AgentsMode::Central => 1,
         };
-        if agents.len() != expected {
+        if file.agents.len() != expected {
             return Err(LearnError::Checkpoint(format!(
                 "the policy has {} agents; \"{}\" needs {expected}",
-                agents.len(),
+                file.agents.len(),
                 scenario.name()
             )));
         }
         let (obs_dim, n_actions) = agent_shape(scenario, &layout, file.mode);
+        let mut actors = Vec::with_capacity(file.agents.len());
         for (i, (s, &n)) in file.agents.iter().zip(&n_actions).enumerate() {
-            let nets = [("actor", &s.actor, n), ("critic", &s.critic, 1)];
-            if let Some(why) = nets.iter().find_map(|&(name, p, out)| misshaped(name, p, obs_dim, out)) {
-                return Err(LearnError::Checkpoint(format!("agent {i}'s {why}")));
-            }
+            let refuse = |why: String| LearnError::Checkpoint(format!("agent {i}'s {why}"));
+            let actor = shaped("actor", &s.actor, obs_dim, n).map_err(refuse)?;
+            // The critic does not act; a policy whose critic does not fit is refused all the same.
+            shaped("critic", &s.critic, obs_dim, 1).map_err(refuse)?;
+            actors.push(actor);
         }
         Ok(LearnedPolicy {
             mode: file.mode,
             wait: file.wait,
             check: SafetyCheck::default(),
-            agents,
+            actors,
             layout,
             obs: Vec::new(),
             mask: Vec::new(),
@@ -122,92 +123,74 @@ impl LearnedPolicy {
     /// Every action the engine allows at `point` (its feasible moves, and `Wait` where
     /// allowed), the most probable under the policy first (ties: the lower index first). The
     /// probabilities are the networks' over exactly these actions, without the policy's wait
-    /// rule: what a search on top of the policy ranks its options by. A forward pass that
-    /// fails is the error, never an order of its own.
-    pub fn ranked(&mut self, sim: &Sim, point: &DecisionPoint) -> Result<Vec<Action>, LearnError> {
+    /// rule: what a search on top of the policy ranks its options by.
+    pub fn ranked(&mut self, sim: &Sim, point: &DecisionPoint) -> Vec<Action> {
         self.ranked_under(sim, point, false)
     }
 
     /// As [`LearnedPolicy::ranked`], but only the actions the policy may take under its wait
     /// rule (as [`Controller::decide`] chooses among them): what a search whose schedule the
     /// policy is to imitate may try.
-    pub fn ranked_as_trained(&mut self, sim: &Sim, point: &DecisionPoint) -> Result<Vec<Action>, LearnError> {
+    pub fn ranked_as_trained(&mut self, sim: &Sim, point: &DecisionPoint) -> Vec<Action> {
         self.ranked_under(sim, point, true)
     }
 
     /// The allowed actions, the most probable first (ties: the lower index first); with
     /// `wait_rule`, only those the policy's wait rule leaves.
-    fn ranked_under(
-        &mut self,
-        sim: &Sim,
-        point: &DecisionPoint,
-        wait_rule: bool,
-    ) -> Result<Vec<Action>, LearnError> {
+    fn ranked_under(&mut self, sim: &Sim, point: &DecisionPoint, wait_rule: bool) -> Vec<Action> {
+        let (logp, n) = self.log_probabilities(sim, point, wait_rule);
+        let mut allowed: Vec<usize> = (0..n).filter(|&i| self.mask[i] == 0.0).collect();
+        allowed.sort_by(|x, y| logp[*y].total_cmp(&logp[*x]).then(x.cmp(y)));
+        allowed.into_iter().map(|i| to_action(i as u32, n)).collect()
+    }
+
+    /// The deciding agent's log-probabilities at `point` and its number of actions, with its
+    /// mask (under the wait rule with `wait_rule`) left in `self.mask`.
+    fn log_probabilities(&mut self, sim: &Sim, point: &DecisionPoint, wait_rule: bool) -> (Vec<f32>, usize) {
         let a = match self.mode {
             AgentsMode::Distributed => point.robot.index(),
             AgentsMode::Central => 0,
         };
-        let agent = &self.agents[a];
-        observe(sim, &self.layout, self.mode, agent.n_actions, &mut self.obs, &mut self.mask);
+        let actor = &self.actors[a];
+        let n = actor.outputs();
+        observe(sim, &self.layout, self.mode, n, &mut self.obs, &mut self.mask);
         if wait_rule {
             restrict_wait(self.wait, sim, &mut self.check, &mut self.mask);
         }
-        let mut allowed: Vec<usize> = (0..agent.n_actions).filter(|&i| self.mask[i] == 0.0).collect();
-        let (logp, _) = agent.act(&self.obs, &self.mask, 1)?;
-        allowed.sort_by(|x, y| logp[*y].total_cmp(&logp[*x]).then(x.cmp(y)));
-        Ok(allowed.into_iter().map(|i| to_action(i as u32, agent.n_actions)).collect())
+        (nn::policy_logp(actor, &self.obs, 1, &self.mask), n)
     }
 }
 
-/// What is wrong with the sizes of the network `name` (`p`) for `inputs` observations and
-/// `outputs` outputs, if anything: the first layer must read the observation, each layer the
-/// one before, the last give the outputs (else a forward pass fails or reads out of bounds).
-fn misshaped(name: &str, p: &MlpParams, inputs: usize, outputs: usize) -> Option<String> {
-    let Some(&(_, _, first, _)) = p.layers.first() else { return Some(format!("{name} has no layers")) };
-    if first != inputs {
-        return Some(format!("{name} reads {first} inputs; the cell's observation has {inputs}"));
+/// The network `name` (`p`) checked for `inputs` observations and `outputs` outputs: each layer
+/// must hold its sizes' numbers and read the one before, the first read the observation, the
+/// last give the outputs; else what does not fit, in words.
+fn shaped(name: &str, p: &MlpParams, inputs: usize, outputs: usize) -> Result<Shaped, String> {
+    let net = Shaped::new(p).map_err(|e| format!("{name} {e}"))?;
+    if net.inputs() != inputs {
+        return Err(format!("{name} reads {} inputs; the cell's observation has {inputs}", net.inputs()));
     }
-    for (k, w) in p.layers.windows(2).enumerate() {
-        if w[0].3 != w[1].2 {
-            return Some(format!(
-                "{name} layer {} reads {} inputs; layer {k} gives {}",
-                k + 1,
-                w[1].2,
-                w[0].3
-            ));
-        }
+    if net.outputs() != outputs {
+        return Err(format!("{name} gives {} outputs; the cell needs {outputs}", net.outputs()));
     }
-    let last = p.layers[p.layers.len() - 1].3;
-    (last != outputs).then(|| format!("{name} gives {last} outputs; the cell needs {outputs}"))
+    Ok(net)
 }
 
 impl Controller for LearnedPolicy {
     fn decide(&mut self, sim: &Sim, point: &DecisionPoint) -> Action {
-        let a = match self.mode {
-            AgentsMode::Distributed => point.robot.index(),
-            AgentsMode::Central => 0,
-        };
-        let agent = &self.agents[a];
-        observe(sim, &self.layout, self.mode, agent.n_actions, &mut self.obs, &mut self.mask);
-        restrict_wait(self.wait, sim, &mut self.check, &mut self.mask);
-        let sampler = &mut self.sampler;
-        let best = match agent.act(&self.obs, &self.mask, 1) {
-            Ok((logp, _)) if sampler.is_some() => {
-                sampler.as_mut().map(|(rng, t)| sample(&tempered(&logp, *t), rng))
-            }
-            Ok((logp, _)) => logp
+        let (logp, n) = self.log_probabilities(sim, point, true);
+        let best = match &mut self.sampler {
+            Some((rng, t)) => Some(sample(&tempered(&logp, *t), rng)),
+            None => logp
                 .iter()
                 .enumerate()
                 .filter(|(i, _)| self.mask[*i] == 0.0)
                 .max_by(|x, y| x.1.total_cmp(y.1).then(y.0.cmp(&x.0)))
                 .map(|(i, _)| i as u32),
-            Err(_) => None,
         };
-        match best {
-            Some(i) => to_action(i, agent.n_actions),
-            // Fall back to the first feasible move (the network failed to run).
-            None => sim.mask().iter().position(|&f| f).map_or(Action::Wait, Action::Move),
-        }
+        // `None`: the mask allows nothing, which no decision point gives (it has a feasible
+        // move or allows `Wait`, and the wait rules leave one); `Wait` then, which the engine
+        // refuses with its own error rather than a move chosen here.
+        best.map_or(Action::Wait, |i| to_action(i, n))
     }
 }
 

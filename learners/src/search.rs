@@ -291,7 +291,7 @@ fn walk(
     root: &Sim,
     start: Status,
     config: PilotConfig,
-    rank: fn(&mut LearnedPolicy, &Sim, &DecisionPoint) -> Result<Vec<Action>, LearnError>,
+    rank: fn(&mut LearnedPolicy, &Sim, &DecisionPoint) -> Vec<Action>,
 ) -> Result<(PilotResult, Vec<Action>), LearnError> {
     let mut best_acts = Vec::new();
     let base = complete(&mut root.clone(), start, ctl, &mut best_acts)?;
@@ -305,7 +305,7 @@ fn walk(
         let mut d = 0;
         while let Status::Decide(dp) = status {
             let own = best_acts[d];
-            let ranked = rank(ctl, &sim, &dp)?;
+            let ranked = rank(ctl, &sim, &dp);
             let moves = ranked.iter().filter(|a| matches!(a, Action::Move(_)));
             let mut options: Vec<Action> = moves.take(config.width.unwrap_or(usize::MAX)).copied().collect();
             if config.wait && ranked.contains(&Action::Wait) {

@@ -16,7 +16,7 @@ use std::sync::{Arc, OnceLock};
 use candle_core::{CpuStorage, Storage, Tensor};
 use gemm::Parallelism;
 
-use super::{to_vec, Batch, LossCoefs, Mlp, Result, Slot};
+use super::{to_vec, Batch, LossCoefs, Mlp, MlpParams, Result, Slot};
 
 /// One layer's numbers: weights, bias, `in`, `out`.
 pub(super) type Layer = (Weights, Vec<f32>, usize, usize);
@@ -33,17 +33,23 @@ pub(super) struct Weights {
 
 impl Weights {
     pub(super) fn new(w: Vec<f32>, n_in: usize, n_out: usize) -> Weights {
-        // Column by column of `t`, eight rows of `w` at a time: each row read in order.
-        let mut t = vec![0.0f32; w.len()];
-        for (j0, rows) in w.chunks(8 * n_in.max(1)).enumerate() {
-            for (dj, row) in rows.chunks_exact(n_in.max(1)).enumerate() {
-                for (x, out) in row.iter().zip(t.chunks_exact_mut(n_out.max(1))) {
-                    out[8 * j0 + dj] = *x;
-                }
-            }
-        }
+        let t = transpose(&w, n_in, n_out);
         Weights { rows: CpuStorage::F32(w), cols: CpuStorage::F32(t) }
     }
+}
+
+/// The transpose `[in × out]` of `[out × in]` row-major weights.
+fn transpose(w: &[f32], n_in: usize, n_out: usize) -> Vec<f32> {
+    // Column by column of `t`, eight rows of `w` at a time: each row read in order.
+    let mut t = vec![0.0f32; w.len()];
+    for (j0, rows) in w.chunks(8 * n_in.max(1)).enumerate() {
+        for (dj, row) in rows.chunks_exact(n_in.max(1)).enumerate() {
+            for (x, out) in row.iter().zip(t.chunks_exact_mut(n_out.max(1))) {
+                out[8 * j0 + dj] = *x;
+            }
+        }
+    }
+    t
 }
 
 /// A row-major `[rows × cols]` matrix's strides: (row, column).
@@ -72,21 +78,17 @@ fn parallelism() -> Parallelism {
 /// overwritten, never read) by the `gemm` call of candle's CPU `MatMul` for `f32`, with its
 /// arguments: `dst` strides `(n, 1)`, `read_dst` false, `alpha` 0, `beta` 1, no conjugation,
 /// the operands' (row, column) strides as given. The same kernel with the same arguments: the
-/// same numbers as `Tensor::matmul` (`gemm_is_candles_product_to_the_bit` checks it).
-///
-/// The crate's one `unsafe` block: `gemm` takes raw pointers and strides, as candle calls it.
-#[allow(unsafe_code)]
+/// same numbers as `Tensor::matmul` (`gemm_is_candles_product_to_the_bit` checks it). Operands
+/// too short for their strides are an error.
 fn matmul(
     dst: &mut Vec<f32>,
     lhs: &[f32],
-    (lhs_rs, lhs_cs): (usize, usize),
+    lhs_s: (usize, usize),
     rhs: &[f32],
-    (rhs_rs, rhs_cs): (usize, usize),
+    rhs_s: (usize, usize),
     (m, n, k): (usize, usize, usize),
 ) -> Result<()> {
-    // The last number each operand's strides reach, which must be in the slice.
-    let reach = |r: usize, rs: usize, c: usize, cs: usize| (r.max(1) - 1) * rs + (c.max(1) - 1) * cs + 1;
-    if m * n * k > 0 && (reach(m, lhs_rs, k, lhs_cs) > lhs.len() || reach(k, rhs_rs, n, rhs_cs) > rhs.len()) {
+    if !fits(lhs.len(), lhs_s, rhs.len(), rhs_s, (m, n, k)) {
         return Err(candle_core::Error::Msg(format!(
             "a matrix product [{m} × {k}] · [{k} × {n}] reads past its operands ({} and {} numbers)",
             lhs.len(),
@@ -94,9 +96,46 @@ fn matmul(
         ))
         .into());
     }
+    product(dst, lhs, lhs_s, rhs, rhs_s, (m, n, k));
+    Ok(())
+}
+
+/// Whether operands of `lhs_len` and `rhs_len` numbers hold every number their strides reach
+/// in a product `[m × k] · [k × n]`.
+fn fits(
+    lhs_len: usize,
+    (lhs_rs, lhs_cs): (usize, usize),
+    rhs_len: usize,
+    (rhs_rs, rhs_cs): (usize, usize),
+    (m, n, k): (usize, usize, usize),
+) -> bool {
+    // The last number each operand's strides reach.
+    let reach = |r: usize, rs: usize, c: usize, cs: usize| (r.max(1) - 1) * rs + (c.max(1) - 1) * cs + 1;
+    m * n * k == 0 || (reach(m, lhs_rs, k, lhs_cs) <= lhs_len && reach(k, rhs_rs, n, rhs_cs) <= rhs_len)
+}
+
+/// [`matmul`] on operands that fit (a [`Shaped`] network's, or checked by `matmul`).
+///
+/// Panics if they do not: that check guards the crate's one `unsafe` block, since `gemm`
+/// takes raw pointers and strides, as candle calls it.
+#[allow(unsafe_code)]
+fn product(
+    dst: &mut Vec<f32>,
+    lhs: &[f32],
+    (lhs_rs, lhs_cs): (usize, usize),
+    rhs: &[f32],
+    (rhs_rs, rhs_cs): (usize, usize),
+    (m, n, k): (usize, usize, usize),
+) {
+    assert!(
+        fits(lhs.len(), (lhs_rs, lhs_cs), rhs.len(), (rhs_rs, rhs_cs), (m, n, k)),
+        "a matrix product [{m} × {k}] · [{k} × {n}] reads past its operands ({} and {} numbers)",
+        lhs.len(),
+        rhs.len()
+    );
     dst.resize(m * n, 0.0);
     // SAFETY: `dst` holds `m·n` numbers, written at row stride `n` and column stride 1; the
-    // operands hold every number their strides reach (checked above); nothing else aliases
+    // operands hold every number their strides reach (asserted above); nothing else aliases
     // `dst` while this runs.
     unsafe {
         gemm::gemm(
@@ -121,7 +160,6 @@ fn matmul(
             parallelism(),
         );
     }
-    Ok(())
 }
 
 /// Which of candle's CPU kernels (the `gemm` crate's) computes a layer's product
@@ -237,16 +275,34 @@ fn layer_forward_into(
     b: &[f32],
     last: bool,
 ) -> Result<()> {
+    let (wk, strides) = operand(m, n_in, n_out, f32s(&w.rows)?, f32s(&w.cols)?);
+    matmul(out, x, rows(m, n_in), wk, strides, (m, n_out, n_in))?;
+    finish_layer(out, b, last);
+    Ok(())
+}
+
+/// The weights a layer's product on `m` rows reads, with their strides: `W`'s transpose
+/// (`cols`) on the packed kernel, `W` itself (`rows`) read transposed on the others.
+fn operand<'a>(
+    m: usize,
+    n_in: usize,
+    n_out: usize,
+    w_rows: &'a [f32],
+    w_cols: &'a [f32],
+) -> (&'a [f32], (usize, usize)) {
     if kernel(m, n_out, n_in) == Kernel::Packed {
-        matmul(out, x, rows(m, n_in), f32s(&w.cols)?, rows(n_in, n_out), (m, n_out, n_in))?;
+        (w_cols, rows(n_in, n_out))
     } else {
-        matmul(out, x, rows(m, n_in), f32s(&w.rows)?, transposed(n_in, n_out), (m, n_out, n_in))?;
+        (w_rows, transposed(n_in, n_out))
     }
+}
+
+/// After a layer's product: the bias added, then the tanh unless it is the last layer.
+fn finish_layer(out: &mut [f32], b: &[f32], last: bool) {
     add_bias(out, b);
     if !last {
         super::tanh_slice(out);
     }
-    Ok(())
 }
 
 /// The forward pass of `net` on `m` rows of `x`.
@@ -576,6 +632,102 @@ pub(super) fn ac_losses(
     Ok((policy, value_loss, entropy, grads))
 }
 
+/// A network whose sizes are checked to fit, once: every layer's weights hold `in × out`
+/// numbers and its bias `out`, and every layer reads what the one before gives. So its forward
+/// pass cannot fail: a policy acts on it without an error to handle. Its numbers are
+/// [`forward_rows`]' to the bit: the same products on the same kernels, the same operations.
+#[derive(Clone, Debug)]
+pub struct Shaped {
+    layers: Vec<ShapedLayer>,
+}
+
+/// One layer of a [`Shaped`] network: `[out × in]` row-major weights, their transpose, the bias.
+#[derive(Clone, Debug)]
+struct ShapedLayer {
+    rows: Vec<f32>,
+    cols: Vec<f32>,
+    bias: Vec<f32>,
+    n_in: usize,
+    n_out: usize,
+}
+
+/// What does not fit in a network's sizes ([`Shaped::new`]).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum ShapeError {
+    /// The network has no layers.
+    NoLayers,
+    /// Layer `layer`'s numbers are not `n_in × n_out` weights and `n_out` biases.
+    Sizes { layer: usize, n_in: usize, n_out: usize, weights: usize, biases: usize },
+    /// Layer `layer` reads `reads` inputs where the layer before gives `gives`.
+    Chain { layer: usize, reads: usize, gives: usize },
+}
+
+impl std::fmt::Display for ShapeError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match *self {
+            ShapeError::NoLayers => write!(f, "has no layers"),
+            ShapeError::Sizes { layer, n_in, n_out, weights, biases } => write!(
+                f,
+                "layer {layer} holds {weights} weights and {biases} biases; {n_in} inputs and {n_out} outputs need {} and {n_out}",
+                n_in * n_out
+            ),
+            ShapeError::Chain { layer, reads, gives } => {
+                write!(f, "layer {layer} reads {reads} inputs; layer {} gives {gives}", layer - 1)
+            }
+        }
+    }
+}
+
+impl Shaped {
+    /// The network of `p`, or the first thing in its sizes that does not fit.
+    pub fn new(p: &MlpParams) -> std::result::Result<Shaped, ShapeError> {
+        if p.layers.is_empty() {
+            return Err(ShapeError::NoLayers);
+        }
+        let mut layers: Vec<ShapedLayer> = Vec::with_capacity(p.layers.len());
+        for (layer, (w, b, n_in, n_out)) in p.layers.iter().enumerate() {
+            let (n_in, n_out) = (*n_in, *n_out);
+            if n_in.checked_mul(n_out) != Some(w.len()) || b.len() != n_out {
+                return Err(ShapeError::Sizes { layer, n_in, n_out, weights: w.len(), biases: b.len() });
+            }
+            if let Some(before) = layers.last().filter(|l| l.n_out != n_in) {
+                return Err(ShapeError::Chain { layer, reads: n_in, gives: before.n_out });
+            }
+            let cols = transpose(w, n_in, n_out);
+            layers.push(ShapedLayer { rows: w.clone(), cols, bias: b.clone(), n_in, n_out });
+        }
+        Ok(Shaped { layers })
+    }
+
+    /// The number of inputs of a row.
+    pub fn inputs(&self) -> usize {
+        self.layers[0].n_in
+    }
+
+    /// The number of outputs of a row.
+    pub fn outputs(&self) -> usize {
+        self.layers[self.layers.len() - 1].n_out
+    }
+
+    /// The outputs (`[m × outputs]`) for `m` rows of `x`, which must hold `m · inputs()`
+    /// numbers (more or fewer is the caller's bug, and panics as indexing out of a slice does).
+    pub fn forward(&self, x: &[f32], m: usize) -> Vec<f32> {
+        assert_eq!(x.len(), m * self.inputs(), "{m} rows of {} inputs", self.inputs());
+        let mut h = x.to_vec();
+        // Two buffers in turn: a layer's input and its output.
+        let mut next = Vec::new();
+        for (i, l) in self.layers.iter().enumerate() {
+            let (w, strides) = operand(m, l.n_in, l.n_out, &l.rows, &l.cols);
+            // Fits: `h` holds `m · n_in` numbers (the input, or the layer before's `m · n_out`
+            // with `n_out` this layer's `n_in`), `w` holds `n_in · n_out`.
+            product(&mut next, &h, rows(m, l.n_in), w, strides, (m, l.n_out, l.n_in));
+            finish_layer(&mut next, &l.bias, i + 1 == self.layers.len());
+            std::mem::swap(&mut h, &mut next);
+        }
+        h
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -647,6 +799,32 @@ mod tests {
         assert!(source.contains("[2 × 3] · [3 × 2] reads past its operands (5 and 6 numbers)"), "{source}");
         matmul(&mut dst, &[1.0; 6], rows(2, 3), &[1.0; 6], rows(3, 2), (2, 2, 3)).unwrap();
         assert_eq!(dst, [3.0; 4]);
+    }
+
+    /// A network's sizes are checked once, and the first thing that does not fit is named.
+    #[test]
+    fn shapes_that_do_not_fit_are_named() {
+        let layer = |n_in: usize, n_out: usize| (vec![0.5; n_in * n_out], vec![0.0; n_out], n_in, n_out);
+        let net = |layers| MlpParams { layers };
+        let ok = Shaped::new(&net(vec![layer(3, 4), layer(4, 2)])).unwrap();
+        assert_eq!((ok.inputs(), ok.outputs()), (3, 2));
+        assert_eq!(ok.forward(&[1.0; 6], 2).len(), 4);
+        assert_eq!(Shaped::new(&net(vec![])).unwrap_err(), ShapeError::NoLayers);
+        let mut short = layer(3, 4);
+        short.0.pop();
+        let e = Shaped::new(&net(vec![layer(2, 3), short])).unwrap_err();
+        assert_eq!(e, ShapeError::Sizes { layer: 1, n_in: 3, n_out: 4, weights: 11, biases: 4 });
+        assert_eq!(
+            e.to_string(),
+            "layer 1 holds 11 weights and 4 biases; 3 inputs and 4 outputs need 12 and 4"
+        );
+        let mut no_bias = layer(3, 4);
+        no_bias.1.pop();
+        let e = Shaped::new(&net(vec![no_bias])).unwrap_err();
+        assert_eq!(e, ShapeError::Sizes { layer: 0, n_in: 3, n_out: 4, weights: 12, biases: 3 });
+        let e = Shaped::new(&net(vec![layer(3, 4), layer(4, 5), layer(6, 1)])).unwrap_err();
+        assert_eq!(e, ShapeError::Chain { layer: 2, reads: 6, gives: 5 });
+        assert_eq!(e.to_string(), "layer 2 reads 6 inputs; layer 1 gives 5");
     }
 
     /// The update takes a row's layer output from the acting call exactly where the kernels
