@@ -365,8 +365,13 @@ pub fn train(args: &TrainArgs) -> Result<()> {
             let lengths = ck.file_lengths.clone();
             let wall =
                 Wall { before: ck.wall_seconds, started, to_first_success: ck.wall_seconds_to_first_success };
-            let trainer = Trainer::resume(ck, sc)
-                .map_err(|e| anyhow::anyhow!("cannot resume from {}: {}", dir.display(), e.chain()))?;
+            let trainer = Trainer::resume(ck, sc).map_err(|e| {
+                InvalidInput(format!(
+                    "{}: cannot resume: {}; the run folder is unchanged",
+                    ck_path.display(),
+                    e.chain()
+                ))
+            })?;
             let finished = trainer.finished();
             if finished && dir.join("summary.json").is_file() {
                 // Nothing to do: every file stays as it is.

@@ -586,3 +586,91 @@ fn a_resume_removes_what_a_killed_write_left_and_nothing_else() {
     assert_eq!(read(&foreign), "mine", "a file that is not the run's was touched");
     std::fs::remove_dir_all(&out).unwrap();
 }
+
+/// A checkpoint whose sizes do not fit its run (hand-edited, or of another cell or config) is
+/// refused by `train --resume` before anything is used or written: exit 2, one line naming the
+/// checkpoint file and what does not fit, every file of the run folder as it was.
+#[test]
+fn a_checkpoint_that_does_not_fit_its_run_is_refused_and_nothing_is_written() {
+    use serde_json::Value;
+    let out = tmp("misfit");
+    let o = rmc(&["train", CONFIG, "--episodes", "12", "--no-plots", "--out", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    let ck_path = out.join("checkpoint.json");
+    let good: Value = serde_json::from_str(&read(&ck_path)).unwrap();
+    let actor0 = &good["agents"][0]["actor"]["layers"][0];
+    let (obs, hidden) = (actor0[2].as_u64().unwrap(), actor0[3].as_u64().unwrap());
+    let critic1 = &good["agents"][0]["critic"]["layers"][1];
+    let v2 = good["agents"][0]["ac_opt"]["v"][2].as_array().map_or(0, Vec::len);
+    assert!(v2 > 0, "the run made no update: no optimizer state to break");
+    let pending = good["envs"].as_array().unwrap().iter().position(|e| !e["pending"][1].is_null()).unwrap();
+    let numbers = |n: u64| Value::from(vec![0.0f32; n as usize]);
+    type Edit = Box<dyn Fn(&mut Value)>;
+    let cases: Vec<(&str, Edit, String)> = vec![
+        (
+            "an actor for another cell (one more observation feature)",
+            Box::new(move |ck| {
+                let l = &mut ck["agents"][0]["actor"]["layers"][0];
+                *l = Value::from(vec![numbers((obs + 1) * hidden), numbers(hidden), (obs + 1).into(), hidden.into()]);
+            }),
+            format!("agent 0's actor layer 0 has {} inputs and {hidden} outputs; the run's cell and config make {obs} and {hidden}", obs + 1),
+        ),
+        (
+            "a layer with one bias too few",
+            Box::new(|ck| {
+                ck["agents"][0]["critic"]["layers"][1][1].as_array_mut().unwrap().pop();
+            }),
+            format!(
+                "agent 0's critic layer 1 holds {} weights and {} biases; {} inputs and {} outputs need {} and {}",
+                critic1[0].as_array().unwrap().len(),
+                critic1[1].as_array().unwrap().len() - 1,
+                critic1[2],
+                critic1[3],
+                critic1[0].as_array().unwrap().len(),
+                critic1[3]
+            ),
+        ),
+        (
+            "an optimizer state of the wrong length",
+            Box::new(|ck| {
+                ck["agents"][0]["ac_opt"]["v"][2].as_array_mut().unwrap().pop();
+            }),
+            format!(
+                "agent 0's actor-critic optimizer's second moments of tensor 2 hold {} numbers; the tensor has {v2}",
+                v2 - 1
+            ),
+        ),
+        (
+            "ICM networks where the config has none",
+            Box::new(|ck| ck["config"]["icm"] = Value::Null),
+            "agent 0's ICM networks are there; the run's config has no ICM".to_owned(),
+        ),
+        (
+            "a pending decision's observation cut short",
+            Box::new(move |ck| {
+                ck["envs"][pending]["pending"][1]["obs"].as_array_mut().unwrap().pop();
+            }),
+            format!("environment {pending}'s pending decision of agent 1 has an observation of {} numbers", obs - 1),
+        ),
+    ];
+    let dir = out.to_str().unwrap();
+    for (what, edit, want) in cases {
+        let mut ck = good.clone();
+        edit(&mut ck);
+        std::fs::write(&ck_path, serde_json::to_string(&ck).unwrap()).unwrap();
+        let before = snapshot(&out);
+        let o = rmc(&["train", "--resume", dir, "--episodes", "16", "--no-plots"]);
+        let err = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert_eq!(o.status.code(), Some(2), "{what}: {err}");
+        assert_eq!(err.lines().count(), 1, "{what}: {err}");
+        assert!(err.starts_with(&format!("error: {}: cannot resume: ", ck_path.display())), "{what}: {err}");
+        assert!(err.contains(&want), "{what}: {err}\nwanted: {want}");
+        assert!(err.trim_end().ends_with("the run folder is unchanged"), "{what}: {err}");
+        assert_eq!(snapshot(&out), before, "{what}: the run folder was changed");
+    }
+    // The checkpoint as it was resumes.
+    std::fs::write(&ck_path, serde_json::to_string(&good).unwrap()).unwrap();
+    let o = rmc(&["train", "--resume", dir, "--episodes", "14", "--no-plots"]);
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    std::fs::remove_dir_all(&out).unwrap();
+}

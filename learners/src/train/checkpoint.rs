@@ -10,7 +10,7 @@ use rmc_engine::Scenario;
 use super::{EnvState, RunState, Trainer};
 use crate::agent::{Agent, AgentState};
 use crate::config::{AgentsMode, TrainConfig, WaitRule};
-use crate::nn::Result;
+use crate::nn::{MlpParams, Optimizer, Result, Shaped};
 use crate::LearnError;
 
 /// Format version of checkpoints.
@@ -130,6 +130,196 @@ pub fn action_mismatch(trained: &[RobotActions], cell: &[RobotActions]) -> Optio
     None
 }
 
+/// What in `ck` does not have the sizes that `fresh` (a new run of the checkpoint's config on
+/// the run's cell) has, in words; `None` if everything fits. Checked: the agents' networks
+/// (each layer's sizes and numbers), their optimizer and gradient-monitoring state (empty, or
+/// one entry per tensor of the tensor's size), the ICM present exactly when the config has one,
+/// and the environments' and buffers' observations, masks and actions.
+fn misfit(ck: &Checkpoint, fresh: &Trainer) -> Result<Option<String>> {
+    let (n_agents, n_envs) = (fresh.agents.len(), fresh.cfg.n_envs);
+    if ck.agents.len() != n_agents {
+        return Ok(Some(format!(
+            "it has {} agents; the run's cell and config need {n_agents}",
+            ck.agents.len()
+        )));
+    }
+    for (i, (got, agent)) in ck.agents.iter().zip(&fresh.agents).enumerate() {
+        if let Some(why) = agent_misfit(got, &agent.state()?) {
+            return Ok(Some(format!("agent {i}'s {why}")));
+        }
+    }
+    let per_agent = |what: &str, len: usize| {
+        (len != n_agents).then(|| format!("it has {what} for {len} agents; the run has {n_agents}"))
+    };
+    let run = &ck.run;
+    if let Some(why) =
+        per_agent("buffers", run.buffers.len()).or(per_agent("intrinsic returns", run.rewems.len()))
+    {
+        return Ok(Some(why));
+    }
+    if ck.envs.len() != n_envs {
+        return Ok(Some(format!("it has {} environments; the run's config has {n_envs}", ck.envs.len())));
+    }
+    if run.stage >= fresh.stages.len() {
+        return Ok(Some(format!("its stage {} is not one of the run's {}", run.stage, fresh.stages.len())));
+    }
+    let shape = |a: usize| (fresh.agents[a].obs_dim, fresh.agents[a].n_actions);
+    for (a, (buffers, rewems)) in run.buffers.iter().zip(&run.rewems).enumerate() {
+        if buffers.len() != n_envs || rewems.len() != n_envs {
+            return Ok(Some(format!(
+                "agent {a}'s buffers are for another number of environments than {n_envs}"
+            )));
+        }
+        for (e, t) in buffers.iter().enumerate().flat_map(|(e, b)| b.iter().map(move |t| (e, t))) {
+            let (d, n) = shape(a);
+            let sizes = [t.obs.len(), t.next_obs.len(), t.mask_add.len()];
+            if sizes != [d, d, n] || t.action as usize >= n {
+                return Ok(Some(format!(
+                    "agent {a}'s buffered transition in environment {e} has observations of {} and {} \
+                     numbers, a mask of {} and action {}; the cell's are {d} numbers and {n} actions",
+                    sizes[0], sizes[1], sizes[2], t.action
+                )));
+            }
+        }
+    }
+    for (e, env) in ck.envs.iter().enumerate() {
+        if env.stage >= fresh.stages.len() {
+            return Ok(Some(format!(
+                "environment {e}'s stage {} is not one of the run's {}",
+                env.stage,
+                fresh.stages.len()
+            )));
+        }
+        if env.pending.len() != n_agents {
+            return Ok(Some(format!(
+                "environment {e} has decisions pending for {} agents; the run has {n_agents}",
+                env.pending.len()
+            )));
+        }
+        for (a, p) in env.pending.iter().enumerate() {
+            let Some(p) = p else { continue };
+            let (d, n) = shape(a);
+            if p.obs.len() != d || p.mask_add.len() != n || p.action as usize >= n {
+                return Ok(Some(format!(
+                    "environment {e}'s pending decision of agent {a} has an observation of {} numbers, \
+                     a mask of {} and action {}; the cell's are {d} numbers and {n} actions",
+                    p.obs.len(),
+                    p.mask_add.len(),
+                    p.action
+                )));
+            }
+        }
+    }
+    Ok(None)
+}
+
+/// What in agent state `got` does not have the sizes of `want` (a fresh agent's), in words.
+fn agent_misfit(got: &AgentState, want: &AgentState) -> Option<String> {
+    if (got.obs_dim, got.n_actions) != (want.obs_dim, want.n_actions) {
+        return Some(format!(
+            "observation and actions are {} and {}; the run's cell has {} and {}",
+            got.obs_dim, got.n_actions, want.obs_dim, want.n_actions
+        ));
+    }
+    let nets = [("actor", &got.actor, &want.actor), ("critic", &got.critic, &want.critic)];
+    if let Some(why) = nets.iter().find_map(|&(name, g, w)| net_misfit(name, g, w)) {
+        return Some(why);
+    }
+    let ac = [&want.actor, &want.critic];
+    if let Some(why) = optimizer_misfit("actor-critic optimizer", &got.ac_opt, &ac) {
+        return Some(why);
+    }
+    match (&got.icm, &want.icm, &got.icm_opt) {
+        (None, None, None) => {}
+        (Some([e, i, f]), Some([we, wi, wf]), Some(opt)) => {
+            let nets = [("ICM encoder", e, we), ("ICM inverse model", i, wi), ("ICM forward model", f, wf)];
+            if let Some(why) = nets.iter().find_map(|&(name, g, w)| net_misfit(name, g, w)) {
+                return Some(why);
+            }
+            if let Some(why) = optimizer_misfit("ICM optimizer", opt, &[we, wi, wf]) {
+                return Some(why);
+            }
+        }
+        (Some(_), None, _) => return Some("ICM networks are there; the run's config has no ICM".into()),
+        (None, Some(_), _) => return Some("ICM networks are missing; the run's config has an ICM".into()),
+        (Some(_), Some(_), None) => return Some("ICM has no optimizer state".into()),
+        (None, None, Some(_)) => return Some("ICM optimizer state is there without an ICM".into()),
+    }
+    match (&got.gm, &want.gm) {
+        (None, None) => None,
+        (Some(g), Some(_)) => {
+            let mom = g.mom.iter().map(Vec::len).collect();
+            let mask = g.mask.iter().map(Vec::len).collect();
+            states_misfit("gradient monitoring", [("momentum", mom), ("mask", mask)], &tensor_sizes(&ac))
+        }
+        (Some(_), None) => Some("gradient monitoring state is there; the run's config has none".into()),
+        (None, Some(_)) => Some("gradient monitoring state is missing; the run's config has it".into()),
+    }
+}
+
+/// What in network `got` does not fit the sizes of `want`, in words.
+fn net_misfit(name: &str, got: &MlpParams, want: &MlpParams) -> Option<String> {
+    if let Err(e) = Shaped::new(got) {
+        return Some(format!("{name} {e}"));
+    }
+    if got.layers.len() != want.layers.len() {
+        return Some(format!(
+            "{name} has {} layers; the run's config makes {}",
+            got.layers.len(),
+            want.layers.len()
+        ));
+    }
+    got.layers.iter().zip(&want.layers).enumerate().find_map(|(k, (g, w))| {
+        ((g.2, g.3) != (w.2, w.3)).then(|| {
+            format!(
+                "{name} layer {k} has {} inputs and {} outputs; the run's cell and config make {} and {}",
+                g.2, g.3, w.2, w.3
+            )
+        })
+    })
+}
+
+/// The number of values of each tensor of `nets`, in the optimizer's order (per layer its
+/// weights, then its bias).
+fn tensor_sizes(nets: &[&MlpParams]) -> Vec<usize> {
+    nets.iter().flat_map(|p| p.layers.iter().flat_map(|(w, b, _, _)| [w.len(), b.len()])).collect()
+}
+
+/// What in optimizer `opt`'s state does not fit the tensors of `nets`, in words.
+fn optimizer_misfit(name: &str, opt: &Optimizer, nets: &[&MlpParams]) -> Option<String> {
+    let lens = |v: &[Vec<f32>]| v.iter().map(Vec::len).collect::<Vec<_>>();
+    states_misfit(
+        name,
+        [("first moments", lens(&opt.m)), ("second moments", lens(&opt.v))],
+        &tensor_sizes(nets),
+    )
+}
+
+/// What is wrong with two kinds of per-tensor state (`owner`'s, each named and given by the
+/// sizes of its entries) for tensors of sizes `want`, in words. Both are empty before the
+/// first update, and both hold an entry of the tensor's size per tensor after it.
+fn states_misfit(
+    owner: &str,
+    [(a, got_a), (b, got_b)]: [(&str, Vec<usize>); 2],
+    want: &[usize],
+) -> Option<String> {
+    if got_a.is_empty() != got_b.is_empty() {
+        return Some(format!("{owner} has {a} for {} tensors and {b} for {}", got_a.len(), got_b.len()));
+    }
+    [(a, got_a), (b, got_b)].into_iter().find_map(|(what, got)| {
+        if got.is_empty() {
+            None
+        } else if got.len() != want.len() {
+            Some(format!("{owner}'s {what} are for {} tensors; the networks have {}", got.len(), want.len()))
+        } else {
+            got.iter().zip(want).enumerate().find_map(|(k, (g, w))| {
+                (g != w)
+                    .then(|| format!("{owner}'s {what} of tensor {k} hold {g} numbers; the tensor has {w}"))
+            })
+        }
+    })
+}
+
 impl Trainer {
     /// Continues a run from a checkpoint.
     pub fn resume(ck: Checkpoint, scenario: Arc<Scenario>) -> Result<Trainer> {
@@ -151,6 +341,11 @@ impl Trainer {
         let imitate = cfg.imitate.take();
         let mut t = Trainer::new(cfg, scenario)?;
         t.cfg.imitate = imitate;
+        // Everything sized by the cell and the config must have the sizes of this run's: a
+        // hand-edited or mismatched checkpoint is refused here, before anything of it is used.
+        if let Some(why) = misfit(&ck, &t)? {
+            return Err(LearnError::Checkpoint(why));
+        }
         t.agents = ck.agents.iter().map(Agent::from_state).collect::<Result<Vec<_>>>()?;
         // Without `keep_best` the next evaluation stays never due, whatever the checkpoint says.
         let next_eval = t.run.next_eval;
