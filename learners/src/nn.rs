@@ -863,12 +863,71 @@ mod tests {
                     }
                 }
             }
-            // Once the networks change, the kept rows are not theirs: the losses are the new
-            // networks' (here the same values set again, a new generation all the same).
+        }
+    }
+
+    /// What a network's generation is for: the plain numbers and the acting forward's kept rows
+    /// are its values' only while they are unchanged. After new values are written (by
+    /// `Group::set`, and by `Group::set_owned` as an update writes them), the next forward
+    /// pass, the tensors' forward, and the losses from rows kept before the write are the
+    /// answers of a fresh network made from the new values, to the bit, and not the old ones.
+    #[test]
+    fn new_values_give_a_fresh_networks_answers_not_what_was_kept() {
+        let mut rng = rmc_engine::rng::stream(17, "test/generation");
+        let mut unit = move || rmc_engine::rng::unit_f64(&mut rng) as f32;
+        let bits = |x: &[f32]| x.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+        let (d, na, n) = (23, 5, 40);
+        let fresh = |sizes: &[usize], scale: f32, seed: u64| {
+            Mlp::new(sizes, scale, &mut rmc_engine::rng::stream(seed, "test/init")).unwrap()
+        };
+        let obs: Vec<f32> = (0..n * d).map(|_| 4.0 * unit() - 2.0).collect();
+        let mask_add: Vec<f32> = (0..n * na)
+            .map(|i| if i % na == 0 || unit() < 0.6 { 0.0 } else { crate::agent::MASKED })
+            .collect();
+        let actions: Vec<u32> =
+            (0..n).map(|i| if mask_add[i * na + i % na] == 0.0 { (i % na) as u32 } else { 0 }).collect();
+        let drawn = Drawn::new(n, d, na, obs.clone(), actions, mask_add.clone(), &mut unit);
+        let c = LossCoefs { ent_coef: 0.01, vf_coef: 0.5, lambda: 1.0, beta: 0.2 };
+        for owned in [false, true] {
+            let (actor, critic) = (fresh(&[d, 64, 64, na], 0.01, 1), fresh(&[d, 64, 64, 1], 1.0, 2));
+            // Acting keeps every row; the update's losses take them while nothing changed.
+            let (logp0, _, kept) = policy_forward_kept(&actor, &critic, &obs, n, &mask_add).unwrap();
+            let rows: Vec<Option<&RowActs>> = kept.iter().map(Some).collect();
+            let before = losses_kept(&actor, &critic, None, &drawn.batch(), c, &rows).unwrap();
+            // New values: those of other networks of the same sizes.
+            let (other_a, other_c) = (fresh(&[d, 64, 64, na], 0.01, 3), fresh(&[d, 64, 64, 1], 1.0, 4));
+            let values = Group { nets: vec![&other_a, &other_c] }.values().unwrap();
             let group = Group { nets: vec![&actor, &critic] };
-            let before = actor.generation();
-            group.set(&group.values().unwrap()).unwrap();
-            assert_ne!(actor.generation(), before);
+            if owned {
+                group.set_owned(values).unwrap();
+            } else {
+                group.set(&values).unwrap();
+            }
+            let at = if owned { "set_owned" } else { "set" };
+            let (logp, v) = policy_forward(&actor, &critic, &obs, n, &mask_add).unwrap();
+            let (want_logp, want_v) = policy_forward(&other_a, &other_c, &obs, n, &mask_add).unwrap();
+            assert_eq!(bits(&logp), bits(&want_logp), "acting after {at}");
+            assert_eq!(bits(&v), bits(&want_v), "values after {at}");
+            assert_ne!(bits(&logp), bits(&logp0), "the new values act as the old did ({at})");
+            let x = matrix(&obs, n, d).unwrap();
+            let tensors = to_vec(&actor.forward(&x).unwrap()).unwrap();
+            assert_eq!(
+                bits(&tensors),
+                bits(&to_vec(&other_a.forward(&x).unwrap()).unwrap()),
+                "tensors after {at}"
+            );
+            // The rows kept before the write are not taken: the losses are the new values'.
+            let got = losses_kept(&actor, &critic, None, &drawn.batch(), c, &rows).unwrap();
+            let want = losses(&other_a, &other_c, None, &drawn.batch(), c).unwrap();
+            assert_eq!(
+                bits(&[got.policy, got.value, got.entropy]),
+                bits(&[want.policy, want.value, want.entropy]),
+                "losses after {at}"
+            );
+            for (k, (g, w)) in got.ac_grads.iter().zip(&want.ac_grads).enumerate() {
+                assert_eq!(bits(&g.data), bits(&w.data), "gradient {k} after {at}");
+            }
+            assert_ne!(bits(&[got.policy, got.value]), bits(&[before.policy, before.value]), "{at}");
         }
     }
 

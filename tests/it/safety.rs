@@ -154,10 +154,10 @@ fn agree_over_episode(sc: &Arc<Scenario>, policy: Option<Baseline>, seed: u64) -
     let (mut check, mut kept, mut buf) = (SafetyCheck::default(), SafetyCheck::default(), Vec::new());
     let mut parts = PartedSafety::default();
     let (mut states, mut unsafe_) = (0, 0);
-    let mut stamped: Option<(u64, Vec<u64>, Vec<Vec<CellWp>>)> = None;
+    let mut stamped = Stamped::default();
     let mut step = sim.reset(seed);
     while let Status::Decide(dp) = step.status {
-        stamped = Some(stamps_hold(&sim, stamped)?);
+        stamps_hold(&sim, &mut stamped)?;
         let (s, u) = agree_here(&sim, &mut check, &mut kept, &mut parts, &mut buf)?;
         states += s;
         unsafe_ += u;
@@ -177,15 +177,19 @@ fn agree_over_episode(sc: &Arc<Scenario>, policy: Option<Baseline>, seed: u64) -
     Ok((states, unsafe_))
 }
 
-/// Checks `Sim::workpiece_stamps` against the stamps and lists of the decision before: a
-/// station whose stamp is unchanged lists the same workpieces, in the same order. And
-/// `Sim::cell_workpieces_in` of each station against `Sim::cell_workpieces`. Returns this
-/// decision's stamps and lists.
-#[allow(clippy::type_complexity)]
-fn stamps_hold(
-    sim: &Sim,
-    before: Option<(u64, Vec<u64>, Vec<Vec<CellWp>>)>,
-) -> Result<(u64, Vec<u64>, Vec<Vec<CellWp>>), String> {
+/// What an episode's decisions so far listed at each station, per stamp it had then.
+#[derive(Default)]
+struct Stamped {
+    lineage: Option<u64>,
+    lists: Vec<std::collections::HashMap<u64, Vec<CellWp>>>,
+}
+
+/// Checks `Sim::workpiece_stamps` against every earlier decision of the episode: two reads with
+/// the same lineage and the same stamp at a station list the same workpieces there, in the
+/// same order, whichever two decisions they are (not only two in a row: a stamp that came back
+/// to an old value over other lists would pass that). And `Sim::cell_workpieces_in` of each
+/// station against `Sim::cell_workpieces`.
+fn stamps_hold(sim: &Sim, seen: &mut Stamped) -> Result<(), String> {
     let (lineage, stamps) = sim.workpiece_stamps();
     let all = sim.cell_workpieces();
     let lists: Vec<Vec<CellWp>> = sim
@@ -204,23 +208,29 @@ fn stamps_hold(
             ));
         }
     }
-    if let Some((l0, s0, lists0)) = before {
-        if l0 != lineage {
+    match seen.lineage {
+        Some(l0) if l0 != lineage => {
             return Err(format!("the lineage changed within an episode: {l0} then {lineage}"));
         }
-        for (i, (a, b)) in s0.iter().zip(stamps).enumerate() {
-            if a == b && lists0[i] != lists[i] {
+        _ => seen.lineage = Some(lineage),
+    }
+    seen.lists.resize_with(lists.len(), Default::default);
+    for (i, (&stamp, list)) in stamps.iter().zip(lists).enumerate() {
+        match seen.lists[i].get(&stamp) {
+            Some(earlier) if *earlier != list => {
                 return Err(format!(
-                    "{} at t = {}: station {i} kept stamp {a} but lists {:?}, before {:?}",
+                    "{} at t = {}: station {i} has stamp {stamp} again but lists {list:?}, with it before {earlier:?}",
                     sim.scenario().name(),
                     sim.now(),
-                    lists[i],
-                    lists0[i]
                 ));
+            }
+            Some(_) => {}
+            None => {
+                seen.lists[i].insert(stamp, list);
             }
         }
     }
-    Ok((lineage, stamps.to_vec(), lists))
+    Ok(())
 }
 
 /// Every shipped cell and the generated 11- and 102-station line cells, under `greedy`, `fifo`
