@@ -35,7 +35,7 @@ mod icm;
 mod plain;
 mod tanh;
 
-pub use plain::RowActs;
+pub use plain::{RowActs, ShapeError, Shaped};
 pub use tanh::{tanh, tanh_slice};
 
 pub type Result<T> = std::result::Result<T, LearnError>;
@@ -437,12 +437,25 @@ pub fn policy_forward(
     mask_add: &[f32],
 ) -> Result<(Vec<f32>, Vec<f32>)> {
     let mut logp = plain::forward_rows(actor, obs, n)?;
-    for (l, &m) in logp.iter_mut().zip(mask_add) {
-        *l += m;
-    }
-    plain::log_softmax_rows(&mut logp, actor.output_size());
+    masked_log_softmax(&mut logp, mask_add, actor.output_size());
     let v = plain::forward_rows(critic, obs, n)?;
     Ok((logp, v))
+}
+
+/// [`policy_forward`]'s log-probabilities (to the bit) from an actor whose sizes are checked:
+/// nothing can fail. `obs` holds `n` rows of `actor.inputs()` numbers.
+pub fn policy_logp(actor: &Shaped, obs: &[f32], n: usize, mask_add: &[f32]) -> Vec<f32> {
+    let mut logp = actor.forward(obs, n);
+    masked_log_softmax(&mut logp, mask_add, actor.outputs());
+    logp
+}
+
+/// `logits + mask_add`, then the row-wise log-softmax, in place.
+fn masked_log_softmax(logits: &mut [f32], mask_add: &[f32], cols: usize) {
+    for (l, &m) in logits.iter_mut().zip(mask_add) {
+        *l += m;
+    }
+    plain::log_softmax_rows(logits, cols);
 }
 
 /// [`policy_forward`], keeping each row's layer outputs for the update's forward pass.
@@ -454,10 +467,7 @@ pub fn policy_forward_kept(
     mask_add: &[f32],
 ) -> Result<(Vec<f32>, Vec<f32>, Vec<RowActs>)> {
     let (mut logp, a) = plain::forward_rows_kept(actor, obs, n)?;
-    for (l, &m) in logp.iter_mut().zip(mask_add) {
-        *l += m;
-    }
-    plain::log_softmax_rows(&mut logp, actor.output_size());
+    masked_log_softmax(&mut logp, mask_add, actor.output_size());
     let (v, c) = plain::forward_rows_kept(critic, obs, n)?;
     Ok((logp, v, RowActs::rows(plain::Acts::new(a, c), n)))
 }
@@ -693,6 +703,7 @@ mod tests {
             sizes.extend(&hidden);
             let actor = Mlp::new(&[sizes.clone(), vec![na]].concat(), 0.01, &mut init).unwrap();
             let critic = Mlp::new(&[sizes, vec![1]].concat(), 1.0, &mut init).unwrap();
+            let checked = Shaped::new(&actor.params().unwrap()).unwrap();
             for n in [1, 2, 3, 4, 5, 7, 8, 16, 40, 64] {
                 let obs: Vec<f32> = (0..n * d).map(|_| 4.0 * unit() - 2.0).collect();
                 let mask: Vec<f32> = (0..n * na)
@@ -702,6 +713,9 @@ mod tests {
                 let (want_logp, want_v) = policy_forward_tensors(&actor, &critic, &obs, n, &mask);
                 let bits = |x: &[f32]| x.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
                 assert_eq!(bits(&logp), bits(&want_logp), "log-probabilities, d {d}, n {n}");
+                // The shape-checked actor a policy acts with gives the same numbers.
+                let shaped = policy_logp(&checked, &obs, n, &mask);
+                assert_eq!(bits(&shaped), bits(&want_logp), "shape-checked log-probabilities, d {d}, n {n}");
                 assert_eq!(bits(&v), bits(&want_v), "values, d {d}, n {n}");
             }
         }
@@ -892,12 +906,71 @@ mod tests {
                     }
                 }
             }
-            // Once the networks change, the kept rows are not theirs: the losses are the new
-            // networks' (here the same values set again, a new generation all the same).
+        }
+    }
+
+    /// What a network's generation is for: the plain numbers and the acting forward's kept rows
+    /// are its values' only while they are unchanged. After new values are written (by
+    /// `Group::set`, and by `Group::set_owned` as an update writes them), the next forward
+    /// pass, the tensors' forward, and the losses from rows kept before the write are the
+    /// answers of a fresh network made from the new values, to the bit, and not the old ones.
+    #[test]
+    fn new_values_give_a_fresh_networks_answers_not_what_was_kept() {
+        let mut rng = rmc_engine::rng::stream(17, "test/generation");
+        let mut unit = move || rmc_engine::rng::unit_f64(&mut rng) as f32;
+        let bits = |x: &[f32]| x.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+        let (d, na, n) = (23, 5, 40);
+        let fresh = |sizes: &[usize], scale: f32, seed: u64| {
+            Mlp::new(sizes, scale, &mut rmc_engine::rng::stream(seed, "test/init")).unwrap()
+        };
+        let obs: Vec<f32> = (0..n * d).map(|_| 4.0 * unit() - 2.0).collect();
+        let mask_add: Vec<f32> = (0..n * na)
+            .map(|i| if i % na == 0 || unit() < 0.6 { 0.0 } else { crate::agent::MASKED })
+            .collect();
+        let actions: Vec<u32> =
+            (0..n).map(|i| if mask_add[i * na + i % na] == 0.0 { (i % na) as u32 } else { 0 }).collect();
+        let drawn = Drawn::new(n, d, na, obs.clone(), actions, mask_add.clone(), &mut unit);
+        let c = LossCoefs { ent_coef: 0.01, vf_coef: 0.5, lambda: 1.0, beta: 0.2 };
+        for owned in [false, true] {
+            let (actor, critic) = (fresh(&[d, 64, 64, na], 0.01, 1), fresh(&[d, 64, 64, 1], 1.0, 2));
+            // Acting keeps every row; the update's losses take them while nothing changed.
+            let (logp0, _, kept) = policy_forward_kept(&actor, &critic, &obs, n, &mask_add).unwrap();
+            let rows: Vec<Option<&RowActs>> = kept.iter().map(Some).collect();
+            let before = losses_kept(&actor, &critic, None, &drawn.batch(), c, &rows).unwrap();
+            // New values: those of other networks of the same sizes.
+            let (other_a, other_c) = (fresh(&[d, 64, 64, na], 0.01, 3), fresh(&[d, 64, 64, 1], 1.0, 4));
+            let values = Group { nets: vec![&other_a, &other_c] }.values().unwrap();
             let group = Group { nets: vec![&actor, &critic] };
-            let before = actor.generation();
-            group.set(&group.values().unwrap()).unwrap();
-            assert_ne!(actor.generation(), before);
+            if owned {
+                group.set_owned(values).unwrap();
+            } else {
+                group.set(&values).unwrap();
+            }
+            let at = if owned { "set_owned" } else { "set" };
+            let (logp, v) = policy_forward(&actor, &critic, &obs, n, &mask_add).unwrap();
+            let (want_logp, want_v) = policy_forward(&other_a, &other_c, &obs, n, &mask_add).unwrap();
+            assert_eq!(bits(&logp), bits(&want_logp), "acting after {at}");
+            assert_eq!(bits(&v), bits(&want_v), "values after {at}");
+            assert_ne!(bits(&logp), bits(&logp0), "the new values act as the old did ({at})");
+            let x = matrix(&obs, n, d).unwrap();
+            let tensors = to_vec(&actor.forward(&x).unwrap()).unwrap();
+            assert_eq!(
+                bits(&tensors),
+                bits(&to_vec(&other_a.forward(&x).unwrap()).unwrap()),
+                "tensors after {at}"
+            );
+            // The rows kept before the write are not taken: the losses are the new values'.
+            let got = losses_kept(&actor, &critic, None, &drawn.batch(), c, &rows).unwrap();
+            let want = losses(&other_a, &other_c, None, &drawn.batch(), c).unwrap();
+            assert_eq!(
+                bits(&[got.policy, got.value, got.entropy]),
+                bits(&[want.policy, want.value, want.entropy]),
+                "losses after {at}"
+            );
+            for (k, (g, w)) in got.ac_grads.iter().zip(&want.ac_grads).enumerate() {
+                assert_eq!(bits(&g.data), bits(&w.data), "gradient {k} after {at}");
+            }
+            assert_ne!(bits(&[got.policy, got.value]), bits(&[before.policy, before.value]), "{at}");
         }
     }
 
