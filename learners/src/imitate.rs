@@ -271,17 +271,21 @@ struct Recording<'a> {
     demos: &'a mut [Demo],
     decisions: u64,
     disagreements: u64,
+    /// The first failure of the learner's forward pass: the episode goes on with the label
+    /// (a controller answers with an action), and the round returns this error after it.
+    failed: Option<crate::LearnError>,
 }
 
 /// The most probable allowed action of `agent` (ties to the lower index), as `LearnedPolicy`
-/// takes it.
-fn most_probable(agent: &Agent, obs: &[f32], mask: &[f32]) -> Option<u32> {
-    let (logp, _) = agent.act(obs, mask, 1).ok()?;
-    logp.iter()
+/// takes it; `None` when no action is allowed.
+fn most_probable(agent: &Agent, obs: &[f32], mask: &[f32]) -> Result<Option<u32>> {
+    let (logp, _) = agent.act(obs, mask, 1)?;
+    Ok(logp
+        .iter()
         .enumerate()
         .filter(|(i, _)| mask[*i] == 0.0)
         .max_by(|x, y| x.1.total_cmp(y.1).then(y.0.cmp(&x.0)))
-        .map(|(i, _)| i as u32)
+        .map(|(i, _)| i as u32))
 }
 
 impl Controller for Recording<'_> {
@@ -301,7 +305,13 @@ impl Controller for Recording<'_> {
         d.actions.push(label);
         self.decisions += 1;
         let taken = match self.driver {
-            Some(agents) => most_probable(&agents[a], &self.teacher.obs, &self.teacher.mask).unwrap_or(label),
+            Some(agents) => match most_probable(&agents[a], &self.teacher.obs, &self.teacher.mask) {
+                Ok(choice) => choice.unwrap_or(label),
+                Err(e) => {
+                    self.failed.get_or_insert(e);
+                    label
+                }
+            },
             None => label,
         };
         if taken != label {
@@ -380,6 +390,7 @@ pub fn imitate(
             demos: &mut demos,
             decisions: 0,
             disagreements: 0,
+            failed: None,
         };
         let (mut reached, mut total) = (0u64, 0.0);
         let episodes = if sc.is_stochastic() { cfg.episodes } else { 1 };
@@ -387,6 +398,9 @@ pub fn imitate(
             // Seeds of their own: an environment index no training environment has.
             let s = episode_seed(seed, usize::MAX - round as usize, k);
             let end = policy::run(&mut sim, s, &mut rec)?;
+            if let Some(e) = rec.failed.take() {
+                return Err(e);
+            }
             if end == EndReason::TargetReached {
                 reached += 1;
                 total += rmc_engine::time::ticks_to_seconds(sim.metrics().makespan);
@@ -477,19 +491,19 @@ fn record_schedule(
 }
 
 /// Labels of `demos` that the agents' most probable actions differ from.
-fn disagreements(agents: &[Agent], demos: &[Demo]) -> u64 {
+fn disagreements(agents: &[Agent], demos: &[Demo]) -> Result<u64> {
     let mut out = 0;
     for (agent, d) in agents.iter().zip(demos) {
         let (od, na) = (agent.obs_dim, agent.n_actions);
         for (j, &label) in d.actions.iter().enumerate() {
             let obs = &d.obs[j * od..(j + 1) * od];
             let mask = &d.mask[j * na..(j + 1) * na];
-            if most_probable(agent, obs, mask) != Some(label) {
+            if most_probable(agent, obs, mask)? != Some(label) {
                 out += 1;
             }
         }
     }
-    out
+    Ok(out)
 }
 
 /// Expert iteration (see [`IterateConfig`]); leaves in `agents` the best policy of the
@@ -546,7 +560,7 @@ fn iterate(
             rollouts,
             decisions,
             fits: 0,
-            disagreements: disagreements(agents, &demos),
+            disagreements: disagreements(agents, &demos)?,
             masked,
         };
         if !improved {
@@ -560,7 +574,7 @@ fn iterate(
                 *loss = fit(agent, demo, opt, cfg.epochs)?;
             }
             st.fits += 1;
-            st.disagreements = disagreements(agents, &demos);
+            st.disagreements = disagreements(agents, &demos)?;
         }
         stats.push(st);
     }
