@@ -19,6 +19,7 @@ mod page;
 mod physics;
 mod plans;
 mod random_cells;
+mod rounds;
 mod safety;
 mod search;
 mod snapshots;
