@@ -15,6 +15,11 @@
 //!   release at a release) and applies the notifications of an instant sorted by that number.
 //! - **Events** are counted as the engine counts them: one per release, pick, place and
 //!   process end that the `Cell` applies.
+//! - **Rounds.** The robots a round asks are those idle with a feasible move once the instant's
+//!   events are applied, before any decision; a move out of a buffer that exposes the next
+//!   workpiece of its type starts another pass over the robots of that buffer, idle, not
+//!   waiting, with a feasible move when it starts. The robots the events mark (`mark_station`)
+//!   are only where the round looks.
 //! - **Processing times** are drawn by each machine from the engine's stream
 //!   `process/NAME` of the episode seed, when a workpiece is placed into it.
 
@@ -382,6 +387,11 @@ impl Cell {
         for &r in &round {
             self.dirty[r] = false;
         }
+        // The round's robots are the idle ones with a feasible move now, after the instant's
+        // events and before any decision of the round (CELL-MODEL.md §4): one that a decision
+        // of the round gives a move is asked in the pass that the decision's exposure starts,
+        // whichever robots the events marked.
+        round.retain(|&o| self.task[o].is_none() && self.any_feasible(o));
         let mut pos = 0;
         loop {
             while pos < round.len() {
@@ -414,7 +424,9 @@ impl Cell {
             round.append(&mut self.exposed);
             round.sort_unstable();
             round.dedup();
-            round.retain(|&o| !self.dirty[o] && self.task[o].is_none());
+            // The robots a reservation at a buffer concerned (§9), idle, not waiting for the
+            // next event, with a feasible move now, before any decision of this pass.
+            round.retain(|&o| !self.dirty[o] && self.task[o].is_none() && self.any_feasible(o));
             pos = 0;
         }
         round.clear();
