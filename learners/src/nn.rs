@@ -405,6 +405,38 @@ pub struct Batch<'a> {
     pub returns: &'a [f32],
 }
 
+impl Batch<'_> {
+    /// Whether every slice holds its `n` rows (`next_obs` only `with_next`, the advantages and
+    /// returns only `with_returns`: the ICM's errors are computed before them) and every action
+    /// is one of the `n_actions`: the losses index them by row without further checks.
+    pub(crate) fn check(&self, with_next: bool, with_returns: bool) -> Result<()> {
+        let (n, d, na) = (self.n, self.obs_dim, self.n_actions);
+        let holds = |len: usize, per_row: usize| n.checked_mul(per_row).is_some_and(|need| len >= need);
+        let rows_ok = holds(self.obs.len(), d)
+            && (!with_next || holds(self.next_obs.len(), d))
+            && holds(self.actions.len(), 1)
+            && holds(self.mask_add.len(), na)
+            && (!with_returns || (holds(self.advantages.len(), 1) && holds(self.returns.len(), 1)));
+        if !rows_ok {
+            return Err(candle_core::Error::Msg(format!(
+                "a batch of {n} rows holds {} observation, {} next observation, {} action, {} mask, {} \
+                 advantage and {} return numbers, not {n}·{d}, {n}·{d}, {n}, {n}·{na}, {n} and {n}",
+                self.obs.len(),
+                self.next_obs.len(),
+                self.actions.len(),
+                self.mask_add.len(),
+                self.advantages.len(),
+                self.returns.len()
+            ))
+            .into());
+        }
+        if let Some(a) = self.actions[..n].iter().find(|&&a| a as usize >= na) {
+            return Err(candle_core::Error::Msg(format!("action {a} of a batch with {na} actions")).into());
+        }
+        Ok(())
+    }
+}
+
 /// Loss weights.
 #[derive(Clone, Copy, Debug)]
 pub struct LossCoefs {
@@ -522,6 +554,16 @@ pub fn losses_kept(
     }
     if !kept.is_empty() && kept.len() != b.n {
         let msg = format!("{} kept rows for a batch of {} (none or one per row)", kept.len(), b.n);
+        return Err(candle_core::Error::Msg(msg).into());
+    }
+    b.check(icm.is_some(), true)?;
+    let sizes = (actor.input_size(), actor.output_size(), critic.input_size(), critic.output_size());
+    if sizes != (b.obs_dim, b.n_actions, b.obs_dim, 1) {
+        let msg = format!(
+            "networks of sizes {sizes:?} (actor in, out, critic in, out) for a batch of {} observation \
+             numbers and {} actions",
+            b.obs_dim, b.n_actions
+        );
         return Err(candle_core::Error::Msg(msg).into());
     }
     let Some(icm) = icm else {
@@ -761,6 +803,34 @@ mod tests {
                 advantages: &self.advantages,
                 returns: &self.returns,
             }
+        }
+    }
+
+    /// Bad sizes are errors (or, on a checked network, a panic), never a read or a write past a
+    /// buffer: a row count whose products overflow `usize` included.
+    #[test]
+    fn sizes_that_do_not_fit_are_refused() {
+        let mut init = rmc_engine::rng::stream(5, "test/init");
+        let actor = Mlp::new(&[2, 4, 3], 0.01, &mut init).unwrap();
+        let critic = Mlp::new(&[2, 4, 1], 1.0, &mut init).unwrap();
+        for m in [1usize << 63, usize::MAX, 3] {
+            assert!(policy_forward(&actor, &critic, &[0.5; 4], m, &[0.0; 6]).is_err(), "{m} rows");
+        }
+        let shaped = Shaped::new(&actor.params().unwrap()).unwrap();
+        let huge = std::panic::catch_unwind(|| shaped.forward(&[], 1usize << 63));
+        assert!(huge.is_err(), "2^63 rows of an empty input");
+        let mut unit = || 0.25f32;
+        let good = Drawn::new(2, 2, 3, vec![0.1, 0.2, 0.3, 0.4], vec![0, 2], vec![0.0; 6], &mut unit);
+        let c = LossCoefs { ent_coef: 0.01, vf_coef: 0.5, lambda: 1.0, beta: 0.2 };
+        assert!(losses(&actor, &critic, None, &good.batch(), c).is_ok());
+        let mut short = Drawn::new(2, 2, 3, good.obs.clone(), vec![0, 2], vec![0.0; 6], &mut unit);
+        short.advantages.pop();
+        let past = Drawn::new(2, 2, 3, good.obs.clone(), vec![3, 0], vec![0.0; 6], &mut unit);
+        let wide = Drawn::new(1, 4, 3, good.obs.clone(), vec![0], vec![0.0; 3], &mut unit);
+        for (what, d) in [("an advantage short", &short), ("action 3 of 3", &past), ("4 inputs for 2", &wide)]
+        {
+            let e = losses(&actor, &critic, None, &d.batch(), c).err().map(|e| format!("{e:?}"));
+            assert!(e.is_some(), "{what}: accepted");
         }
     }
 

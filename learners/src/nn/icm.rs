@@ -46,18 +46,7 @@ fn one_hot(b: &Batch) -> Result<Vec<f32>> {
 
 /// That the batch holds `n` rows of everything the ICM reads.
 fn check(b: &Batch) -> Result<()> {
-    let (n, d, na) = (b.n, b.obs_dim, b.n_actions);
-    if b.obs.len() < n * d || b.next_obs.len() < n * d || b.actions.len() < n || b.mask_add.len() < n * na {
-        return Err(bad(format!(
-            "a batch of {n} rows holds {} observations, {} next observations, {} actions and {} mask \
-             numbers, not {n}·{d}, {n}·{d}, {n} and {n}·{na}",
-            b.obs.len(),
-            b.next_obs.len(),
-            b.actions.len(),
-            b.mask_add.len()
-        )));
-    }
-    Ok(())
+    b.check(true, false)
 }
 
 /// Per row `Σ_j (p − t)²` (the sum from the left, from zero), with the differences `p − t`.

@@ -109,9 +109,19 @@ fn fits(
     (rhs_rs, rhs_cs): (usize, usize),
     (m, n, k): (usize, usize, usize),
 ) -> bool {
-    // The last number each operand's strides reach.
-    let reach = |r: usize, rs: usize, c: usize, cs: usize| (r.max(1) - 1) * rs + (c.max(1) - 1) * cs + 1;
-    m * n * k == 0 || (reach(m, lhs_rs, k, lhs_cs) <= lhs_len && reach(k, rhs_rs, n, rhs_cs) <= rhs_len)
+    // The last number each operand's strides reach; `None` past `usize` (it fits nothing).
+    let reach = |r: usize, rs: usize, c: usize, cs: usize| {
+        (r.max(1) - 1).checked_mul(rs)?.checked_add((c.max(1) - 1).checked_mul(cs)?)?.checked_add(1)
+    };
+    // The product's own size must be a number too: `dst` holds `m·n` of them.
+    if m.checked_mul(n).is_none() {
+        return false;
+    }
+    m == 0
+        || n == 0
+        || k == 0
+        || (reach(m, lhs_rs, k, lhs_cs).is_some_and(|r| r <= lhs_len)
+            && reach(k, rhs_rs, n, rhs_cs).is_some_and(|r| r <= rhs_len))
 }
 
 /// [`matmul`] on operands that fit (a [`Shaped`] network's, or checked by `matmul`).
@@ -305,10 +315,23 @@ fn finish_layer(out: &mut [f32], b: &[f32], last: bool) {
     }
 }
 
+/// The first `m` rows of `x` as `net`'s input: an error if `x` holds fewer.
+fn input_rows<'x>(net: &Mlp, x: &'x [f32], m: usize) -> Result<&'x [f32]> {
+    match m.checked_mul(net.input_size()).and_then(|len| x.get(..len)) {
+        Some(rows) => Ok(rows),
+        None => Err(candle_core::Error::Msg(format!(
+            "{m} rows of {} inputs from {} numbers",
+            net.input_size(),
+            x.len()
+        ))
+        .into()),
+    }
+}
+
 /// The forward pass of `net` on `m` rows of `x`.
 pub(super) fn forward_rows(net: &Mlp, x: &[f32], m: usize) -> Result<Vec<f32>> {
     let ls = net.numbers()?;
-    let mut h = x[..m * net.input_size()].to_vec();
+    let mut h = input_rows(net, x, m)?.to_vec();
     // Two buffers in turn: a layer's input and its output.
     let mut next = Vec::new();
     for (i, (w, b, n_in, n_out)) in ls.iter().enumerate() {
@@ -322,7 +345,7 @@ pub(super) fn forward_rows(net: &Mlp, x: &[f32], m: usize) -> Result<Vec<f32>> {
 pub(super) fn forward_rows_kept(net: &Mlp, x: &[f32], m: usize) -> Result<(Vec<f32>, NetActs)> {
     let generation = net.generation();
     let ls = net.numbers()?;
-    let x = &x[..m * net.input_size()];
+    let x = input_rows(net, x, m)?;
     let mut layers: Vec<(Kernel, Vec<f32>)> = Vec::with_capacity(ls.len());
     for (i, (w, b, n_in, n_out)) in ls.iter().enumerate() {
         let input = layers.last().map_or(x, |(_, h)| h);
@@ -689,7 +712,7 @@ pub(super) fn ac_losses(
 /// A network whose sizes are checked to fit, once: every layer's weights hold `in × out`
 /// numbers and its bias `out`, and every layer reads what the one before gives. So its forward
 /// pass cannot fail: a policy acts on it without an error to handle. Its numbers are
-/// [`forward_rows`]' to the bit: the same products on the same kernels, the same operations.
+/// `forward_rows`' to the bit: the same products on the same kernels, the same operations.
 #[derive(Clone, Debug)]
 pub struct Shaped {
     layers: Vec<ShapedLayer>,
@@ -766,7 +789,7 @@ impl Shaped {
     /// The outputs (`[m × outputs]`) for `m` rows of `x`, which must hold `m · inputs()`
     /// numbers (more or fewer is the caller's bug, and panics as indexing out of a slice does).
     pub fn forward(&self, x: &[f32], m: usize) -> Vec<f32> {
-        assert_eq!(x.len(), m * self.inputs(), "{m} rows of {} inputs", self.inputs());
+        assert_eq!(Some(x.len()), m.checked_mul(self.inputs()), "{m} rows of {} inputs", self.inputs());
         let mut h = x.to_vec();
         // Two buffers in turn: a layer's input and its output.
         let mut next = Vec::new();

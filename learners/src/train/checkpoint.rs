@@ -134,7 +134,8 @@ pub fn action_mismatch(trained: &[RobotActions], cell: &[RobotActions]) -> Optio
 /// the run's cell) has, in words; `None` if everything fits. Checked: the agents' networks
 /// (each layer's sizes and numbers), their optimizer and gradient-monitoring state (empty, or
 /// one entry per tensor of the tensor's size), the ICM present exactly when the config has one,
-/// and the environments' and buffers' observations, masks and actions.
+/// the environments' and buffers' observations, masks and actions, and the kept best policy's
+/// networks.
 fn misfit(ck: &Checkpoint, fresh: &Trainer) -> Result<Option<String>> {
     let (n_agents, n_envs) = (fresh.agents.len(), fresh.cfg.n_envs);
     if ck.agents.len() != n_agents {
@@ -146,6 +147,33 @@ fn misfit(ck: &Checkpoint, fresh: &Trainer) -> Result<Option<String>> {
     for (i, (got, agent)) in ck.agents.iter().zip(&fresh.agents).enumerate() {
         if let Some(why) = agent_misfit(got, &agent.state()?) {
             return Ok(Some(format!("agent {i}'s {why}")));
+        }
+    }
+    // The kept best policy is written out as the run's policy: its networks must fit too.
+    if let Some(best) = &ck.run.best {
+        if best.agents.len() != n_agents {
+            return Ok(Some(format!(
+                "its kept best policy has {} agents; the run's cell and config need {n_agents}",
+                best.agents.len()
+            )));
+        }
+        for (i, (got, agent)) in best.agents.iter().zip(&fresh.agents).enumerate() {
+            let want = agent.state()?;
+            let why = if (got.obs_dim, got.n_actions) != (want.obs_dim, want.n_actions) {
+                Some(format!(
+                    "observation and actions are {} and {}; the run's cell has {} and {}",
+                    got.obs_dim, got.n_actions, want.obs_dim, want.n_actions
+                ))
+            } else {
+                net_misfit("actor", &got.actor, &want.actor).or(net_misfit(
+                    "critic",
+                    &got.critic,
+                    &want.critic,
+                ))
+            };
+            if let Some(why) = why {
+                return Ok(Some(format!("its kept best policy's agent {i}'s {why}")));
+            }
         }
     }
     let per_agent = |what: &str, len: usize| {
