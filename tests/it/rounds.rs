@@ -112,9 +112,6 @@ fn after_the_exposure(name: &str, ron: &str) -> (u64, String, String) {
 /// (§4); `r2` has none then. The exposure asks the robots concerned again, in index order (§9):
 /// `r0` before `r2`, whatever event made the instant.
 #[test]
-#[ignore = "rmc asks r2 after a place into B, r0 after a place into a machine: its round is its \
-            dirty set (robots whose moves an event marked stale), checked at each robot's turn, \
-            so a marked robot that an exposure gives a move is asked before the exposure's pass"]
 fn an_exposure_asks_the_robots_concerned_in_index_order_whatever_the_event() {
     let (t, station, next) = after_the_exposure("expose-after-machine-place", MACHINE_PLACE);
     assert_eq!((t, station.as_str(), next.as_str()), (2900, "M3", "r0"));

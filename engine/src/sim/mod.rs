@@ -308,8 +308,9 @@ impl Sim {
                 }
                 self.round_pos += 1;
             }
-            // Robots that a decision of this round gave a feasible move are asked now, not
-            // after some later event; robots that waited are asked after the next event.
+            // Robots that a decision of this round gave a feasible move (a reservation's
+            // exposure) are asked now, in a pass of their own, not after some later event;
+            // robots that waited are asked after the next event.
             if !self.exposed.is_empty() {
                 std::mem::swap(&mut self.round, &mut self.exposed);
                 self.exposed.clear();
@@ -317,6 +318,7 @@ impl Sim {
                 self.round.dedup();
                 let (dirty, robots) = (&self.dirty, &self.robots);
                 self.round.retain(|&o| !dirty[o.index()] && robots[o.index()].task().is_none());
+                self.keep_feasible();
                 self.round_pos = 0;
                 continue;
             }
@@ -346,8 +348,27 @@ impl Sim {
             for &r in &self.round {
                 self.dirty[r.index()] = false;
             }
+            self.keep_feasible();
             self.round_pos = 0;
         }
+    }
+
+    /// Keeps in the round only its idle robots with a feasible move (CELL-MODEL.md §4: who is
+    /// asked is decided once the instant's events are applied, or at the start of a pass that
+    /// a reservation's exposure adds, §9), so that a marked robot whose move an earlier
+    /// decision of the pass exposes is asked in the exposure's pass, in index order with the
+    /// other robots it concerns, and not at its own turn in this one. Which robots an event
+    /// marked is bookkeeping: it must not change who is asked when.
+    fn keep_feasible(&mut self) {
+        let mut kept = 0;
+        for j in 0..self.round.len() {
+            let r = self.round[j];
+            if self.robots[r.index()].task().is_none() && self.refresh(r) {
+                self.round[kept] = r;
+                kept += 1;
+            }
+        }
+        self.round.truncate(kept);
     }
 
     fn finish(&mut self, reason: EndReason) -> Step {
