@@ -763,6 +763,23 @@ mod tests {
         }
     }
 
+    /// `n` rows' additive masks over `na` actions (action 0 always allowed, each other masked
+    /// with probability 0.4) and an allowed action per row, drawn from `unit`.
+    fn drawn_mask_and_actions(n: usize, na: usize, unit: &mut impl FnMut() -> f32) -> (Vec<f32>, Vec<u32>) {
+        let mut mask_add = vec![0.0f32; n * na];
+        let mut actions = Vec::new();
+        for i in 0..n {
+            for m in &mut mask_add[i * na + 1..(i + 1) * na] {
+                if unit() < 0.4 {
+                    *m = crate::agent::MASKED;
+                }
+            }
+            let valid: Vec<u32> = (0..na as u32).filter(|&j| mask_add[i * na + j as usize] == 0.0).collect();
+            actions.push(valid[(unit() * valid.len() as f32) as usize % valid.len()]);
+        }
+        (mask_add, actions)
+    }
+
     /// A batch without an ICM (`next_obs` is `obs`) over the given rows, with advantages and
     /// returns drawn from `unit`.
     struct Drawn {
@@ -847,18 +864,7 @@ mod tests {
             let critic = Mlp::new(&[sizes, vec![1]].concat(), 1.0, &mut init).unwrap();
             for n in [1, 3, 4, 5, 8, 17, 40] {
                 let obs: Vec<f32> = (0..n * d).map(|_| 4.0 * unit() - 2.0).collect();
-                let mut mask_add = vec![0.0f32; n * na];
-                let mut actions = Vec::new();
-                for i in 0..n {
-                    for m in &mut mask_add[i * na + 1..(i + 1) * na] {
-                        if unit() < 0.4 {
-                            *m = crate::agent::MASKED;
-                        }
-                    }
-                    let valid: Vec<u32> =
-                        (0..na as u32).filter(|&j| mask_add[i * na + j as usize] == 0.0).collect();
-                    actions.push(valid[(unit() * valid.len() as f32) as usize % valid.len()]);
-                }
+                let (mask_add, actions) = drawn_mask_and_actions(n, na, &mut unit);
                 let owned = Drawn::new(n, d, na, obs, actions, mask_add, &mut unit);
                 let b = owned.batch();
                 for (ent_coef, vf_coef) in [(0.01, 0.5), (0.0, 0.5), (0.05, 0.0)] {
@@ -1083,18 +1089,7 @@ mod tests {
                             .collect::<Vec<_>>()
                     })
                     .collect();
-                let mut mask_add = vec![0.0f32; n * na];
-                let mut actions = Vec::new();
-                for i in 0..n {
-                    for m in &mut mask_add[i * na + 1..(i + 1) * na] {
-                        if unit() < 0.4 {
-                            *m = crate::agent::MASKED;
-                        }
-                    }
-                    let valid: Vec<u32> =
-                        (0..na as u32).filter(|&j| mask_add[i * na + j as usize] == 0.0).collect();
-                    actions.push(valid[(unit() * valid.len() as f32) as usize % valid.len()]);
-                }
+                let (mask_add, actions) = drawn_mask_and_actions(n, na, &mut unit);
                 let advantages: Vec<f32> = (0..n).map(|_| 2.0 * unit() - 1.0).collect();
                 let returns: Vec<f32> = (0..n).map(|_| 3.0 * unit() - 1.0).collect();
                 let b = Batch {

@@ -89,6 +89,9 @@ pub struct Sim {
     round_pos: usize,
     /// Robots to ask again at this instant: a reservation at a buffer exposed its next workpiece.
     exposed: Vec<RobotId>,
+    /// Whether a robot of the current pass has started a move: until one has, every robot that
+    /// `keep_feasible` kept in it is still idle with the feasible moves it found.
+    moved_in_pass: bool,
     current: Option<DecisionPoint>,
     /// Every robot's action list (see `Hot::act_at`), with what was last found feasible.
     acts: Vec<Act>,
@@ -170,6 +173,7 @@ impl Sim {
             round: Vec::with_capacity(n_robots),
             round_pos: 0,
             exposed: Vec::with_capacity(n_robots),
+            moved_in_pass: false,
             current: None,
             acts,
             feasible: vec![false; n_acts],
@@ -221,6 +225,7 @@ impl Sim {
         self.round.clear();
         self.round_pos = 0;
         self.exposed.clear();
+        self.moved_in_pass = false;
         self.current = None;
         self.decisions = 0;
         self.events = 0;
@@ -268,6 +273,7 @@ impl Sim {
                 if !self.feasible[self.hot.range(r).start + i] {
                     return Err(ActionError::Infeasible { robot: self.robot_name(r), index: i });
                 }
+                self.moved_in_pass = true;
                 self.start_move(r, self.hot.range(r).start + i);
             }
         }
@@ -290,7 +296,8 @@ impl Sim {
         loop {
             while self.round_pos < self.round.len() {
                 let r = self.round[self.round_pos];
-                if self.robots[r.index()].task().is_none() && self.refresh(r) {
+                // Until a robot of the pass moves, its robots are as `keep_feasible` found them.
+                if !self.moved_in_pass || (self.robots[r.index()].task().is_none() && self.refresh(r)) {
                     if self.decisions >= limits.decisions {
                         return self.finish(EndReason::DecisionLimit);
                     }
@@ -300,7 +307,8 @@ impl Sim {
                             break;
                         }
                         let o = self.round[j];
-                        wait_allowed = self.robots[o.index()].task().is_none() && self.refresh(o);
+                        wait_allowed = !self.moved_in_pass
+                            || (self.robots[o.index()].task().is_none() && self.refresh(o));
                     }
                     let dp = DecisionPoint { time: self.now, robot: r, wait_allowed };
                     self.current = Some(dp);
@@ -369,6 +377,7 @@ impl Sim {
             }
         }
         self.round.truncate(kept);
+        self.moved_in_pass = false;
     }
 
     fn finish(&mut self, reason: EndReason) -> Step {
