@@ -572,13 +572,8 @@ pub fn losses_kept(
     };
     // The actor-critic loss's gradient under `λ·L_AC + L_ICM`: the sum's 1 through `λ·`.
     let seed = 0.0 + (1.0 * c.lambda + 0.0);
-    let (policy, value, entropy, mut ac_grads) = plain::ac_losses(actor, critic, b, c, kept, seed)?;
-    if c.lambda == 0.0 {
-        // `0·L_AC` is cut out of candle's graph: no gradient reaches the actor or the critic.
-        for g in &mut ac_grads {
-            g.data.fill(0.0);
-        }
-    }
+    // At λ = 0 that seed makes every actor-critic gradient 0, as candle's graph gives them.
+    let (policy, value, entropy, ac_grads) = plain::ac_losses(actor, critic, b, c, kept, seed)?;
     let (inverse, forward, icm_grads) = icm::losses(icm, b, c.beta)?;
     Ok(LossOut { policy, value, entropy, inverse, forward, ac_grads, icm_grads: Some(icm_grads) })
 }
@@ -1129,6 +1124,9 @@ mod tests {
                     (0.0, 1.0, 0.01, 0.5),
                     (1.0, 0.1, 0.0, 0.5),
                     (0.5, 2.0, 0.05, 0.0),
+                    // λ = 0: the actor-critic loss leaves the joint loss, no gradient reaches
+                    // the actor or the critic (the config refuses it; the function takes it).
+                    (0.2, 0.0, 0.01, 0.5),
                 ] {
                     let c = LossCoefs { ent_coef, vf_coef, lambda, beta };
                     let want = losses_tensors(&actor, &critic, Some(&icm), &b, c).unwrap();
@@ -1148,12 +1146,15 @@ mod tests {
                             assert_eq!(g.is_weight, w.is_weight);
                             assert_eq!(bits(&g.data), bits(&w.data), "gradient {k}, {at}");
                         }
+                        if lambda == 0.0 {
+                            assert!(got.ac_grads.iter().all(|g| g.data.iter().all(|&x| x == 0.0)), "{at}");
+                        }
                         cases += 1;
                     }
                 }
             }
         }
-        assert_eq!(cases, 4 * 9 * 4 * 2);
+        assert_eq!(cases, 4 * 9 * 5 * 2);
     }
 
     #[test]
