@@ -356,30 +356,41 @@ pub(super) fn forward_rows_kept(net: &Mlp, x: &[f32], m: usize) -> Result<(Vec<f
     Ok((out, NetActs { generation, layers }))
 }
 
-/// Row-wise log-softmax in place, as `candle_nn::ops::log_softmax` computes it: the row's
-/// (first) maximum, `d = x − max`, the sum of `exp(d)` from left to right, `d − ln(sum)`.
+/// Row-wise log-softmax in place, as `candle_nn::ops::log_softmax` computes it (see
+/// [`log_softmax_row`]).
 pub(super) fn log_softmax_rows(x: &mut [f32], cols: usize) {
     if cols == 0 {
         return;
     }
     for row in x.chunks_exact_mut(cols) {
-        // candle keeps the first maximum: it replaces only on `max < v`.
-        let mut max = row[0];
-        for &v in &row[1..] {
-            if max < v {
-                max = v;
-            }
-        }
-        let mut sum = 0.0f32;
-        for v in row.iter_mut() {
-            *v -= max;
-            sum += v.exp();
-        }
-        let ln = sum.ln();
-        for v in row.iter_mut() {
-            *v -= ln;
+        log_softmax_row(row, |_, _| {});
+    }
+}
+
+/// One row's log-softmax in place, as `candle_nn::ops::log_softmax` computes it: the row's
+/// (first) maximum, `d = x − max`, the sum of `exp(d)` from left to right, `d − ln(sum)`. Each
+/// `exp(d)` is handed to `keep` with its column; returns the maximum and the sum.
+#[inline]
+fn log_softmax_row(row: &mut [f32], mut keep: impl FnMut(usize, f32)) -> (f32, f32) {
+    // candle keeps the first maximum: it replaces only on `max < v`.
+    let mut max = row[0];
+    for &v in &row[1..] {
+        if max < v {
+            max = v;
         }
     }
+    let mut sum = 0.0f32;
+    for (j, v) in row.iter_mut().enumerate() {
+        *v -= max;
+        let e = v.exp();
+        keep(j, e);
+        sum += e;
+    }
+    let ln = sum.ln();
+    for v in row.iter_mut() {
+        *v -= ln;
+    }
+    (max, sum)
 }
 
 /// A row-wise log-softmax kept for its backward: `candle_nn::ops::log_softmax` as
@@ -400,25 +411,11 @@ impl LogSoftmax {
         let m = x.len() / cols.max(1);
         let (mut maxes, mut s) = (Vec::with_capacity(m), Vec::with_capacity(m));
         let mut e = vec![0.0f32; m * cols];
-        let mut lp = vec![0.0f32; m * cols];
-        for (i, row) in x.chunks_exact(cols.max(1)).enumerate() {
-            let mut max = row[0];
-            for &v in &row[1..] {
-                if max < v {
-                    max = v;
-                }
-            }
+        let mut lp = x[..m * cols].to_vec();
+        for (i, row) in lp.chunks_exact_mut(cols.max(1)).enumerate() {
+            let (max, sum) = log_softmax_row(row, |j, ev| e[i * cols + j] = ev);
             maxes.push(max);
-            let r = i * cols..(i + 1) * cols;
-            for ((l, ev), &v) in lp[r.clone()].iter_mut().zip(&mut e[r.clone()]).zip(row) {
-                *l = v - max;
-                *ev = l.exp();
-            }
-            s.push(sum(&e[r.clone()]));
-            let ln = s[i].ln();
-            for l in &mut lp[r] {
-                *l -= ln;
-            }
+            s.push(sum);
         }
         LogSoftmax { cols, maxes, e, s, lp }
     }
