@@ -222,21 +222,19 @@ impl Sim {
         // The workpieces listed at `a` (one reserved) and at `b` (one on its way) changed.
         self.stamps.touch(a);
         self.stamps.touch(b);
-        // Reserving the oldest workpiece of a type in a buffer exposes the next one, which
-        // may need another move: the only way a decision adds a feasible move.
-        if self.hot.kind[a.index()] == StationKind::Buffer {
-            for &o in self.hot.robots_at(a) {
-                if o != r {
-                    self.exposed.push(o);
-                }
-            }
-        }
         if self.hot.bounded(b) {
             self.fill[b.index()].reserved += 1;
         }
         // The workpiece is reserved: the moves from `a` (what they would take); `b` has one
         // place less: the moves to it. `a`'s contents and `b`'s workpieces are as they were.
-        self.touch_from(a, m.ty);
+        // Reserving the oldest workpiece of a type in a buffer exposes the next one of that
+        // type, which the other robots' moves of that type from `a` may take: the only way a
+        // decision adds a feasible move.
+        if self.hot.kind[a.index()] == StationKind::Buffer {
+            self.touch_from_exposing(a, m.ty, r);
+        } else {
+            self.touch_from(a, m.ty);
+        }
         self.touch_to(b);
         let (pick_at, end) = self.plan(r, act_index);
         let st = &mut self.robots[r.index()];

@@ -228,6 +228,24 @@ impl Sim {
         self.stale_from::<false>(s, ty);
     }
 
+    /// A decision reserved the oldest workpiece of type `ty` in buffer `s`: as
+    /// [`Sim::touch_from`], and the robots other than `r` with a move of `ty` from `s` are
+    /// asked again at this instant (the next workpiece of `ty` there is exposed). A robot with
+    /// no move of `ty` from `s` gains nothing: what its moves of other types would take is as
+    /// it was.
+    #[inline]
+    pub(super) fn touch_from_exposing(&mut self, s: StationId, ty: WpType, r: RobotId) {
+        let (stale, exposed) = (&mut self.stale, &mut self.exposed);
+        for a in self.hot.acts_from(s) {
+            if a.ty == ty {
+                stale[a.act as usize] = true;
+                if a.robot != r {
+                    exposed.push(a.robot);
+                }
+            }
+        }
+    }
+
     /// A decision reserved a place at station `s`: the moves to it must be checked again.
     /// Nothing feasible depends on an unbounded station's capacity, so a source or sink is
     /// skipped.
