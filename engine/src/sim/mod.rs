@@ -326,7 +326,7 @@ impl Sim {
                 self.round.dedup();
                 let (dirty, robots) = (&self.dirty, &self.robots);
                 self.round.retain(|&o| !dirty[o.index()] && robots[o.index()].task().is_none());
-                self.keep_feasible();
+                self.keep_feasible::<false>();
                 self.round_pos = 0;
                 continue;
             }
@@ -352,11 +352,8 @@ impl Sim {
             }
             std::mem::swap(&mut self.round, &mut self.dirty_list);
             self.dirty_list.clear();
+            self.keep_feasible::<true>();
             self.round.sort_unstable();
-            for &r in &self.round {
-                self.dirty[r.index()] = false;
-            }
-            self.keep_feasible();
             self.round_pos = 0;
         }
     }
@@ -367,10 +364,17 @@ impl Sim {
     /// decision of the pass exposes is asked in the exposure's pass, in index order with the
     /// other robots it concerns, and not at its own turn in this one. Which robots an event
     /// marked is bookkeeping: it must not change who is asked when.
-    fn keep_feasible(&mut self) {
+    ///
+    /// With `CLEAN`, the round is the instant's dirty robots, in the order they were marked:
+    /// each is no longer dirty, and the caller sorts what is kept.
+    #[inline(always)]
+    fn keep_feasible<const CLEAN: bool>(&mut self) {
         let mut kept = 0;
         for j in 0..self.round.len() {
             let r = self.round[j];
+            if CLEAN {
+                self.dirty[r.index()] = false;
+            }
             if self.robots[r.index()].task().is_none() && self.refresh(r) {
                 self.round[kept] = r;
                 kept += 1;
