@@ -6,7 +6,7 @@
 //! as *dirty* (a busy robot is dirtied by the place that ends its task); a decision round
 //! re-checks only the stale actions of the dirty robots.
 
-use super::hot::{Act, Found, SLOT_SOURCE, STEP_NEVER, STEP_SEVERAL};
+use super::hot::{Act, Found, SLOT_SOURCE, STEP_ANY, STEP_NEVER, STEP_SEVERAL};
 use super::state::{Fill, MachinePhase, MachineState, SourceState, Wp};
 use super::Sim;
 use crate::cell::{RobotId, StationId, StationKind, WpType};
@@ -19,7 +19,6 @@ macro_rules! reads {
     ($s:expr) => {
         Reads {
             sc: &$s.sc,
-            kind: &$s.hot.kind,
             fill: &$s.fill,
             sources: &$s.sources,
             machines: &$s.machines,
@@ -69,7 +68,6 @@ fn release_time(sc: &Scenario, ty: WpType, k: u64) -> Tick {
 /// The state a move's check reads: what its `from` holds and its `to`'s fill.
 struct Reads<'a> {
     sc: &'a Scenario,
-    kind: &'a [StationKind],
     fill: &'a [Fill],
     sources: &'a [SourceState],
     machines: &'a [MachineState],
@@ -81,8 +79,8 @@ impl Reads<'_> {
     /// The workpiece a move would take from `a` for type `ty`, as `(slot or None for a source
     /// workpiece not yet created, step, ready)`.
     #[inline(always)]
-    fn available(&self, a: StationId, ty: WpType) -> Option<Found> {
-        match self.kind[a.index()] {
+    fn available(&self, kind: StationKind, a: StationId, ty: WpType) -> Option<Found> {
+        match kind {
             StationKind::Source => {
                 let def = self.sc.wp_type(ty);
                 let src = &self.sources[ty.index()];
@@ -119,14 +117,14 @@ impl Reads<'_> {
         if f.occ + f.reserved >= f.cap {
             return None;
         }
-        let found = self.available(act.from, act.mv.ty)?;
+        let found = self.available(act.from_kind, act.from, act.mv.ty)?;
         let step = found.1;
-        // `Act::step` holds `next_step`'s answer for a machine in one route step only.
-        let ok = match (self.kind[b], act.step) {
-            (StationKind::Buffer, _) => true,
-            (StationKind::Machine, STEP_NEVER) => false,
-            (StationKind::Machine, j) if j != STEP_SEVERAL => j == step,
-            (kind, _) => step_into(self.sc, kind, act.to, act.mv.ty, step).is_some(),
+        // `Act::step` holds `next_step`'s answer but for a machine in several route steps.
+        let ok = match act.step {
+            STEP_ANY => true,
+            STEP_NEVER => false,
+            STEP_SEVERAL => step_into(self.sc, StationKind::Machine, act.to, act.mv.ty, step).is_some(),
+            j => j == step,
         };
         ok.then_some(found)
     }

@@ -14,10 +14,13 @@ pub(super) type Found = (Option<u32>, u32, Tick);
 /// `Act::slot` for a workpiece still counted at its source.
 pub(super) const SLOT_SOURCE: u32 = u32::MAX;
 
-/// `Act::step` when the machine `to` is in no step of the route: never feasible.
+/// `Act::step` when the move is never feasible: a machine `to` in no step of the route, a sink
+/// not the type's own.
 pub(super) const STEP_NEVER: u32 = u32::MAX;
 /// `Act::step` when the machine `to` is in several steps of the route: ask the scenario.
 pub(super) const STEP_SEVERAL: u32 = u32::MAX - 1;
+/// `Act::step` when `to` is a buffer: any step.
+pub(super) const STEP_ANY: u32 = u32::MAX - 2;
 
 /// A source with more moves from it than this is *wide*: its moves stay stale (see
 /// `Act::from_wide_source`) instead of being marked on every release and take.
@@ -32,9 +35,13 @@ pub(super) struct Act {
     pub(super) mv: Move,
     pub(super) from: StationId,
     pub(super) to: StationId,
-    /// For a machine `to`: the one route step of `mv.ty` it is in, or `STEP_NEVER` or
-    /// `STEP_SEVERAL`.
+    /// The route step the workpiece must need next for the move to be allowed (CELL-MODEL.md
+    /// §4), so that a check does not read `to`'s kind: for a machine `to`, the one step of
+    /// `mv.ty` it is in, or `STEP_NEVER` or `STEP_SEVERAL`; for the type's own sink, the route's
+    /// length (no step left); `STEP_ANY` for a buffer; `STEP_NEVER` otherwise.
     pub(super) step: u32,
+    /// `from`'s kind (which of its records a check reads).
+    pub(super) from_kind: StationKind,
     /// `from` is a wide source (more than `WIDE_SOURCE` moves from it). Such a move is checked
     /// afresh each time (an O(1) check): a source that feeds every line of a large cell would
     /// otherwise mark as many moves stale on each take as the cell is wide. The moves from any
@@ -155,16 +162,21 @@ impl Hot {
                 let steps: Vec<usize> = (0..sc.wp_type(mv.ty).route.len())
                     .filter(|&j| link_to_machine && super::next_step(sc, link.to, mv.ty, j as u32).is_some())
                     .collect();
-                let step = match steps.as_slice() {
-                    [] => STEP_NEVER,
-                    [j] => *j as u32,
-                    _ => STEP_SEVERAL,
+                let def = sc.wp_type(mv.ty);
+                let step = match (sc.station(link.to).kind, steps.as_slice()) {
+                    (StationKind::Machine, []) => STEP_NEVER,
+                    (StationKind::Machine, [j]) => *j as u32,
+                    (StationKind::Machine, _) => STEP_SEVERAL,
+                    (StationKind::Buffer, _) => STEP_ANY,
+                    (StationKind::Sink, _) if link.to == def.sink => def.route.len() as u32,
+                    (StationKind::Sink | StationKind::Source, _) => STEP_NEVER,
                 };
                 acts.push(Act {
                     mv,
                     from: link.from,
                     to: link.to,
                     step,
+                    from_kind: sc.station(link.from).kind,
                     from_wide_source: false,
                     buffer_hop: sc.station(link.from).kind == StationKind::Buffer
                         && sc.station(link.to).kind == StationKind::Buffer,
