@@ -320,14 +320,7 @@ impl Sim {
             // exposure) are asked now, in a pass of their own, not after some later event;
             // robots that waited are asked after the next event.
             if !self.exposed.is_empty() {
-                std::mem::swap(&mut self.round, &mut self.exposed);
-                self.exposed.clear();
-                self.round.sort_unstable();
-                self.round.dedup();
-                let (dirty, robots) = (&self.dirty, &self.robots);
-                self.round.retain(|&o| !dirty[o.index()] && robots[o.index()].task().is_none());
-                self.keep_feasible::<false>();
-                self.round_pos = 0;
+                self.exposure_pass();
                 continue;
             }
             let Some(t) = self.queue.peek_time() else {
@@ -356,6 +349,21 @@ impl Sim {
             self.round.sort_unstable();
             self.round_pos = 0;
         }
+    }
+
+    /// Starts the pass of the robots that this round's reservations exposed a workpiece to, in
+    /// index order, those of them idle with a feasible move (and not waiting for the next
+    /// event). Out of line: it is rare, and its tables would load at every entry to the loop.
+    #[inline(never)]
+    fn exposure_pass(&mut self) {
+        std::mem::swap(&mut self.round, &mut self.exposed);
+        self.exposed.clear();
+        self.round.sort_unstable();
+        self.round.dedup();
+        let (dirty, robots) = (&self.dirty, &self.robots);
+        self.round.retain(|&o| !dirty[o.index()] && robots[o.index()].task().is_none());
+        self.keep_feasible::<false>();
+        self.round_pos = 0;
     }
 
     /// Keeps in the round only its idle robots with a feasible move (CELL-MODEL.md §4: who is
