@@ -142,9 +142,10 @@ impl Sim {
     #[inline]
     pub(super) fn mark_station(&mut self, s: StationId) {
         // Field by field, so that the scenario and the dirty set borrow apart.
+        // A busy robot is dirtied by the place that ends its task (see `Sim::changed_from`).
         let (dirty, list) = (&mut self.dirty, &mut self.dirty_list);
         for &r in self.hot.robots_at(s) {
-            if !dirty[r.index()] {
+            if !dirty[r.index()] && !self.robots[r.index()].busy {
                 dirty[r.index()] = true;
                 list.push(r);
             }

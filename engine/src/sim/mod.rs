@@ -382,8 +382,10 @@ impl Sim {
             let r = self.round[j];
             if CLEAN {
                 self.dirty[r.index()] = false;
+                // Only idle robots are dirtied (checked where `RECHECK` is on).
+                assert!(!RECHECK || self.robots[r.index()].task().is_none(), "busy robot {r:?} dirty");
             }
-            if self.robots[r.index()].task().is_none() && self.refresh(r) {
+            if (CLEAN || self.robots[r.index()].task().is_none()) && self.refresh(r) {
                 self.round[kept] = r;
                 kept += 1;
             }
