@@ -90,7 +90,8 @@ pub struct Sim {
     /// Robots to ask again at this instant: a reservation at a buffer exposed its next workpiece.
     exposed: Vec<RobotId>,
     /// Whether a robot of the current pass has started a move: until one has, every robot that
-    /// `keep_feasible` kept in it is still idle with the feasible moves it found.
+    /// `start_round` (or `keep_feasible`, for an exposure's pass) kept in it is still idle with
+    /// the feasible moves it found.
     moved_in_pass: bool,
     current: Option<DecisionPoint>,
     /// Every robot's action list (see `Hot::act_at`), with what was last found feasible.
@@ -296,7 +297,7 @@ impl Sim {
         loop {
             while self.round_pos < self.round.len() {
                 let r = self.round[self.round_pos];
-                // Until a robot of the pass moves, its robots are as `keep_feasible` found them.
+                // Until a robot of the pass moves, its robots are as the pass's start found them.
                 if !self.moved_in_pass || (self.robots[r.index()].task().is_none() && self.refresh(r)) {
                     if self.decisions >= limits.decisions {
                         return self.finish(EndReason::DecisionLimit);
@@ -343,11 +344,7 @@ impl Sim {
             if self.types_short == 0 {
                 return self.finish(EndReason::TargetReached);
             }
-            std::mem::swap(&mut self.round, &mut self.dirty_list);
-            self.dirty_list.clear();
-            self.keep_feasible::<true>();
-            self.round.sort_unstable();
-            self.round_pos = 0;
+            self.start_round();
         }
     }
 
@@ -362,30 +359,42 @@ impl Sim {
         self.round.dedup();
         let (dirty, robots) = (&self.dirty, &self.robots);
         self.round.retain(|&o| !dirty[o.index()] && robots[o.index()].task().is_none());
-        self.keep_feasible::<false>();
+        self.keep_feasible();
         self.round_pos = 0;
     }
 
-    /// Keeps in the round only its idle robots with a feasible move (CELL-MODEL.md §4: who is
-    /// asked is decided once the instant's events are applied, or at the start of a pass that
-    /// a reservation's exposure adds, §9), so that a marked robot whose move an earlier
-    /// decision of the pass exposes is asked in the exposure's pass, in index order with the
-    /// other robots it concerns, and not at its own turn in this one. Which robots an event
-    /// marked is bookkeeping: it must not change who is asked when.
-    ///
-    /// With `CLEAN`, the round is the instant's dirty robots, in the order they were marked:
-    /// each is no longer dirty, and the caller sorts what is kept.
+    /// The instant's round (CELL-MODEL.md §4: who is asked is decided once the instant's events
+    /// are applied): its dirty robots, no longer dirty, that have a feasible move, in index
+    /// order. Which robots an event marked is bookkeeping: it must not change who is asked
+    /// when.
     #[inline(always)]
-    fn keep_feasible<const CLEAN: bool>(&mut self) {
+    fn start_round(&mut self) {
+        self.round.clear();
+        for j in 0..self.dirty_list.len() {
+            let r = self.dirty_list[j];
+            self.dirty[r.index()] = false;
+            // Only idle robots are dirtied (checked where `RECHECK` is on).
+            assert!(!RECHECK || self.robots[r.index()].task().is_none(), "busy robot {r:?} dirty");
+            if self.refresh(r) {
+                self.round.push(r);
+            }
+        }
+        self.dirty_list.clear();
+        self.round.sort_unstable();
+        self.round_pos = 0;
+        self.moved_in_pass = false;
+    }
+
+    /// Keeps in the round only its idle robots with a feasible move (at the start of a pass
+    /// that a reservation's exposure adds, CELL-MODEL.md §9), so that a robot whose move an
+    /// earlier decision of the pass exposes is asked in the exposure's pass, in index order
+    /// with the other robots it concerns, and not at its own turn in this one.
+    #[inline(always)]
+    fn keep_feasible(&mut self) {
         let mut kept = 0;
         for j in 0..self.round.len() {
             let r = self.round[j];
-            if CLEAN {
-                self.dirty[r.index()] = false;
-                // Only idle robots are dirtied (checked where `RECHECK` is on).
-                assert!(!RECHECK || self.robots[r.index()].task().is_none(), "busy robot {r:?} dirty");
-            }
-            if (CLEAN || self.robots[r.index()].task().is_none()) && self.refresh(r) {
+            if self.robots[r.index()].task().is_none() && self.refresh(r) {
                 self.round[kept] = r;
                 kept += 1;
             }
