@@ -90,7 +90,8 @@ pub struct Sim {
     /// Robots to ask again at this instant: a reservation at a buffer exposed its next workpiece.
     exposed: Vec<RobotId>,
     /// Whether a robot of the current pass has started a move: until one has, every robot that
-    /// `keep_feasible` kept in it is still idle with the feasible moves it found.
+    /// `start_round` (or `keep_feasible`, for an exposure's pass) kept in it is still idle with
+    /// the feasible moves it found.
     moved_in_pass: bool,
     current: Option<DecisionPoint>,
     /// Every robot's action list (see `Hot::act_at`), with what was last found feasible.
@@ -296,7 +297,7 @@ impl Sim {
         loop {
             while self.round_pos < self.round.len() {
                 let r = self.round[self.round_pos];
-                // Until a robot of the pass moves, its robots are as `keep_feasible` found them.
+                // Until a robot of the pass moves, its robots are as the pass's start found them.
                 if !self.moved_in_pass || (self.robots[r.index()].task().is_none() && self.refresh(r)) {
                     if self.decisions >= limits.decisions {
                         return self.finish(EndReason::DecisionLimit);
@@ -320,14 +321,7 @@ impl Sim {
             // exposure) are asked now, in a pass of their own, not after some later event;
             // robots that waited are asked after the next event.
             if !self.exposed.is_empty() {
-                std::mem::swap(&mut self.round, &mut self.exposed);
-                self.exposed.clear();
-                self.round.sort_unstable();
-                self.round.dedup();
-                let (dirty, robots) = (&self.dirty, &self.robots);
-                self.round.retain(|&o| !dirty[o.index()] && robots[o.index()].task().is_none());
-                self.keep_feasible();
-                self.round_pos = 0;
+                self.exposure_pass();
                 continue;
             }
             let Some(t) = self.queue.peek_time() else {
@@ -350,23 +344,52 @@ impl Sim {
             if self.types_short == 0 {
                 return self.finish(EndReason::TargetReached);
             }
-            std::mem::swap(&mut self.round, &mut self.dirty_list);
-            self.dirty_list.clear();
-            self.round.sort_unstable();
-            for &r in &self.round {
-                self.dirty[r.index()] = false;
-            }
-            self.keep_feasible();
-            self.round_pos = 0;
+            self.start_round();
         }
     }
 
-    /// Keeps in the round only its idle robots with a feasible move (CELL-MODEL.md §4: who is
-    /// asked is decided once the instant's events are applied, or at the start of a pass that
-    /// a reservation's exposure adds, §9), so that a marked robot whose move an earlier
-    /// decision of the pass exposes is asked in the exposure's pass, in index order with the
-    /// other robots it concerns, and not at its own turn in this one. Which robots an event
-    /// marked is bookkeeping: it must not change who is asked when.
+    /// Starts the pass of the robots that this round's reservations exposed a workpiece to, in
+    /// index order, those of them idle with a feasible move (and not waiting for the next
+    /// event). Out of line: it is rare, and its tables would load at every entry to the loop.
+    #[inline(never)]
+    fn exposure_pass(&mut self) {
+        std::mem::swap(&mut self.round, &mut self.exposed);
+        self.exposed.clear();
+        self.round.sort_unstable();
+        self.round.dedup();
+        let (dirty, robots) = (&self.dirty, &self.robots);
+        self.round.retain(|&o| !dirty[o.index()] && robots[o.index()].task().is_none());
+        self.keep_feasible();
+        self.round_pos = 0;
+    }
+
+    /// The instant's round (CELL-MODEL.md §4: who is asked is decided once the instant's events
+    /// are applied): its dirty robots, no longer dirty, that have a feasible move, in index
+    /// order. Which robots an event marked is bookkeeping: it must not change who is asked
+    /// when.
+    #[inline(always)]
+    fn start_round(&mut self) {
+        self.round.clear();
+        for j in 0..self.dirty_list.len() {
+            let r = self.dirty_list[j];
+            self.dirty[r.index()] = false;
+            // Only idle robots are dirtied (checked where `RECHECK` is on).
+            assert!(!RECHECK || self.robots[r.index()].task().is_none(), "busy robot {r:?} dirty");
+            if self.refresh(r) {
+                self.round.push(r);
+            }
+        }
+        self.dirty_list.clear();
+        self.round.sort_unstable();
+        self.round_pos = 0;
+        self.moved_in_pass = false;
+    }
+
+    /// Keeps in the round only its idle robots with a feasible move (at the start of a pass
+    /// that a reservation's exposure adds, CELL-MODEL.md §9), so that a robot whose move an
+    /// earlier decision of the pass exposes is asked in the exposure's pass, in index order
+    /// with the other robots it concerns, and not at its own turn in this one.
+    #[inline(always)]
     fn keep_feasible(&mut self) {
         let mut kept = 0;
         for j in 0..self.round.len() {
