@@ -75,19 +75,19 @@ impl Sim {
                 let a = self.acts[st.act as usize].from;
                 st.pos = a;
                 st.set_phase(RobotPhase::Loaded, now);
-                match self.hot.kind[a.index()] {
+                match self.hot.kind(a) {
                     StationKind::Machine => {
                         let m = &mut self.machines[a.index()];
                         m.wp = None;
                         m.set_phase(MachinePhase::Starved, now);
-                        self.fill[a.index()].occ -= 1;
+                        self.hot.st[a.index()].occ -= 1;
                     }
                     StationKind::Buffer => {
                         let q = &mut self.items[a.index()];
                         if let Some(i) = q.iter().position(|&(x, _)| x == w) {
                             q.remove(i);
                         }
-                        self.fill[a.index()].occ -= 1;
+                        self.hot.st[a.index()].occ -= 1;
                     }
                     StationKind::Source | StationKind::Sink => {}
                 }
@@ -116,10 +116,10 @@ impl Sim {
                 self.mark_dirty(r);
                 let wref = self.wp_ref(w);
                 self.record(TraceKind::Place { robot: r, wp: wref, station: b });
-                let kind = self.hot.kind[b.index()];
+                let kind = self.hot.kind(b);
                 match kind {
                     StationKind::Machine => {
-                        let f = &mut self.fill[b.index()];
+                        let f = &mut self.hot.st[b.index()];
                         f.reserved -= 1;
                         f.occ += 1;
                         let wp = &mut self.wps[w as usize];
@@ -142,7 +142,7 @@ impl Sim {
                         self.pay(self.reward_spec.per_step);
                     }
                     StationKind::Buffer => {
-                        let f = &mut self.fill[b.index()];
+                        let f = &mut self.hot.st[b.index()];
                         f.reserved -= 1;
                         f.occ += 1;
                         let wp = &mut self.wps[w as usize];
@@ -224,7 +224,7 @@ impl Sim {
         self.stamps.touch(b);
         // Reserving the oldest workpiece of a type in a buffer exposes the next one, which
         // may need another move: the only way a decision adds a feasible move.
-        if self.hot.kind[a.index()] == StationKind::Buffer {
+        if self.hot.kind(a) == StationKind::Buffer {
             for &o in self.hot.robots_at(a) {
                 if o != r {
                     self.exposed.push(o);
@@ -232,7 +232,7 @@ impl Sim {
             }
         }
         if self.hot.bounded(b) {
-            self.fill[b.index()].reserved += 1;
+            self.hot.st[b.index()].reserved += 1;
         }
         // The workpiece is reserved: the moves from `a` (what they would take); `b` has one
         // place less: the moves to it. `a`'s contents and `b`'s workpieces are as they were.

@@ -6,8 +6,8 @@
 //! as *dirty* (a busy robot is dirtied by the place that ends its task); a decision round
 //! re-checks only the stale actions of the dirty robots.
 
-use super::hot::{Act, Found, SLOT_SOURCE, STEP_NEVER, STEP_SEVERAL};
-use super::state::{Fill, MachinePhase, MachineState, SourceState, Wp};
+use super::hot::{Act, Found, Station, SLOT_SOURCE, STEP_NEVER, STEP_SEVERAL};
+use super::state::{MachinePhase, MachineState, SourceState, Wp};
 use super::Sim;
 use crate::cell::{RobotId, StationId, StationKind, WpType};
 use crate::scenario::Scenario;
@@ -19,8 +19,7 @@ macro_rules! reads {
     ($s:expr) => {
         Reads {
             sc: &$s.sc,
-            kind: &$s.hot.kind,
-            fill: &$s.fill,
+            st: &$s.hot.st,
             sources: &$s.sources,
             machines: &$s.machines,
             wps: &$s.wps,
@@ -69,8 +68,7 @@ fn release_time(sc: &Scenario, ty: WpType, k: u64) -> Tick {
 /// The state a move's check reads: what its `from` holds and its `to`'s fill.
 struct Reads<'a> {
     sc: &'a Scenario,
-    kind: &'a [StationKind],
-    fill: &'a [Fill],
+    st: &'a [Station],
     sources: &'a [SourceState],
     machines: &'a [MachineState],
     wps: &'a [Wp],
@@ -82,7 +80,7 @@ impl Reads<'_> {
     /// workpiece not yet created, step, ready)`.
     #[inline(always)]
     fn available(&self, a: StationId, ty: WpType) -> Option<Found> {
-        match self.kind[a.index()] {
+        match self.st[a.index()].kind {
             StationKind::Source => {
                 let def = self.sc.wp_type(ty);
                 let src = &self.sources[ty.index()];
@@ -115,14 +113,14 @@ impl Reads<'_> {
     #[inline(always)]
     fn check(&self, act: &Act) -> Option<Found> {
         let b = act.to.index();
-        let f = &self.fill[b];
+        let f = &self.st[b];
         if f.occ + f.reserved >= f.cap {
             return None;
         }
         let found = self.available(act.from, act.mv.ty)?;
         let step = found.1;
         // `Act::step` holds `next_step`'s answer for a machine in one route step only.
-        let ok = match (self.kind[b], act.step) {
+        let ok = match (f.kind, act.step) {
             (StationKind::Buffer, _) => true,
             (StationKind::Machine, STEP_NEVER) => false,
             (StationKind::Machine, j) if j != STEP_SEVERAL => j == step,

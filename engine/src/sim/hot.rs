@@ -1,7 +1,8 @@
 //! The hot flat records: the scenario data that the event loop reads on every event and
-//! decision (station kinds and positions, each robot's actions with their ends, route step and
-//! loaded ticks, the robots and actions at each station), copied once per `Sim` into a few small
-//! arrays so that an event in a large cell touches few cache lines.
+//! decision (each station's kind, position and fill in one line, each robot's actions with
+//! their ends, route step and loaded ticks, the robots and actions at each station), copied
+//! once per `Sim` into a few small arrays so that an event in a large cell touches few cache
+//! lines.
 
 use crate::cell::{Move, RobotId, StationId, StationKind, WpType};
 use crate::scenario::Scenario;
@@ -94,32 +95,44 @@ pub(super) struct StAct {
     pub(super) robot: RobotId,
 }
 
-/// A station's runs of `Hot::st_robots` and `Hot::st_acts`: its robots, the actions from it
-/// (`acts..acts_to`) and the actions to it (`acts_to..acts_end`).
+/// Everything an event or a feasibility check reads of a station, in one 64-byte record (one
+/// cache line): its kind and position, its contents and reservations against its capacity (the
+/// one part that changes, kept by the handlers), and its runs of `Hot::st_robots` and
+/// `Hot::st_acts`: its robots, the actions from it (`acts..acts_to`) and the actions to it
+/// (`acts_to..acts_end`). In a cell of thousands of stations an event reaches its stations on
+/// lines that no recent event touched: one line each, not one per array.
 #[derive(Clone, Copy, Debug)]
-pub(super) struct StRanges {
+#[repr(align(64))]
+pub(super) struct Station {
+    pub(super) pos: (f64, f64),
+    /// Workpieces physically there (machines and buffers).
+    pub(super) occ: u32,
+    /// Capacity reserved by robots on their way there.
+    pub(super) reserved: u32,
+    /// The capacity (`u32::MAX` for sources and sinks).
+    pub(super) cap: u32,
     pub(super) robots: u32,
     pub(super) robots_end: u32,
     pub(super) acts: u32,
     pub(super) acts_to: u32,
     pub(super) acts_end: u32,
+    pub(super) kind: StationKind,
 }
+
+const _: () = assert!(std::mem::size_of::<Station>() == 64);
 
 /// The scenario's data that the event loop reads on every event and decision, flattened into
 /// a few small arrays. The petgraph nodes and edges hold names and lists and lie scattered;
 /// in a cell of thousands of stations each touch of one is a cache miss.
 #[derive(Clone, Debug)]
 pub(super) struct Hot {
-    pub(super) kind: Vec<StationKind>,
-    pub(super) pos: Vec<(f64, f64)>,
+    /// Per station: its kind, position, fill and runs (the fill is the handlers' to keep).
+    pub(super) st: Vec<Station>,
     /// Where each robot's actions lie in `Sim::acts`: robot `r`'s are `act_at[r]..act_at[r + 1]`.
     pub(super) act_at: Vec<u32>,
     /// Loaded travel ticks of each action's robot along its link (`Sim::acts` order; read when
     /// a move starts).
     pub(super) loaded: Vec<Tick>,
-    /// Where station `s`'s robots and actions lie in `st_robots` and `st_acts` (both ranges in
-    /// one record: an event reads them together).
-    pub(super) st_at: Vec<StRanges>,
     /// The robots serving a link at each station, ascending.
     pub(super) st_robots: Vec<RobotId>,
     /// The actions from each station (but the moves from a wide source), then the actions to
@@ -144,7 +157,6 @@ pub(super) struct RobotHot {
 impl Hot {
     /// The flat data, and every robot's action list, concatenated in robot order.
     pub(super) fn new(sc: &Scenario) -> (Hot, Vec<Act>) {
-        let stations = || sc.cell.station_ids().map(|s| sc.station(s));
         let mut acts = Vec::new();
         let mut loaded = Vec::new();
         let mut act_at = vec![0];
@@ -197,19 +209,25 @@ impl Hot {
         }
         let mut st_robots = Vec::new();
         let mut st_acts = Vec::new();
-        let mut st_at = Vec::new();
+        let mut st = Vec::new();
         for ((s, from), to) in sc.cell.station_ids().zip(&from_station).zip(&to_station) {
             let (robots, acts) = (st_robots.len() as u32, st_acts.len() as u32);
             st_robots.extend_from_slice(sc.robots_at(s));
             st_acts.extend_from_slice(from);
             let acts_to = st_acts.len() as u32;
             st_acts.extend_from_slice(to);
-            st_at.push(StRanges {
+            let def = sc.station(s);
+            st.push(Station {
+                pos: def.pos,
+                occ: 0,
+                reserved: 0,
+                cap: if def.is_bounded() { def.capacity } else { u32::MAX },
                 robots,
                 robots_end: st_robots.len() as u32,
                 acts,
                 acts_to,
                 acts_end: st_acts.len() as u32,
+                kind: def.kind,
             });
         }
         // Each robot's idle stations (its home first, so that a robot at home is in row 0) and
@@ -252,11 +270,9 @@ impl Hot {
             empty = Vec::new();
         }
         let hot = Hot {
-            kind: stations().map(|st| st.kind).collect(),
-            pos: stations().map(|st| st.pos).collect(),
+            st,
             act_at,
             loaded,
-            st_at,
             st_robots,
             st_acts,
             robot: sc
@@ -276,29 +292,35 @@ impl Hot {
         self.act_at[r.index()] as usize..self.act_at[r.index() + 1] as usize
     }
 
+    /// Station `s`'s kind.
+    #[inline]
+    pub(super) fn kind(&self, s: StationId) -> StationKind {
+        self.st[s.index()].kind
+    }
+
     /// Whether the station limits its contents (a machine or a buffer).
     #[inline]
     pub(super) fn bounded(&self, s: StationId) -> bool {
-        matches!(self.kind[s.index()], StationKind::Machine | StationKind::Buffer)
+        matches!(self.st[s.index()].kind, StationKind::Machine | StationKind::Buffer)
     }
 
     /// The actions from station `s` (none listed for a wide source).
     #[inline]
     pub(super) fn acts_from(&self, s: StationId) -> &[StAct] {
-        let r = &self.st_at[s.index()];
+        let r = &self.st[s.index()];
         &self.st_acts[r.acts as usize..r.acts_to as usize]
     }
 
     /// The actions to station `s`.
     #[inline]
     pub(super) fn acts_to(&self, s: StationId) -> &[StAct] {
-        let r = &self.st_at[s.index()];
+        let r = &self.st[s.index()];
         &self.st_acts[r.acts_to as usize..r.acts_end as usize]
     }
 
     #[inline]
     pub(super) fn robots_at(&self, s: StationId) -> &[RobotId] {
-        let r = &self.st_at[s.index()];
+        let r = &self.st[s.index()];
         &self.st_robots[r.robots as usize..r.robots_end as usize]
     }
 
@@ -308,6 +330,10 @@ impl Hot {
         if a == b {
             return 0;
         }
-        crate::scenario::travel_ticks(self.pos[a.index()], self.pos[b.index()], self.robot[r.index()].speed)
+        crate::scenario::travel_ticks(
+            self.st[a.index()].pos,
+            self.st[b.index()].pos,
+            self.robot[r.index()].speed,
+        )
     }
 }

@@ -62,23 +62,23 @@ impl Sim {
                     k
                 }
                 _ => {
-                    if self.fill[s.index()].occ != 0 || self.fill[s.index()].reserved != 0 {
+                    if self.hot.st[s.index()].occ != 0 || self.hot.st[s.index()].reserved != 0 {
                         bad(format!("unbounded station {} counts occupancy or reservations", name(s)));
                     }
                     continue;
                 }
             };
-            if held != self.fill[s.index()].occ {
-                bad(format!("{} holds {held} workpieces but counts {}", name(s), self.fill[s.index()].occ));
+            if held != self.hot.st[s.index()].occ {
+                bad(format!("{} holds {held} workpieces but counts {}", name(s), self.hot.st[s.index()].occ));
             }
-            if u64::from(self.fill[s.index()].occ) + u64::from(self.fill[s.index()].reserved)
+            if u64::from(self.hot.st[s.index()].occ) + u64::from(self.hot.st[s.index()].reserved)
                 > u64::from(st.capacity)
             {
                 bad(format!(
                     "{} over capacity: {} held + {} reserved > {}",
                     name(s),
-                    self.fill[s.index()].occ,
-                    self.fill[s.index()].reserved,
+                    self.hot.st[s.index()].occ,
+                    self.hot.st[s.index()].reserved,
                     st.capacity
                 ));
             }
@@ -176,11 +176,11 @@ impl Sim {
             }
         }
         for s in sc.cell.station_ids() {
-            if sc.station(s).is_bounded() && reserved_in[s.index()] != self.fill[s.index()].reserved {
+            if sc.station(s).is_bounded() && reserved_in[s.index()] != self.hot.st[s.index()].reserved {
                 bad(format!(
                     "{} counts {} reservations, robots hold {}",
                     name(s),
-                    self.fill[s.index()].reserved,
+                    self.hot.st[s.index()].reserved,
                     reserved_in[s.index()]
                 ));
             }

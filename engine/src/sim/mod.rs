@@ -39,9 +39,7 @@ mod view;
 pub use feasible::{next_step, RECHECK};
 use hot::{Act, Hot};
 pub use residual::{Residual, ResidualAt, ResidualWp};
-use state::{
-    Event, Fill, MachinePhase, MachineState, Recording, RobotPhase, RobotState, SourceState, Wp, NO_RNG,
-};
+use state::{Event, MachinePhase, MachineState, Recording, RobotPhase, RobotState, SourceState, Wp, NO_RNG};
 pub use stepping::{Action, ActionError, DecisionPoint, EndReason, SimConfig, Status, Step};
 pub use view::{Candidate, CellWp, Waiting};
 
@@ -61,9 +59,6 @@ pub struct Sim {
 
     now: Tick,
     queue: EventQueue<Event>,
-    /// Per station: contents, reserved incoming capacity and capacity, side by side for the
-    /// capacity check.
-    fill: Vec<Fill>,
     /// Buffer contents per station with each workpiece's type, in arrival order: FIFO per type
     /// is this order filtered by type. One small list per buffer keeps a large cell compact.
     items: Vec<Vec<(u32, WpType)>>,
@@ -147,15 +142,6 @@ impl Sim {
             n_types,
             now: 0,
             queue: EventQueue::default(),
-            fill: scenario
-                .cell
-                .stations()
-                .map(|st| Fill {
-                    occ: 0,
-                    reserved: 0,
-                    cap: if st.is_bounded() { st.capacity } else { u32::MAX },
-                })
-                .collect(),
             items: vec![Vec::new(); n_st],
             machines: rng_of.into_iter().map(MachineState::new).collect(),
             sources: vec![SourceState::default(); n_types],
@@ -196,7 +182,7 @@ impl Sim {
         self.seed = seed;
         self.now = 0;
         self.queue.clear();
-        for f in &mut self.fill {
+        for f in &mut self.hot.st {
             (f.occ, f.reserved) = (0, 0);
         }
         for q in &mut self.items {

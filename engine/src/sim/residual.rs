@@ -126,7 +126,7 @@ impl Sim {
             }
         }
         for (i, q) in self.items.iter().enumerate() {
-            if self.hot.kind[i] == StationKind::Buffer {
+            if self.hot.st[i].kind == StationKind::Buffer {
                 key.push(q.len() as u32);
                 for &(w, ty) in q {
                     let wp = &self.wps[w as usize];

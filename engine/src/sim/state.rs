@@ -1,7 +1,7 @@
-//! The simulation's mutable state records: events, workpieces, robot tasks, station fill,
-//! robot, machine and source states, and the trace recording. Each record is laid out for the
-//! event loop (sizes asserted), and means nothing on its own: the handlers in `events` keep them
-//! consistent, `invariants` checks that they do.
+//! The simulation's mutable state records: events, workpieces, robot tasks, robot, machine and
+//! source states, and the trace recording (a station's fill lies in its record in `hot`). Each
+//! record is laid out for the event loop (sizes asserted), and means nothing on its own: the
+//! handlers in `events` keep them consistent, `invariants` checks that they do.
 
 use crate::cell::{RobotId, StationId, WpType};
 use crate::time::Tick;
@@ -61,15 +61,6 @@ pub(super) struct Task {
     pub(super) start: Tick,
     pub(super) end: Tick,
     pub(super) picked: bool,
-}
-
-/// A station's contents and reservations against its capacity (`u32::MAX` for sources and
-/// sinks).
-#[derive(Clone, Copy, Debug)]
-pub(super) struct Fill {
-    pub(super) occ: u32,
-    pub(super) reserved: u32,
-    pub(super) cap: u32,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -199,12 +199,12 @@ impl Sim {
 
     /// Workpieces physically at a station (machines and buffers).
     pub fn occupancy(&self, s: StationId) -> u32 {
-        self.fill[s.index()].occ
+        self.hot.st[s.index()].occ
     }
 
     /// Capacity reserved by robots on their way to a station.
     pub fn reserved_in(&self, s: StationId) -> u32 {
-        self.fill[s.index()].reserved
+        self.hot.st[s.index()].reserved
     }
 
     /// Completed workpieces per type.
