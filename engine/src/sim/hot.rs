@@ -1,8 +1,9 @@
 //! The hot flat records: the scenario data that the event loop reads on every event and
-//! decision (each station's kind, position and fill in one line, each robot's actions with
-//! their ends, route step and loaded ticks, the robots and actions at each station), copied
-//! once per `Sim` into a few small arrays so that an event in a large cell touches few cache
-//! lines.
+//! decision, copied once per `Sim` into a few small arrays so that an event in a large cell
+//! touches few cache lines: per station one 128-byte record (its kind, position and fill in
+//! its first line, the moves from and to it in its second where they are few), per robot its
+//! actions with their ends, route step and loaded ticks, and the robots and actions at each
+//! station beyond what a station's record holds.
 
 use crate::cell::{Move, RobotId, StationId, StationKind, WpType};
 use crate::scenario::Scenario;
@@ -86,8 +87,9 @@ pub(super) struct TravelTable {
     pub(super) k: u32,
 }
 
-/// An action listed at a station (`Hot::st_acts`): its index in `Sim::acts`, its workpiece type
-/// and its robot.
+/// An action listed at a station as a move from it (`Hot::st_from`): its index in `Sim::acts`,
+/// its workpiece type (what the marking of the moves from a station filters by) and its robot
+/// (which an event marks dirty).
 #[derive(Clone, Copy, Debug)]
 pub(super) struct StAct {
     pub(super) act: u32,
@@ -95,14 +97,44 @@ pub(super) struct StAct {
     pub(super) robot: RobotId,
 }
 
-/// Everything an event or a feasibility check reads of a station, in one 64-byte record (one
-/// cache line): its kind and position, its contents and reservations against its capacity (the
-/// one part that changes, kept by the handlers), and its runs of `Hot::st_robots` and
-/// `Hot::st_acts`: its robots, the actions from it (`acts..acts_to`) and the actions to it
-/// (`acts_to..acts_end`). In a cell of thousands of stations an event reaches its stations on
-/// lines that no recent event touched: one line each, not one per array.
+/// An action listed at a station as a move to it (`Hot::st_to`): the marking of the moves to a
+/// station takes them all, whatever their type.
 #[derive(Clone, Copy, Debug)]
-#[repr(align(64))]
+pub(super) struct ToAct {
+    pub(super) act: u32,
+    pub(super) robot: RobotId,
+}
+
+/// The most moves from a station, and the most moves to it, that its record holds itself.
+pub(super) const INLINE: usize = 3;
+
+/// `Lists::n_from` and `Lists::n_to` of a station whose lists do not fit its record.
+const OUT_OF_LINE: u8 = u8::MAX;
+
+/// A station's moves from and to it, where there are at most `INLINE` of each, in one cache
+/// line: what the marking reads.
+#[derive(Clone, Copy, Debug)]
+#[repr(C, align(64))]
+pub(super) struct Lists {
+    /// How many of `from` and `to` are listed (both `OUT_OF_LINE`: see the station's runs
+    /// instead).
+    pub(super) n_from: u8,
+    pub(super) n_to: u8,
+    pub(super) from: [StAct; INLINE],
+    pub(super) to: [ToAct; INLINE],
+}
+
+const _: () = assert!(std::mem::size_of::<Lists>() == 64);
+
+/// Everything an event or a feasibility check reads of a station, in one 128-byte record (two
+/// cache lines, side by side): its kind and position, its contents and reservations against
+/// its capacity (the one part that changes, kept by the handlers), its runs of
+/// `Hot::st_robots`, `Hot::st_from` and `Hot::st_to`, and in its second line its moves from and
+/// to it where they are few ([`Lists`]). In a cell of thousands of stations an event reaches
+/// its stations on lines that no recent event touched: two lines each at most, not one per
+/// array.
+#[derive(Clone, Copy, Debug)]
+#[repr(C, align(64))]
 pub(super) struct Station {
     pub(super) pos: (f64, f64),
     /// Workpieces physically there (machines and buffers).
@@ -113,13 +145,17 @@ pub(super) struct Station {
     pub(super) cap: u32,
     pub(super) robots: u32,
     pub(super) robots_end: u32,
-    pub(super) acts: u32,
-    pub(super) acts_to: u32,
-    pub(super) acts_end: u32,
+    /// The moves from it: `Hot::st_from[from..from_end]`; to it: `Hot::st_to[to..to_end]`.
+    pub(super) from: u32,
+    pub(super) from_end: u32,
+    pub(super) to: u32,
+    pub(super) to_end: u32,
     pub(super) kind: StationKind,
+    pub(super) lists: Lists,
 }
 
-const _: () = assert!(std::mem::size_of::<Station>() == 64);
+const _: () = assert!(std::mem::size_of::<Station>() == 128);
+const _: () = assert!(std::mem::offset_of!(Station, lists) == 64);
 
 /// The scenario's data that the event loop reads on every event and decision, flattened into
 /// a few small arrays. The petgraph nodes and edges hold names and lists and lie scattered;
@@ -128,17 +164,18 @@ const _: () = assert!(std::mem::size_of::<Station>() == 64);
 pub(super) struct Hot {
     /// Per station: its kind, position, fill and runs (the fill is the handlers' to keep).
     pub(super) st: Vec<Station>,
-    /// Where each robot's actions lie in `Sim::acts`: robot `r`'s are `act_at[r]..act_at[r + 1]`.
-    pub(super) act_at: Vec<u32>,
+    /// Where each robot's actions lie in `Sim::acts`: robot `r`'s are `act_at[r][0]..act_at[r][1]`
+    /// (both ends in one entry: one bounds check).
+    pub(super) act_at: Vec<[u32; 2]>,
     /// Loaded travel ticks of each action's robot along its link (`Sim::acts` order; read when
     /// a move starts).
     pub(super) loaded: Vec<Tick>,
     /// The robots serving a link at each station, ascending.
     pub(super) st_robots: Vec<RobotId>,
-    /// The actions from each station (but the moves from a wide source), then the actions to
-    /// it, each with its workpiece type (what the marking of the moves from a station filters
-    /// by) and its robot (which an event marks dirty).
-    pub(super) st_acts: Vec<StAct>,
+    /// The actions from each station (but the moves from a wide source), station by station.
+    pub(super) st_from: Vec<StAct>,
+    /// The actions to each station, station by station.
+    pub(super) st_to: Vec<ToAct>,
     /// What planning a move reads of its robot, in one record.
     pub(super) robot: Vec<RobotHot>,
     /// The travel tables' ticks.
@@ -159,8 +196,9 @@ impl Hot {
     pub(super) fn new(sc: &Scenario) -> (Hot, Vec<Act>) {
         let mut acts = Vec::new();
         let mut loaded = Vec::new();
-        let mut act_at = vec![0];
+        let mut act_at = Vec::new();
         for r in sc.robot_ids() {
+            let start = acts.len() as u32;
             for &mv in &sc.robot(r).actions {
                 let link = sc.link(mv.link);
                 let link_to_machine = sc.station(link.to).kind == StationKind::Machine;
@@ -186,7 +224,7 @@ impl Hot {
                 });
                 loaded.push(sc.link_travel(r, mv.link));
             }
-            act_at.push(acts.len() as u32);
+            act_at.push([start, acts.len() as u32]);
         }
         let robot_of: Vec<RobotId> =
             sc.robot_ids().flat_map(|r| std::iter::repeat_n(r, sc.robot(r).actions.len())).collect();
@@ -205,17 +243,26 @@ impl Hot {
             if !a.from_wide_source {
                 from_station[a.from.index()].push(StAct { act: i as u32, ty: a.mv.ty, robot: robot_of[i] });
             }
-            to_station[a.to.index()].push(StAct { act: i as u32, ty: a.mv.ty, robot: robot_of[i] });
+            to_station[a.to.index()].push(ToAct { act: i as u32, robot: robot_of[i] });
         }
-        let mut st_robots = Vec::new();
-        let mut st_acts = Vec::new();
+        let (mut st_robots, mut st_from, mut st_to) = (Vec::new(), Vec::new(), Vec::new());
         let mut st = Vec::new();
         for ((s, from), to) in sc.cell.station_ids().zip(&from_station).zip(&to_station) {
-            let (robots, acts) = (st_robots.len() as u32, st_acts.len() as u32);
+            let (robots, from_at, to_at) = (st_robots.len() as u32, st_from.len() as u32, st_to.len() as u32);
             st_robots.extend_from_slice(sc.robots_at(s));
-            st_acts.extend_from_slice(from);
-            let acts_to = st_acts.len() as u32;
-            st_acts.extend_from_slice(to);
+            st_from.extend_from_slice(from);
+            st_to.extend_from_slice(to);
+            let mut lists = Lists {
+                n_from: OUT_OF_LINE,
+                n_to: OUT_OF_LINE,
+                from: [StAct { act: 0, ty: WpType(0), robot: RobotId(0) }; INLINE],
+                to: [ToAct { act: 0, robot: RobotId(0) }; INLINE],
+            };
+            if from.len() <= INLINE && to.len() <= INLINE {
+                (lists.n_from, lists.n_to) = (from.len() as u8, to.len() as u8);
+                lists.from[..from.len()].copy_from_slice(from);
+                lists.to[..to.len()].copy_from_slice(to);
+            }
             let def = sc.station(s);
             st.push(Station {
                 pos: def.pos,
@@ -224,10 +271,12 @@ impl Hot {
                 cap: if def.is_bounded() { def.capacity } else { u32::MAX },
                 robots,
                 robots_end: st_robots.len() as u32,
-                acts,
-                acts_to,
-                acts_end: st_acts.len() as u32,
+                from: from_at,
+                from_end: st_from.len() as u32,
+                to: to_at,
+                to_end: st_to.len() as u32,
                 kind: def.kind,
+                lists,
             });
         }
         // Each robot's idle stations (its home first, so that a robot at home is in row 0) and
@@ -236,7 +285,7 @@ impl Hot {
         let mut travel_table = Vec::new();
         let mut empty = Vec::new();
         for r in sc.robot_ids() {
-            let range = act_at[r.index()] as usize..act_at[r.index() + 1] as usize;
+            let range = act_at[r.index()][0] as usize..act_at[r.index()][1] as usize;
             let (mut rows, mut cols) = (vec![sc.robot(r).home], Vec::new());
             for a in &acts[range.clone()] {
                 if !rows.contains(&a.to) {
@@ -274,7 +323,8 @@ impl Hot {
             act_at,
             loaded,
             st_robots,
-            st_acts,
+            st_from,
+            st_to,
             robot: sc
                 .robots
                 .iter()
@@ -289,7 +339,8 @@ impl Hot {
     /// Robot `r`'s actions as a range of `acts`.
     #[inline]
     pub(super) fn range(&self, r: RobotId) -> std::ops::Range<usize> {
-        self.act_at[r.index()] as usize..self.act_at[r.index() + 1] as usize
+        let [start, end] = self.act_at[r.index()];
+        start as usize..end as usize
     }
 
     /// Station `s`'s kind.
@@ -304,18 +355,25 @@ impl Hot {
         matches!(self.st[s.index()].kind, StationKind::Machine | StationKind::Buffer)
     }
 
-    /// The actions from station `s` (none listed for a wide source).
+    /// The actions from station `s` (none listed for a wide source): from its record where
+    /// they fit.
     #[inline]
     pub(super) fn acts_from(&self, s: StationId) -> &[StAct] {
         let r = &self.st[s.index()];
-        &self.st_acts[r.acts as usize..r.acts_to as usize]
+        match r.lists.from.get(..usize::from(r.lists.n_from)) {
+            Some(inline) => inline,
+            None => &self.st_from[r.from as usize..r.from_end as usize],
+        }
     }
 
-    /// The actions to station `s`.
+    /// The actions to station `s`: from its record where they fit.
     #[inline]
-    pub(super) fn acts_to(&self, s: StationId) -> &[StAct] {
+    pub(super) fn acts_to(&self, s: StationId) -> &[ToAct] {
         let r = &self.st[s.index()];
-        &self.st_acts[r.acts_to as usize..r.acts_end as usize]
+        match r.lists.to.get(..usize::from(r.lists.n_to)) {
+            Some(inline) => inline,
+            None => &self.st_to[r.to as usize..r.to_end as usize],
+        }
     }
 
     #[inline]
