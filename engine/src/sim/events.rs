@@ -71,8 +71,7 @@ impl Sim {
                     return;
                 }
                 st.picked = true;
-                let (w, end) = (st.wp, st.end);
-                let a = self.acts[st.act as usize].from;
+                let (w, end, a) = (st.wp, st.end, st.from);
                 st.pos = a;
                 st.set_phase(RobotPhase::Loaded, now);
                 match self.hot.kind(a) {
@@ -107,11 +106,8 @@ impl Sim {
                 if !st.busy {
                     return;
                 }
-                st.busy = false;
-                let w = st.wp;
-                let act = &self.acts[st.act as usize];
-                let (a, b) = (act.from, act.to);
-                (st.pos, st.loc) = (b, act.to_loc);
+                let (w, a, b) = (st.wp, st.from, st.to);
+                st.arrive();
                 st.set_phase(RobotPhase::Idle, now);
                 self.mark_dirty(r);
                 let wref = self.wp_ref(w);
@@ -240,7 +236,7 @@ impl Sim {
         self.touch_to(b);
         let (pick_at, end) = self.plan(r, act_index);
         let st = &mut self.robots[r.index()];
-        st.set_task(Some(Task { wp: w, act: act_index as u32, start: now, end, picked: false }));
+        st.begin(Task { wp: w, act: act_index as u32, start: now, end, picked: false }, &act);
         st.set_phase(RobotPhase::Empty, now);
         self.queue.push(pick_at, Event::Pick(r));
         if self.trace.events.is_some() {
@@ -260,7 +256,7 @@ impl Sim {
         let empty = match table.k {
             0 => self.hot.travel(r, st.pos, act.from),
             k => Tick::from(
-                self.hot.empty[(table.at + u32::from(st.loc) * k + u32::from(act.from_loc)) as usize],
+                self.hot.empty[(table.at + u32::from(st.loc()) * k + u32::from(act.from_loc)) as usize],
             ),
         };
         let pick_at = self.now.saturating_add(empty).saturating_add(rh.pick);

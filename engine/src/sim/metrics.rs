@@ -51,7 +51,7 @@ impl Sim {
                         name: sc.robot(r).name.clone(),
                         loaded: t.loaded,
                         empty: t.empty,
-                        idle: t.idle,
+                        idle: t.idle(now),
                     }
                 })
                 .collect(),

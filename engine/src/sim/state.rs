@@ -3,6 +3,7 @@
 //! record is laid out for the event loop (sizes asserted), and means nothing on its own: the
 //! handlers in `events` keep them consistent, `invariants` checks that they do.
 
+use super::hot::Act;
 use crate::cell::{RobotId, StationId, WpType};
 use crate::time::Tick;
 use crate::trace::TraceEvent;
@@ -70,42 +71,54 @@ pub(super) enum RobotPhase {
     Idle,
 }
 
-/// The ticks a robot has spent in each phase, by name (so that reordering `RobotPhase` cannot
-/// swap two metrics).
+/// The ticks a robot has spent loaded and empty, by name (so that reordering `RobotPhase`
+/// cannot swap two metrics). Its idle ticks are the rest: every tick from 0 to
+/// `RobotState::since` is counted in one phase, so they are `since - loaded - empty`
+/// ([`RobotTimes::idle`]), and need no field of their own in the robot's line.
 #[derive(Clone, Copy, Debug, Default)]
 pub(super) struct RobotTimes {
     pub(super) loaded: Tick,
     pub(super) empty: Tick,
-    pub(super) idle: Tick,
 }
 
 impl RobotTimes {
-    /// Counts `dt` ticks spent in `phase`.
+    /// Counts `dt` ticks spent in `phase` (idle ticks are what the others leave).
     #[inline]
     pub(super) fn add(&mut self, phase: RobotPhase, dt: Tick) {
-        *match phase {
-            RobotPhase::Loaded => &mut self.loaded,
-            RobotPhase::Empty => &mut self.empty,
-            RobotPhase::Idle => &mut self.idle,
-        } += dt;
+        match phase {
+            RobotPhase::Loaded => self.loaded += dt,
+            RobotPhase::Empty => self.empty += dt,
+            RobotPhase::Idle => {}
+        }
+    }
+
+    /// The idle ticks of a robot whose time is counted up to `until`.
+    #[inline]
+    pub(super) fn idle(&self, until: Tick) -> Tick {
+        until - self.loaded - self.empty
     }
 }
 
 /// A robot's state, its task flattened in (an `Option<Task>` would keep its padding), so that
-/// it fits one cache line.
+/// it fits one cache line; with its move's ends, so that the pick and the place read this line
+/// and not the action's record.
 #[derive(Clone, Debug)]
 #[repr(align(64))]
 pub(super) struct RobotState {
     pub(super) pos: StationId,
     pub(super) phase: RobotPhase,
-    /// While idle, `pos`'s row in the robot's travel table (`RobotHot::table`): `Act::to_loc`
-    /// of the move that took it there, 0 (its home) before any.
-    pub(super) loc: u8,
+    /// In the low four bits, while idle, `pos`'s row in the robot's travel table
+    /// (`RobotHot::table`, at most `TABLE_STATIONS` rows): `Act::to_loc` of the move that took
+    /// it there, 0 (its home) before any; in the high four, while busy, the task's `Act::to_loc`.
+    pub(super) locs: u8,
     pub(super) busy: bool,
     /// The task's fields, meaningful while `busy`.
     pub(super) picked: bool,
     pub(super) wp: u32,
     pub(super) act: u32,
+    /// The task's move's `Act::from` and `Act::to`.
+    pub(super) from: StationId,
+    pub(super) to: StationId,
     pub(super) start: Tick,
     pub(super) end: Tick,
     pub(super) since: Tick,
@@ -113,17 +126,20 @@ pub(super) struct RobotState {
 }
 
 const _: () = assert!(std::mem::size_of::<RobotState>() == 64);
+const _: () = assert!(super::hot::TABLE_STATIONS <= 16);
 
 impl RobotState {
     pub(super) fn new(home: StationId) -> RobotState {
         RobotState {
             pos: home,
             phase: RobotPhase::Idle,
-            loc: 0,
+            locs: 0,
             busy: false,
             picked: false,
             wp: 0,
             act: 0,
+            from: home,
+            to: home,
             start: 0,
             end: 0,
             since: 0,
@@ -150,12 +166,27 @@ impl RobotState {
         })
     }
 
+    /// Takes on task `t`, a move of `act`.
     #[inline]
-    pub(super) fn set_task(&mut self, task: Option<Task>) {
-        self.busy = task.is_some();
-        if let Some(t) = task {
-            (self.wp, self.act, self.start, self.end, self.picked) = (t.wp, t.act, t.start, t.end, t.picked);
-        }
+    pub(super) fn begin(&mut self, t: Task, act: &Act) {
+        self.busy = true;
+        (self.wp, self.act, self.start, self.end, self.picked) = (t.wp, t.act, t.start, t.end, t.picked);
+        (self.from, self.to) = (act.from, act.to);
+        self.locs = (self.locs & 0xf) | (act.to_loc << 4);
+    }
+
+    /// While idle, the row of `pos` in the robot's travel table.
+    #[inline]
+    pub(super) fn loc(&self) -> u8 {
+        self.locs & 0xf
+    }
+
+    /// The task's move has placed its workpiece: the robot stands at its `to`.
+    #[inline]
+    pub(super) fn arrive(&mut self) {
+        self.busy = false;
+        self.pos = self.to;
+        self.locs >>= 4;
     }
 }
 
