@@ -76,11 +76,11 @@ struct Reads<'a> {
 }
 
 impl Reads<'_> {
-    /// The workpiece a move would take from `a` for type `ty`, as `(slot or None for a source
-    /// workpiece not yet created, step, ready)`.
+    /// The workpiece a move would take from `a` (of kind `kind`) for type `ty`, as `(slot or
+    /// None for a source workpiece not yet created, step, ready)`.
     #[inline(always)]
-    fn available(&self, a: StationId, ty: WpType) -> Option<Found> {
-        match self.st[a.index()].kind {
+    fn available(&self, a: StationId, kind: StationKind, ty: WpType) -> Option<Found> {
+        match kind {
             StationKind::Source => {
                 let def = self.sc.wp_type(ty);
                 let src = &self.sources[ty.index()];
@@ -117,7 +117,7 @@ impl Reads<'_> {
         if f.occ + f.reserved >= f.cap {
             return None;
         }
-        let found = self.available(act.from, act.mv.ty)?;
+        let found = self.available(act.from, act.from_kind, act.mv.ty)?;
         let step = found.1;
         // `Act::step` holds `next_step`'s answer for a machine in one route step only.
         let ok = match (f.kind, act.step) {

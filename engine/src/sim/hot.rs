@@ -45,6 +45,9 @@ pub(super) struct Act {
     /// `from` and `to` are both buffers (what `fifo` holds back for a workpiece that has just
     /// arrived).
     pub(super) buffer_hop: bool,
+    /// `from`'s kind: what the check reads first, here so that it need not read `from`'s
+    /// record to learn which state to look at.
+    pub(super) from_kind: StationKind,
     /// `from`'s column and `to`'s row in the robot's travel table (`RobotHot::table`; 0 when
     /// the robot has none).
     pub(super) from_loc: u8,
@@ -216,6 +219,7 @@ impl Hot {
                     to: link.to,
                     step,
                     from_wide_source: false,
+                    from_kind: sc.station(link.from).kind,
                     buffer_hop: sc.station(link.from).kind == StationKind::Buffer
                         && sc.station(link.to).kind == StationKind::Buffer,
                     from_loc: 0,
