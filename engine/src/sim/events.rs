@@ -220,7 +220,7 @@ impl Sim {
         self.stamps.touch(b);
         // Reserving the oldest workpiece of a type in a buffer exposes the next one, which
         // may need another move: the only way a decision adds a feasible move.
-        if self.hot.kind(a) == StationKind::Buffer {
+        if act.from_kind == StationKind::Buffer {
             for &o in self.hot.robots_at(a) {
                 if o != r {
                     self.exposed.push(o);
