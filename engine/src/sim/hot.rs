@@ -1,9 +1,10 @@
 //! The hot flat records: the scenario data that the event loop reads on every event and
 //! decision, copied once per `Sim` into a few small arrays so that an event in a large cell
 //! touches few cache lines: per station one 128-byte record (its kind, position and fill in
-//! its first line, the moves from and to it in its second where they are few), per robot its
-//! actions with their ends, route step and loaded ticks, and the robots and actions at each
-//! station beyond what a station's record holds.
+//! its first line, the moves from and to it in its second where they are few), per robot one
+//! line with where its actions lie and what planning a move reads, its actions with their ends,
+//! route step and loaded ticks, and the robots and actions at each station beyond what a
+//! station's record holds.
 
 use crate::cell::{Move, RobotId, StationId, StationKind, WpType};
 use crate::scenario::Scenario;
@@ -167,9 +168,6 @@ const _: () = assert!(std::mem::offset_of!(Station, lists) == 64);
 pub(super) struct Hot {
     /// Per station: its kind, position, fill and runs (the fill is the handlers' to keep).
     pub(super) st: Vec<Station>,
-    /// Where each robot's actions lie in `Sim::acts`: robot `r`'s are `act_at[r][0]..act_at[r][1]`
-    /// (both ends in one entry: one bounds check).
-    pub(super) act_at: Vec<[u32; 2]>,
     /// Loaded travel ticks of each action's robot along its link (`Sim::acts` order; read when
     /// a move starts).
     pub(super) loaded: Vec<Tick>,
@@ -179,15 +177,19 @@ pub(super) struct Hot {
     pub(super) st_from: Vec<StAct>,
     /// The actions to each station, station by station.
     pub(super) st_to: Vec<ToAct>,
-    /// What planning a move reads of its robot, in one record.
+    /// Where each robot's actions lie and what planning a move reads of it, in one record.
     pub(super) robot: Vec<RobotHot>,
     /// The travel tables' ticks.
     pub(super) empty: Vec<u32>,
 }
 
-/// A robot's times and travel table: what `Sim::plan` reads of it, in one 32-byte record.
+/// Where a robot's actions lie in `Sim::acts` (`acts[0]..acts[1]`, both ends in one entry: one
+/// bounds check), and its times and travel table, what `Sim::plan` reads of it: one line, which
+/// a decision reads when it re-checks the robot's moves and again when it plans the move.
 #[derive(Clone, Copy, Debug)]
+#[repr(align(64))]
 pub(super) struct RobotHot {
+    pub(super) acts: [u32; 2],
     pub(super) pick: Tick,
     pub(super) place: Tick,
     pub(super) speed: f64,
@@ -324,7 +326,6 @@ impl Hot {
         }
         let hot = Hot {
             st,
-            act_at,
             loaded,
             st_robots,
             st_from,
@@ -333,7 +334,14 @@ impl Hot {
                 .robots
                 .iter()
                 .zip(travel_table)
-                .map(|(r, table)| RobotHot { pick: r.pick, place: r.place, speed: r.speed, table })
+                .zip(act_at)
+                .map(|((r, table), acts)| RobotHot {
+                    acts,
+                    pick: r.pick,
+                    place: r.place,
+                    speed: r.speed,
+                    table,
+                })
                 .collect(),
             empty,
         };
@@ -343,7 +351,7 @@ impl Hot {
     /// Robot `r`'s actions as a range of `acts`.
     #[inline]
     pub(super) fn range(&self, r: RobotId) -> std::ops::Range<usize> {
-        let [start, end] = self.act_at[r.index()];
+        let [start, end] = self.robot[r.index()].acts;
         start as usize..end as usize
     }
 

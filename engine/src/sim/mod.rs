@@ -88,7 +88,7 @@ pub struct Sim {
     /// `keep_feasible` kept in it is still idle with the feasible moves it found.
     moved_in_pass: bool,
     current: Option<DecisionPoint>,
-    /// Every robot's action list (see `Hot::act_at`), with what was last found feasible.
+    /// Every robot's action list (see `RobotHot::acts`), with what was last found feasible.
     acts: Vec<Act>,
     /// Feasibility of every action (`acts` order), valid where the action is not stale; the
     /// deciding robot's run of it is the mask.
