@@ -71,23 +71,22 @@ impl Sim {
                     return;
                 }
                 st.picked = true;
-                let (w, end) = (st.wp, st.end);
-                let a = self.acts[st.act as usize].from;
+                let (w, end, a) = (st.wp, st.end, st.from);
                 st.pos = a;
                 st.set_phase(RobotPhase::Loaded, now);
-                match self.hot.kind[a.index()] {
+                match self.hot.kind(a) {
                     StationKind::Machine => {
                         let m = &mut self.machines[a.index()];
                         m.wp = None;
                         m.set_phase(MachinePhase::Starved, now);
-                        self.fill[a.index()].occ -= 1;
+                        self.hot.st[a.index()].occ -= 1;
                     }
                     StationKind::Buffer => {
                         let q = &mut self.items[a.index()];
                         if let Some(i) = q.iter().position(|&(x, _)| x == w) {
                             q.remove(i);
                         }
-                        self.fill[a.index()].occ -= 1;
+                        self.hot.st[a.index()].occ -= 1;
                     }
                     StationKind::Source | StationKind::Sink => {}
                 }
@@ -107,19 +106,16 @@ impl Sim {
                 if !st.busy {
                     return;
                 }
-                st.busy = false;
-                let w = st.wp;
-                let act = &self.acts[st.act as usize];
-                let (a, b) = (act.from, act.to);
-                (st.pos, st.loc) = (b, act.to_loc);
+                let (w, a, b) = (st.wp, st.from, st.to);
+                st.arrive();
                 st.set_phase(RobotPhase::Idle, now);
                 self.mark_dirty(r);
                 let wref = self.wp_ref(w);
                 self.record(TraceKind::Place { robot: r, wp: wref, station: b });
-                let kind = self.hot.kind[b.index()];
+                let kind = self.hot.kind(b);
                 match kind {
                     StationKind::Machine => {
-                        let f = &mut self.fill[b.index()];
+                        let f = &mut self.hot.st[b.index()];
                         f.reserved -= 1;
                         f.occ += 1;
                         let wp = &mut self.wps[w as usize];
@@ -142,7 +138,7 @@ impl Sim {
                         self.pay(self.reward_spec.per_step);
                     }
                     StationKind::Buffer => {
-                        let f = &mut self.fill[b.index()];
+                        let f = &mut self.hot.st[b.index()];
                         f.reserved -= 1;
                         f.occ += 1;
                         let wp = &mut self.wps[w as usize];
@@ -223,14 +219,14 @@ impl Sim {
         self.stamps.touch(a);
         self.stamps.touch(b);
         if self.hot.bounded(b) {
-            self.fill[b.index()].reserved += 1;
+            self.hot.st[b.index()].reserved += 1;
         }
         // The workpiece is reserved: the moves from `a` (what they would take); `b` has one
         // place less: the moves to it. `a`'s contents and `b`'s workpieces are as they were.
         // Reserving the oldest workpiece of a type in a buffer exposes the next one of that
         // type, which the other robots' moves of that type from `a` may take: the only way a
         // decision adds a feasible move.
-        if self.hot.kind[a.index()] == StationKind::Buffer {
+        if act.from_kind == StationKind::Buffer {
             self.touch_from_exposing(a, m.ty, r);
         } else {
             self.touch_from(a, m.ty);
@@ -238,7 +234,7 @@ impl Sim {
         self.touch_to(b);
         let (pick_at, end) = self.plan(r, act_index);
         let st = &mut self.robots[r.index()];
-        st.set_task(Some(Task { wp: w, act: act_index as u32, start: now, end, picked: false }));
+        st.begin(Task { wp: w, act: act_index as u32, start: now, end, picked: false }, &act);
         st.set_phase(RobotPhase::Empty, now);
         self.queue.push(pick_at, Event::Pick(r));
         if self.trace.events.is_some() {
@@ -258,7 +254,7 @@ impl Sim {
         let empty = match table.k {
             0 => self.hot.travel(r, st.pos, act.from),
             k => Tick::from(
-                self.hot.empty[(table.at + u32::from(st.loc) * k + u32::from(act.from_loc)) as usize],
+                self.hot.empty[(table.at + u32::from(st.loc()) * k + u32::from(act.from_loc)) as usize],
             ),
         };
         let pick_at = self.now.saturating_add(empty).saturating_add(rh.pick);

@@ -6,8 +6,8 @@
 //! as *dirty* (a busy robot is dirtied by the place that ends its task); a decision round
 //! re-checks only the stale actions of the dirty robots.
 
-use super::hot::{Act, Found, SLOT_SOURCE, STEP_ANY, STEP_NEVER, STEP_SEVERAL};
-use super::state::{Fill, MachinePhase, MachineState, SourceState, Wp};
+use super::hot::{Act, Found, Station, SLOT_SOURCE, STEP_ANY, STEP_NEVER, STEP_SEVERAL};
+use super::state::{MachinePhase, MachineState, SourceState, Wp};
 use super::Sim;
 use crate::cell::{RobotId, StationId, StationKind, WpType};
 use crate::scenario::Scenario;
@@ -19,7 +19,7 @@ macro_rules! reads {
     ($s:expr) => {
         Reads {
             sc: &$s.sc,
-            fill: &$s.fill,
+            st: &$s.hot.st,
             sources: &$s.sources,
             machines: &$s.machines,
             wps: &$s.wps,
@@ -68,7 +68,7 @@ fn release_time(sc: &Scenario, ty: WpType, k: u64) -> Tick {
 /// The state a move's check reads: what its `from` holds and its `to`'s fill.
 struct Reads<'a> {
     sc: &'a Scenario,
-    fill: &'a [Fill],
+    st: &'a [Station],
     sources: &'a [SourceState],
     machines: &'a [MachineState],
     wps: &'a [Wp],
@@ -76,10 +76,10 @@ struct Reads<'a> {
 }
 
 impl Reads<'_> {
-    /// The workpiece a move would take from `a` for type `ty`, as `(slot or None for a source
-    /// workpiece not yet created, step, ready)`.
+    /// The workpiece a move would take from `a` (of kind `kind`) for type `ty`, as `(slot or
+    /// None for a source workpiece not yet created, step, ready)`.
     #[inline(always)]
-    fn available(&self, kind: StationKind, a: StationId, ty: WpType) -> Option<Found> {
+    fn available(&self, a: StationId, kind: StationKind, ty: WpType) -> Option<Found> {
         match kind {
             StationKind::Source => {
                 let def = self.sc.wp_type(ty);
@@ -113,11 +113,11 @@ impl Reads<'_> {
     #[inline(always)]
     fn check(&self, act: &Act) -> Option<Found> {
         let b = act.to.index();
-        let f = &self.fill[b];
+        let f = &self.st[b];
         if f.occ + f.reserved >= f.cap {
             return None;
         }
-        let found = self.available(act.from_kind, act.from, act.mv.ty)?;
+        let found = self.available(act.from, act.from_kind, act.mv.ty)?;
         let step = found.1;
         // `Act::step` holds `next_step`'s answer but for a machine in several route steps.
         let ok = match act.step {

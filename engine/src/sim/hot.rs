@@ -1,7 +1,10 @@
 //! The hot flat records: the scenario data that the event loop reads on every event and
-//! decision (station kinds and positions, each robot's actions with their ends, route step and
-//! loaded ticks, the robots and actions at each station), copied once per `Sim` into a few small
-//! arrays so that an event in a large cell touches few cache lines.
+//! decision, copied once per `Sim` into a few small arrays so that an event in a large cell
+//! touches few cache lines: per station one 128-byte record (its kind, position and fill in
+//! its first line, the moves from and to it in its second where they are few), per robot one
+//! line with where its actions lie and what planning a move reads, its actions with their ends,
+//! route step and loaded ticks, and the robots and actions at each station beyond what a
+//! station's record holds.
 
 use crate::cell::{Move, RobotId, StationId, StationKind, WpType};
 use crate::scenario::Scenario;
@@ -40,7 +43,8 @@ pub(super) struct Act {
     /// `mv.ty` it is in, or `STEP_NEVER` or `STEP_SEVERAL`; for the type's own sink, the route's
     /// length (no step left); `STEP_ANY` for a buffer; `STEP_NEVER` otherwise.
     pub(super) step: u32,
-    /// `from`'s kind (which of its records a check reads).
+    /// `from`'s kind: what the check reads first, here so that it need not read `from`'s
+    /// record to learn which state to look at.
     pub(super) from_kind: StationKind,
     /// `from` is a wide source (more than `WIDE_SOURCE` moves from it). Such a move is checked
     /// afresh each time (an O(1) check): a source that feeds every line of a large cell would
@@ -92,8 +96,9 @@ pub(super) struct TravelTable {
     pub(super) k: u32,
 }
 
-/// An action listed at a station (`Hot::st_acts`): its index in `Sim::acts`, its workpiece type
-/// and its robot.
+/// An action listed at a station as a move from it (`Hot::st_from`): its index in `Sim::acts`,
+/// its workpiece type (what the marking of the moves from a station filters by) and its robot
+/// (which an event marks dirty).
 #[derive(Clone, Copy, Debug)]
 pub(super) struct StAct {
     pub(super) act: u32,
@@ -101,47 +106,95 @@ pub(super) struct StAct {
     pub(super) robot: RobotId,
 }
 
-/// A station's runs of `Hot::st_robots` and `Hot::st_acts`: its robots, the actions from it
-/// (`acts..acts_to`) and the actions to it (`acts_to..acts_end`).
+/// An action listed at a station as a move to it (`Hot::st_to`): the marking of the moves to a
+/// station takes them all, whatever their type.
 #[derive(Clone, Copy, Debug)]
-pub(super) struct StRanges {
+pub(super) struct ToAct {
+    pub(super) act: u32,
+    pub(super) robot: RobotId,
+}
+
+/// The most moves from a station, and the most moves to it, that its record holds itself.
+pub(super) const INLINE: usize = 3;
+
+/// `Lists::n_from` and `Lists::n_to` of a station whose lists do not fit its record.
+const OUT_OF_LINE: u8 = u8::MAX;
+
+/// A station's moves from and to it, where there are at most `INLINE` of each, in one cache
+/// line: what the marking reads.
+#[derive(Clone, Copy, Debug)]
+#[repr(C, align(64))]
+pub(super) struct Lists {
+    /// How many of `from` and `to` are listed (both `OUT_OF_LINE`: see the station's runs
+    /// instead).
+    pub(super) n_from: u8,
+    pub(super) n_to: u8,
+    pub(super) from: [StAct; INLINE],
+    pub(super) to: [ToAct; INLINE],
+}
+
+const _: () = assert!(std::mem::size_of::<Lists>() == 64);
+
+/// Everything an event or a feasibility check reads of a station, in one 128-byte record (two
+/// cache lines, side by side): its kind and position, its contents and reservations against
+/// its capacity (the one part that changes, kept by the handlers), its runs of
+/// `Hot::st_robots`, `Hot::st_from` and `Hot::st_to`, and in its second line its moves from and
+/// to it where they are few ([`Lists`]). In a cell of thousands of stations an event reaches
+/// its stations on lines that no recent event touched: two lines each at most, not one per
+/// array.
+#[derive(Clone, Copy, Debug)]
+#[repr(C, align(64))]
+pub(super) struct Station {
+    pub(super) pos: (f64, f64),
+    /// Workpieces physically there (machines and buffers).
+    pub(super) occ: u32,
+    /// Capacity reserved by robots on their way there.
+    pub(super) reserved: u32,
+    /// The capacity (`u32::MAX` for sources and sinks).
+    pub(super) cap: u32,
     pub(super) robots: u32,
     pub(super) robots_end: u32,
-    pub(super) acts: u32,
-    pub(super) acts_to: u32,
-    pub(super) acts_end: u32,
+    /// The moves from it: `Hot::st_from[from..from_end]`; to it: `Hot::st_to[to..to_end]`.
+    pub(super) from: u32,
+    pub(super) from_end: u32,
+    pub(super) to: u32,
+    pub(super) to_end: u32,
+    pub(super) kind: StationKind,
+    pub(super) lists: Lists,
 }
+
+const _: () = assert!(std::mem::size_of::<Station>() == 128);
+const _: () = assert!(std::mem::offset_of!(Station, lists) == 64);
 
 /// The scenario's data that the event loop reads on every event and decision, flattened into
 /// a few small arrays. The petgraph nodes and edges hold names and lists and lie scattered;
 /// in a cell of thousands of stations each touch of one is a cache miss.
 #[derive(Clone, Debug)]
 pub(super) struct Hot {
-    pub(super) kind: Vec<StationKind>,
-    pub(super) pos: Vec<(f64, f64)>,
-    /// Where each robot's actions lie in `Sim::acts`: robot `r`'s are `act_at[r]..act_at[r + 1]`.
-    pub(super) act_at: Vec<u32>,
+    /// Per station: its kind, position, fill and runs (the fill is the handlers' to keep).
+    pub(super) st: Vec<Station>,
     /// Loaded travel ticks of each action's robot along its link (`Sim::acts` order; read when
     /// a move starts).
     pub(super) loaded: Vec<Tick>,
-    /// Where station `s`'s robots and actions lie in `st_robots` and `st_acts` (both ranges in
-    /// one record: an event reads them together).
-    pub(super) st_at: Vec<StRanges>,
     /// The robots serving a link at each station, ascending.
     pub(super) st_robots: Vec<RobotId>,
-    /// The actions from each station (but the moves from a wide source), then the actions to
-    /// it, each with its workpiece type (what the marking of the moves from a station filters
-    /// by) and its robot (which an event marks dirty).
-    pub(super) st_acts: Vec<StAct>,
-    /// What planning a move reads of its robot, in one record.
+    /// The actions from each station (but the moves from a wide source), station by station.
+    pub(super) st_from: Vec<StAct>,
+    /// The actions to each station, station by station.
+    pub(super) st_to: Vec<ToAct>,
+    /// Where each robot's actions lie and what planning a move reads of it, in one record.
     pub(super) robot: Vec<RobotHot>,
     /// The travel tables' ticks.
     pub(super) empty: Vec<u32>,
 }
 
-/// A robot's times and travel table: what `Sim::plan` reads of it, in one 32-byte record.
+/// Where a robot's actions lie in `Sim::acts` (`acts[0]..acts[1]`, both ends in one entry: one
+/// bounds check), and its times and travel table, what `Sim::plan` reads of it: one line, which
+/// a decision reads when it re-checks the robot's moves and again when it plans the move.
 #[derive(Clone, Copy, Debug)]
+#[repr(align(64))]
 pub(super) struct RobotHot {
+    pub(super) acts: [u32; 2],
     pub(super) pick: Tick,
     pub(super) place: Tick,
     pub(super) speed: f64,
@@ -151,11 +204,11 @@ pub(super) struct RobotHot {
 impl Hot {
     /// The flat data, and every robot's action list, concatenated in robot order.
     pub(super) fn new(sc: &Scenario) -> (Hot, Vec<Act>) {
-        let stations = || sc.cell.station_ids().map(|s| sc.station(s));
         let mut acts = Vec::new();
         let mut loaded = Vec::new();
-        let mut act_at = vec![0];
+        let mut act_at = Vec::new();
         for r in sc.robot_ids() {
+            let start = acts.len() as u32;
             for &mv in &sc.robot(r).actions {
                 let link = sc.link(mv.link);
                 let link_to_machine = sc.station(link.to).kind == StationKind::Machine;
@@ -186,7 +239,7 @@ impl Hot {
                 });
                 loaded.push(sc.link_travel(r, mv.link));
             }
-            act_at.push(acts.len() as u32);
+            act_at.push([start, acts.len() as u32]);
         }
         let robot_of: Vec<RobotId> =
             sc.robot_ids().flat_map(|r| std::iter::repeat_n(r, sc.robot(r).actions.len())).collect();
@@ -205,23 +258,40 @@ impl Hot {
             if !a.from_wide_source {
                 from_station[a.from.index()].push(StAct { act: i as u32, ty: a.mv.ty, robot: robot_of[i] });
             }
-            to_station[a.to.index()].push(StAct { act: i as u32, ty: a.mv.ty, robot: robot_of[i] });
+            to_station[a.to.index()].push(ToAct { act: i as u32, robot: robot_of[i] });
         }
-        let mut st_robots = Vec::new();
-        let mut st_acts = Vec::new();
-        let mut st_at = Vec::new();
+        let (mut st_robots, mut st_from, mut st_to) = (Vec::new(), Vec::new(), Vec::new());
+        let mut st = Vec::new();
         for ((s, from), to) in sc.cell.station_ids().zip(&from_station).zip(&to_station) {
-            let (robots, acts) = (st_robots.len() as u32, st_acts.len() as u32);
+            let (robots, from_at, to_at) = (st_robots.len() as u32, st_from.len() as u32, st_to.len() as u32);
             st_robots.extend_from_slice(sc.robots_at(s));
-            st_acts.extend_from_slice(from);
-            let acts_to = st_acts.len() as u32;
-            st_acts.extend_from_slice(to);
-            st_at.push(StRanges {
+            st_from.extend_from_slice(from);
+            st_to.extend_from_slice(to);
+            let mut lists = Lists {
+                n_from: OUT_OF_LINE,
+                n_to: OUT_OF_LINE,
+                from: [StAct { act: 0, ty: WpType(0), robot: RobotId(0) }; INLINE],
+                to: [ToAct { act: 0, robot: RobotId(0) }; INLINE],
+            };
+            if from.len() <= INLINE && to.len() <= INLINE {
+                (lists.n_from, lists.n_to) = (from.len() as u8, to.len() as u8);
+                lists.from[..from.len()].copy_from_slice(from);
+                lists.to[..to.len()].copy_from_slice(to);
+            }
+            let def = sc.station(s);
+            st.push(Station {
+                pos: def.pos,
+                occ: 0,
+                reserved: 0,
+                cap: if def.is_bounded() { def.capacity } else { u32::MAX },
                 robots,
                 robots_end: st_robots.len() as u32,
-                acts,
-                acts_to,
-                acts_end: st_acts.len() as u32,
+                from: from_at,
+                from_end: st_from.len() as u32,
+                to: to_at,
+                to_end: st_to.len() as u32,
+                kind: def.kind,
+                lists,
             });
         }
         // Each robot's idle stations (its home first, so that a robot at home is in row 0) and
@@ -230,7 +300,7 @@ impl Hot {
         let mut travel_table = Vec::new();
         let mut empty = Vec::new();
         for r in sc.robot_ids() {
-            let range = act_at[r.index()] as usize..act_at[r.index() + 1] as usize;
+            let range = act_at[r.index()][0] as usize..act_at[r.index()][1] as usize;
             let (mut rows, mut cols) = (vec![sc.robot(r).home], Vec::new());
             for a in &acts[range.clone()] {
                 if !rows.contains(&a.to) {
@@ -264,18 +334,23 @@ impl Hot {
             empty = Vec::new();
         }
         let hot = Hot {
-            kind: stations().map(|st| st.kind).collect(),
-            pos: stations().map(|st| st.pos).collect(),
-            act_at,
+            st,
             loaded,
-            st_at,
             st_robots,
-            st_acts,
+            st_from,
+            st_to,
             robot: sc
                 .robots
                 .iter()
                 .zip(travel_table)
-                .map(|(r, table)| RobotHot { pick: r.pick, place: r.place, speed: r.speed, table })
+                .zip(act_at)
+                .map(|((r, table), acts)| RobotHot {
+                    acts,
+                    pick: r.pick,
+                    place: r.place,
+                    speed: r.speed,
+                    table,
+                })
                 .collect(),
             empty,
         };
@@ -285,32 +360,46 @@ impl Hot {
     /// Robot `r`'s actions as a range of `acts`.
     #[inline]
     pub(super) fn range(&self, r: RobotId) -> std::ops::Range<usize> {
-        self.act_at[r.index()] as usize..self.act_at[r.index() + 1] as usize
+        let [start, end] = self.robot[r.index()].acts;
+        start as usize..end as usize
+    }
+
+    /// Station `s`'s kind.
+    #[inline]
+    pub(super) fn kind(&self, s: StationId) -> StationKind {
+        self.st[s.index()].kind
     }
 
     /// Whether the station limits its contents (a machine or a buffer).
     #[inline]
     pub(super) fn bounded(&self, s: StationId) -> bool {
-        matches!(self.kind[s.index()], StationKind::Machine | StationKind::Buffer)
+        matches!(self.st[s.index()].kind, StationKind::Machine | StationKind::Buffer)
     }
 
-    /// The actions from station `s` (none listed for a wide source).
+    /// The actions from station `s` (none listed for a wide source): from its record where
+    /// they fit.
     #[inline]
     pub(super) fn acts_from(&self, s: StationId) -> &[StAct] {
-        let r = &self.st_at[s.index()];
-        &self.st_acts[r.acts as usize..r.acts_to as usize]
+        let r = &self.st[s.index()];
+        match r.lists.from.get(..usize::from(r.lists.n_from)) {
+            Some(inline) => inline,
+            None => &self.st_from[r.from as usize..r.from_end as usize],
+        }
     }
 
-    /// The actions to station `s`.
+    /// The actions to station `s`: from its record where they fit.
     #[inline]
-    pub(super) fn acts_to(&self, s: StationId) -> &[StAct] {
-        let r = &self.st_at[s.index()];
-        &self.st_acts[r.acts_to as usize..r.acts_end as usize]
+    pub(super) fn acts_to(&self, s: StationId) -> &[ToAct] {
+        let r = &self.st[s.index()];
+        match r.lists.to.get(..usize::from(r.lists.n_to)) {
+            Some(inline) => inline,
+            None => &self.st_to[r.to as usize..r.to_end as usize],
+        }
     }
 
     #[inline]
     pub(super) fn robots_at(&self, s: StationId) -> &[RobotId] {
-        let r = &self.st_at[s.index()];
+        let r = &self.st[s.index()];
         &self.st_robots[r.robots as usize..r.robots_end as usize]
     }
 
@@ -320,6 +409,10 @@ impl Hot {
         if a == b {
             return 0;
         }
-        crate::scenario::travel_ticks(self.pos[a.index()], self.pos[b.index()], self.robot[r.index()].speed)
+        crate::scenario::travel_ticks(
+            self.st[a.index()].pos,
+            self.st[b.index()].pos,
+            self.robot[r.index()].speed,
+        )
     }
 }
