@@ -10,35 +10,57 @@
 //! last, and never touches the levels behind. Every event in the array comes before every
 //! event behind it; a push that would overfill it moves its latest entry back.
 //!
-//! Behind it, two levels, so that the cost of an event does not grow with the number pending:
+//! Behind it, the events in *epochs* of `2^shift` ticks, so that the cost of an event does not
+//! grow with the number pending:
 //!
-//! - Time is cut into *epochs* of [`EPOCH_TICKS`] ticks. The `priority-queue` crate orders the
-//!   epochs that hold pending events (a few dozen in a large cell: the horizon of the pending
-//!   events over the epoch length), keyed by epoch number with a one-multiply hash. Each holds
-//!   its events unordered in a list, so scheduling into a future epoch is one lookup and one push.
-//! - The *current* epoch's events sit in a binary heap on `(time, seq)`, which stays small and
-//!   in cache. When it runs empty, the next epoch's list is moved into it. While it holds fewer
-//!   than `SMALL_HEAP` events, it takes later events directly and the current epoch moves up
-//!   to theirs (when no listed epoch lies before), so a small cell never touches the index.
+//! - The *current* epoch's events sit in a list sorted latest first (`now`), popped from its
+//!   end. A promotion makes the next epoch with events the current one: its unordered list
+//!   becomes `now` and is sorted, a handful of events.
+//! - The next `RING - 1` epochs ([`RING`] is 4,096) are a ring of unordered lists indexed by
+//!   epoch number, with a bit per list that holds events, so scheduling into one is a shift, a
+//!   push and a bit set, and finding the next is a scan of the bits.
+//! - Epochs beyond the ring (a few per cent of the events in a large cell, a huge gap in
+//!   general) are listed in an index ordered by the `priority-queue` crate, keyed by epoch
+//!   number with a one-multiply hash.
+//! - The epoch width adapts to the cell: every [`WINDOW`] promotions (sooner once they moved
+//!   `WINDOW * MAX_MEAN` events), if they moved more than [`MAX_MEAN`] events on average the
+//!   epochs are narrowed, below [`MIN_MEAN`] widened (down to one tick, up to 2^[`MAX_SHIFT`]),
+//!   by refiling the ring's and the index's events, at most once a quarter of the pending
+//!   count has been popped since the last change. At 10,000 stations (3,352 pending) the width
+//!   settles at 8 ticks and `now` holds 11 events at a pop on average, against 536 in the
+//!   binary heap of the fixed 2,048-tick epochs before.
+//! - While `now` holds fewer than [`SMALL`] events and nothing else is pending, it takes later
+//!   events directly and the current epoch moves up to theirs, so a small cell never touches
+//!   the ring or the index.
 //!
-//! Every event in the heap belongs to an epoch at or before the current one, and every listed
-//! event to a later one, so popping the heap's minimum pops the levels' minimum. The array and
-//! the lists keep their allocations between epochs and episodes: a steady-state step allocates
-//! nothing.
+//! Every event in `now` belongs to an epoch at or before the current one, every other to a
+//! later one, so the last of `now` is the levels' minimum. The width changes only where events
+//! are filed, never the order. The array, the lists and the ring keep their allocations between
+//! epochs and episodes (the ring is allocated the first time a cell needs it): a steady-state
+//! step allocates nothing.
 
 use std::cmp::{Ordering, Reverse};
-use std::collections::BinaryHeap;
 use std::hash::{BuildHasherDefault, Hash, Hasher};
 
 use priority_queue::PriorityQueue;
 
 use crate::time::Tick;
 
-/// Ticks per epoch: 2^11, about two seconds (a power of two, so the division is a shift).
-const EPOCH_TICKS: Tick = 1 << 11;
+/// The widest epoch, and a queue's first: 2^11 ticks, about two seconds.
+const MAX_SHIFT: u32 = 11;
 
-/// Up to this many events, the heap takes events of any epoch before the first listed one.
-const SMALL_HEAP: usize = 64;
+/// Epochs in the ring: the current one and the next `RING - 1`.
+const RING: usize = 1 << 12;
+
+/// Up to this many events, the current list takes later events while nothing else is pending.
+const SMALL: usize = 64;
+
+/// Promotions per judgement of the epoch width.
+const WINDOW: u32 = 64;
+
+/// The mean events a promotion moves that the epoch width keeps between.
+const MAX_MEAN: usize = 8;
+const MIN_MEAN: usize = 2;
 
 /// The most events the front array holds.
 const FRONT: usize = 8;
@@ -149,7 +171,7 @@ impl<E: Copy> EventQueue<E> {
         self.seq += 1;
         // The new event has the largest `seq` so far: it comes before a pending one exactly
         // when its time is earlier.
-        if self.back.peek_time().is_some_and(|b| b <= t) {
+        if t >= self.back.head {
             self.back.push(entry);
             return;
         }
@@ -208,6 +230,7 @@ impl<E: Copy> EventQueue<E> {
     }
 
     /// Empties the queue and restarts the sequence counter; keeps the allocations.
+    #[inline]
     pub fn clear(&mut self) {
         self.n = 0;
         self.back.clear();
@@ -215,202 +238,263 @@ impl<E: Copy> EventQueue<E> {
     }
 }
 
-/// The events behind the front array: the current epoch's heap and the later epochs' lists.
+/// The events behind the front array: the current epoch's events, the ring of the epochs
+/// after it, and the index of the epochs beyond the ring.
 #[derive(Clone, Debug)]
 struct Levels<E> {
-    /// The current epoch's events (and any scheduled before it).
-    heap: BinaryHeap<Reverse<Entry<E>>>,
-    /// The current epoch: every event in `heap` is in it or earlier.
+    /// The current epoch's events (and any scheduled before it), latest first.
+    now: Vec<Entry<E>>,
+    /// The time of `now`'s last entry, the earliest event here; `Tick::MAX` when there is none
+    /// (an event at `Tick::MAX` then goes behind the front array, where it stays in order).
+    head: Tick,
+    /// The current epoch: every event in `now` is in it or earlier.
     current: u64,
-    /// Later epochs with events, earliest first.
+    /// An epoch is `2^shift` ticks.
+    shift: u32,
+    /// The epochs `current + 1 ..= current + RING - 1`, the one numbered `n` at `n % RING`:
+    /// unordered lists. Empty until a queue first needs them.
+    ring: Vec<Vec<Entry<E>>>,
+    /// Which of `ring`'s lists hold events, a bit each.
+    bits: Vec<u64>,
+    /// The events in `ring`.
+    ring_len: usize,
+    /// Epochs beyond the ring with events, earliest first.
     epochs: PriorityQueue<Epoch, Reverse<u64>, BuildHasherDefault<SeqHasher>>,
     /// The event lists of `epochs`, and lists not in use (`free`).
     lists: Vec<Vec<Entry<E>>>,
     free: Vec<u32>,
+    /// The events a change of the epoch width moves, between uses.
+    spare: Vec<Entry<E>>,
     len: usize,
+    /// Promotions and the events they moved since the width was last judged, and the events
+    /// popped since it last changed.
+    promotions: u32,
+    promoted: usize,
+    popped: usize,
 }
 
 impl<E> Default for Levels<E> {
     fn default() -> Self {
         Levels {
-            heap: BinaryHeap::new(),
+            now: Vec::new(),
+            head: Tick::MAX,
             current: 0,
+            shift: MAX_SHIFT,
+            ring: Vec::new(),
+            bits: Vec::new(),
+            ring_len: 0,
             epochs: PriorityQueue::with_default_hasher(),
             lists: Vec::new(),
             free: Vec::new(),
+            spare: Vec::new(),
             len: 0,
+            promotions: 0,
+            promoted: 0,
+            popped: 0,
         }
     }
 }
 
 impl<E: Copy> Levels<E> {
-    #[inline]
+    /// Out of line, so that the front array's push stays small where it is inlined.
+    #[inline(never)]
     fn push(&mut self, entry: Entry<E>) {
-        let n = entry.t / EPOCH_TICKS;
+        let n = entry.t >> self.shift;
         if self.len == 0 {
             self.current = n;
         }
         self.len += 1;
-        if n <= self.current {
-            self.heap.push(Reverse(entry));
-            return;
-        }
-        // A small heap takes later events too, as long as no listed epoch comes first: a cell
-        // with few events pending never touches the epoch index.
-        if self.heap.len() < SMALL_HEAP && self.epochs.peek().is_none_or(|(e, _)| e.n > n) {
+        // A short current list takes later events too while nothing else is pending: a cell
+        // with few events pending never touches the ring or the index.
+        if n > self.current && self.now.len() < SMALL && self.ring_len == 0 && self.epochs.is_empty() {
             self.current = n;
-            self.heap.push(Reverse(entry));
-            return;
         }
-        let list = match self.epochs.get(&n) {
-            Some((e, _)) => e.list,
-            None => {
-                let list = self.free.pop().unwrap_or_else(|| {
-                    self.lists.push(Vec::new());
-                    (self.lists.len() - 1) as u32
-                });
-                self.epochs.push(Epoch { n, list }, Reverse(n));
-                list
+        self.place(entry);
+    }
+
+    /// Files an event by its epoch (its `len` already counted).
+    #[inline]
+    fn place(&mut self, entry: Entry<E>) {
+        let n = entry.t >> self.shift;
+        if n <= self.current {
+            // Not necessarily the latest `seq`: the front array hands back its latest entry.
+            let key = (entry.t, entry.seq);
+            let i = self.now.partition_point(|e| (e.t, e.seq) > key);
+            self.now.insert(i, entry);
+            self.head = self.head.min(entry.t);
+        } else if n - self.current < RING as u64 {
+            if self.ring.is_empty() {
+                self.ring.resize_with(RING, Vec::new);
+                self.bits.resize(RING / 64, 0);
             }
-        };
-        self.lists[list as usize].push(entry);
+            let i = n as usize % RING;
+            self.bits[i / 64] |= 1 << (i % 64);
+            self.ring[i].push(entry);
+            self.ring_len += 1;
+        } else {
+            let list = match self.epochs.get(&n) {
+                Some((e, _)) => e.list,
+                None => {
+                    let list = self.free.pop().unwrap_or_else(|| {
+                        self.lists.push(Vec::new());
+                        (self.lists.len() - 1) as u32
+                    });
+                    self.epochs.push(Epoch { n, list }, Reverse(n));
+                    list
+                }
+            };
+            self.lists[list as usize].push(entry);
+        }
     }
 
     #[inline]
     fn peek_time(&self) -> Option<Tick> {
-        self.heap.peek().map(|e| e.0.t)
+        self.now.last().map(|e| e.t)
     }
 
-    #[inline]
+    /// Out of line, as `push`.
+    #[inline(never)]
     fn pop(&mut self) -> Option<Entry<E>> {
-        let Reverse(e) = self.heap.pop()?;
+        let e = self.now.pop()?;
         self.len -= 1;
-        if self.heap.is_empty() {
-            self.promote();
+        self.popped += 1;
+        match self.now.last() {
+            Some(next) => self.head = next.t,
+            None if self.len > 0 => self.promote(),
+            None => self.head = Tick::MAX,
         }
         Some(e)
     }
 
-    /// Makes the earliest listed epoch the current one (the heap is empty).
-    fn promote(&mut self) {
-        let Some((epoch, _)) = self.epochs.pop() else {
-            return;
-        };
-        self.current = epoch.n;
-        let list = &mut self.lists[epoch.list as usize];
-        self.heap.extend(list.drain(..).map(Reverse));
-        self.free.push(epoch.list);
+    /// The first epoch after the current one with events in the ring (which holds some).
+    fn ring_next(&self) -> u64 {
+        let s = (self.current + 1) as usize % RING;
+        let mut w = s / 64;
+        let mut word = self.bits[w] & (!0u64 << (s % 64));
+        while word == 0 {
+            w = (w + 1) % (RING / 64);
+            word = self.bits[w];
+        }
+        let i = w * 64 + word.trailing_zeros() as usize;
+        self.current + 1 + ((i + RING - s) % RING) as u64
     }
 
+    /// Makes the next epoch with events the current one (`now` is empty, `len` is not 0), and
+    /// now and then judges the epoch width.
+    fn promote(&mut self) {
+        let ring = if self.ring_len > 0 { self.ring_next() } else { u64::MAX };
+        let far = self.epochs.peek().map_or(u64::MAX, |(e, _)| e.n);
+        let next = ring.min(far);
+        self.current = next;
+        if ring == next {
+            let i = next as usize % RING;
+            self.bits[i / 64] &= !(1 << (i % 64));
+            // The ring's list becomes the current one and the empty one takes its place.
+            std::mem::swap(&mut self.now, &mut self.ring[i]);
+            self.ring_len -= self.now.len();
+        }
+        if far == next {
+            let (epoch, _) = self.epochs.pop().expect("the index's first epoch");
+            self.now.append(&mut self.lists[epoch.list as usize]);
+            self.free.push(epoch.list);
+        }
+        self.now.sort_unstable_by(|a, b| b.cmp(a));
+        self.head = self.now.last().expect("an epoch with events").t;
+        self.promotions += 1;
+        self.promoted += self.now.len();
+        if self.promotions == WINDOW || self.promoted > WINDOW as usize * MAX_MEAN {
+            self.judge();
+        }
+    }
+
+    /// Narrows the epochs while the last promotions moved more than `MAX_MEAN` events on
+    /// average, widens them while fewer than `MIN_MEAN`, each step halving or doubling the
+    /// expected count; only once a quarter of `len` events have been popped since the last
+    /// change, so that refiling costs each popped event at most four moves.
+    fn judge(&mut self) {
+        let mut mean = self.promoted / self.promotions as usize;
+        self.promotions = 0;
+        self.promoted = 0;
+        if 4 * self.popped < self.len {
+            return;
+        }
+        let mut shift = self.shift;
+        while mean > MAX_MEAN && shift > 0 {
+            shift -= 1;
+            mean /= 2;
+        }
+        while mean < MIN_MEAN && shift < MAX_SHIFT {
+            shift += 1;
+            mean = 2 * mean.max(1);
+        }
+        if shift != self.shift {
+            self.reshape(shift);
+        }
+    }
+
+    /// Refiles the ring's and the index's events in epochs of `2^shift` ticks.
+    fn reshape(&mut self, shift: u32) {
+        let mut moved = std::mem::take(&mut self.spare);
+        for (w, word) in self.bits.iter_mut().enumerate() {
+            while *word != 0 {
+                moved.append(&mut self.ring[w * 64 + word.trailing_zeros() as usize]);
+                *word &= *word - 1;
+            }
+        }
+        self.ring_len = 0;
+        while let Some((epoch, _)) = self.epochs.pop() {
+            moved.append(&mut self.lists[epoch.list as usize]);
+            self.free.push(epoch.list);
+        }
+        // The new current epoch is the last that the old one covers, so that every event in
+        // `now` is in it or earlier.
+        // Narrower: the last new epoch that the old current one covers; wider: the one that
+        // covers it. Either way every event in `now` is in the new current epoch or earlier.
+        self.current = if shift < self.shift {
+            // `current + 1 << k` wraps to 0 only for the last epoch of time, whose last new
+            // epoch is then `u64::MAX`.
+            ((self.current + 1) << (self.shift - shift)).wrapping_sub(1)
+        } else {
+            self.current >> (shift - self.shift)
+        };
+        self.shift = shift;
+        for e in moved.drain(..) {
+            self.place(e);
+        }
+        self.spare = moved;
+        self.popped = 0;
+    }
+
+    #[inline]
     fn clear(&mut self) {
-        self.heap.clear();
+        // `current` is set by the next push, and the width's counters carry over: the next
+        // episode is of the same cell.
+        self.now.clear();
+        self.head = Tick::MAX;
+        self.len = 0;
+        // A queue that never used the ring or the index (a small cell's) has nothing more to
+        // empty.
+        if !self.ring.is_empty() || !self.lists.is_empty() {
+            self.clear_lists();
+        }
+    }
+
+    fn clear_lists(&mut self) {
+        for (w, word) in self.bits.iter_mut().enumerate() {
+            while *word != 0 {
+                self.ring[w * 64 + word.trailing_zeros() as usize].clear();
+                *word &= *word - 1;
+            }
+        }
+        self.ring_len = 0;
         self.epochs.clear();
         for list in &mut self.lists {
             list.clear();
         }
         self.free.clear();
         self.free.extend((0..self.lists.len() as u32).rev());
-        self.current = 0;
-        self.len = 0;
     }
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn pops_by_time_then_insertion_order() {
-        let mut q = EventQueue::default();
-        q.push(5, 'a');
-        q.push(3, 'b');
-        q.push(5, 'c');
-        q.push(3, 'd');
-        q.push(0, 'e');
-        assert_eq!(q.peek_time(), Some(0));
-        let order: Vec<_> = std::iter::from_fn(|| q.pop()).collect();
-        assert_eq!(order, vec![(0, 'e'), (3, 'b'), (3, 'd'), (5, 'a'), (5, 'c')]);
-    }
-
-    #[test]
-    fn orders_across_epochs_and_after_clear() {
-        let mut q = EventQueue::default();
-        for round in 0..2 {
-            let e = EPOCH_TICKS;
-            // Pushed out of order over four epochs, with ties inside and across the boundary.
-            for (t, v) in [(3 * e, 0), (e - 1, 1), (3 * e, 2), (e, 3), (2 * e + 7, 4), (e - 1, 5), (0, 6)] {
-                q.push(t, v);
-            }
-            assert_eq!(q.len(), 7);
-            let order: Vec<_> = std::iter::from_fn(|| q.pop()).collect();
-            assert_eq!(
-                order,
-                [(0, 6), (e - 1, 1), (e - 1, 5), (e, 3), (2 * e + 7, 4), (3 * e, 0), (3 * e, 2)]
-            );
-            assert!(q.is_empty(), "round {round}");
-            q.push(9 * e, 0);
-            q.clear();
-            assert_eq!((q.len(), q.peek_time()), (0, None));
-        }
-    }
-
-    #[test]
-    fn ties_keep_insertion_order_when_the_front_overflows() {
-        let mut q = EventQueue::default();
-        // Twice the front's size at one tick, then earlier events that push the front's
-        // latest entries back, then more at the first tick.
-        let mut want = Vec::new();
-        for v in 0..2 * FRONT as u32 {
-            q.push(10, v);
-        }
-        for v in 100..100 + FRONT as u32 {
-            q.push(5, v);
-        }
-        for v in 200..203 {
-            q.push(10, v);
-        }
-        want.extend((100..100 + FRONT as u32).map(|v| (5, v)));
-        want.extend((0..2 * FRONT as u32).chain(200..203).map(|v| (10, v)));
-        assert_eq!(q.len(), want.len());
-        let order: Vec<_> = std::iter::from_fn(|| q.pop()).collect();
-        assert_eq!(order, want);
-    }
-
-    /// Against a reference heap on `(time, seq)`, in the engine's pattern: pop the earliest,
-    /// schedule at or after it (same tick, same epoch, or up to a few epochs later).
-    #[test]
-    fn matches_a_plain_heap_in_a_hold_pattern() {
-        let mut q = EventQueue::default();
-        let mut reference = BinaryHeap::new();
-        let mut seq = 0u64;
-        let mut x = 0x2545_F491_4F6C_DD1Du64;
-        let mut next = || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            x
-        };
-        let mut now = 0;
-        for i in 0..40_000u32 {
-            // In turn a few, about the front's size, a small heap, and many pending: the front
-            // alone, the front overflowing, the small-heap path and the epoch lists.
-            let target = [3, FRONT + 1, 20, 600][(i / 5_000) as usize % 4];
-            let pushes = if reference.len() < target { 2 } else { (next() % 2) as u32 };
-            for _ in 0..pushes {
-                let dt = match next() % 4 {
-                    0 => 0,
-                    1 => next() % EPOCH_TICKS,
-                    _ => next() % (6 * EPOCH_TICKS),
-                };
-                q.push(now + dt, i);
-                reference.push(Reverse((now + dt, seq, i)));
-                seq += 1;
-            }
-            let Reverse((t, _, v)) = reference.pop().unwrap();
-            assert_eq!(q.peek_time(), Some(t));
-            assert_eq!(q.pop(), Some((t, v)));
-            assert_eq!(q.len(), reference.len());
-            now = t;
-        }
-    }
-}
+mod tests;

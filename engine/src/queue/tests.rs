@@ -1,0 +1,215 @@
+//! The queue's tests: its order against a plain `BinaryHeap<Reverse<(t, seq)>>`, and its
+//! invariants (`EventQueue::check`).
+
+use std::collections::BinaryHeap;
+
+use super::*;
+
+/// The widest epoch's ticks.
+const EPOCH_TICKS: Tick = 1 << MAX_SHIFT;
+
+impl<E: Copy> EventQueue<E> {
+    /// Panics unless the front and the levels hold their invariants.
+    fn check(&self) {
+        let key = |e: &Entry<E>| (e.t, e.seq);
+        let front = &self.front[..self.n];
+        assert!(front.windows(2).all(|w| key(&w[0]) > key(&w[1])), "front not latest first");
+        let b = &self.back;
+        let mut all: Vec<(Tick, u64)> = b.now.iter().map(key).collect();
+        assert!(b.now.windows(2).all(|w| key(&w[0]) > key(&w[1])), "now not latest first");
+        assert!(b.now.iter().all(|e| e.t >> b.shift <= b.current), "now past its epoch");
+        assert_eq!(b.head, b.now.last().map_or(Tick::MAX, |e| e.t), "head");
+        let mut ring_len = 0;
+        for (i, list) in b.ring.iter().enumerate() {
+            assert_eq!(b.bits[i / 64] >> (i % 64) & 1 == 1, !list.is_empty(), "bit {i}");
+            for e in list {
+                let n = e.t >> b.shift;
+                assert!(n > b.current && n - b.current < RING as u64 && n as usize % RING == i);
+                all.push(key(e));
+            }
+            ring_len += list.len();
+        }
+        assert_eq!(ring_len, b.ring_len, "ring_len");
+        for (e, _) in b.epochs.iter() {
+            assert!(e.n > b.current, "a listed epoch at or before the current one");
+            let list = &b.lists[e.list as usize];
+            assert!(!list.is_empty() && list.iter().all(|x| x.t >> b.shift == e.n));
+            all.extend(list.iter().map(key));
+        }
+        assert_eq!(all.len(), b.len, "len");
+        // Every front event before every event behind, and `now` before the rest.
+        let now_max = b.now.first().map(key);
+        if let (Some(f), Some(m)) = (front.first(), all.iter().min()) {
+            assert!(key(f) < *m, "front not before the levels");
+        }
+        if let (Some(last), Some(m)) = (b.now.last(), all[b.now.len()..].iter().min()) {
+            assert!(key(last) < *m && now_max.unwrap() < *m, "now not before the ring");
+        }
+    }
+}
+
+#[test]
+fn pops_by_time_then_insertion_order() {
+    let mut q = EventQueue::default();
+    q.push(5, 'a');
+    q.push(3, 'b');
+    q.push(5, 'c');
+    q.push(3, 'd');
+    q.push(0, 'e');
+    assert_eq!(q.peek_time(), Some(0));
+    let order: Vec<_> = std::iter::from_fn(|| q.pop()).collect();
+    assert_eq!(order, vec![(0, 'e'), (3, 'b'), (3, 'd'), (5, 'a'), (5, 'c')]);
+}
+
+#[test]
+fn orders_across_epochs_and_after_clear() {
+    let mut q = EventQueue::default();
+    for round in 0..2 {
+        let e = EPOCH_TICKS;
+        // Pushed out of order over four epochs, with ties inside and across the boundary.
+        for (t, v) in [(3 * e, 0), (e - 1, 1), (3 * e, 2), (e, 3), (2 * e + 7, 4), (e - 1, 5), (0, 6)] {
+            q.push(t, v);
+        }
+        assert_eq!(q.len(), 7);
+        let order: Vec<_> = std::iter::from_fn(|| q.pop()).collect();
+        assert_eq!(order, [(0, 6), (e - 1, 1), (e - 1, 5), (e, 3), (2 * e + 7, 4), (3 * e, 0), (3 * e, 2)]);
+        assert!(q.is_empty(), "round {round}");
+        q.push(9 * e, 0);
+        q.clear();
+        assert_eq!((q.len(), q.peek_time()), (0, None));
+    }
+}
+
+#[test]
+fn ties_keep_insertion_order_when_the_front_overflows() {
+    let mut q = EventQueue::default();
+    // Twice the front's size at one tick, then earlier events that push the front's
+    // latest entries back, then more at the first tick.
+    let mut want = Vec::new();
+    for v in 0..2 * FRONT as u32 {
+        q.push(10, v);
+    }
+    for v in 100..100 + FRONT as u32 {
+        q.push(5, v);
+    }
+    for v in 200..203 {
+        q.push(10, v);
+    }
+    want.extend((100..100 + FRONT as u32).map(|v| (5, v)));
+    want.extend((0..2 * FRONT as u32).chain(200..203).map(|v| (10, v)));
+    assert_eq!(q.len(), want.len());
+    let order: Vec<_> = std::iter::from_fn(|| q.pop()).collect();
+    assert_eq!(order, want);
+}
+
+/// Against a reference heap on `(time, seq)`, in the engine's pattern: pop the earliest,
+/// schedule at or after it (same tick, same epoch, or up to a few epochs later).
+#[test]
+fn matches_a_plain_heap_in_a_hold_pattern() {
+    let mut q = EventQueue::default();
+    let mut reference = BinaryHeap::new();
+    let mut seq = 0u64;
+    let mut x = 0x2545_F491_4F6C_DD1Du64;
+    let mut next = || {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        x
+    };
+    let mut now = 0;
+    for i in 0..40_000u32 {
+        // In turn a few, about the front's size, a small heap, and many pending: the front
+        // alone, the front overflowing, the small-heap path and the epoch lists.
+        let target = [3, FRONT + 1, 20, 600][(i / 5_000) as usize % 4];
+        let pushes = if reference.len() < target { 2 } else { (next() % 2) as u32 };
+        for _ in 0..pushes {
+            let dt = match next() % 4 {
+                0 => 0,
+                1 => next() % EPOCH_TICKS,
+                _ => next() % (6 * EPOCH_TICKS),
+            };
+            q.push(now + dt, i);
+            reference.push(Reverse((now + dt, seq, i)));
+            seq += 1;
+        }
+        let Reverse((t, _, v)) = reference.pop().unwrap();
+        assert_eq!(q.peek_time(), Some(t));
+        assert_eq!(q.pop(), Some((t, v)));
+        assert_eq!(q.len(), reference.len());
+        now = t;
+    }
+}
+
+/// Against a reference heap on `(time, seq)` over long seeded runs with monotone times: many
+/// ties, huge gaps (up to the end of time), bursts of thousands pending and their drain,
+/// and clears; the invariants checked as it goes.
+#[test]
+fn matches_a_plain_heap_over_seeded_runs() {
+    for seed in 1..=6u64 {
+        let mut x = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+        let mut next = move || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        let mut q = EventQueue::default();
+        let mut reference = BinaryHeap::new();
+        let (mut seq, mut now, mut target, mut checked) = (0u64, 0u64, 4usize, 0usize);
+        let mut spread = 50_000;
+        // Events at the end of time stay pending until the final drain: `live` counts the
+        // others, which set the phase's pending count.
+        let end = |t: Tick| t >= 1 << 62;
+        let mut live = 0usize;
+        for i in 0..200_000u32 {
+            if i % 10_000 == 0 {
+                // A new phase: a few pending, a burst, thousands, or back to few.
+                target = [1, 4, 40, 600, 3_000, 8_000][(next() % 6) as usize];
+                // Dense (epochs of a tick or two) or sparse (the widest epochs).
+                spread = [2_000, 50_000, 1 << 22][(next() % 3) as usize];
+            }
+            if next() % 50_000 == 0 {
+                q.clear();
+                reference.clear();
+                (seq, live) = (0, 0);
+                now = next() % 1_000;
+            }
+            let pushes = if live < target { 1 + next() % 3 } else { next() % 2 };
+            for _ in 0..pushes {
+                let dt = match next() % 64 {
+                    0..=19 => 0,
+                    20..=39 => next() % 64,
+                    40..=58 => next() % spread,
+                    59..=61 => next() % (1 << 24),
+                    62 => next() % (1 << 40),
+                    _ => Tick::MAX,
+                };
+                let t = now.saturating_add(dt);
+                q.push(t, i);
+                reference.push(Reverse((t, seq, i)));
+                seq += 1;
+                live += usize::from(!end(t));
+            }
+            let pops = if live > target { 2 } else { 1 };
+            for _ in 0..pops.min(live) {
+                let Reverse((t, _, v)) = reference.pop().expect("live events");
+                assert_eq!(q.peek_time(), Some(t), "seed {seed}, step {i}");
+                assert_eq!(q.pop(), Some((t, v)), "seed {seed}, step {i}");
+                now = t;
+                live -= 1;
+            }
+            assert_eq!(q.len(), reference.len());
+            // The checks cost as much as the queue holds: spread them out.
+            checked += 1;
+            if checked * 64 > q.len() {
+                q.check();
+                checked = 0;
+            }
+        }
+        while let Some(Reverse((t, _, v))) = reference.pop() {
+            assert_eq!(q.pop(), Some((t, v)), "seed {seed}, drain");
+        }
+        assert!(q.is_empty());
+        q.check();
+    }
+}
