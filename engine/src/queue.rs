@@ -10,34 +10,32 @@
 //! last, and never touches the levels behind. Every event in the array comes before every
 //! event behind it; a push that would overfill it moves its latest entry back.
 //!
-//! Behind it, the events in *epochs* of `2^shift` ticks, so that the cost of an event does not
-//! grow with the number pending:
+//! Behind it, two tiers of epochs, so that the cost of an event barely grows with the number
+//! pending:
 //!
-//! - The *current* epoch's events sit in a list sorted latest first (`now`), popped from its
-//!   end. A promotion makes the next epoch with events the current one: its unordered list
-//!   becomes `now` and is sorted, a handful of events.
-//! - The next `RING - 1` epochs ([`RING`] is 4,096) are a ring of unordered lists indexed by
-//!   epoch number, with a bit per list that holds events, so scheduling into one is a shift, a
-//!   push and a bit set, and finding the next is a scan of the bits.
-//! - Epochs beyond the ring (a few per cent of the events in a large cell, a huge gap in
-//!   general) are listed in an index ordered by the `priority-queue` crate, keyed by epoch
-//!   number with a one-multiply hash.
-//! - The epoch width adapts to the cell: every [`WINDOW`] promotions (sooner once they moved
-//!   `WINDOW * MAX_MEAN` events), if they moved more than [`MAX_MEAN`] events on average the
-//!   epochs are narrowed, below [`MIN_MEAN`] widened (down to one tick, up to 2^[`MAX_SHIFT`]),
-//!   by refiling the ring's and the index's events, at most once a quarter of the pending
-//!   count has been popped since the last change. At 10,000 stations (3,352 pending) the width
-//!   settles at 8 ticks and `now` holds 11 events at a pop on average, against 536 in the
-//!   binary heap of the fixed 2,048-tick epochs before.
+//! - Time is cut into *coarse epochs* of 2^[`COARSE`] ticks. The `priority-queue` crate orders
+//!   the later coarse epochs that hold pending events (a few dozen in a large cell), keyed by
+//!   epoch number with a one-multiply hash; each holds its events unordered in a list, so
+//!   scheduling into one is one lookup and one push.
+//! - When the current coarse epoch runs out, the next one's events are spread over *fine*
+//!   lists, about [`PER_FINE`] events each: `2^k` lists of `2^(COARSE - k)` ticks, `k` from the
+//!   epoch's event count, so the width adapts to the cell without refiling anything (at 10,000
+//!   stations, 3,352 pending, some 80 lists a coarse epoch). A bit per fine list that holds
+//!   events finds the next; events scheduled into the current coarse epoch go straight to their
+//!   fine list.
+//! - The current fine epoch's events sit in a list sorted latest first (`now`), popped from its
+//!   end: a promotion takes the next fine list and sorts its handful of events (at 10,000
+//!   stations `now` holds 14 events at a pop, against 536 in the binary heap of a whole coarse
+//!   epoch that it replaces).
 //! - While `now` holds fewer than [`SMALL`] events and nothing else is pending, it takes later
 //!   events directly and the current epoch moves up to theirs, so a small cell never touches
-//!   the ring or the index.
+//!   the fine lists or the index.
 //!
-//! Every event in `now` belongs to an epoch at or before the current one, every other to a
-//! later one, so the last of `now` is the levels' minimum. The width changes only where events
-//! are filed, never the order. The array, the lists and the ring keep their allocations between
-//! epochs and episodes (the ring is allocated the first time a cell needs it): a steady-state
-//! step allocates nothing.
+//! Every event in `now` belongs to a fine epoch at or before the current one, every fine-listed
+//! event to a later fine epoch of the current coarse epoch, and every indexed event to a later
+//! coarse epoch, so the last of `now` is the levels' minimum. The array and the lists keep
+//! their allocations between epochs and episodes (the fine lists are allocated the first time
+//! a cell needs them): a steady-state step allocates nothing.
 
 use std::cmp::{Ordering, Reverse};
 use std::hash::{BuildHasherDefault, Hash, Hasher};
@@ -46,21 +44,17 @@ use priority_queue::PriorityQueue;
 
 use crate::time::Tick;
 
-/// The widest epoch, and a queue's first: 2^11 ticks, about two seconds.
-const MAX_SHIFT: u32 = 11;
+/// A coarse epoch is 2^11 ticks, about two seconds.
+const COARSE: u32 = 11;
 
-/// Epochs in the ring: the current one and the next `RING - 1`.
-const RING: usize = 1 << 12;
+/// The most fine lists: fine epochs of one tick.
+const FINE: usize = 1 << COARSE;
+
+/// The events a fine epoch is cut to hold, about.
+const PER_FINE: usize = 4;
 
 /// Up to this many events, the current list takes later events while nothing else is pending.
 const SMALL: usize = 64;
-
-/// Promotions per judgement of the epoch width.
-const WINDOW: u32 = 64;
-
-/// The mean events a promotion moves that the epoch width keeps between.
-const MAX_MEAN: usize = 8;
-const MIN_MEAN: usize = 2;
 
 /// The most events the front array holds.
 const FRONT: usize = 8;
@@ -238,39 +232,32 @@ impl<E: Copy> EventQueue<E> {
     }
 }
 
-/// The events behind the front array: the current epoch's events, the ring of the epochs
-/// after it, and the index of the epochs beyond the ring.
+/// The events behind the front array: the current fine epoch's events, the later fine epochs
+/// of the current coarse epoch, and the index of the later coarse epochs.
 #[derive(Clone, Debug)]
 struct Levels<E> {
-    /// The current epoch's events (and any scheduled before it), latest first.
+    /// The current fine epoch's events (and any scheduled before it), latest first.
     now: Vec<Entry<E>>,
     /// The time of `now`'s last entry, the earliest event here; `Tick::MAX` when there is none
     /// (an event at `Tick::MAX` then goes behind the front array, where it stays in order).
     head: Tick,
-    /// The current epoch: every event in `now` is in it or earlier.
+    /// The current fine epoch, `t >> shift`: every event in `now` is in it or earlier.
     current: u64,
-    /// An epoch is `2^shift` ticks.
+    /// The current coarse epoch's fine epochs are `2^shift` ticks, `2^(COARSE - shift)` of them.
     shift: u32,
-    /// The epochs `current + 1 ..= current + RING - 1`, the one numbered `n` at `n % RING`:
-    /// unordered lists. Empty until a queue first needs them.
-    ring: Vec<Vec<Entry<E>>>,
-    /// Which of `ring`'s lists hold events, a bit each.
-    bits: Vec<u64>,
-    /// The events in `ring`.
-    ring_len: usize,
-    /// Epochs beyond the ring with events, earliest first.
+    /// The current coarse epoch's fine epochs after the current one, the one numbered `n` at
+    /// `n % 2^(COARSE - shift)`: unordered lists. Empty until a queue first needs them.
+    fine: Vec<Vec<Entry<E>>>,
+    /// Which of `fine`'s lists hold events, a bit each.
+    bits: [u64; FINE / 64],
+    /// The events in `fine`.
+    fine_len: usize,
+    /// Later coarse epochs with events, earliest first.
     epochs: PriorityQueue<Epoch, Reverse<u64>, BuildHasherDefault<SeqHasher>>,
     /// The event lists of `epochs`, and lists not in use (`free`).
     lists: Vec<Vec<Entry<E>>>,
     free: Vec<u32>,
-    /// The events a change of the epoch width moves, between uses.
-    spare: Vec<Entry<E>>,
     len: usize,
-    /// Promotions and the events they moved since the width was last judged, and the events
-    /// popped since it last changed.
-    promotions: u32,
-    promoted: usize,
-    popped: usize,
 }
 
 impl<E> Default for Levels<E> {
@@ -279,18 +266,14 @@ impl<E> Default for Levels<E> {
             now: Vec::new(),
             head: Tick::MAX,
             current: 0,
-            shift: MAX_SHIFT,
-            ring: Vec::new(),
-            bits: Vec::new(),
-            ring_len: 0,
+            shift: COARSE,
+            fine: Vec::new(),
+            bits: [0; FINE / 64],
+            fine_len: 0,
             epochs: PriorityQueue::with_default_hasher(),
             lists: Vec::new(),
             free: Vec::new(),
-            spare: Vec::new(),
             len: 0,
-            promotions: 0,
-            promoted: 0,
-            popped: 0,
         }
     }
 }
@@ -299,22 +282,20 @@ impl<E: Copy> Levels<E> {
     /// Out of line, so that the front array's push stays small where it is inlined.
     #[inline(never)]
     fn push(&mut self, entry: Entry<E>) {
-        let n = entry.t >> self.shift;
+        let c = entry.t >> COARSE;
         if self.len == 0 {
-            self.current = n;
+            (self.shift, self.current) = (COARSE, c);
         }
         self.len += 1;
         // A short current list takes later events too while nothing else is pending: a cell
-        // with few events pending never touches the ring or the index.
-        if n > self.current && self.now.len() < SMALL && self.ring_len == 0 && self.epochs.is_empty() {
-            self.current = n;
+        // with few events pending never touches the fine lists or the index.
+        if c > self.current >> (COARSE - self.shift)
+            && self.now.len() < SMALL
+            && self.fine_len == 0
+            && self.epochs.is_empty()
+        {
+            (self.shift, self.current) = (COARSE, c);
         }
-        self.place(entry);
-    }
-
-    /// Files an event by its epoch (its `len` already counted).
-    #[inline]
-    fn place(&mut self, entry: Entry<E>) {
         let n = entry.t >> self.shift;
         if n <= self.current {
             // Not necessarily the latest `seq`: the front array hands back its latest entry.
@@ -322,24 +303,20 @@ impl<E: Copy> Levels<E> {
             let i = self.now.partition_point(|e| (e.t, e.seq) > key);
             self.now.insert(i, entry);
             self.head = self.head.min(entry.t);
-        } else if n - self.current < RING as u64 {
-            if self.ring.is_empty() {
-                self.ring.resize_with(RING, Vec::new);
-                self.bits.resize(RING / 64, 0);
-            }
-            let i = n as usize % RING;
+        } else if c == self.current >> (COARSE - self.shift) {
+            let i = (n as usize) & ((FINE >> self.shift) - 1);
             self.bits[i / 64] |= 1 << (i % 64);
-            self.ring[i].push(entry);
-            self.ring_len += 1;
+            self.fine[i].push(entry);
+            self.fine_len += 1;
         } else {
-            let list = match self.epochs.get(&n) {
+            let list = match self.epochs.get(&c) {
                 Some((e, _)) => e.list,
                 None => {
                     let list = self.free.pop().unwrap_or_else(|| {
                         self.lists.push(Vec::new());
                         (self.lists.len() - 1) as u32
                     });
-                    self.epochs.push(Epoch { n, list }, Reverse(n));
+                    self.epochs.push(Epoch { n: c, list }, Reverse(c));
                     list
                 }
             };
@@ -357,7 +334,6 @@ impl<E: Copy> Levels<E> {
     fn pop(&mut self) -> Option<Entry<E>> {
         let e = self.now.pop()?;
         self.len -= 1;
-        self.popped += 1;
         match self.now.last() {
             Some(next) => self.head = next.t,
             None if self.len > 0 => self.promote(),
@@ -366,115 +342,62 @@ impl<E: Copy> Levels<E> {
         Some(e)
     }
 
-    /// The first epoch after the current one with events in the ring (which holds some).
-    fn ring_next(&self) -> u64 {
-        let s = (self.current + 1) as usize % RING;
-        let mut w = s / 64;
-        let mut word = self.bits[w] & (!0u64 << (s % 64));
+    /// Makes the next fine epoch with events the current one (`now` is empty, `len` is not 0):
+    /// the current coarse epoch's next, or else the first of the next coarse epoch, whose
+    /// events are first spread over fine lists of about `PER_FINE` events each.
+    fn promote(&mut self) {
+        let from = if self.fine_len > 0 {
+            (self.current as usize & ((FINE >> self.shift) - 1)) + 1
+        } else {
+            let (epoch, _) = self.epochs.pop().expect("pending events beyond the fine lists");
+            let list = epoch.list as usize;
+            let k = self.lists[list].len();
+            let lists = (k / PER_FINE).max(1).ilog2().min(COARSE);
+            self.shift = COARSE - lists;
+            self.current = epoch.n << lists;
+            self.free.push(epoch.list);
+            if lists == 0 {
+                std::mem::swap(&mut self.now, &mut self.lists[list]);
+                self.now.sort_unstable_by(|a, b| b.cmp(a));
+                self.head = self.now.last().expect("an epoch with events").t;
+                return;
+            }
+            if self.fine.is_empty() {
+                self.fine.resize_with(FINE, Vec::new);
+            }
+            let mask = (1usize << lists) - 1;
+            for e in self.lists[list].drain(..) {
+                let i = (e.t >> self.shift) as usize & mask;
+                self.bits[i / 64] |= 1 << (i % 64);
+                self.fine[i].push(e);
+            }
+            self.fine_len = k;
+            0
+        };
+        let mut w = from / 64;
+        let mut word = self.bits[w] & (!0u64 << (from % 64));
         while word == 0 {
-            w = (w + 1) % (RING / 64);
+            w += 1;
             word = self.bits[w];
         }
         let i = w * 64 + word.trailing_zeros() as usize;
-        self.current + 1 + ((i + RING - s) % RING) as u64
-    }
-
-    /// Makes the next epoch with events the current one (`now` is empty, `len` is not 0), and
-    /// now and then judges the epoch width.
-    fn promote(&mut self) {
-        let ring = if self.ring_len > 0 { self.ring_next() } else { u64::MAX };
-        let far = self.epochs.peek().map_or(u64::MAX, |(e, _)| e.n);
-        let next = ring.min(far);
-        self.current = next;
-        if ring == next {
-            let i = next as usize % RING;
-            self.bits[i / 64] &= !(1 << (i % 64));
-            // The ring's list becomes the current one and the empty one takes its place.
-            std::mem::swap(&mut self.now, &mut self.ring[i]);
-            self.ring_len -= self.now.len();
-        }
-        if far == next {
-            let (epoch, _) = self.epochs.pop().expect("the index's first epoch");
-            self.now.append(&mut self.lists[epoch.list as usize]);
-            self.free.push(epoch.list);
-        }
+        self.bits[w] &= !(1 << (i % 64));
+        self.current = (self.current & !((FINE >> self.shift) as u64 - 1)) | i as u64;
+        // The fine list becomes the current one and the empty one takes its place.
+        std::mem::swap(&mut self.now, &mut self.fine[i]);
+        self.fine_len -= self.now.len();
         self.now.sort_unstable_by(|a, b| b.cmp(a));
         self.head = self.now.last().expect("an epoch with events").t;
-        self.promotions += 1;
-        self.promoted += self.now.len();
-        if self.promotions == WINDOW || self.promoted > WINDOW as usize * MAX_MEAN {
-            self.judge();
-        }
-    }
-
-    /// Narrows the epochs while the last promotions moved more than `MAX_MEAN` events on
-    /// average, widens them while fewer than `MIN_MEAN`, each step halving or doubling the
-    /// expected count; only once a quarter of `len` events have been popped since the last
-    /// change, so that refiling costs each popped event at most four moves.
-    fn judge(&mut self) {
-        let mut mean = self.promoted / self.promotions as usize;
-        self.promotions = 0;
-        self.promoted = 0;
-        if 4 * self.popped < self.len {
-            return;
-        }
-        let mut shift = self.shift;
-        while mean > MAX_MEAN && shift > 0 {
-            shift -= 1;
-            mean /= 2;
-        }
-        while mean < MIN_MEAN && shift < MAX_SHIFT {
-            shift += 1;
-            mean = 2 * mean.max(1);
-        }
-        if shift != self.shift {
-            self.reshape(shift);
-        }
-    }
-
-    /// Refiles the ring's and the index's events in epochs of `2^shift` ticks.
-    fn reshape(&mut self, shift: u32) {
-        let mut moved = std::mem::take(&mut self.spare);
-        for (w, word) in self.bits.iter_mut().enumerate() {
-            while *word != 0 {
-                moved.append(&mut self.ring[w * 64 + word.trailing_zeros() as usize]);
-                *word &= *word - 1;
-            }
-        }
-        self.ring_len = 0;
-        while let Some((epoch, _)) = self.epochs.pop() {
-            moved.append(&mut self.lists[epoch.list as usize]);
-            self.free.push(epoch.list);
-        }
-        // The new current epoch is the last that the old one covers, so that every event in
-        // `now` is in it or earlier.
-        // Narrower: the last new epoch that the old current one covers; wider: the one that
-        // covers it. Either way every event in `now` is in the new current epoch or earlier.
-        self.current = if shift < self.shift {
-            // `current + 1 << k` wraps to 0 only for the last epoch of time, whose last new
-            // epoch is then `u64::MAX`.
-            ((self.current + 1) << (self.shift - shift)).wrapping_sub(1)
-        } else {
-            self.current >> (shift - self.shift)
-        };
-        self.shift = shift;
-        for e in moved.drain(..) {
-            self.place(e);
-        }
-        self.spare = moved;
-        self.popped = 0;
     }
 
     #[inline]
     fn clear(&mut self) {
-        // `current` is set by the next push, and the width's counters carry over: the next
-        // episode is of the same cell.
         self.now.clear();
         self.head = Tick::MAX;
         self.len = 0;
-        // A queue that never used the ring or the index (a small cell's) has nothing more to
-        // empty.
-        if !self.ring.is_empty() || !self.lists.is_empty() {
+        // A queue that never used the fine lists or the index (a small cell's) has nothing
+        // more to empty.
+        if self.fine_len > 0 || !self.lists.is_empty() {
             self.clear_lists();
         }
     }
@@ -482,11 +405,11 @@ impl<E: Copy> Levels<E> {
     fn clear_lists(&mut self) {
         for (w, word) in self.bits.iter_mut().enumerate() {
             while *word != 0 {
-                self.ring[w * 64 + word.trailing_zeros() as usize].clear();
+                self.fine[w * 64 + word.trailing_zeros() as usize].clear();
                 *word &= *word - 1;
             }
         }
-        self.ring_len = 0;
+        self.fine_len = 0;
         self.epochs.clear();
         for list in &mut self.lists {
             list.clear();

@@ -6,7 +6,7 @@ use std::collections::BinaryHeap;
 use super::*;
 
 /// The widest epoch's ticks.
-const EPOCH_TICKS: Tick = 1 << MAX_SHIFT;
+const EPOCH_TICKS: Tick = 1 << COARSE;
 
 impl<E: Copy> EventQueue<E> {
     /// Panics unless the front and the levels hold their invariants.
@@ -19,21 +19,23 @@ impl<E: Copy> EventQueue<E> {
         assert!(b.now.windows(2).all(|w| key(&w[0]) > key(&w[1])), "now not latest first");
         assert!(b.now.iter().all(|e| e.t >> b.shift <= b.current), "now past its epoch");
         assert_eq!(b.head, b.now.last().map_or(Tick::MAX, |e| e.t), "head");
-        let mut ring_len = 0;
-        for (i, list) in b.ring.iter().enumerate() {
+        let coarse = b.current >> (COARSE - b.shift);
+        let mask = (FINE >> b.shift) - 1;
+        let mut fine_len = 0;
+        for (i, list) in b.fine.iter().enumerate() {
             assert_eq!(b.bits[i / 64] >> (i % 64) & 1 == 1, !list.is_empty(), "bit {i}");
             for e in list {
                 let n = e.t >> b.shift;
-                assert!(n > b.current && n - b.current < RING as u64 && n as usize % RING == i);
+                assert!(e.t >> COARSE == coarse && n > b.current && n as usize & mask == i);
                 all.push(key(e));
             }
-            ring_len += list.len();
+            fine_len += list.len();
         }
-        assert_eq!(ring_len, b.ring_len, "ring_len");
+        assert_eq!(fine_len, b.fine_len, "fine_len");
         for (e, _) in b.epochs.iter() {
-            assert!(e.n > b.current, "a listed epoch at or before the current one");
+            assert!(e.n > coarse, "a listed epoch at or before the current one");
             let list = &b.lists[e.list as usize];
-            assert!(!list.is_empty() && list.iter().all(|x| x.t >> b.shift == e.n));
+            assert!(!list.is_empty() && list.iter().all(|x| x.t >> COARSE == e.n));
             all.extend(list.iter().map(key));
         }
         assert_eq!(all.len(), b.len, "len");
@@ -43,7 +45,7 @@ impl<E: Copy> EventQueue<E> {
             assert!(key(f) < *m, "front not before the levels");
         }
         if let (Some(last), Some(m)) = (b.now.last(), all[b.now.len()..].iter().min()) {
-            assert!(key(last) < *m && now_max.unwrap() < *m, "now not before the ring");
+            assert!(key(last) < *m && now_max.unwrap() < *m, "now not before the rest");
         }
     }
 }
