@@ -18,11 +18,11 @@
 //!   epoch number with a one-multiply hash; each holds its events unordered in a list, so
 //!   scheduling into one is one lookup and one push.
 //! - When the current coarse epoch runs out, the next one's events are spread over *fine*
-//!   lists, about [`PER_FINE`] events each: `2^k` lists of `2^(COARSE - k)` ticks, `k` from the
-//!   epoch's event count, so the width adapts to the cell without refiling anything (at 10,000
-//!   stations, 3,352 pending, some 80 lists a coarse epoch). A bit per fine list that holds
-//!   events finds the next; events scheduled into the current coarse epoch go straight to their
-//!   fine list.
+//!   lists, [`PER_FINE`] to twice as many events each on average: `2^k` lists of
+//!   `2^(COARSE - k)` ticks, `k` from the epoch's event count, so the width adapts to the cell
+//!   without refiling anything (at 10,000 stations, 3,352 pending, some 80 lists a coarse
+//!   epoch). A bit per fine list that holds events finds the next; events scheduled into the
+//!   current coarse epoch go straight to their fine list.
 //! - The current fine epoch's events sit in a list sorted latest first (`now`), popped from its
 //!   end: a promotion takes the next fine list and sorts its handful of events (at 10,000
 //!   stations `now` holds 14 events at a pop, against 536 in the binary heap of a whole coarse
