@@ -38,6 +38,7 @@
 //! a cell needs them): a steady-state step allocates nothing.
 
 use std::cmp::{Ordering, Reverse};
+use std::collections::BinaryHeap;
 use std::hash::{BuildHasherDefault, Hash, Hasher};
 
 use priority_queue::PriorityQueue;
@@ -55,6 +56,9 @@ const PER_FINE: usize = 4;
 
 /// Up to this many events, the current list takes later events while nothing else is pending.
 const SMALL: usize = 64;
+
+/// The most events the current list keeps sorted; more go to its heap (`Levels::over`).
+const SORTED: usize = 128;
 
 /// The most events the front array holds.
 const FRONT: usize = 8;
@@ -238,6 +242,10 @@ impl<E: Copy> EventQueue<E> {
 struct Levels<E> {
     /// The current fine epoch's events (and any scheduled before it), latest first.
     now: Vec<Entry<E>>,
+    /// More of them, each later than all of `now`, once `now` holds [`SORTED`] (a burst at one
+    /// instant): a binary heap, so that a burst costs each event a logarithm, not a shift of a
+    /// long sorted list. `now` is refilled from it when it runs empty.
+    over: BinaryHeap<Reverse<Entry<E>>>,
     /// The time of `now`'s last entry, the earliest event here; `Tick::MAX` when there is none
     /// (an event at `Tick::MAX` then goes behind the front array, where it stays in order).
     head: Tick,
@@ -264,6 +272,7 @@ impl<E> Default for Levels<E> {
     fn default() -> Self {
         Levels {
             now: Vec::new(),
+            over: BinaryHeap::new(),
             head: Tick::MAX,
             current: 0,
             shift: COARSE,
@@ -301,7 +310,16 @@ impl<E: Copy> Levels<E> {
             // Not necessarily the latest `seq`: the front array hands back its latest entry.
             let key = (entry.t, entry.seq);
             let i = self.now.partition_point(|e| (e.t, e.seq) > key);
-            self.now.insert(i, entry);
+            if i == 0 && (self.now.len() >= SORTED || !self.over.is_empty()) {
+                self.over.push(Reverse(entry));
+            } else if self.now.len() < SORTED {
+                self.now.insert(i, entry);
+            } else {
+                // Full: its latest entry makes room (it is before everything in `over`).
+                self.over.push(Reverse(self.now[0]));
+                self.now.copy_within(1..i, 0);
+                self.now[i - 1] = entry;
+            }
             self.head = self.head.min(entry.t);
         } else if c == self.current >> (COARSE - self.shift) {
             let i = (n as usize) & ((FINE >> self.shift) - 1);
@@ -346,6 +364,16 @@ impl<E: Copy> Levels<E> {
     /// the current coarse epoch's next, or else the first of the next coarse epoch, whose
     /// events are first spread over fine lists of about `PER_FINE` events each.
     fn promote(&mut self) {
+        if !self.over.is_empty() {
+            // The rest of a burst: its earliest events, latest first.
+            while self.now.len() < SORTED {
+                let Some(Reverse(e)) = self.over.pop() else { break };
+                self.now.push(e);
+            }
+            self.now.reverse();
+            self.head = self.now.last().expect("a burst's events").t;
+            return;
+        }
         let from = if self.fine_len > 0 {
             (self.current as usize & ((FINE >> self.shift) - 1)) + 1
         } else {
@@ -393,6 +421,7 @@ impl<E: Copy> Levels<E> {
     #[inline]
     fn clear(&mut self) {
         self.now.clear();
+        self.over.clear();
         self.head = Tick::MAX;
         self.len = 0;
         // A queue that never used the fine lists or the index (a small cell's) has nothing

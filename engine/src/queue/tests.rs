@@ -16,9 +16,16 @@ impl<E: Copy> EventQueue<E> {
         assert!(front.windows(2).all(|w| key(&w[0]) > key(&w[1])), "front not latest first");
         let b = &self.back;
         let mut all: Vec<(Tick, u64)> = b.now.iter().map(key).collect();
+        all.extend(b.over.iter().map(|Reverse(e)| key(e)));
+        assert!(b.over.iter().all(|Reverse(e)| e.t >> b.shift <= b.current), "over past its epoch");
+        let current = all.len();
         assert!(b.now.windows(2).all(|w| key(&w[0]) > key(&w[1])), "now not latest first");
+        let over_min = b.over.peek().map(|Reverse(e)| key(e));
+        assert!(b.now.first().map(key) < over_min || over_min.is_none(), "over not after now");
+        assert!(b.over.is_empty() || !b.now.is_empty(), "over without now");
         assert!(b.now.iter().all(|e| e.t >> b.shift <= b.current), "now past its epoch");
-        assert_eq!(b.head, b.now.last().map_or(Tick::MAX, |e| e.t), "head");
+        let first = b.now.iter().chain(b.over.iter().map(|Reverse(e)| e)).map(|e| e.t).min();
+        assert_eq!(b.head, first.unwrap_or(Tick::MAX), "head");
         let coarse = b.current >> (COARSE - b.shift);
         let mask = (FINE >> b.shift) - 1;
         let mut fine_len = 0;
@@ -39,13 +46,13 @@ impl<E: Copy> EventQueue<E> {
             all.extend(list.iter().map(key));
         }
         assert_eq!(all.len(), b.len, "len");
-        // Every front event before every event behind, and `now` before the rest.
-        let now_max = b.now.first().map(key);
+        // The current epoch's events (`now` and `over`) before the rest.
+        let current_max = all[..current].iter().max();
+        if let (Some(c), Some(m)) = (current_max, all[current..].iter().min()) {
+            assert!(c < m, "the current epoch not before the rest");
+        }
         if let (Some(f), Some(m)) = (front.first(), all.iter().min()) {
             assert!(key(f) < *m, "front not before the levels");
-        }
-        if let (Some(last), Some(m)) = (b.now.last(), all[b.now.len()..].iter().min()) {
-            assert!(key(last) < *m && now_max.unwrap() < *m, "now not before the rest");
         }
     }
 }
@@ -214,4 +221,24 @@ fn matches_a_plain_heap_over_seeded_runs() {
         assert!(q.is_empty());
         q.check();
     }
+}
+
+/// A burst of events at one instant, behind an earlier and a later one: they pop in insertion
+/// order (and go to the current epoch's heap once its sorted list is full).
+#[test]
+fn a_burst_at_one_instant_keeps_insertion_order() {
+    let mut q = EventQueue::default();
+    q.push(5_000, u32::MAX);
+    for v in 0..20_000 {
+        q.push(7, v);
+    }
+    q.push(6, u32::MAX - 1);
+    q.check();
+    assert!(q.back.over.len() > 10_000);
+    assert_eq!(q.pop(), Some((6, u32::MAX - 1)));
+    for v in 0..20_000 {
+        assert_eq!(q.pop(), Some((7, v)));
+    }
+    assert_eq!(q.pop(), Some((5_000, u32::MAX)));
+    assert!(q.is_empty());
 }
