@@ -27,6 +27,9 @@
 //!   end: a promotion takes the next fine list and sorts its handful of events (at 10,000
 //!   stations `now` holds 14 events at a pop, against 536 in the binary heap of a whole coarse
 //!   epoch that it replaces).
+//! - Past [`SORTED`] events (a burst at one instant), the current epoch's later events go to a
+//!   binary heap behind `now` (`over`), which refills `now` when it runs empty, so that a
+//!   burst costs each event a logarithm, not a shift of a long sorted list.
 //! - While `now` holds fewer than [`SMALL`] events and nothing else is pending, it takes later
 //!   events directly and the current epoch moves up to theirs, so a small cell never touches
 //!   the fine lists or the index.
