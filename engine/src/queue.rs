@@ -10,21 +10,35 @@
 //! last, and never touches the levels behind. Every event in the array comes before every
 //! event behind it; a push that would overfill it moves its latest entry back.
 //!
-//! Behind it, two levels, so that the cost of an event does not grow with the number pending:
+//! Behind it, two tiers of epochs, so that the cost of an event barely grows with the number
+//! pending:
 //!
-//! - Time is cut into *epochs* of [`EPOCH_TICKS`] ticks. The `priority-queue` crate orders the
-//!   epochs that hold pending events (a few dozen in a large cell: the horizon of the pending
-//!   events over the epoch length), keyed by epoch number with a one-multiply hash. Each holds
-//!   its events unordered in a list, so scheduling into a future epoch is one lookup and one push.
-//! - The *current* epoch's events sit in a binary heap on `(time, seq)`, which stays small and
-//!   in cache. When it runs empty, the next epoch's list is moved into it. While it holds fewer
-//!   than `SMALL_HEAP` events, it takes later events directly and the current epoch moves up
-//!   to theirs (when no listed epoch lies before), so a small cell never touches the index.
+//! - Time is cut into *coarse epochs* of 2^[`COARSE`] ticks. The `priority-queue` crate orders
+//!   the later coarse epochs that hold pending events (a few dozen in a large cell), keyed by
+//!   epoch number with a one-multiply hash; each holds its events unordered in a list, so
+//!   scheduling into one is one lookup and one push.
+//! - When the current coarse epoch runs out, the next one's events are spread over *fine*
+//!   lists, [`PER_FINE`] to twice as many events each on average: `2^k` lists of
+//!   `2^(COARSE - k)` ticks, `k` from the epoch's event count, so the width adapts to the cell
+//!   without refiling anything (at 10,000 stations, 3,352 pending, some 80 lists a coarse
+//!   epoch). A bit per fine list that holds events finds the next; events scheduled into the
+//!   current coarse epoch go straight to their fine list.
+//! - The current fine epoch's events sit in a list sorted latest first (`now`), popped from its
+//!   end: a promotion takes the next fine list and sorts its handful of events (at 10,000
+//!   stations `now` holds 14 events at a pop, against 536 in the binary heap of a whole coarse
+//!   epoch that it replaces).
+//! - Past [`SORTED`] events (a burst at one instant), the current epoch's later events go to a
+//!   binary heap behind `now` (`over`), which refills `now` when it runs empty, so that a
+//!   burst costs each event a logarithm, not a shift of a long sorted list.
+//! - While `now` holds fewer than [`SMALL`] events and nothing else is pending, it takes later
+//!   events directly and the current epoch moves up to theirs, so a small cell never touches
+//!   the fine lists or the index.
 //!
-//! Every event in the heap belongs to an epoch at or before the current one, and every listed
-//! event to a later one, so popping the heap's minimum pops the levels' minimum. The array and
-//! the lists keep their allocations between epochs and episodes: a steady-state step allocates
-//! nothing.
+//! Every event in `now` belongs to a fine epoch at or before the current one, every fine-listed
+//! event to a later fine epoch of the current coarse epoch, and every indexed event to a later
+//! coarse epoch, so the last of `now` is the levels' minimum. The array and the lists keep
+//! their allocations between epochs and episodes (the fine lists are allocated the first time
+//! a cell needs them): a steady-state step allocates nothing.
 
 use std::cmp::{Ordering, Reverse};
 use std::collections::BinaryHeap;
@@ -34,11 +48,20 @@ use priority_queue::PriorityQueue;
 
 use crate::time::Tick;
 
-/// Ticks per epoch: 2^11, about two seconds (a power of two, so the division is a shift).
-const EPOCH_TICKS: Tick = 1 << 11;
+/// A coarse epoch is 2^11 ticks, about two seconds.
+const COARSE: u32 = 11;
 
-/// Up to this many events, the heap takes events of any epoch before the first listed one.
-const SMALL_HEAP: usize = 64;
+/// The most fine lists: fine epochs of one tick.
+const FINE: usize = 1 << COARSE;
+
+/// The events a fine epoch is cut to hold, about.
+const PER_FINE: usize = 4;
+
+/// Up to this many events, the current list takes later events while nothing else is pending.
+const SMALL: usize = 64;
+
+/// The most events the current list keeps sorted; more go to its heap (`Levels::over`).
+const SORTED: usize = 128;
 
 /// The most events the front array holds.
 const FRONT: usize = 8;
@@ -149,7 +172,7 @@ impl<E: Copy> EventQueue<E> {
         self.seq += 1;
         // The new event has the largest `seq` so far: it comes before a pending one exactly
         // when its time is earlier.
-        if self.back.peek_time().is_some_and(|b| b <= t) {
+        if t >= self.back.head {
             self.back.push(entry);
             return;
         }
@@ -208,6 +231,7 @@ impl<E: Copy> EventQueue<E> {
     }
 
     /// Empties the queue and restarts the sequence counter; keeps the allocations.
+    #[inline]
     pub fn clear(&mut self) {
         self.n = 0;
         self.back.clear();
@@ -215,14 +239,31 @@ impl<E: Copy> EventQueue<E> {
     }
 }
 
-/// The events behind the front array: the current epoch's heap and the later epochs' lists.
+/// The events behind the front array: the current fine epoch's events, the later fine epochs
+/// of the current coarse epoch, and the index of the later coarse epochs.
 #[derive(Clone, Debug)]
 struct Levels<E> {
-    /// The current epoch's events (and any scheduled before it).
-    heap: BinaryHeap<Reverse<Entry<E>>>,
-    /// The current epoch: every event in `heap` is in it or earlier.
+    /// The current fine epoch's events (and any scheduled before it), latest first.
+    now: Vec<Entry<E>>,
+    /// More of them, each later than all of `now`, once `now` holds [`SORTED`] (a burst at one
+    /// instant): a binary heap, so that a burst costs each event a logarithm, not a shift of a
+    /// long sorted list. `now` is refilled from it when it runs empty.
+    over: BinaryHeap<Reverse<Entry<E>>>,
+    /// The time of `now`'s last entry, the earliest event here; `Tick::MAX` when there is none
+    /// (an event at `Tick::MAX` then goes behind the front array, where it stays in order).
+    head: Tick,
+    /// The current fine epoch, `t >> shift`: every event in `now` is in it or earlier.
     current: u64,
-    /// Later epochs with events, earliest first.
+    /// The current coarse epoch's fine epochs are `2^shift` ticks, `2^(COARSE - shift)` of them.
+    shift: u32,
+    /// The current coarse epoch's fine epochs after the current one, the one numbered `n` at
+    /// `n % 2^(COARSE - shift)`: unordered lists. Empty until a queue first needs them.
+    fine: Vec<Vec<Entry<E>>>,
+    /// Which of `fine`'s lists hold events, a bit each.
+    bits: [u64; FINE / 64],
+    /// The events in `fine`.
+    fine_len: usize,
+    /// Later coarse epochs with events, earliest first.
     epochs: PriorityQueue<Epoch, Reverse<u64>, BuildHasherDefault<SeqHasher>>,
     /// The event lists of `epochs`, and lists not in use (`free`).
     lists: Vec<Vec<Entry<E>>>,
@@ -233,8 +274,14 @@ struct Levels<E> {
 impl<E> Default for Levels<E> {
     fn default() -> Self {
         Levels {
-            heap: BinaryHeap::new(),
+            now: Vec::new(),
+            over: BinaryHeap::new(),
+            head: Tick::MAX,
             current: 0,
+            shift: COARSE,
+            fine: Vec::new(),
+            bits: [0; FINE / 64],
+            fine_len: 0,
             epochs: PriorityQueue::with_default_hasher(),
             lists: Vec::new(),
             free: Vec::new(),
@@ -244,173 +291,165 @@ impl<E> Default for Levels<E> {
 }
 
 impl<E: Copy> Levels<E> {
-    #[inline]
+    /// Out of line, so that the front array's push stays small where it is inlined.
+    #[inline(never)]
     fn push(&mut self, entry: Entry<E>) {
-        let n = entry.t / EPOCH_TICKS;
+        let c = entry.t >> COARSE;
         if self.len == 0 {
-            self.current = n;
+            (self.shift, self.current) = (COARSE, c);
         }
         self.len += 1;
+        // A short current list takes later events too while nothing else is pending: a cell
+        // with few events pending never touches the fine lists or the index.
+        if c > self.current >> (COARSE - self.shift)
+            && self.now.len() < SMALL
+            && self.fine_len == 0
+            && self.epochs.is_empty()
+        {
+            (self.shift, self.current) = (COARSE, c);
+        }
+        let n = entry.t >> self.shift;
         if n <= self.current {
-            self.heap.push(Reverse(entry));
-            return;
-        }
-        // A small heap takes later events too, as long as no listed epoch comes first: a cell
-        // with few events pending never touches the epoch index.
-        if self.heap.len() < SMALL_HEAP && self.epochs.peek().is_none_or(|(e, _)| e.n > n) {
-            self.current = n;
-            self.heap.push(Reverse(entry));
-            return;
-        }
-        let list = match self.epochs.get(&n) {
-            Some((e, _)) => e.list,
-            None => {
-                let list = self.free.pop().unwrap_or_else(|| {
-                    self.lists.push(Vec::new());
-                    (self.lists.len() - 1) as u32
-                });
-                self.epochs.push(Epoch { n, list }, Reverse(n));
-                list
+            // Not necessarily the latest `seq`: the front array hands back its latest entry.
+            let key = (entry.t, entry.seq);
+            let i = self.now.partition_point(|e| (e.t, e.seq) > key);
+            if i == 0 && (self.now.len() >= SORTED || !self.over.is_empty()) {
+                self.over.push(Reverse(entry));
+            } else if self.now.len() < SORTED {
+                self.now.insert(i, entry);
+            } else {
+                // Full: its latest entry makes room (it is before everything in `over`).
+                self.over.push(Reverse(self.now[0]));
+                self.now.copy_within(1..i, 0);
+                self.now[i - 1] = entry;
             }
-        };
-        self.lists[list as usize].push(entry);
+            self.head = self.head.min(entry.t);
+        } else if c == self.current >> (COARSE - self.shift) {
+            let i = (n as usize) & ((FINE >> self.shift) - 1);
+            self.bits[i / 64] |= 1 << (i % 64);
+            self.fine[i].push(entry);
+            self.fine_len += 1;
+        } else {
+            let list = match self.epochs.get(&c) {
+                Some((e, _)) => e.list,
+                None => {
+                    let list = self.free.pop().unwrap_or_else(|| {
+                        self.lists.push(Vec::new());
+                        (self.lists.len() - 1) as u32
+                    });
+                    self.epochs.push(Epoch { n: c, list }, Reverse(c));
+                    list
+                }
+            };
+            self.lists[list as usize].push(entry);
+        }
     }
 
     #[inline]
     fn peek_time(&self) -> Option<Tick> {
-        self.heap.peek().map(|e| e.0.t)
+        self.now.last().map(|e| e.t)
     }
 
-    #[inline]
+    /// Out of line, as `push`.
+    #[inline(never)]
     fn pop(&mut self) -> Option<Entry<E>> {
-        let Reverse(e) = self.heap.pop()?;
+        let e = self.now.pop()?;
         self.len -= 1;
-        if self.heap.is_empty() {
-            self.promote();
+        match self.now.last() {
+            Some(next) => self.head = next.t,
+            None if self.len > 0 => self.promote(),
+            None => self.head = Tick::MAX,
         }
         Some(e)
     }
 
-    /// Makes the earliest listed epoch the current one (the heap is empty).
+    /// Makes the next fine epoch with events the current one (`now` is empty, `len` is not 0):
+    /// the current coarse epoch's next, or else the first of the next coarse epoch, whose
+    /// events are first spread over fine lists of about `PER_FINE` events each.
     fn promote(&mut self) {
-        let Some((epoch, _)) = self.epochs.pop() else {
+        if !self.over.is_empty() {
+            // The rest of a burst: its earliest events, latest first.
+            while self.now.len() < SORTED {
+                let Some(Reverse(e)) = self.over.pop() else { break };
+                self.now.push(e);
+            }
+            self.now.reverse();
+            self.head = self.now.last().expect("a burst's events").t;
             return;
+        }
+        let from = if self.fine_len > 0 {
+            (self.current as usize & ((FINE >> self.shift) - 1)) + 1
+        } else {
+            let (epoch, _) = self.epochs.pop().expect("pending events beyond the fine lists");
+            let list = epoch.list as usize;
+            let k = self.lists[list].len();
+            let lists = (k / PER_FINE).max(1).ilog2().min(COARSE);
+            self.shift = COARSE - lists;
+            self.current = epoch.n << lists;
+            self.free.push(epoch.list);
+            if lists == 0 {
+                std::mem::swap(&mut self.now, &mut self.lists[list]);
+                self.now.sort_unstable_by(|a, b| b.cmp(a));
+                self.head = self.now.last().expect("an epoch with events").t;
+                return;
+            }
+            if self.fine.is_empty() {
+                self.fine.resize_with(FINE, Vec::new);
+            }
+            let mask = (1usize << lists) - 1;
+            for e in self.lists[list].drain(..) {
+                let i = (e.t >> self.shift) as usize & mask;
+                self.bits[i / 64] |= 1 << (i % 64);
+                self.fine[i].push(e);
+            }
+            self.fine_len = k;
+            0
         };
-        self.current = epoch.n;
-        let list = &mut self.lists[epoch.list as usize];
-        self.heap.extend(list.drain(..).map(Reverse));
-        self.free.push(epoch.list);
+        let mut w = from / 64;
+        let mut word = self.bits[w] & (!0u64 << (from % 64));
+        while word == 0 {
+            w += 1;
+            word = self.bits[w];
+        }
+        let i = w * 64 + word.trailing_zeros() as usize;
+        self.bits[w] &= !(1 << (i % 64));
+        self.current = (self.current & !((FINE >> self.shift) as u64 - 1)) | i as u64;
+        // The fine list becomes the current one and the empty one takes its place.
+        std::mem::swap(&mut self.now, &mut self.fine[i]);
+        self.fine_len -= self.now.len();
+        self.now.sort_unstable_by(|a, b| b.cmp(a));
+        self.head = self.now.last().expect("an epoch with events").t;
     }
 
+    #[inline]
     fn clear(&mut self) {
-        self.heap.clear();
+        self.now.clear();
+        self.over.clear();
+        self.head = Tick::MAX;
+        self.len = 0;
+        // A queue that never used the fine lists or the index (a small cell's) has nothing
+        // more to empty.
+        if self.fine_len > 0 || !self.lists.is_empty() {
+            self.clear_lists();
+        }
+    }
+
+    fn clear_lists(&mut self) {
+        for (w, word) in self.bits.iter_mut().enumerate() {
+            while *word != 0 {
+                self.fine[w * 64 + word.trailing_zeros() as usize].clear();
+                *word &= *word - 1;
+            }
+        }
+        self.fine_len = 0;
         self.epochs.clear();
         for list in &mut self.lists {
             list.clear();
         }
         self.free.clear();
         self.free.extend((0..self.lists.len() as u32).rev());
-        self.current = 0;
-        self.len = 0;
     }
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn pops_by_time_then_insertion_order() {
-        let mut q = EventQueue::default();
-        q.push(5, 'a');
-        q.push(3, 'b');
-        q.push(5, 'c');
-        q.push(3, 'd');
-        q.push(0, 'e');
-        assert_eq!(q.peek_time(), Some(0));
-        let order: Vec<_> = std::iter::from_fn(|| q.pop()).collect();
-        assert_eq!(order, vec![(0, 'e'), (3, 'b'), (3, 'd'), (5, 'a'), (5, 'c')]);
-    }
-
-    #[test]
-    fn orders_across_epochs_and_after_clear() {
-        let mut q = EventQueue::default();
-        for round in 0..2 {
-            let e = EPOCH_TICKS;
-            // Pushed out of order over four epochs, with ties inside and across the boundary.
-            for (t, v) in [(3 * e, 0), (e - 1, 1), (3 * e, 2), (e, 3), (2 * e + 7, 4), (e - 1, 5), (0, 6)] {
-                q.push(t, v);
-            }
-            assert_eq!(q.len(), 7);
-            let order: Vec<_> = std::iter::from_fn(|| q.pop()).collect();
-            assert_eq!(
-                order,
-                [(0, 6), (e - 1, 1), (e - 1, 5), (e, 3), (2 * e + 7, 4), (3 * e, 0), (3 * e, 2)]
-            );
-            assert!(q.is_empty(), "round {round}");
-            q.push(9 * e, 0);
-            q.clear();
-            assert_eq!((q.len(), q.peek_time()), (0, None));
-        }
-    }
-
-    #[test]
-    fn ties_keep_insertion_order_when_the_front_overflows() {
-        let mut q = EventQueue::default();
-        // Twice the front's size at one tick, then earlier events that push the front's
-        // latest entries back, then more at the first tick.
-        let mut want = Vec::new();
-        for v in 0..2 * FRONT as u32 {
-            q.push(10, v);
-        }
-        for v in 100..100 + FRONT as u32 {
-            q.push(5, v);
-        }
-        for v in 200..203 {
-            q.push(10, v);
-        }
-        want.extend((100..100 + FRONT as u32).map(|v| (5, v)));
-        want.extend((0..2 * FRONT as u32).chain(200..203).map(|v| (10, v)));
-        assert_eq!(q.len(), want.len());
-        let order: Vec<_> = std::iter::from_fn(|| q.pop()).collect();
-        assert_eq!(order, want);
-    }
-
-    /// Against a reference heap on `(time, seq)`, in the engine's pattern: pop the earliest,
-    /// schedule at or after it (same tick, same epoch, or up to a few epochs later).
-    #[test]
-    fn matches_a_plain_heap_in_a_hold_pattern() {
-        let mut q = EventQueue::default();
-        let mut reference = BinaryHeap::new();
-        let mut seq = 0u64;
-        let mut x = 0x2545_F491_4F6C_DD1Du64;
-        let mut next = || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            x
-        };
-        let mut now = 0;
-        for i in 0..40_000u32 {
-            // In turn a few, about the front's size, a small heap, and many pending: the front
-            // alone, the front overflowing, the small-heap path and the epoch lists.
-            let target = [3, FRONT + 1, 20, 600][(i / 5_000) as usize % 4];
-            let pushes = if reference.len() < target { 2 } else { (next() % 2) as u32 };
-            for _ in 0..pushes {
-                let dt = match next() % 4 {
-                    0 => 0,
-                    1 => next() % EPOCH_TICKS,
-                    _ => next() % (6 * EPOCH_TICKS),
-                };
-                q.push(now + dt, i);
-                reference.push(Reverse((now + dt, seq, i)));
-                seq += 1;
-            }
-            let Reverse((t, _, v)) = reference.pop().unwrap();
-            assert_eq!(q.peek_time(), Some(t));
-            assert_eq!(q.pop(), Some((t, v)));
-            assert_eq!(q.len(), reference.len());
-            now = t;
-        }
-    }
-}
+mod tests;
