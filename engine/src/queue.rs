@@ -21,8 +21,8 @@
 //!   lists, [`PER_FINE`] to twice as many events each on average: `2^k` lists of
 //!   `2^(COARSE - k)` ticks, `k` from the epoch's event count, so the width adapts to the cell
 //!   without refiling anything (at 10,000 stations, 3,352 pending, some 80 lists a coarse
-//!   epoch). A bit per fine list that holds events finds the next; events scheduled into the
-//!   current coarse epoch go straight to their fine list.
+//!   epoch on average). A bit per fine list that holds events finds the next; events
+//!   scheduled into the current coarse epoch go straight to their fine list.
 //! - The current fine epoch's events sit in a list sorted latest first (`now`), popped from its
 //!   end: a promotion takes the next fine list and sorts its handful of events (at 10,000
 //!   stations `now` holds 14 events at a pop, against 536 in the binary heap of a whole coarse
@@ -32,7 +32,9 @@
 //!   burst costs each event a logarithm, not a shift of a long sorted list.
 //! - While `now` holds fewer than [`SMALL`] events and nothing else is pending, it takes later
 //!   events directly and the current epoch moves up to theirs, so a small cell never touches
-//!   the fine lists or the index.
+//!   the fine lists or the index. The price: a far event taken so (a release interval's next
+//!   release, say) makes every event up to it current, and those run on `now` and its heap, as
+//!   on one binary heap, until the clock reaches it.
 //!
 //! Every event in `now` belongs to a fine epoch at or before the current one, every fine-listed
 //! event to a later fine epoch of the current coarse epoch, and every indexed event to a later
@@ -60,7 +62,8 @@ const PER_FINE: usize = 4;
 /// Up to this many events, the current list takes later events while nothing else is pending.
 const SMALL: usize = 64;
 
-/// The most events the current list keeps sorted; more go to its heap (`Levels::over`).
+/// The most events the current list keeps sorted; more (pushed, or promoted with a list) go to
+/// its heap (`Levels::over`).
 const SORTED: usize = 128;
 
 /// The most events the front array holds.
@@ -388,9 +391,10 @@ impl<E: Copy> Levels<E> {
             self.current = epoch.n << lists;
             self.free.push(epoch.list);
             if lists == 0 {
-                std::mem::swap(&mut self.now, &mut self.lists[list]);
-                self.now.sort_unstable_by(|a, b| b.cmp(a));
-                self.head = self.now.last().expect("an epoch with events").t;
+                // Copied, not swapped: every list keeps its own buffer, so that an episode
+                // run again finds each as large as it grew the first time (no allocation).
+                self.now.extend(self.lists[list].drain(..));
+                self.sort_now();
                 return;
             }
             if self.fine.is_empty() {
@@ -414,10 +418,22 @@ impl<E: Copy> Levels<E> {
         let i = w * 64 + word.trailing_zeros() as usize;
         self.bits[w] &= !(1 << (i % 64));
         self.current = (self.current & !((FINE >> self.shift) as u64 - 1)) | i as u64;
-        // The fine list becomes the current one and the empty one takes its place.
-        std::mem::swap(&mut self.now, &mut self.fine[i]);
+        // The fine list's events become the current ones (copied, as above).
+        self.now.extend(self.fine[i].drain(..));
         self.fine_len -= self.now.len();
+        self.sort_now();
+    }
+
+    /// Sorts a promoted list into `now`, latest first. A list of more than [`SORTED`] events
+    /// (a cluster inside one fine epoch) keeps its earliest `SORTED` there and puts the rest in
+    /// `over` (empty at a promotion), as a burst pushed one by one would be, so that a push
+    /// into the cluster does not shift a long list.
+    fn sort_now(&mut self) {
         self.now.sort_unstable_by(|a, b| b.cmp(a));
+        if self.now.len() > SORTED {
+            let rest = self.now.len() - SORTED;
+            self.over.extend(self.now.drain(..rest).map(Reverse));
+        }
         self.head = self.now.last().expect("an epoch with events").t;
     }
 

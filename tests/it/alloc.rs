@@ -67,8 +67,14 @@ enum Pick {
 /// Allocations and steps over one episode after a warm-up episode with the same seed: every
 /// step writes the observation and reads the mask, as a learner's loop does.
 fn steady_state(sc: &Arc<Scenario>, pick: Pick, seed: u64) -> (u64, u64) {
+    steady_state_observed(sc, pick, seed, true)
+}
+
+/// `steady_state`, writing the observation at every step or not (a large cell's flat
+/// observation grows with the square of the cell).
+fn steady_state_observed(sc: &Arc<Scenario>, pick: Pick, seed: u64, observe: bool) -> (u64, u64) {
     let layout = ObsLayout::new(sc);
-    let mut obs = vec![0.0f32; layout.len()];
+    let mut obs = vec![0.0f32; if observe { layout.len() } else { 0 }];
     let mut sim = Sim::new(Arc::clone(sc), SimConfig::default());
     let mut fifo = FifoPolicy;
     let mut episode = |sim: &mut Sim, obs: &mut [f32]| {
@@ -76,7 +82,9 @@ fn steady_state(sc: &Arc<Scenario>, pick: Pick, seed: u64) -> (u64, u64) {
         let before = allocs();
         let mut steps = 0;
         while let Status::Decide(dp) = st.status {
-            layout.write(sim, obs);
+            if observe {
+                layout.write(sim, obs);
+            }
             let a = match pick {
                 Pick::First => sim.mask().iter().position(|&f| f).map_or(Action::Wait, Action::Move),
                 Pick::Fifo => fifo.decide(sim, &dp),
@@ -111,6 +119,23 @@ fn steady_state_steps_do_not_allocate() {
             }
         }
     });
+}
+
+/// The event queue's later tiers (the fine lists of the current coarse epoch, the index of the
+/// later ones, the heap behind a long current list) hold events only in a cell with many
+/// pending, as the generated line cells of about 1,000 and 10,000 stations (some 335 and 3,352
+/// pending): their buffers, swapped between the tiers as epochs come and go, must have
+/// settled after the first episode.
+#[test]
+fn a_large_cells_steady_state_steps_do_not_allocate() {
+    for stations in [1000, 10_000] {
+        let sc = crate::generated::common::line_cell(stations);
+        for pick in [Pick::First, Pick::Fifo] {
+            let (n, steps) = steady_state_observed(&sc, pick, 3, false);
+            assert!(steps > 1000);
+            assert_eq!(n, 0, "{stations} stations, {pick:?}: {n} allocations in {steps} steps");
+        }
+    }
 }
 
 #[test]

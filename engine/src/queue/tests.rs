@@ -242,3 +242,48 @@ fn a_burst_at_one_instant_keeps_insertion_order() {
     assert_eq!(q.pop(), Some((5_000, u32::MAX)));
     assert!(q.is_empty());
 }
+
+/// A cluster of events inside one fine epoch of a later coarse epoch: when its list becomes
+/// the current one, all but its earliest `SORTED` events go behind it into the heap, and
+/// events pushed into the cluster while it is popped keep the order.
+#[test]
+fn a_promoted_cluster_keeps_its_order() {
+    let mut q = EventQueue::default();
+    let mut reference = BinaryHeap::new();
+    let mut seq = 0u64;
+    let mut push = |q: &mut EventQueue<u64>, reference: &mut BinaryHeap<Reverse<(Tick, u64)>>, t: Tick| {
+        q.push(t, seq);
+        reference.push(Reverse((t, seq)));
+        seq += 1;
+    };
+    // Enough pending before it that the cluster's epoch is indexed, not taken directly.
+    for i in 0..200 {
+        push(&mut q, &mut reference, 10 + i);
+    }
+    let at = 5 * EPOCH_TICKS;
+    for i in 0..8_000 {
+        push(&mut q, &mut reference, at + i % 2);
+    }
+    q.check();
+    let mut popped = 0;
+    let mut first = true;
+    while let Some((t, v)) = q.pop() {
+        let Reverse((rt, rv)) = reference.pop().expect("as many events");
+        assert_eq!((t, v), (rt, rv));
+        if t >= at && first {
+            // The cluster's first pop: its list was promoted whole, its later part is behind.
+            first = false;
+            assert!(q.back.now.len() < SORTED && q.back.over.len() >= 8_000 - SORTED, "not spilled");
+        }
+        popped += 1;
+        // Into the cluster while it is popped: at its second tick, and at the tick popped.
+        if t >= at && popped % 3 == 0 && popped < 9_000 {
+            push(&mut q, &mut reference, at + 1);
+            push(&mut q, &mut reference, t);
+        }
+        if popped % 500 == 0 {
+            q.check();
+        }
+    }
+    assert!(reference.is_empty() && !first);
+}

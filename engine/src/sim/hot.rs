@@ -3,8 +3,8 @@
 //! touches few cache lines: per station one 128-byte record (its kind, position and fill in
 //! its first line, the moves from and to it in its second where they are few), per robot one
 //! line with where its actions lie and what planning a move reads, its actions with their ends,
-//! route step and loaded ticks, and the robots and actions at each station beyond what a
-//! station's record holds.
+//! route step and loaded ticks, and the robots and actions at each station in flat lists (all
+//! of them; a station's record holds a copy of its moves where they fit).
 
 use crate::cell::{Move, RobotId, StationId, StationKind, WpType};
 use crate::scenario::Scenario;

@@ -139,7 +139,13 @@ impl Sim {
                         continue;
                     };
                     refs[t.wp as usize] += 1;
-                    let link = sc.link(self.acts[t.act as usize].mv.link);
+                    let act = &self.acts[t.act as usize];
+                    // The task's ends and row, which the pick and the place read from the robot's
+                    // line, are its action's.
+                    if (st.from, st.to, st.locs >> 4) != (act.from, act.to, act.to_loc) {
+                        bad(format!("robot {rn} holds other ends than its task's action {}", t.act));
+                    }
+                    let link = sc.link(act.mv.link);
                     if !link.robots.contains(&r) || !link.types.contains(&wp.ty) {
                         bad(format!("robot {rn} performs a link it does not serve for this type"));
                     }

@@ -3,9 +3,10 @@
 //! One code path serves both faces: [`Sim::reset`] and [`Sim::step`] advance the event loop to
 //! the next decision point, and [`crate::policy::run`] drives them with a `Controller`.
 //!
-//! Feasibility is maintained incrementally: an event marks the robots whose moves it may have
-//! changed as *dirty*, and only dirty robots are checked at the next decision round, so a
-//! decision never scans the whole cell.
+//! Feasibility is maintained incrementally: an event marks the idle robots whose moves it may
+//! have changed as *dirty* (a busy robot is dirtied by the place that ends its task), and only
+//! dirty robots are checked at the next decision round, so a decision never scans the whole
+//! cell.
 //!
 //! The code by concern: `stepping` (the API's types, a leaf), `hot` (the scenario's flat
 //! records), `state` (the mutable records), `events` (handlers and transfer planning),
@@ -339,12 +340,17 @@ impl Sim {
     /// event). Out of line: it is rare, and its tables would load at every entry to the loop.
     #[inline(never)]
     fn exposure_pass(&mut self) {
-        std::mem::swap(&mut self.round, &mut self.exposed);
+        // Copied, not swapped: each list keeps its own buffer, so that an episode run again
+        // finds each as large as it grew the first time (no allocation).
+        self.round.clear();
+        self.round.extend_from_slice(&self.exposed);
         self.exposed.clear();
         self.round.sort_unstable();
         self.round.dedup();
-        let (dirty, robots) = (&self.dirty, &self.robots);
-        self.round.retain(|&o| !dirty[o.index()] && robots[o.index()].task().is_none());
+        // A dirty robot waits for the next event; `keep_feasible` keeps the idle ones with a
+        // feasible move of the rest.
+        let dirty = &self.dirty;
+        self.round.retain(|&o| !dirty[o.index()]);
         self.keep_feasible();
         self.round_pos = 0;
     }
