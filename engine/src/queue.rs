@@ -391,9 +391,9 @@ impl<E: Copy> Levels<E> {
             self.current = epoch.n << lists;
             self.free.push(epoch.list);
             if lists == 0 {
-                // Copied, not swapped: every list keeps its own buffer, so that an episode
+                // Moved over, not swapped: every list keeps its own buffer, so that an episode
                 // run again finds each as large as it grew the first time (no allocation).
-                self.now.extend(self.lists[list].drain(..));
+                self.now.append(&mut self.lists[list]);
                 self.sort_now();
                 return;
             }
@@ -418,8 +418,8 @@ impl<E: Copy> Levels<E> {
         let i = w * 64 + word.trailing_zeros() as usize;
         self.bits[w] &= !(1 << (i % 64));
         self.current = (self.current & !((FINE >> self.shift) as u64 - 1)) | i as u64;
-        // The fine list's events become the current ones (copied, as above).
-        self.now.extend(self.fine[i].drain(..));
+        // The fine list's events become the current ones (moved over, as above).
+        self.now.append(&mut self.fine[i]);
         self.fine_len -= self.now.len();
         self.sort_now();
     }
