@@ -124,8 +124,9 @@ fn steady_state_steps_do_not_allocate() {
 /// The event queue's later tiers (the fine lists of the current coarse epoch, the index of the
 /// later ones, the heap behind a long current list) hold events only in a cell with many
 /// pending, as the generated line cells of about 1,000 and 10,000 stations (some 335 and 3,352
-/// pending): their buffers, swapped between the tiers as epochs come and go, must have
-/// settled after the first episode.
+/// pending): each of their buffers, which events move between as epochs come and go, must be
+/// as large after the first episode as the second needs (buffers swapped between the lists
+/// broke this: 3 allocations in the 1,000-station cell's second episode).
 #[test]
 fn a_large_cells_steady_state_steps_do_not_allocate() {
     for stations in [1000, 10_000] {
