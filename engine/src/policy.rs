@@ -9,7 +9,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::cell::{RobotId, StationId, StationKind, WpType};
 use crate::rng;
 use crate::scenario::Scenario;
-use crate::sim::{next_step, Action, ActionError, Candidate, CellWp, DecisionPoint, EndReason, Sim, Status};
+use crate::sim::{next_step, Action, ActionError, Candidate, CellWp, DecisionPoint, EndReason, Sim};
 
 mod parts;
 pub mod rollout;
@@ -40,22 +40,10 @@ pub trait Controller {
 /// Runs one episode of `sim` seeded with `seed` under `ctl`.
 pub fn run(sim: &mut Sim, seed: u64, ctl: &mut dyn Controller) -> Result<EndReason, ActionError> {
     ctl.begin(sim, seed);
-    let mut step = sim.reset(seed);
-    loop {
-        match step.status {
-            Status::Done(reason) => {
-                ctl.end(sim);
-                return ctl.failure().map_or(Ok(reason), |m| Err(ActionError::Controller(m)));
-            }
-            Status::Decide(dp) => {
-                let a = ctl.decide(sim, &dp);
-                if let Some(m) = ctl.failure() {
-                    return Err(ActionError::Controller(m));
-                }
-                step = sim.step(a)?;
-            }
-        }
-    }
+    // Each decision is taken inside the event loop (`Sim::drive`), as `reset` and `step` would.
+    let reason = sim.drive(seed, ctl)?;
+    ctl.end(sim);
+    ctl.failure().map_or(Ok(reason), |m| Err(ActionError::Controller(m)))
 }
 
 /// The baseline policies by name.

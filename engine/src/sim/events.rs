@@ -37,6 +37,8 @@ impl Sim {
         WpRef { ty: wp.ty, k: wp.k }
     }
 
+    // Inlined into both copies of the event loop (see `Sim::advance`).
+    #[inline(always)]
     pub(super) fn apply(&mut self, ev: Event) {
         // Each handler takes the records it changes once, field by field, rather than through
         // `self` at every access (which would load each vector's bounds again after every store).
@@ -189,6 +191,9 @@ impl Sim {
         }
     }
 
+    // Inlined into `Sim::step` and into the controller's copy of the event loop (see
+    // `Sim::advance`).
+    #[inline(always)]
     pub(super) fn start_move(&mut self, r: RobotId, act_index: usize) {
         let act = self.acts[act_index];
         let (m, a, b) = (act.mv, act.from, act.to);

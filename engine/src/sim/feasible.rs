@@ -139,7 +139,7 @@ impl Sim {
         }
     }
 
-    #[inline]
+    #[inline(always)]
     pub(super) fn mark_station(&mut self, s: StationId) {
         // Field by field, so that the scenario and the dirty set borrow apart.
         // A busy robot is dirtied by the place that ends its task (see `Sim::changed_from`).
@@ -232,7 +232,7 @@ impl Sim {
     /// asked again at this instant (the next workpiece of `ty` there is exposed). A robot with
     /// no move of `ty` from `s` gains nothing: what its moves of other types would take is as
     /// it was.
-    #[inline]
+    #[inline(always)]
     pub(super) fn touch_from_exposing(&mut self, s: StationId, ty: WpType, r: RobotId) {
         let (stale, exposed) = (&mut self.stale, &mut self.exposed);
         for a in self.hot.acts_from(s) {

@@ -378,7 +378,7 @@ impl Hot {
 
     /// The actions from station `s` (none listed for a wide source): from its record where
     /// they fit.
-    #[inline]
+    #[inline(always)]
     pub(super) fn acts_from(&self, s: StationId) -> &[StAct] {
         let r = &self.st[s.index()];
         match r.lists.from.get(..usize::from(r.lists.n_from)) {
@@ -388,7 +388,7 @@ impl Hot {
     }
 
     /// The actions to station `s`: from its record where they fit.
-    #[inline]
+    #[inline(always)]
     pub(super) fn acts_to(&self, s: StationId) -> &[ToAct] {
         let r = &self.st[s.index()];
         match r.lists.to.get(..usize::from(r.lists.n_to)) {

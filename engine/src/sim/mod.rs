@@ -1,7 +1,8 @@
 //! The simulation: state, events, feasibility, decision points, and the stepping API.
 //!
-//! One code path serves both faces: [`Sim::reset`] and [`Sim::step`] advance the event loop to
-//! the next decision point, and [`crate::policy::run`] drives them with a `Controller`.
+//! One event loop serves both faces: [`Sim::reset`] and [`Sim::step`] run it to the next
+//! decision point and return that to their caller; [`crate::policy::run`] runs it with a
+//! `Controller` that is asked inside it (`Sim::drive`), without a return per decision.
 //!
 //! Feasibility is maintained incrementally: an event marks the idle robots whose moves it may
 //! have changed as *dirty* (a busy robot is dirtied by the place that ends its task), and only
@@ -14,11 +15,13 @@
 //! (`Sim::metrics`), `invariants` (`Sim::check_invariants`). This file holds `Sim` and its
 //! lifecycle: `new`, `reset`, `step`, and the event loop.
 
+use std::ops::ControlFlow;
 use std::sync::Arc;
 
 use rand_chacha::ChaCha8Rng;
 
 use crate::cell::{RobotId, StationKind, WpType};
+use crate::policy::Controller;
 use crate::queue::EventQueue;
 use crate::reward::RewardSpec;
 use crate::rng;
@@ -180,6 +183,20 @@ impl Sim {
 
     /// Starts a new episode seeded with `seed` and runs to the first decision point.
     pub fn reset(&mut self, seed: u64) -> Step {
+        self.restart(seed);
+        self.advance(&mut Return)
+    }
+
+    /// Runs an episode seeded with `seed` to its end under `ctl`, each decision taken inside the
+    /// event loop: what [`crate::policy::run`] does between `begin` and `end`. The same loop as
+    /// [`Sim::reset`] and [`Sim::step`], without a return to the caller per decision.
+    pub(crate) fn drive(&mut self, seed: u64, ctl: &mut dyn Controller) -> Result<EndReason, ActionError> {
+        self.restart(seed);
+        self.advance(&mut Drive(ctl))
+    }
+
+    /// The state at the start of an episode seeded with `seed`, before its first instant.
+    fn restart(&mut self, seed: u64) {
         let sc = Arc::clone(&self.sc);
         self.seed = seed;
         self.now = 0;
@@ -233,7 +250,6 @@ impl Sim {
         for r in sc.robot_ids() {
             self.mark_dirty(r);
         }
-        self.advance()
     }
 
     /// Applies the pending decision and runs to the next decision point or the episode end.
@@ -243,6 +259,13 @@ impl Sim {
             (None, None) => return Err(ActionError::NotStarted),
             (Some(dp), None) => dp,
         };
+        self.take(dp, action)?;
+        Ok(self.advance(&mut Return))
+    }
+
+    /// Applies `action` at the pending decision `dp`, or refuses it with the state unchanged.
+    #[inline(always)]
+    fn take(&mut self, dp: DecisionPoint, action: Action) -> Result<(), ActionError> {
         let r = dp.robot;
         match action {
             Action::Wait => {
@@ -268,7 +291,7 @@ impl Sim {
         self.decisions += 1;
         self.current = None;
         self.round_pos += 1;
-        Ok(self.advance())
+        Ok(())
     }
 
     /// Robot `r`'s name, for an error.
@@ -277,8 +300,12 @@ impl Sim {
     }
 
     /// The event loop: finish the current decision round, then process instants until a robot
-    /// must decide or the episode ends.
-    fn advance(&mut self) -> Step {
+    /// must decide or the episode ends; at a decision point, `d` returns it to the caller or
+    /// takes the decision and goes on. There are two copies of the loop, one per `Decider`: what
+    /// it calls once per event or decision is `#[inline(always)]` (the handlers, `start_move`,
+    /// the marking), since the compiler would otherwise make a call of a large function that
+    /// has two callers.
+    fn advance<D: Decider>(&mut self, d: &mut D) -> D::Out {
         // The scenario is read through `self.sc` field by field (no reference count per step).
         let limits = self.sc.limits;
         loop {
@@ -287,7 +314,7 @@ impl Sim {
                 // Until a robot of the pass moves, its robots are as the pass's start found them.
                 if !self.moved_in_pass || (self.robots[r.index()].task().is_none() && self.refresh(r)) {
                     if self.decisions >= limits.decisions {
-                        return self.finish(EndReason::DecisionLimit);
+                        return self.finish(d, EndReason::DecisionLimit);
                     }
                     let mut wait_allowed = !self.queue.is_empty();
                     for j in self.round_pos + 1..self.round.len() {
@@ -300,7 +327,10 @@ impl Sim {
                     }
                     let dp = DecisionPoint { time: self.now, robot: r, wait_allowed };
                     self.current = Some(dp);
-                    return Step { status: Status::Decide(dp), reward: self.take_reward() };
+                    match d.decide(self, dp) {
+                        ControlFlow::Break(out) => return out,
+                        ControlFlow::Continue(()) => continue,
+                    }
                 }
                 self.round_pos += 1;
             }
@@ -312,11 +342,11 @@ impl Sim {
                 continue;
             }
             let Some(t) = self.queue.peek_time() else {
-                return self.finish(EndReason::Deadlock);
+                return self.finish(d, EndReason::Deadlock);
             };
             if t > limits.time {
                 self.accrue_time(limits.time);
-                return self.finish(EndReason::TimeLimit);
+                return self.finish(d, EndReason::TimeLimit);
             }
             self.accrue_time(t);
             // The instant's events: the first is the one peeked; after each, one look at the
@@ -329,7 +359,7 @@ impl Sim {
                 }
             }
             if self.types_short == 0 {
-                return self.finish(EndReason::TargetReached);
+                return self.finish(d, EndReason::TargetReached);
             }
             self.start_round();
         }
@@ -395,7 +425,7 @@ impl Sim {
         self.moved_in_pass = false;
     }
 
-    fn finish(&mut self, reason: EndReason) -> Step {
+    fn finish<D: Decider>(&mut self, d: &mut D, reason: EndReason) -> D::Out {
         match reason {
             EndReason::TargetReached => self.pay(self.reward_spec.on_target),
             EndReason::Deadlock => self.pay(self.reward_spec.on_deadlock),
@@ -414,6 +444,61 @@ impl Sim {
             r.since = now;
         }
         self.record(TraceKind::EpisodeEnd { reason, makespan: now });
-        Step { status: Status::Done(reason), reward: self.take_reward() }
+        d.done(self, reason)
+    }
+}
+
+/// What the event loop does at a decision point ([`Sim::advance`]).
+trait Decider {
+    type Out;
+    /// At the pending decision `dp`: `Break` returns from the loop, `Continue` goes on once the
+    /// decision is taken.
+    fn decide(&mut self, sim: &mut Sim, dp: DecisionPoint) -> ControlFlow<Self::Out>;
+    /// The episode ended.
+    fn done(&mut self, sim: &mut Sim, reason: EndReason) -> Self::Out;
+}
+
+/// The stepping API: each decision point returns to the caller.
+struct Return;
+
+impl Decider for Return {
+    type Out = Step;
+
+    #[inline(always)]
+    fn decide(&mut self, sim: &mut Sim, dp: DecisionPoint) -> ControlFlow<Step> {
+        ControlFlow::Break(Step { status: Status::Decide(dp), reward: sim.take_reward() })
+    }
+
+    #[inline(always)]
+    fn done(&mut self, sim: &mut Sim, reason: EndReason) -> Step {
+        Step { status: Status::Done(reason), reward: sim.take_reward() }
+    }
+}
+
+/// The callback face: a controller decides inside the loop; its failure, or an action the
+/// engine refuses, ends the loop as `policy::run`'s error would.
+struct Drive<'c>(&'c mut dyn Controller);
+
+impl Decider for Drive<'_> {
+    type Out = Result<EndReason, ActionError>;
+
+    #[inline(always)]
+    fn decide(&mut self, sim: &mut Sim, dp: DecisionPoint) -> ControlFlow<Self::Out> {
+        // Paid out as at a stepping API's decision point (no one reads it here).
+        sim.take_reward();
+        let action = self.0.decide(sim, &dp);
+        if let Some(m) = self.0.failure() {
+            return ControlFlow::Break(Err(ActionError::Controller(m)));
+        }
+        match sim.take(dp, action) {
+            Ok(()) => ControlFlow::Continue(()),
+            Err(e) => ControlFlow::Break(Err(e)),
+        }
+    }
+
+    #[inline(always)]
+    fn done(&mut self, sim: &mut Sim, reason: EndReason) -> Self::Out {
+        sim.take_reward();
+        Ok(reason)
     }
 }
