@@ -486,7 +486,11 @@ impl Decider for Drive<'_> {
     fn decide(&mut self, sim: &mut Sim, dp: DecisionPoint) -> ControlFlow<Self::Out> {
         // Paid out as at a stepping API's decision point (no one reads it here).
         sim.take_reward();
-        let action = self.0.decide(sim, &dp);
+        // The controller reads the decision where the simulation keeps it (no copy of its own).
+        let action = match &sim.current {
+            Some(point) => self.0.decide(sim, point),
+            None => unreachable!("a decision is pending"),
+        };
         if let Some(m) = self.0.failure() {
             return ControlFlow::Break(Err(ActionError::Controller(m)));
         }
