@@ -102,12 +102,23 @@ impl Sim {
     pub fn waiting(&self) -> impl Iterator<Item = Waiting> + '_ {
         let range = self.current.map_or(0..0, |dp| self.hot.range(dp.robot));
         let feasible = &self.feasible[range.clone()];
-        self.acts[range]
-            .iter()
-            .zip(feasible)
-            .enumerate()
-            .filter(|(_, (_, &f))| f)
-            .map(|(i, (act, _))| Waiting { action: i, ready: self.found(act).2, buffer_hop: act.buffer_hop })
+        let acts = &self.acts[range][..feasible.len()];
+        // By index over the flags alone, the action read where one is set.
+        let mut i = 0;
+        std::iter::from_fn(move || {
+            while i < feasible.len() {
+                i += 1;
+                if feasible[i - 1] {
+                    let act = &acts[i - 1];
+                    return Some(Waiting {
+                        action: i - 1,
+                        ready: self.found(act).2,
+                        buffer_hop: act.buffer_hop,
+                    });
+                }
+            }
+            None
+        })
     }
 
     /// Ticks from now until the deciding robot, making move `c`, would place the workpiece
