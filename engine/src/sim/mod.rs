@@ -377,10 +377,6 @@ impl Sim {
         self.exposed.clear();
         self.round.sort_unstable();
         self.round.dedup();
-        // A dirty robot waits for the next event; `keep_feasible` keeps the idle ones with a
-        // feasible move of the rest.
-        let dirty = &self.dirty;
-        self.round.retain(|&o| !dirty[o.index()]);
         self.keep_feasible();
         self.round_pos = 0;
     }
@@ -407,16 +403,17 @@ impl Sim {
         self.moved_in_pass = false;
     }
 
-    /// Keeps in the round only its idle robots with a feasible move (at the start of a pass
-    /// that a reservation's exposure adds, CELL-MODEL.md §9), so that a robot whose move an
-    /// earlier decision of the pass exposes is asked in the exposure's pass, in index order
-    /// with the other robots it concerns, and not at its own turn in this one.
+    /// Keeps in the round only its idle robots with a feasible move that are not dirty (at the
+    /// start of a pass that a reservation's exposure adds, CELL-MODEL.md §9; a dirty robot, one
+    /// that waited, is asked after the next event), so that a robot whose move an earlier
+    /// decision of the pass exposes is asked in the exposure's pass, in index order with the
+    /// other robots it concerns, and not at its own turn in this one. One loop tests all three.
     #[inline(always)]
     fn keep_feasible(&mut self) {
         let mut kept = 0;
         for j in 0..self.round.len() {
             let r = self.round[j];
-            if self.robots[r.index()].task().is_none() && self.refresh(r) {
+            if !self.dirty[r.index()] && self.robots[r.index()].task().is_none() && self.refresh(r) {
                 self.round[kept] = r;
                 kept += 1;
             }
