@@ -2,7 +2,8 @@
 //! processing do to the state, how a decided move starts (reservations, the pick and place
 //! instants), time and phase accounting, rewards, and the trace records they write.
 
-use super::state::{Event, MachinePhase, RobotPhase, Task, Wp, NOWHERE};
+use super::hot::Act;
+use super::state::{Event, MachinePhase, RobotPhase, RobotState, Task, Wp, NOWHERE};
 use super::Sim;
 use crate::cell::{RobotId, StationKind};
 use crate::rng::Dist;
@@ -237,7 +238,8 @@ impl Sim {
             self.touch_from(a, m.ty);
         }
         self.touch_to(b);
-        let (pick_at, end) = self.plan(r, act_index);
+        let st = &self.robots[r.index()];
+        let (pick_at, end) = self.plan_from(r, st, &act, act_index);
         let st = &mut self.robots[r.index()];
         st.begin(Task { wp: w, act: act_index as u32, start: now, end, picked: false }, &act);
         st.set_phase(RobotPhase::Empty, now);
@@ -253,7 +255,13 @@ impl Sim {
     /// travel and pick, then loaded travel and place.
     #[inline(always)]
     pub(super) fn plan(&self, r: RobotId, act_index: usize) -> (Tick, Tick) {
-        let (act, st) = (&self.acts[act_index], &self.robots[r.index()]);
+        self.plan_from(r, &self.robots[r.index()], &self.acts[act_index], act_index)
+    }
+
+    /// [`Sim::plan`] with the robot's state `st` and the action `act` at `act_index` already
+    /// read (`start_move` has both at hand).
+    #[inline(always)]
+    fn plan_from(&self, r: RobotId, st: &RobotState, act: &Act, act_index: usize) -> (Tick, Tick) {
         let rh = &self.hot.robot[r.index()];
         let table = rh.table;
         let empty = match table.k {
