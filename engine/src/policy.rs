@@ -10,6 +10,7 @@ use crate::cell::{RobotId, StationId, StationKind, WpType};
 use crate::rng;
 use crate::scenario::Scenario;
 use crate::sim::{next_step, Action, ActionError, Candidate, CellWp, DecisionPoint, EndReason, Sim};
+use crate::time::Tick;
 
 mod parts;
 pub mod rollout;
@@ -151,14 +152,11 @@ pub struct FifoPolicy;
 impl Controller for FifoPolicy {
     fn decide(&mut self, sim: &Sim, point: &DecisionPoint) -> Action {
         let now = sim.now();
-        // In one pass over the feasible moves (in action order, so the first of equal waits
-        // is the lowest action): the longest waiting, and the longest waiting but for a buffer
-        // hop of a workpiece that has just arrived.
-        let (mut best, mut any) = (None, None);
+        // Over the feasible moves in action order (so the first of equal waits is the lowest
+        // action): the longest waiting but for a buffer hop of a workpiece that has just
+        // arrived.
+        let mut best: Option<(Tick, usize)> = None;
         for m in sim.waiting() {
-            if any.is_none_or(|(ready, _)| m.ready < ready) {
-                any = Some((m.ready, m.action));
-            }
             let just_arrived = m.ready == now && m.buffer_hop;
             if !just_arrived && best.is_none_or(|(ready, _)| m.ready < ready) {
                 best = Some((m.ready, m.action));
@@ -167,7 +165,16 @@ impl Controller for FifoPolicy {
         match best {
             Some((_, i)) => Action::Move(i),
             None if point.wait_allowed => Action::Wait,
-            None => any.map_or(Action::Wait, |(_, i)| Action::Move(i)),
+            // Only such hops (or nothing): the longest waiting of them, in a second pass.
+            None => {
+                let mut any: Option<(Tick, usize)> = None;
+                for m in sim.waiting() {
+                    if any.is_none_or(|(ready, _)| m.ready < ready) {
+                        any = Some((m.ready, m.action));
+                    }
+                }
+                any.map_or(Action::Wait, |(_, i)| Action::Move(i))
+            }
         }
     }
 }
