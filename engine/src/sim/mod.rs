@@ -9,11 +9,12 @@
 //! dirty robots are checked at the next decision round, so a decision never scans the whole
 //! cell.
 //!
-//! The code by concern: `stepping` (the API's types, a leaf), `hot` (the scenario's flat
-//! records), `state` (the mutable records), `events` (handlers and transfer planning),
-//! `feasible` (feasibility and the stale marking), `view` (read-only views), `metrics`
-//! (`Sim::metrics`), `invariants` (`Sim::check_invariants`). This file holds `Sim` and its
-//! lifecycle: `new`, `reset`, `step`, and the event loop.
+//! The code by concern: `stepping` (the API's types, a leaf), `drive` (what the loop does at a
+//! decision point, for each face), `hot` (the scenario's flat records), `state` (the mutable
+//! records), `events` (handlers and transfer planning), `feasible` (feasibility and the stale
+//! marking), `view` (read-only views), `metrics` (`Sim::metrics`), `invariants`
+//! (`Sim::check_invariants`). This file holds `Sim` and its lifecycle: `new`, `reset`, `step`,
+//! `drive`, and the event loop.
 
 use std::ops::ControlFlow;
 use std::sync::Arc;
@@ -29,6 +30,7 @@ use crate::scenario::Scenario;
 use crate::time::Tick;
 use crate::trace::TraceKind;
 
+mod drive;
 mod events;
 mod feasible;
 mod hot;
@@ -40,6 +42,7 @@ mod state;
 pub(crate) mod stepping;
 mod view;
 
+use drive::{Decider, Drive, Return};
 pub use feasible::{next_step, RECHECK};
 use hot::{Act, Hot};
 pub use residual::{Residual, ResidualAt, ResidualWp};
@@ -442,64 +445,5 @@ impl Sim {
         }
         self.record(TraceKind::EpisodeEnd { reason, makespan: now });
         d.done(self, reason)
-    }
-}
-
-/// What the event loop does at a decision point ([`Sim::advance`]).
-trait Decider {
-    type Out;
-    /// At the pending decision `dp`: `Break` returns from the loop, `Continue` goes on once the
-    /// decision is taken.
-    fn decide(&mut self, sim: &mut Sim, dp: DecisionPoint) -> ControlFlow<Self::Out>;
-    /// The episode ended.
-    fn done(&mut self, sim: &mut Sim, reason: EndReason) -> Self::Out;
-}
-
-/// The stepping API: each decision point returns to the caller.
-struct Return;
-
-impl Decider for Return {
-    type Out = Step;
-
-    #[inline(always)]
-    fn decide(&mut self, sim: &mut Sim, dp: DecisionPoint) -> ControlFlow<Step> {
-        ControlFlow::Break(Step { status: Status::Decide(dp), reward: sim.take_reward() })
-    }
-
-    #[inline(always)]
-    fn done(&mut self, sim: &mut Sim, reason: EndReason) -> Step {
-        Step { status: Status::Done(reason), reward: sim.take_reward() }
-    }
-}
-
-/// The callback face: a controller decides inside the loop; its failure, or an action the
-/// engine refuses, ends the loop as `policy::run`'s error would.
-struct Drive<'c>(&'c mut dyn Controller);
-
-impl Decider for Drive<'_> {
-    type Out = Result<EndReason, ActionError>;
-
-    #[inline(always)]
-    fn decide(&mut self, sim: &mut Sim, dp: DecisionPoint) -> ControlFlow<Self::Out> {
-        // Paid out as at a stepping API's decision point (no one reads it here).
-        sim.take_reward();
-        // The controller reads the decision where the simulation keeps it (no copy of its own).
-        let action = match &sim.current {
-            Some(point) => self.0.decide(sim, point),
-            None => unreachable!("a decision is pending"),
-        };
-        if let Some(m) = self.0.failure() {
-            return ControlFlow::Break(Err(ActionError::Controller(m)));
-        }
-        match sim.take(dp, action) {
-            Ok(()) => ControlFlow::Continue(()),
-            Err(e) => ControlFlow::Break(Err(e)),
-        }
-    }
-
-    #[inline(always)]
-    fn done(&mut self, sim: &mut Sim, reason: EndReason) -> Self::Out {
-        sim.take_reward();
-        Ok(reason)
     }
 }
