@@ -1,14 +1,16 @@
-//! The event queue: events popped in ascending `(time, seq)`, `seq` being the global insertion
-//! counter, so events at the same tick run in the order they were scheduled.
+//! The event queue: events popped in ascending time, and events at the same tick in the order
+//! they were scheduled, as a heap keyed `(time, insertion counter)` would pop them.
 //!
-//! Keys are unique (no two events share a `seq`), so the order is total and the queue's
-//! internal layout can never leak into the event order.
+//! The order is total (no two events tie on both), so the queue's internal layout can never
+//! leak into the event order. Behind the front array it is kept by a unique `seq` per entry.
 //!
 //! In front, the earliest few pending events (at most [`FRONT`]) sit in a fixed array sorted
 //! latest first, so that the next event is its last entry: a cell with a handful of events
 //! pending (the usual one to four) pushes by shifting a few entries and pops by taking the
 //! last, and never touches the levels behind. Every event in the array comes before every
-//! event behind it; a push that would overfill it moves its latest entry back.
+//! event behind it; a push that would overfill it moves its latest entry back. The array's
+//! entries carry no `seq`: a tie's place in it is its order. An event takes its `seq` when it
+//! goes behind, from one of two counters that keep the order (see `EventQueue::push`).
 //!
 //! Behind it, two tiers of epochs, so that the cost of an event barely grows with the number
 //! pending:
@@ -90,7 +92,15 @@ impl Hasher for SeqHasher {
     }
 }
 
-/// A scheduled event, ordered by `(t, seq)` alone.
+/// A scheduled event in the front array: its place there keeps the order of ties, so it
+/// carries no `seq` (16 bytes for the engine's 8-byte events, against 24 with one).
+#[derive(Clone, Copy, Debug)]
+struct Slot<E> {
+    t: Tick,
+    ev: E,
+}
+
+/// A scheduled event behind the front array, ordered by `(t, seq)` alone.
 #[derive(Clone, Copy, Debug)]
 struct Entry<E> {
     t: Tick,
@@ -146,48 +156,61 @@ impl std::borrow::Borrow<u64> for Epoch {
     }
 }
 
-/// Pending events, popped in ascending `(time, seq)`.
+/// Pending events, popped in ascending time, ties in the order they were pushed.
 #[derive(Clone, Debug)]
 pub struct EventQueue<E> {
     /// The earliest pending events, latest first: `front[..n]`; each before every event of
     /// `back`. A fixed array rather than a `Vec`: no capacity check on a push, no call to
     /// shift the few entries, and the length known to be in bounds.
-    front: [Entry<E>; FRONT],
+    front: [Slot<E>; FRONT],
     n: usize,
     /// The other pending events.
     back: Levels<E>,
+    /// The `seq` of the next event pushed behind the front array, counting up from [`UP`].
     seq: u64,
+    /// The `seq` of the next entry the front array hands back, counting down from `UP - 1`:
+    /// below every `seq` given to a push, and each below the one handed back before it.
+    down: u64,
 }
+
+/// Where the counters of `seq` start (see `EventQueue::push` for why the two keep the order).
+const UP: u64 = 1 << 63;
 
 impl<E: Copy + Default> Default for EventQueue<E> {
     /// An empty queue; `E::default()` only fills the front's unused entries.
     fn default() -> Self {
-        let filler = Entry { t: 0, seq: 0, ev: E::default() };
-        EventQueue { front: [filler; FRONT], n: 0, back: Levels::default(), seq: 0 }
+        let filler = Slot { t: 0, ev: E::default() };
+        EventQueue { front: [filler; FRONT], n: 0, back: Levels::default(), seq: UP, down: UP - 1 }
     }
 }
 
 impl<E: Copy> EventQueue<E> {
     /// Schedules `ev` at time `t`.
-    #[inline]
+    ///
+    /// The front array keeps ties in the order they were pushed by their places; an event
+    /// behind it takes a `seq` when it goes there. An event pushed behind takes the next of
+    /// the counter that counts up, so it comes after every tie pushed before it. An entry the
+    /// front hands back takes the next of the counter that counts down, so it comes before
+    /// every tie behind: each was pushed after it (while an event at `t` is behind, every push
+    /// at `t` goes behind too, since it is not earlier than the levels' head), and each entry
+    /// handed back later was pushed before it (the array hands back its latest entry).
+    #[inline(always)]
     pub fn push(&mut self, t: Tick, ev: E) {
-        let entry = Entry { t, seq: self.seq, ev };
-        self.seq += 1;
-        // The new event has the largest `seq` so far: it comes before a pending one exactly
-        // when its time is earlier.
         if t >= self.back.head {
-            self.back.push(entry);
+            self.push_back(t, ev);
             return;
         }
         let mut n = self.n;
         if n >= FRONT {
             if self.front[0].t <= t {
                 // Not earlier than any entry: it is the one that goes back.
-                self.back.push(entry);
+                self.push_back(t, ev);
                 return;
             }
             // The front's latest entry goes back (it stays before everything there).
-            self.back.push(self.front[0]);
+            let last = self.front[0];
+            self.back.push(Entry { t: last.t, seq: self.down, ev: last.ev });
+            self.down -= 1;
             self.front.copy_within(1.., 0);
             n = FRONT - 1;
         }
@@ -197,8 +220,15 @@ impl<E: Copy> EventQueue<E> {
             self.front[j] = self.front[j - 1];
             j -= 1;
         }
-        self.front[j] = entry;
+        self.front[j] = Slot { t, ev };
         self.n = n + 1;
+    }
+
+    /// Schedules `ev` at `t` behind the front array, after every tie pushed before it.
+    #[inline]
+    fn push_back(&mut self, t: Tick, ev: E) {
+        self.back.push(Entry { t, seq: self.seq, ev });
+        self.seq += 1;
     }
 
     /// The time of the next event.
@@ -238,7 +268,7 @@ impl<E: Copy> EventQueue<E> {
     pub fn clear(&mut self) {
         self.n = 0;
         self.back.clear();
-        self.seq = 0;
+        (self.seq, self.down) = (UP, UP - 1);
     }
 }
 

@@ -12,8 +12,9 @@ impl<E: Copy> EventQueue<E> {
     /// Panics unless the front and the levels hold their invariants.
     fn check(&self) {
         let key = |e: &Entry<E>| (e.t, e.seq);
+        // The front's ties are in their order by place (the earlier pushed, the later placed).
         let front = &self.front[..self.n];
-        assert!(front.windows(2).all(|w| key(&w[0]) > key(&w[1])), "front not latest first");
+        assert!(front.windows(2).all(|w| w[0].t >= w[1].t), "front not latest first");
         let b = &self.back;
         let mut all: Vec<(Tick, u64)> = b.now.iter().map(key).collect();
         all.extend(b.over.iter().map(|Reverse(e)| key(e)));
@@ -51,9 +52,11 @@ impl<E: Copy> EventQueue<E> {
         if let (Some(c), Some(m)) = (current_max, all[current..].iter().min()) {
             assert!(c < m, "the current epoch not before the rest");
         }
+        // A tie of the front and the levels pops from the front first.
         if let (Some(f), Some(m)) = (front.first(), all.iter().min()) {
-            assert!(key(f) < *m, "front not before the levels");
+            assert!(f.t <= m.0, "front not before the levels");
         }
+        assert!(self.down < UP && UP <= self.seq, "the counters crossed");
     }
 }
 
