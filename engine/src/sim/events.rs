@@ -73,12 +73,12 @@ impl Sim {
                 st.picked = true;
                 let (w, end, a) = (st.wp, st.end, st.from);
                 st.pos = a;
-                st.set_phase(RobotPhase::Loaded, now);
+                st.set_phase(RobotPhase::Empty, RobotPhase::Loaded, now);
                 match self.hot.kind(a) {
                     StationKind::Machine => {
                         let m = &mut self.machines[a.index()];
                         m.wp = None;
-                        m.set_phase(MachinePhase::Starved, now);
+                        m.set_phase(MachinePhase::Blocked, MachinePhase::Starved, now);
                         self.hot.st[a.index()].occ -= 1;
                     }
                     StationKind::Buffer => {
@@ -108,7 +108,7 @@ impl Sim {
                 }
                 let (w, a, b) = (st.wp, st.from, st.to);
                 st.arrive();
-                st.set_phase(RobotPhase::Idle, now);
+                st.set_phase(RobotPhase::Loaded, RobotPhase::Idle, now);
                 self.mark_dirty(r);
                 let wref = self.wp_ref(w);
                 self.record(TraceKind::Place { robot: r, wp: wref, station: b });
@@ -132,7 +132,7 @@ impl Sim {
                         m.wp = Some(w);
                         m.started = now;
                         m.until = until;
-                        m.set_phase(MachinePhase::Busy, now);
+                        m.set_phase(MachinePhase::Starved, MachinePhase::Busy, now);
                         self.queue.push(until, Event::ProcessEnd(b));
                         self.record(TraceKind::ProcessStart { station: b, wp: wref, until });
                         self.pay(self.reward_spec.per_step);
@@ -174,7 +174,7 @@ impl Sim {
                 let Some(w) = m.wp else {
                     return;
                 };
-                m.set_phase(MachinePhase::Blocked, now);
+                m.set_phase(MachinePhase::Busy, MachinePhase::Blocked, now);
                 let wp = &mut self.wps[w as usize];
                 wp.step += 1;
                 wp.ready = now;
@@ -235,7 +235,7 @@ impl Sim {
         let (pick_at, end) = self.plan(r, act_index);
         let st = &mut self.robots[r.index()];
         st.begin(Task { wp: w, act: act_index as u32, start: now, end, picked: false }, &act);
-        st.set_phase(RobotPhase::Empty, now);
+        st.set_phase(RobotPhase::Idle, RobotPhase::Empty, now);
         self.queue.push(pick_at, Event::Pick(r));
         if self.trace.events.is_some() {
             let wref = self.wp_ref(w);

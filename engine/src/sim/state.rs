@@ -4,6 +4,7 @@
 //! handlers in `events` keep them consistent, `invariants` checks that they do.
 
 use super::hot::Act;
+use super::RECHECK;
 use crate::cell::{RobotId, StationId, WpType};
 use crate::time::Tick;
 use crate::trace::TraceEvent;
@@ -147,10 +148,12 @@ impl RobotState {
         }
     }
 
-    /// Enters `phase` at `now`, counting the time spent in the one it leaves.
+    /// Enters `phase` at `now` from `from`, the phase the caller knows it is in, counting the
+    /// time spent in `from` (a constant where inlined: no match on the stored phase).
     #[inline]
-    pub(super) fn set_phase(&mut self, phase: RobotPhase, now: Tick) {
-        self.totals.add(self.phase, now - self.since);
+    pub(super) fn set_phase(&mut self, from: RobotPhase, phase: RobotPhase, now: Tick) {
+        assert!(!RECHECK || self.phase == from, "robot in {:?}, not {from:?}", self.phase);
+        self.totals.add(from, now - self.since);
         self.phase = phase;
         self.since = now;
     }
@@ -238,10 +241,11 @@ const _: () = assert!(std::mem::size_of::<MachineState>() == 64);
 pub(super) const NO_RNG: u32 = u32::MAX;
 
 impl MachineState {
-    /// Enters `phase` at `now`, counting the time spent in the one it leaves.
+    /// Enters `phase` at `now` from `from`, as `RobotState::set_phase`.
     #[inline]
-    pub(super) fn set_phase(&mut self, phase: MachinePhase, now: Tick) {
-        self.totals.add(self.phase, now - self.since);
+    pub(super) fn set_phase(&mut self, from: MachinePhase, phase: MachinePhase, now: Tick) {
+        assert!(!RECHECK || self.phase == from, "machine in {:?}, not {from:?}", self.phase);
+        self.totals.add(from, now - self.since);
         self.phase = phase;
         self.since = now;
     }
