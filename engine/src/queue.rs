@@ -10,7 +10,10 @@
 //! last, and never touches the levels behind. Every event in the array comes before every
 //! event behind it; a push that would overfill it moves its latest entry back. The array's
 //! entries carry no `seq`: a tie's place in it is its order. An event takes its `seq` when it
-//! goes behind, from one of two counters that keep the order (see `EventQueue::push`).
+//! goes behind, from one of two counters that keep the order (see `EventQueue::push`). Before
+//! the entries sits a sentinel holding the earliest time behind them (`Tick::MAX` when there
+//! is none): the next event's time is one read whether the array is empty or not, and a push's
+//! shift stops at the sentinel without a test of its index.
 //!
 //! Behind it, two tiers of epochs, so that the cost of an event barely grows with the number
 //! pending:
@@ -159,10 +162,14 @@ impl std::borrow::Borrow<u64> for Epoch {
 /// Pending events, popped in ascending time, ties in the order they were pushed.
 #[derive(Clone, Debug)]
 pub struct EventQueue<E> {
-    /// The earliest pending events, latest first: `front[..n]`; each before every event of
-    /// `back`. A fixed array rather than a `Vec`: no capacity check on a push, no call to
-    /// shift the few entries, and the length known to be in bounds.
-    front: [Slot<E>; FRONT],
+    /// The earliest pending events, latest first: `front[1..=n]`, the next one at `n`; each
+    /// before every event of `back`. `front[0]` is a sentinel whose time is `back.head` (the
+    /// earliest time behind, `Tick::MAX` when nothing is), kept so by every call into `back`:
+    /// the next event's time is `front[n].t` whether the array is empty or not, and a push
+    /// into the array (earlier than `back.head`) stops its shift there without testing the
+    /// index. A fixed array rather than a `Vec`: no capacity check on a push, no call to shift
+    /// the few entries, and indices masked into it (`% SLOTS`) need no bounds check.
+    front: [Slot<E>; SLOTS],
     n: usize,
     /// The other pending events.
     back: Levels<E>,
@@ -173,14 +180,17 @@ pub struct EventQueue<E> {
     down: u64,
 }
 
+/// The front array's length: the sentinel and [`FRONT`] entries, rounded up to a power of two.
+const SLOTS: usize = (FRONT + 1).next_power_of_two();
+
 /// Where the counters of `seq` start (see `EventQueue::push` for why the two keep the order).
 const UP: u64 = 1 << 63;
 
 impl<E: Copy + Default> Default for EventQueue<E> {
-    /// An empty queue; `E::default()` only fills the front's unused entries.
+    /// An empty queue; `E::default()` only fills the front's sentinel and unused entries.
     fn default() -> Self {
-        let filler = Slot { t: 0, ev: E::default() };
-        EventQueue { front: [filler; FRONT], n: 0, back: Levels::default(), seq: UP, down: UP - 1 }
+        let filler = Slot { t: Tick::MAX, ev: E::default() };
+        EventQueue { front: [filler; SLOTS], n: 0, back: Levels::default(), seq: UP, down: UP - 1 }
     }
 }
 
@@ -202,25 +212,27 @@ impl<E: Copy> EventQueue<E> {
         }
         let mut n = self.n;
         if n >= FRONT {
-            if self.front[0].t <= t {
+            if self.front[1].t <= t {
                 // Not earlier than any entry: it is the one that goes back.
                 self.push_back(t, ev);
                 return;
             }
             // The front's latest entry goes back (it stays before everything there).
-            let last = self.front[0];
+            let last = self.front[1];
             self.back.push(Entry { t: last.t, seq: self.down, ev: last.ev });
             self.down -= 1;
-            self.front.copy_within(1.., 0);
+            self.front[0].t = self.back.head;
+            self.front.copy_within(2..=FRONT, 1);
             n = FRONT - 1;
         }
-        // Latest first: the entries not later than the new one (the tail) move up by one.
-        let mut j = n;
-        while j > 0 && self.front[j - 1].t <= t {
-            self.front[j] = self.front[j - 1];
+        // Latest first: the entries not later than the new one (the tail) move up by one. The
+        // sentinel's time, `back.head`, is later than `t`: the shift stops at it.
+        let mut j = n + 1;
+        while self.front[(j - 1) % SLOTS].t <= t {
+            self.front[j % SLOTS] = self.front[(j - 1) % SLOTS];
             j -= 1;
         }
-        self.front[j] = Slot { t, ev };
+        self.front[j % SLOTS] = Slot { t, ev };
         self.n = n + 1;
     }
 
@@ -229,27 +241,41 @@ impl<E: Copy> EventQueue<E> {
     fn push_back(&mut self, t: Tick, ev: E) {
         self.back.push(Entry { t, seq: self.seq, ev });
         self.seq += 1;
+        self.front[0].t = self.back.head;
     }
 
     /// The time of the next event.
     #[inline]
     pub fn peek_time(&self) -> Option<Tick> {
-        match self.n {
-            0 => self.back.peek_time(),
-            // `n` is at most `FRONT`, a power of two: the mask keeps the index and drops the
-            // bounds check.
-            n => Some(self.front[(n - 1) % FRONT].t),
+        // The sentinel's time when the array is empty (`n` is at most `FRONT`: the mask keeps
+        // the index and drops the bounds check).
+        let t = self.front[self.n % SLOTS].t;
+        if t != Tick::MAX || !self.is_empty() {
+            Some(t)
+        } else {
+            None
         }
+    }
+
+    /// Whether the next event is at `t`, or the queue is empty and `t` is `Tick::MAX` (for a
+    /// loop over an instant's events that pops until this is false or the queue is empty).
+    #[inline]
+    pub fn next_at(&self, t: Tick) -> bool {
+        self.front[self.n % SLOTS].t == t
     }
 
     /// Removes and returns the next event.
     #[inline]
     pub fn pop(&mut self) -> Option<(Tick, E)> {
         match self.n {
-            0 => self.back.pop().map(|e| (e.t, e.ev)),
+            0 => {
+                let e = self.back.pop()?;
+                self.front[0].t = self.back.head;
+                Some((e.t, e.ev))
+            }
             n => {
                 self.n = n - 1;
-                let e = self.front[(n - 1) % FRONT];
+                let e = self.front[n % SLOTS];
                 Some((e.t, e.ev))
             }
         }
@@ -268,6 +294,7 @@ impl<E: Copy> EventQueue<E> {
     pub fn clear(&mut self) {
         self.n = 0;
         self.back.clear();
+        self.front[0].t = Tick::MAX;
         (self.seq, self.down) = (UP, UP - 1);
     }
 }
@@ -376,11 +403,6 @@ impl<E: Copy> Levels<E> {
             };
             self.lists[list as usize].push(entry);
         }
-    }
-
-    #[inline]
-    fn peek_time(&self) -> Option<Tick> {
-        self.now.last().map(|e| e.t)
     }
 
     /// Out of line, as `push`.

@@ -13,7 +13,7 @@ impl<E: Copy> EventQueue<E> {
     fn check(&self) {
         let key = |e: &Entry<E>| (e.t, e.seq);
         // The front's ties are in their order by place (the earlier pushed, the later placed).
-        let front = &self.front[..self.n];
+        let front = &self.front[1..=self.n];
         assert!(front.windows(2).all(|w| w[0].t >= w[1].t), "front not latest first");
         let b = &self.back;
         let mut all: Vec<(Tick, u64)> = b.now.iter().map(key).collect();
@@ -27,6 +27,7 @@ impl<E: Copy> EventQueue<E> {
         assert!(b.now.iter().all(|e| e.t >> b.shift <= b.current), "now past its epoch");
         let first = b.now.iter().chain(b.over.iter().map(|Reverse(e)| e)).map(|e| e.t).min();
         assert_eq!(b.head, first.unwrap_or(Tick::MAX), "head");
+        assert_eq!(self.front[0].t, b.head, "the sentinel");
         let coarse = b.current >> (COARSE - b.shift);
         let mask = (FINE >> b.shift) - 1;
         let mut fine_len = 0;

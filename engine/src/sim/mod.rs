@@ -324,7 +324,7 @@ impl Sim {
             while let Some((_, ev)) = self.queue.pop() {
                 self.events += 1;
                 self.apply(ev);
-                if self.queue.peek_time() != Some(t) {
+                if !self.queue.next_at(t) {
                     break;
                 }
             }
