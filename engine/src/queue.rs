@@ -244,24 +244,38 @@ impl<E: Copy> EventQueue<E> {
         self.front[0].t = self.back.head;
     }
 
-    /// The time of the next event.
+    /// The next event and its time, left in the queue.
     #[inline]
-    pub fn peek_time(&self) -> Option<Tick> {
-        // The sentinel's time when the array is empty (`n` is at most `FRONT`: the mask keeps
-        // the index and drops the bounds check).
-        let t = self.front[self.n % SLOTS].t;
-        if t != Tick::MAX || !self.is_empty() {
-            Some(t)
-        } else {
-            None
+    pub fn peek(&self) -> Option<(Tick, E)> {
+        match self.n {
+            0 => self.back.now.last().map(|e| (e.t, e.ev)),
+            n => {
+                let e = self.front[n % SLOTS];
+                Some((e.t, e.ev))
+            }
         }
     }
 
-    /// Whether the next event is at `t`, or the queue is empty and `t` is `Tick::MAX` (for a
-    /// loop over an instant's events that pops until this is false or the queue is empty).
+    /// Removes the next event (the one `peek` returned).
     #[inline]
-    pub fn next_at(&self, t: Tick) -> bool {
-        self.front[self.n % SLOTS].t == t
+    pub fn drop_next(&mut self) {
+        match self.n {
+            0 => {
+                self.back.pop();
+                self.front[0].t = self.back.head;
+            }
+            n => self.n = n - 1,
+        }
+    }
+
+    /// Removes and returns the next event if it is at `t`: the loop over an instant's events
+    /// reads the next one's time once (the sentinel's when the array is empty).
+    #[inline]
+    pub fn pop_at(&mut self, t: Tick) -> Option<E> {
+        if self.front[self.n % SLOTS].t != t {
+            return None;
+        }
+        self.pop().map(|(_, ev)| ev)
     }
 
     /// Removes and returns the next event.

@@ -9,6 +9,11 @@ use super::*;
 const EPOCH_TICKS: Tick = 1 << COARSE;
 
 impl<E: Copy> EventQueue<E> {
+    /// The time of the next event.
+    fn peek_time(&self) -> Option<Tick> {
+        self.peek().map(|(t, _)| t)
+    }
+
     /// Panics unless the front and the levels hold their invariants.
     fn check(&self) {
         let key = |e: &Entry<E>| (e.t, e.seq);
@@ -290,4 +295,30 @@ fn a_promoted_cluster_keeps_its_order() {
         }
     }
     assert!(reference.is_empty() && !first);
+}
+
+/// An instant's loop as the engine runs it: `peek`, `drop_next`, then `pop_at` until the next
+/// event is later, in the front array, behind it (past its size), and at the end of time.
+#[test]
+fn an_instant_is_peeked_then_popped_at_its_time() {
+    let mut q = EventQueue::default();
+    for v in 0..2 * FRONT as u32 {
+        q.push(4, v);
+    }
+    q.push(9, 100);
+    q.push(Tick::MAX, 200);
+    q.push(Tick::MAX, 201);
+    let mut instants = Vec::new();
+    while let Some((t, first)) = q.peek() {
+        q.drop_next();
+        let mut evs = vec![first];
+        while let Some(v) = q.pop_at(t) {
+            evs.push(v);
+        }
+        q.check();
+        instants.push((t, evs));
+    }
+    let want = vec![(4, (0..2 * FRONT as u32).collect()), (9, vec![100]), (Tick::MAX, vec![200, 201])];
+    assert_eq!(instants, want);
+    assert!(q.is_empty() && q.pop_at(Tick::MAX).is_none() && q.pop_at(4).is_none());
 }

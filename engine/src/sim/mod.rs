@@ -311,7 +311,7 @@ impl Sim {
                 self.exposure_pass();
                 continue;
             }
-            let Some(t) = self.queue.peek_time() else {
+            let Some((t, mut ev)) = self.queue.peek() else {
                 return self.finish(EndReason::Deadlock);
             };
             if t > limits.time {
@@ -319,13 +319,15 @@ impl Sim {
                 return self.finish(EndReason::TimeLimit);
             }
             self.accrue_time(t);
+            self.queue.drop_next();
             // The instant's events: the first is the one peeked; after each, one look at the
-            // next (not a peek and a pop's own look).
-            while let Some((_, ev)) = self.queue.pop() {
+            // next, which takes it when it is at `t`.
+            loop {
                 self.events += 1;
                 self.apply(ev);
-                if !self.queue.next_at(t) {
-                    break;
+                match self.queue.pop_at(t) {
+                    Some(next) => ev = next,
+                    None => break,
                 }
             }
             if self.types_short == 0 {
