@@ -98,17 +98,20 @@ impl Hasher for SeqHasher {
 /// A scheduled event in the front array: its place there keeps the order of ties, so it
 /// carries no `seq` (16 bytes for the engine's 8-byte events, against 24 with one).
 #[derive(Clone, Copy, Debug)]
+#[repr(C)]
 struct Slot<E> {
     t: Tick,
     ev: E,
 }
 
-/// A scheduled event behind the front array, ordered by `(t, seq)` alone.
+/// A scheduled event behind the front array, ordered by `(t, seq)` alone. Laid out as a
+/// [`Slot`] first (`repr(C)`), so that reading the next event from either is one address.
 #[derive(Clone, Copy, Debug)]
+#[repr(C)]
 struct Entry<E> {
     t: Tick,
-    seq: u64,
     ev: E,
+    seq: u64,
 }
 
 impl<E> PartialEq for Entry<E> {
