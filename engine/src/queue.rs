@@ -162,6 +162,17 @@ impl std::borrow::Borrow<u64> for Epoch {
     }
 }
 
+/// What [`EventQueue::pop_until`] found.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Next<E> {
+    /// The next event, at a time not later than the limit, and removed.
+    Event(Tick, E),
+    /// The next event is later than the limit (and stays).
+    Later,
+    /// No event is pending.
+    Empty,
+}
+
 /// Pending events, popped in ascending time, ties in the order they were pushed.
 #[derive(Clone, Debug)]
 pub struct EventQueue<E> {
@@ -247,27 +258,23 @@ impl<E: Copy> EventQueue<E> {
         self.front[0].t = self.back.head;
     }
 
-    /// The next event and its time, left in the queue.
+    /// Removes and returns the next event if it is not later than `limit`; else says whether
+    /// the queue holds a later one. One read of the next event's time (the sentinel's when the
+    /// front array is empty) decides, before anything is removed.
     #[inline]
-    pub fn peek(&self) -> Option<(Tick, E)> {
-        match self.n {
-            0 => self.back.now.last().map(|e| (e.t, e.ev)),
-            n => {
-                let e = self.front[n % SLOTS];
-                Some((e.t, e.ev))
-            }
+    pub fn pop_until(&mut self, limit: Tick) -> Next<E> {
+        let n = self.n;
+        let e = self.front[n % SLOTS];
+        if e.t > limit {
+            return if self.is_empty() { Next::Empty } else { Next::Later };
         }
-    }
-
-    /// Removes the next event (the one `peek` returned).
-    #[inline]
-    pub fn drop_next(&mut self) {
-        match self.n {
-            0 => {
-                self.back.pop();
-                self.front[0].t = self.back.head;
-            }
-            n => self.n = n - 1,
+        if n > 0 {
+            self.n = n - 1;
+            return Next::Event(e.t, e.ev);
+        }
+        match self.pop() {
+            Some((t, ev)) => Next::Event(t, ev),
+            None => Next::Empty,
         }
     }
 

@@ -11,7 +11,10 @@ const EPOCH_TICKS: Tick = 1 << COARSE;
 impl<E: Copy> EventQueue<E> {
     /// The time of the next event.
     fn peek_time(&self) -> Option<Tick> {
-        self.peek().map(|(t, _)| t)
+        match self.n {
+            0 => self.back.now.last().map(|e| e.t),
+            n => Some(self.front[n].t),
+        }
     }
 
     /// Panics unless the front and the levels hold their invariants.
@@ -297,10 +300,11 @@ fn a_promoted_cluster_keeps_its_order() {
     assert!(reference.is_empty() && !first);
 }
 
-/// An instant's loop as the engine runs it: `peek`, `drop_next`, then `pop_at` until the next
-/// event is later, in the front array, behind it (past its size), and at the end of time.
+/// An instant's loop as the engine runs it: `pop_until` the time limit, then `pop_at` until
+/// the next event is later, in the front array, behind it (past its size), and at the end of
+/// time; then a limit that stops before the next event, and an empty queue.
 #[test]
-fn an_instant_is_peeked_then_popped_at_its_time() {
+fn an_instant_is_popped_until_the_limit_then_at_its_time() {
     let mut q = EventQueue::default();
     for v in 0..2 * FRONT as u32 {
         q.push(4, v);
@@ -309,8 +313,7 @@ fn an_instant_is_peeked_then_popped_at_its_time() {
     q.push(Tick::MAX, 200);
     q.push(Tick::MAX, 201);
     let mut instants = Vec::new();
-    while let Some((t, first)) = q.peek() {
-        q.drop_next();
+    while let Next::Event(t, first) = q.pop_until(Tick::MAX) {
         let mut evs = vec![first];
         while let Some(v) = q.pop_at(t) {
             evs.push(v);
@@ -321,4 +324,16 @@ fn an_instant_is_peeked_then_popped_at_its_time() {
     let want = vec![(4, (0..2 * FRONT as u32).collect()), (9, vec![100]), (Tick::MAX, vec![200, 201])];
     assert_eq!(instants, want);
     assert!(q.is_empty() && q.pop_at(Tick::MAX).is_none() && q.pop_at(4).is_none());
+    assert_eq!(q.pop_until(Tick::MAX), Next::Empty);
+    assert_eq!(q.pop_until(0), Next::Empty);
+    // Later than the limit, in the front array and behind it: it stays.
+    for v in 0..2 * FRONT as u32 {
+        q.push(10, v);
+    }
+    assert_eq!(q.pop_until(9), Next::Later);
+    assert_eq!(q.len(), 2 * FRONT);
+    for v in 0..2 * FRONT as u32 {
+        assert_eq!(q.pop_until(10), Next::Event(10, v));
+        assert_eq!(q.pop_until(9), if q.is_empty() { Next::Empty } else { Next::Later });
+    }
 }

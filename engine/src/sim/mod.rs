@@ -19,7 +19,7 @@ use std::sync::Arc;
 use rand_chacha::ChaCha8Rng;
 
 use crate::cell::{RobotId, StationKind, WpType};
-use crate::queue::EventQueue;
+use crate::queue::{EventQueue, Next};
 use crate::reward::RewardSpec;
 use crate::rng;
 use crate::scenario::Scenario;
@@ -311,16 +311,16 @@ impl Sim {
                 self.exposure_pass();
                 continue;
             }
-            let Some((t, mut ev)) = self.queue.peek() else {
-                return self.finish(EndReason::Deadlock);
+            let (t, mut ev) = match self.queue.pop_until(limits.time) {
+                Next::Event(t, ev) => (t, ev),
+                Next::Later => {
+                    self.accrue_time(limits.time);
+                    return self.finish(EndReason::TimeLimit);
+                }
+                Next::Empty => return self.finish(EndReason::Deadlock),
             };
-            if t > limits.time {
-                self.accrue_time(limits.time);
-                return self.finish(EndReason::TimeLimit);
-            }
             self.accrue_time(t);
-            self.queue.drop_next();
-            // The instant's events: the first is the one peeked; after each, one look at the
+            // The instant's events: the first is the one taken above; after each, one look at the
             // next, which takes it when it is at `t`.
             loop {
                 self.events += 1;
