@@ -1,14 +1,19 @@
-//! The event queue: events popped in ascending `(time, seq)`, `seq` being the global insertion
-//! counter, so events at the same tick run in the order they were scheduled.
+//! The event queue: events popped in ascending time, and events at the same tick in the order
+//! they were scheduled, as a heap keyed `(time, insertion counter)` would pop them.
 //!
-//! Keys are unique (no two events share a `seq`), so the order is total and the queue's
-//! internal layout can never leak into the event order.
+//! The order is total (no two events tie on both), so the queue's internal layout can never
+//! leak into the event order. Behind the front array it is kept by a unique `seq` per entry.
 //!
 //! In front, the earliest few pending events (at most [`FRONT`]) sit in a fixed array sorted
 //! latest first, so that the next event is its last entry: a cell with a handful of events
 //! pending (the usual one to four) pushes by shifting a few entries and pops by taking the
 //! last, and never touches the levels behind. Every event in the array comes before every
-//! event behind it; a push that would overfill it moves its latest entry back.
+//! event behind it; a push that would overfill it moves its latest entry back. The array's
+//! entries carry no `seq`: a tie's place in it is its order. An event takes its `seq` when it
+//! goes behind, from one of two counters that keep the order (see `EventQueue::push`). Before
+//! the entries sits a sentinel holding the earliest time behind them (`Tick::MAX` when there
+//! is none): the next event's time is one read whether the array is empty or not, and a push's
+//! shift stops at the sentinel without a test of its index.
 //!
 //! Behind it, two tiers of epochs, so that the cost of an event barely grows with the number
 //! pending:
@@ -90,12 +95,23 @@ impl Hasher for SeqHasher {
     }
 }
 
-/// A scheduled event, ordered by `(t, seq)` alone.
+/// A scheduled event in the front array: its place there keeps the order of ties, so it
+/// carries no `seq` (16 bytes for the engine's 8-byte events, against 24 with one).
 #[derive(Clone, Copy, Debug)]
+#[repr(C)]
+struct Slot<E> {
+    t: Tick,
+    ev: E,
+}
+
+/// A scheduled event behind the front array, ordered by `(t, seq)` alone. Laid out as a
+/// [`Slot`] first (`repr(C)`), so that reading the next event from either is one address.
+#[derive(Clone, Copy, Debug)]
+#[repr(C)]
 struct Entry<E> {
     t: Tick,
-    seq: u64,
     ev: E,
+    seq: u64,
 }
 
 impl<E> PartialEq for Entry<E> {
@@ -146,80 +162,144 @@ impl std::borrow::Borrow<u64> for Epoch {
     }
 }
 
-/// Pending events, popped in ascending `(time, seq)`.
+/// What [`EventQueue::pop_until`] found.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Next<E> {
+    /// The next event, at a time not later than the limit, and removed.
+    Event(Tick, E),
+    /// The next event is later than the limit (and stays).
+    Later,
+    /// No event is pending.
+    Empty,
+}
+
+/// Pending events, popped in ascending time, ties in the order they were pushed.
 #[derive(Clone, Debug)]
 pub struct EventQueue<E> {
-    /// The earliest pending events, latest first: `front[..n]`; each before every event of
-    /// `back`. A fixed array rather than a `Vec`: no capacity check on a push, no call to
-    /// shift the few entries, and the length known to be in bounds.
-    front: [Entry<E>; FRONT],
+    /// The earliest pending events, latest first: `front[1..=n]`, the next one at `n`; each
+    /// before every event of `back`. `front[0]` is a sentinel whose time is `back.head` (the
+    /// earliest time behind, `Tick::MAX` when nothing is), kept so by every call into `back`:
+    /// the next event's time is `front[n].t` whether the array is empty or not, and a push
+    /// into the array (earlier than `back.head`) stops its shift there without testing the
+    /// index. A fixed array rather than a `Vec`: no capacity check on a push, no call to shift
+    /// the few entries, and indices masked into it (`% SLOTS`) need no bounds check.
+    front: [Slot<E>; SLOTS],
     n: usize,
     /// The other pending events.
     back: Levels<E>,
+    /// The `seq` of the next event pushed behind the front array, counting up from [`UP`].
     seq: u64,
+    /// The `seq` of the next entry the front array hands back, counting down from `UP - 1`:
+    /// below every `seq` given to a push, and each below the one handed back before it.
+    down: u64,
 }
 
+/// The front array's length: the sentinel and [`FRONT`] entries, rounded up to a power of two.
+const SLOTS: usize = (FRONT + 1).next_power_of_two();
+
+/// Where the counters of `seq` start (see `EventQueue::push` for why the two keep the order).
+const UP: u64 = 1 << 63;
+
 impl<E: Copy + Default> Default for EventQueue<E> {
-    /// An empty queue; `E::default()` only fills the front's unused entries.
+    /// An empty queue; `E::default()` only fills the front's sentinel and unused entries.
     fn default() -> Self {
-        let filler = Entry { t: 0, seq: 0, ev: E::default() };
-        EventQueue { front: [filler; FRONT], n: 0, back: Levels::default(), seq: 0 }
+        let filler = Slot { t: Tick::MAX, ev: E::default() };
+        EventQueue { front: [filler; SLOTS], n: 0, back: Levels::default(), seq: UP, down: UP - 1 }
     }
 }
 
 impl<E: Copy> EventQueue<E> {
     /// Schedules `ev` at time `t`.
-    #[inline]
+    ///
+    /// The front array keeps ties in the order they were pushed by their places; an event
+    /// behind it takes a `seq` when it goes there. An event pushed behind takes the next of
+    /// the counter that counts up, so it comes after every tie pushed before it. An entry the
+    /// front hands back takes the next of the counter that counts down, so it comes before
+    /// every tie behind: each was pushed after it (while an event at `t` is behind, every push
+    /// at `t` goes behind too, since it is not earlier than the levels' head), and each entry
+    /// handed back later was pushed before it (the array hands back its latest entry).
+    #[inline(always)]
     pub fn push(&mut self, t: Tick, ev: E) {
-        let entry = Entry { t, seq: self.seq, ev };
-        self.seq += 1;
-        // The new event has the largest `seq` so far: it comes before a pending one exactly
-        // when its time is earlier.
         if t >= self.back.head {
-            self.back.push(entry);
+            self.push_back(t, ev);
             return;
         }
         let mut n = self.n;
         if n >= FRONT {
-            if self.front[0].t <= t {
+            if self.front[1].t <= t {
                 // Not earlier than any entry: it is the one that goes back.
-                self.back.push(entry);
+                self.push_back(t, ev);
                 return;
             }
             // The front's latest entry goes back (it stays before everything there).
-            self.back.push(self.front[0]);
-            self.front.copy_within(1.., 0);
+            let last = self.front[1];
+            self.back.push(Entry { t: last.t, seq: self.down, ev: last.ev });
+            self.down -= 1;
+            self.front[0].t = self.back.head;
+            self.front.copy_within(2..=FRONT, 1);
             n = FRONT - 1;
         }
-        // Latest first: the entries not later than the new one (the tail) move up by one.
-        let mut j = n;
-        while j > 0 && self.front[j - 1].t <= t {
-            self.front[j] = self.front[j - 1];
+        // Latest first: the entries not later than the new one (the tail) move up by one. The
+        // sentinel's time, `back.head`, is later than `t`: the shift stops at it.
+        let mut j = n + 1;
+        while self.front[(j - 1) % SLOTS].t <= t {
+            self.front[j % SLOTS] = self.front[(j - 1) % SLOTS];
             j -= 1;
         }
-        self.front[j] = entry;
+        self.front[j % SLOTS] = Slot { t, ev };
         self.n = n + 1;
     }
 
-    /// The time of the next event.
+    /// Schedules `ev` at `t` behind the front array, after every tie pushed before it.
     #[inline]
-    pub fn peek_time(&self) -> Option<Tick> {
-        match self.n {
-            0 => self.back.peek_time(),
-            // `n` is at most `FRONT`, a power of two: the mask keeps the index and drops the
-            // bounds check.
-            n => Some(self.front[(n - 1) % FRONT].t),
+    fn push_back(&mut self, t: Tick, ev: E) {
+        self.back.push(Entry { t, seq: self.seq, ev });
+        self.seq += 1;
+        self.front[0].t = self.back.head;
+    }
+
+    /// Removes and returns the next event if it is not later than `limit`; else says whether
+    /// the queue holds a later one. One read of the next event's time (the sentinel's when the
+    /// front array is empty) decides, before anything is removed.
+    #[inline]
+    pub fn pop_until(&mut self, limit: Tick) -> Next<E> {
+        let n = self.n;
+        let e = self.front[n % SLOTS];
+        if e.t > limit {
+            return if self.is_empty() { Next::Empty } else { Next::Later };
         }
+        if n > 0 {
+            self.n = n - 1;
+            return Next::Event(e.t, e.ev);
+        }
+        match self.pop() {
+            Some((t, ev)) => Next::Event(t, ev),
+            None => Next::Empty,
+        }
+    }
+
+    /// Removes and returns the next event if it is at `t`: the loop over an instant's events
+    /// reads the next one's time once (the sentinel's when the array is empty).
+    #[inline]
+    pub fn pop_at(&mut self, t: Tick) -> Option<E> {
+        if self.front[self.n % SLOTS].t != t {
+            return None;
+        }
+        self.pop().map(|(_, ev)| ev)
     }
 
     /// Removes and returns the next event.
     #[inline]
     pub fn pop(&mut self) -> Option<(Tick, E)> {
         match self.n {
-            0 => self.back.pop().map(|e| (e.t, e.ev)),
+            0 => {
+                let e = self.back.pop()?;
+                self.front[0].t = self.back.head;
+                Some((e.t, e.ev))
+            }
             n => {
                 self.n = n - 1;
-                let e = self.front[(n - 1) % FRONT];
+                let e = self.front[n % SLOTS];
                 Some((e.t, e.ev))
             }
         }
@@ -238,7 +318,8 @@ impl<E: Copy> EventQueue<E> {
     pub fn clear(&mut self) {
         self.n = 0;
         self.back.clear();
-        self.seq = 0;
+        self.front[0].t = Tick::MAX;
+        (self.seq, self.down) = (UP, UP - 1);
     }
 }
 
@@ -346,11 +427,6 @@ impl<E: Copy> Levels<E> {
             };
             self.lists[list as usize].push(entry);
         }
-    }
-
-    #[inline]
-    fn peek_time(&self) -> Option<Tick> {
-        self.now.last().map(|e| e.t)
     }
 
     /// Out of line, as `push`.

@@ -9,11 +9,20 @@ use super::*;
 const EPOCH_TICKS: Tick = 1 << COARSE;
 
 impl<E: Copy> EventQueue<E> {
+    /// The time of the next event.
+    fn peek_time(&self) -> Option<Tick> {
+        match self.n {
+            0 => self.back.now.last().map(|e| e.t),
+            n => Some(self.front[n].t),
+        }
+    }
+
     /// Panics unless the front and the levels hold their invariants.
     fn check(&self) {
         let key = |e: &Entry<E>| (e.t, e.seq);
-        let front = &self.front[..self.n];
-        assert!(front.windows(2).all(|w| key(&w[0]) > key(&w[1])), "front not latest first");
+        // The front's ties are in their order by place (the earlier pushed, the later placed).
+        let front = &self.front[1..=self.n];
+        assert!(front.windows(2).all(|w| w[0].t >= w[1].t), "front not latest first");
         let b = &self.back;
         let mut all: Vec<(Tick, u64)> = b.now.iter().map(key).collect();
         all.extend(b.over.iter().map(|Reverse(e)| key(e)));
@@ -26,6 +35,7 @@ impl<E: Copy> EventQueue<E> {
         assert!(b.now.iter().all(|e| e.t >> b.shift <= b.current), "now past its epoch");
         let first = b.now.iter().chain(b.over.iter().map(|Reverse(e)| e)).map(|e| e.t).min();
         assert_eq!(b.head, first.unwrap_or(Tick::MAX), "head");
+        assert_eq!(self.front[0].t, b.head, "the sentinel");
         let coarse = b.current >> (COARSE - b.shift);
         let mask = (FINE >> b.shift) - 1;
         let mut fine_len = 0;
@@ -51,9 +61,11 @@ impl<E: Copy> EventQueue<E> {
         if let (Some(c), Some(m)) = (current_max, all[current..].iter().min()) {
             assert!(c < m, "the current epoch not before the rest");
         }
+        // A tie of the front and the levels pops from the front first.
         if let (Some(f), Some(m)) = (front.first(), all.iter().min()) {
-            assert!(key(f) < *m, "front not before the levels");
+            assert!(f.t <= m.0, "front not before the levels");
         }
+        assert!(self.down < UP && UP <= self.seq, "the counters crossed");
     }
 }
 
@@ -286,4 +298,42 @@ fn a_promoted_cluster_keeps_its_order() {
         }
     }
     assert!(reference.is_empty() && !first);
+}
+
+/// An instant's loop as the engine runs it: `pop_until` the time limit, then `pop_at` until
+/// the next event is later, in the front array, behind it (past its size), and at the end of
+/// time; then a limit that stops before the next event, and an empty queue.
+#[test]
+fn an_instant_is_popped_until_the_limit_then_at_its_time() {
+    let mut q = EventQueue::default();
+    for v in 0..2 * FRONT as u32 {
+        q.push(4, v);
+    }
+    q.push(9, 100);
+    q.push(Tick::MAX, 200);
+    q.push(Tick::MAX, 201);
+    let mut instants = Vec::new();
+    while let Next::Event(t, first) = q.pop_until(Tick::MAX) {
+        let mut evs = vec![first];
+        while let Some(v) = q.pop_at(t) {
+            evs.push(v);
+        }
+        q.check();
+        instants.push((t, evs));
+    }
+    let want = vec![(4, (0..2 * FRONT as u32).collect()), (9, vec![100]), (Tick::MAX, vec![200, 201])];
+    assert_eq!(instants, want);
+    assert!(q.is_empty() && q.pop_at(Tick::MAX).is_none() && q.pop_at(4).is_none());
+    assert_eq!(q.pop_until(Tick::MAX), Next::Empty);
+    assert_eq!(q.pop_until(0), Next::Empty);
+    // Later than the limit, in the front array and behind it: it stays.
+    for v in 0..2 * FRONT as u32 {
+        q.push(10, v);
+    }
+    assert_eq!(q.pop_until(9), Next::Later);
+    assert_eq!(q.len(), 2 * FRONT);
+    for v in 0..2 * FRONT as u32 {
+        assert_eq!(q.pop_until(10), Next::Event(10, v));
+        assert_eq!(q.pop_until(9), if q.is_empty() { Next::Empty } else { Next::Later });
+    }
 }

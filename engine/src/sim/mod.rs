@@ -23,7 +23,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::cell::{RobotId, StationKind, WpType};
 use crate::policy::Controller;
-use crate::queue::EventQueue;
+use crate::queue::{EventQueue, Next};
 use crate::reward::RewardSpec;
 use crate::rng;
 use crate::scenario::Scenario;
@@ -344,21 +344,23 @@ impl Sim {
                 self.exposure_pass();
                 continue;
             }
-            let Some(t) = self.queue.peek_time() else {
-                return self.finish(d, EndReason::Deadlock);
+            let (t, mut ev) = match self.queue.pop_until(limits.time) {
+                Next::Event(t, ev) => (t, ev),
+                Next::Later => {
+                    self.accrue_time(limits.time);
+                    return self.finish(d, EndReason::TimeLimit);
+                }
+                Next::Empty => return self.finish(d, EndReason::Deadlock),
             };
-            if t > limits.time {
-                self.accrue_time(limits.time);
-                return self.finish(d, EndReason::TimeLimit);
-            }
             self.accrue_time(t);
-            // The instant's events: the first is the one peeked; after each, one look at the
-            // next (not a peek and a pop's own look).
-            while let Some((_, ev)) = self.queue.pop() {
+            // The instant's events: the first is the one taken above; after each, one look at the
+            // next, which takes it when it is at `t`.
+            loop {
                 self.events += 1;
                 self.apply(ev);
-                if self.queue.peek_time() != Some(t) {
-                    break;
+                match self.queue.pop_at(t) {
+                    Some(next) => ev = next,
+                    None => break,
                 }
             }
             if self.types_short == 0 {
