@@ -212,6 +212,20 @@ impl<E: Copy> EventQueue<E> {
         }
     }
 
+    /// The event `k` places after the next one (`k = 0`: the next), where it lies among the
+    /// earliest pending (the front array and the current fine epoch's sorted list), `None`
+    /// past them: a hint of what is coming, for prefetching.
+    #[inline]
+    pub fn peek_nth(&self, k: usize) -> Option<&E> {
+        match k.checked_sub(self.n) {
+            None => self.front.get(self.n - 1 - k).map(|e| &e.ev),
+            Some(j) => {
+                let now = &self.back.now;
+                now.len().checked_sub(j + 1).map(|i| &now[i].ev)
+            }
+        }
+    }
+
     /// Removes and returns the next event.
     #[inline]
     pub fn pop(&mut self) -> Option<(Tick, E)> {

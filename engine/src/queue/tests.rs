@@ -287,3 +287,45 @@ fn a_promoted_cluster_keeps_its_order() {
     }
     assert!(reference.is_empty() && !first);
 }
+
+/// `peek_nth` names the next events in the order they pop, as far as it sees (the front array
+/// and the current list), through few and many pending, epochs promoted and bursts.
+#[test]
+fn peek_nth_sees_the_next_events_in_pop_order() {
+    let mut x = 0x2545_F491_4F6C_DD1Du64;
+    let mut next = move || {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        x
+    };
+    let mut q = EventQueue::default();
+    let (mut now, mut seen) = (0u64, 0usize);
+    for i in 0..40_000u32 {
+        let target = [2usize, 30, 3_000][(i / 5_000 % 3) as usize];
+        let pushes = if q.len() < target { 1 + next() % 3 } else { next() % 2 };
+        for _ in 0..pushes {
+            let dt = match next() % 8 {
+                0 => 0,
+                1..=5 => next() % 4_096,
+                _ => next() % 100_000,
+            };
+            q.push(now + dt, i);
+        }
+        let ahead: Vec<u32> = (0..).map_while(|k| q.peek_nth(k).copied()).collect();
+        assert!(q.is_empty() || !ahead.is_empty(), "step {i}: the next event is always seen");
+        seen = seen.max(ahead.len());
+        // A copy costs as much as the queue holds: every 16th step.
+        if i % 16 == 0 {
+            let mut copy = q.clone();
+            for (k, &ev) in ahead.iter().enumerate() {
+                assert_eq!(copy.pop().map(|(_, e)| e), Some(ev), "step {i}, {k} ahead");
+            }
+        }
+        if let Some((t, ev)) = q.pop() {
+            assert_eq!(Some(ev), ahead.first().copied(), "step {i}");
+            now = t;
+        }
+    }
+    assert!(seen > FRONT, "the current list is seen past the front array ({seen})");
+}

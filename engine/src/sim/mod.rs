@@ -31,6 +31,7 @@ mod feasible;
 mod hot;
 mod invariants;
 mod metrics;
+mod prefetch;
 mod residual;
 mod stamps;
 mod state;
@@ -55,6 +56,9 @@ pub struct Sim {
     reward_spec: RewardSpec,
     /// `reward_spec.per_second` is not 0: time passing pays (read at every instant).
     pays_time: bool,
+    /// The cell's records outgrow the L2 cache: each pop prefetches the next events' records
+    /// (`prefetch`).
+    prefetch: bool,
     seed: u64,
     n_types: usize,
 
@@ -139,6 +143,7 @@ impl Sim {
         Sim {
             hot,
             pays_time: reward_spec.per_second != 0.0,
+            prefetch: Sim::worth_prefetching(n_st, n_acts, n_robots),
             reward_spec,
             seed: 0,
             n_types,
@@ -323,6 +328,9 @@ impl Sim {
             // next (not a peek and a pop's own look).
             while let Some((_, ev)) = self.queue.pop() {
                 self.events += 1;
+                if self.prefetch {
+                    self.prefetch_ahead();
+                }
                 self.apply(ev);
                 if self.queue.peek_time() != Some(t) {
                     break;
