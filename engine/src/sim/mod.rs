@@ -56,8 +56,8 @@ pub struct Sim {
     reward_spec: RewardSpec,
     /// `reward_spec.per_second` is not 0: time passing pays (read at every instant).
     pays_time: bool,
-    /// The cell's records outgrow the L2 cache: each pop prefetches the next events' records
-    /// (`prefetch`).
+    /// The cell's records outgrow the L2 cache: each pop prefetches the next events' records,
+    /// each decision point what starting a move reads (`prefetch`).
     prefetch: bool,
     seed: u64,
     n_types: usize,
@@ -303,6 +303,9 @@ impl Sim {
                         wait_allowed = !self.moved_in_pass
                             || (self.robots[o.index()].task().is_none() && self.refresh(o));
                     }
+                    if self.prefetch {
+                        self.prefetch_decision(r);
+                    }
                     let dp = DecisionPoint { time: self.now, robot: r, wait_allowed };
                     self.current = Some(dp);
                     return Step { status: Status::Decide(dp), reward: self.take_reward() };
@@ -329,7 +332,7 @@ impl Sim {
             while let Some((_, ev)) = self.queue.pop() {
                 self.events += 1;
                 if self.prefetch {
-                    self.prefetch_ahead();
+                    self.prefetch_events();
                 }
                 self.apply(ev);
                 if self.queue.peek_time() != Some(t) {

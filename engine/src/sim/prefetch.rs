@@ -1,17 +1,24 @@
-//! Software prefetch, for a cell whose hot records outgrow the L2 cache: at each pop the event
-//! loop asks for the records of the events it will handle next, so that their cache lines are
-//! on their way while the current event is handled (in a 10,000-station cell every record an
-//! event touches is a line no recent event touched, an L3 hit's latency each).
+//! Software prefetch, for a cell whose hot records outgrow the L2 cache: the event loop asks
+//! for the records that it will read next, so that their cache lines are on their way while it
+//! works on something else (in a 10,000-station cell nearly every record an event or a
+//! decision touches is a line that no recent event touched, an L3 hit's latency each, or
+//! memory's where the machine's other tenants evicted it).
 //!
-//! Two events ahead, the records an event's own id names (its robot's line and its `RobotHot`,
-//! a machine's state and its station's record); one event ahead, those the first ones name (the
-//! move's stations, the workpiece, the robot's action records and flags), read from lines that
-//! the previous pop asked for. Only hints: what an event does never depends on them, and a cell
-//! whose records fit the L2 (`Sim::prefetch` off) never comes here.
+//! At a pop, two events ahead: the records the event's own id names (its robot's state, a
+//! machine's state and its station's record); one event ahead: those that these name (the
+//! move's station, its machine or buffer, the workpiece, and for a place the robot's action
+//! records and flags, which the round re-checks), read from the lines the previous pop asked
+//! for. At a decision point: what starting one of the robot's feasible moves reads (both
+//! stations, their stamps, the move's loaded ticks), while the policy decides. Only hints:
+//! nothing that the simulation does depends on them, and a cell whose records fit the L2
+//! (`Sim::prefetch` off) never comes here. Deeper pipelines (three events ahead, the robots
+//! that an event's marking dirties and their stale moves' stations) cost more instructions
+//! than they saved (BENCHMARKS.md, "scaling").
 
 use super::hot::Station;
 use super::state::Event;
 use super::Sim;
+use crate::cell::RobotId;
 
 /// A cell whose flat records (stations, actions, machine and robot states) take more than this
 /// many bytes prefetches: the L2 of the machines measured (512 KiB per core).
@@ -37,6 +44,19 @@ fn fetch<T>(slice: &[T], i: usize) {
     fetch_line(slice.as_ptr().wrapping_add(i).cast::<u8>());
 }
 
+/// Asks for every line of `slice[start..end]` (nothing is read).
+#[inline(always)]
+fn fetch_run<T>(slice: &[T], start: usize, end: usize) {
+    let base = slice.as_ptr().cast::<u8>();
+    let size = std::mem::size_of::<T>();
+    // From the line of the first byte to the line of the last.
+    let (mut at, last) = ((start * size) & !63, end * size);
+    while at < last {
+        fetch_line(base.wrapping_add(at));
+        at += 64;
+    }
+}
+
 /// Both lines of station `s`'s record (its fill and kind, then its moves).
 #[inline(always)]
 fn fetch_station(st: &[Station], s: usize) {
@@ -45,16 +65,34 @@ fn fetch_station(st: &[Station], s: usize) {
     fetch_line(p.wrapping_add(64));
 }
 
+/// The second line of station `s`'s record (its moves, which a decision marks).
+#[inline(always)]
+fn fetch_station_moves(st: &[Station], s: usize) {
+    fetch_line(st.as_ptr().wrapping_add(s).cast::<u8>().wrapping_add(64));
+}
+
 impl Sim {
-    /// Whether a cell of these sizes prefetches (see [`PREFETCH_BYTES`]).
+    /// Whether a cell of these sizes prefetches (see [`PREFETCH_BYTES`]): its station records
+    /// and machine states, its action records and robot states.
     pub(super) fn worth_prefetching(stations: usize, acts: usize, robots: usize) -> bool {
         let bytes = stations * (std::mem::size_of::<Station>() + 64) + acts * 32 + robots * 128;
         bytes > PREFETCH_BYTES
     }
 
+    /// Turns the prefetching on or off, which `Sim::new` decided from the cell's size: for
+    /// measuring what it buys. It changes no result, only the time.
+    pub fn set_prefetch(&mut self, on: bool) {
+        self.prefetch = on;
+    }
+
+    /// Whether this simulation prefetches (see [`Sim::set_prefetch`]).
+    pub fn prefetches(&self) -> bool {
+        self.prefetch
+    }
+
     /// At a pop: the records of the next two events (see the module's header).
     #[inline(never)]
-    pub(super) fn prefetch_ahead(&self) {
+    pub(super) fn prefetch_events(&self) {
         if let Some(&ev) = self.queue.peek_nth(1) {
             self.fetch_named(ev);
         }
@@ -100,11 +138,7 @@ impl Sim {
                 // The robot is asked again: its actions are re-checked.
                 let [start, end] = self.hot.robot[r.index()].acts;
                 let (start, end) = (start as usize, end as usize);
-                let mut i = start;
-                while i < end {
-                    fetch(&self.acts, i);
-                    i += 2;
-                }
+                fetch_run(&self.acts, start, end);
                 fetch(&self.stale, start);
                 fetch(&self.feasible, start);
             }
@@ -114,6 +148,29 @@ impl Sim {
                 }
             }
             Event::Release(_) => {}
+        }
+    }
+
+    /// At robot `r`'s decision point: what starting one of its feasible moves reads besides
+    /// what its check read (`Sim::start_move` and `Sim::plan`).
+    #[inline(never)]
+    pub(super) fn prefetch_decision(&self, r: RobotId) {
+        let range = self.hot.range(r);
+        let (Some(acts), Some(feasible)) = (self.acts.get(range.clone()), self.feasible.get(range.clone()))
+        else {
+            return;
+        };
+        fetch(&self.robots, r.index());
+        let stamps = self.stamps.stations();
+        for (i, (a, &f)) in acts.iter().zip(feasible).enumerate() {
+            if f {
+                let (from, to) = (a.from.index(), a.to.index());
+                fetch_station(&self.hot.st, from);
+                fetch_station_moves(&self.hot.st, to);
+                fetch(stamps, from);
+                fetch(stamps, to);
+                fetch(&self.hot.loaded, range.start + i);
+            }
         }
     }
 }
