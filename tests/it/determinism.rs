@@ -59,3 +59,34 @@ fn trace_recording_does_not_change_the_run() {
     assert_eq!(on.metrics(), off.metrics());
     assert!(off.trace().is_empty());
 }
+
+/// Prefetching is a hint: with it forced on in small cells, and off and on in a large one
+/// (where `Sim::new` turns it on), every run gives the same trace and metrics.
+#[test]
+fn prefetching_does_not_change_the_run() {
+    use rmc_engine::{policy::run, trace, Sim, SimConfig};
+    let mut cells: Vec<_> = ["scenarios/srmc.ron", "scenarios/grmc.ron", "scenarios/flex.ron"]
+        .into_iter()
+        .map(|file| (file.to_string(), scenario(file)))
+        .collect();
+    cells.push(("the 1,000-station line cell".into(), crate::generated::common::line_cell(1000)));
+    for (name, sc) in cells {
+        for policy in [Baseline::Fifo, Baseline::Greedy] {
+            let runs: Vec<_> = [false, true]
+                .into_iter()
+                .map(|on| {
+                    let mut sim = Sim::new(sc.clone(), SimConfig { trace: true, reward: None });
+                    sim.set_prefetch(on);
+                    assert_eq!(sim.prefetches(), on);
+                    run(&mut sim, 3, policy.controller().as_mut()).unwrap();
+                    (trace::to_jsonl(&sc, 3, sim.trace()), sim.metrics())
+                })
+                .collect();
+            assert!(runs[0].0.lines().count() > 10, "{name}: a trace was recorded");
+            assert_eq!(runs[0], runs[1], "{name} under {}: prefetching changed the run", policy.name());
+        }
+    }
+    let large = crate::generated::common::line_cell(10_000);
+    assert!(Sim::new(large, SimConfig::default()).prefetches(), "the 10,000-station cell prefetches");
+    assert!(!Sim::new(scenario("scenarios/grmc.ron"), SimConfig::default()).prefetches());
+}
