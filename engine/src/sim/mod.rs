@@ -56,8 +56,8 @@ pub struct Sim {
     reward_spec: RewardSpec,
     /// `reward_spec.per_second` is not 0: time passing pays (read at every instant).
     pays_time: bool,
-    /// The cell's records outgrow the L2 cache: each pop prefetches the next events' records,
-    /// each decision point what starting a move reads (`prefetch`).
+    /// The cell's records outgrow the L2 cache: each instant prefetches the next events'
+    /// records, each decision point what starting a move reads (`prefetch`).
     prefetch: bool,
     seed: u64,
     n_types: usize,
@@ -327,13 +327,13 @@ impl Sim {
                 return self.finish(EndReason::TimeLimit);
             }
             self.accrue_time(t);
+            if self.prefetch {
+                self.prefetch_events();
+            }
             // The instant's events: the first is the one peeked; after each, one look at the
             // next (not a peek and a pop's own look).
             while let Some((_, ev)) = self.queue.pop() {
                 self.events += 1;
-                if self.prefetch {
-                    self.prefetch_events();
-                }
                 self.apply(ev);
                 if self.queue.peek_time() != Some(t) {
                     break;

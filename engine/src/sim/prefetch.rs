@@ -4,11 +4,11 @@
 //! decision touches is a line that no recent event touched, an L3 hit's latency each, or
 //! memory's where the machine's other tenants evicted it).
 //!
-//! At a pop, two events ahead: the records the event's own id names (its robot's state, a
-//! machine's state and its station's record); one event ahead: those that these name (the
-//! move's station, its machine or buffer, the workpiece, and for a place the robot's action
-//! records and flags, which the round re-checks), read from the lines the previous pop asked
-//! for. At a decision point: what starting one of the robot's feasible moves reads (both
+//! At each instant, before its first event is popped, for the second event after it: the
+//! records the event's own id names (its robot's state, a machine's state and its station's
+//! record); for the first after it: those that these name (the move's station, its machine or
+//! buffer, the workpiece, and for a place the robot's action records and flags, which the
+//! round re-checks), read from the lines the previous instant asked for. At a decision point: what starting one of the robot's feasible moves reads (both
 //! stations, their stamps, the move's loaded ticks), while the policy decides. Only hints:
 //! nothing that the simulation does depends on them, and a cell whose records fit the L2
 //! (`Sim::prefetch` off) never comes here. Deeper pipelines (three events ahead, the robots
@@ -90,13 +90,16 @@ impl Sim {
         self.prefetch
     }
 
-    /// At a pop: the records of the next two events (see the module's header).
+    /// At an instant, before its first event is popped: the records of the two events after
+    /// it (see the module's header).
+    // Cold: the branch to it is laid out off the event loop's path, which a small cell runs.
+    #[cold]
     #[inline(never)]
     pub(super) fn prefetch_events(&self) {
-        if let Some(&ev) = self.queue.peek_nth(1) {
+        if let Some(&ev) = self.queue.peek_nth(2) {
             self.fetch_named(ev);
         }
-        if let Some(&ev) = self.queue.peek_nth(0) {
+        if let Some(&ev) = self.queue.peek_nth(1) {
             self.fetch_reached(ev);
         }
     }
@@ -153,6 +156,7 @@ impl Sim {
 
     /// At robot `r`'s decision point: what starting one of its feasible moves reads besides
     /// what its check read (`Sim::start_move` and `Sim::plan`).
+    #[cold]
     #[inline(never)]
     pub(super) fn prefetch_decision(&self, r: RobotId) {
         let range = self.hot.range(r);
