@@ -11,7 +11,8 @@
 //! The code by concern: `stepping` (the API's types, a leaf), `hot` (the scenario's flat
 //! records), `state` (the mutable records), `events` (handlers and transfer planning),
 //! `feasible` (feasibility and the stale marking), `view` (read-only views), `metrics`
-//! (`Sim::metrics`), `invariants` (`Sim::check_invariants`). This file holds `Sim` and its
+//! (`Sim::metrics`), `invariants` (`Sim::check_invariants`), `prefetch` (a large cell's
+//! software prefetch). This file holds `Sim` and its
 //! lifecycle: `new`, `reset`, `step`, and the event loop.
 
 use std::sync::Arc;
