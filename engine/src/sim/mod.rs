@@ -13,8 +13,8 @@
 //! decision point, for each face), `hot` (the scenario's flat records), `state` (the mutable
 //! records), `events` (handlers and transfer planning), `feasible` (feasibility and the stale
 //! marking), `view` (read-only views), `metrics` (`Sim::metrics`), `invariants`
-//! (`Sim::check_invariants`). This file holds `Sim` and its lifecycle: `new`, `reset`, `step`,
-//! `drive`, and the event loop.
+//! (`Sim::check_invariants`), `prefetch` (a large cell's software prefetch). This file holds
+//! `Sim` and its lifecycle: `new`, `reset`, `step`, `drive`, and the event loop.
 
 use std::ops::ControlFlow;
 use std::sync::Arc;
@@ -36,6 +36,7 @@ mod feasible;
 mod hot;
 mod invariants;
 mod metrics;
+mod prefetch;
 mod residual;
 mod stamps;
 mod state;
@@ -61,6 +62,9 @@ pub struct Sim {
     reward_spec: RewardSpec,
     /// `reward_spec.per_second` is not 0: time passing pays (read at every instant).
     pays_time: bool,
+    /// The cell's records outgrow the L2 cache: each instant prefetches the next events'
+    /// records, each decision point what starting a move reads (`prefetch`).
+    prefetch: bool,
     seed: u64,
     n_types: usize,
 
@@ -145,6 +149,7 @@ impl Sim {
         Sim {
             hot,
             pays_time: reward_spec.per_second != 0.0,
+            prefetch: Sim::worth_prefetching(n_st, n_acts, n_robots),
             reward_spec,
             seed: 0,
             n_types,
@@ -328,6 +333,9 @@ impl Sim {
                         wait_allowed = !self.moved_in_pass
                             || (self.robots[o.index()].task().is_none() && self.refresh(o));
                     }
+                    if self.prefetch {
+                        self.prefetch_decision(r);
+                    }
                     let dp = DecisionPoint { time: self.now, robot: r, wait_allowed };
                     self.current = Some(dp);
                     match d.decide(self, dp) {
@@ -353,6 +361,9 @@ impl Sim {
                 Next::Empty => return self.finish(d, EndReason::Deadlock),
             };
             self.accrue_time(t);
+            if self.prefetch {
+                self.prefetch_events();
+            }
             // The instant's events: the first is the one taken above; after each, one look at the
             // next, which takes it when it is at `t`.
             loop {
