@@ -20,7 +20,9 @@ use rmc_engine::Sim;
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let (Some(cell), Some(episodes)) = (args.first(), args.get(1).and_then(|n| n.parse::<u64>().ok())) else {
-        eprintln!("usage: profile <scenario name | stations> <episodes> [policy] [heap | stepped | prefetch-ab]");
+        eprintln!(
+            "usage: profile <scenario name | stations> <episodes> [policy] [heap | stepped | prefetch-ab]"
+        );
         std::process::exit(2);
     };
     let sc = match cell.parse::<usize>() {

@@ -314,6 +314,17 @@ impl Sim {
     /// the marking), since the compiler would otherwise make a call of a large function that
     /// has two callers.
     fn advance<D: Decider>(&mut self, d: &mut D) -> D::Out {
+        // A copy of the loop per answer: a cell that does not prefetch runs one without it.
+        if self.prefetch {
+            self.run_loop::<D, true>(d)
+        } else {
+            self.run_loop::<D, false>(d)
+        }
+    }
+
+    /// [`Sim::advance`]'s loop, prefetching where `PREFETCH` (`Sim::prefetch`).
+    #[inline(always)]
+    fn run_loop<D: Decider, const PREFETCH: bool>(&mut self, d: &mut D) -> D::Out {
         // The scenario is read through `self.sc` field by field (no reference count per step).
         let limits = self.sc.limits;
         loop {
@@ -333,7 +344,7 @@ impl Sim {
                         wait_allowed = !self.moved_in_pass
                             || (self.robots[o.index()].task().is_none() && self.refresh(o));
                     }
-                    if self.prefetch {
+                    if PREFETCH {
                         self.prefetch_decision(r);
                     }
                     let dp = DecisionPoint { time: self.now, robot: r, wait_allowed };
@@ -361,7 +372,7 @@ impl Sim {
                 Next::Empty => return self.finish(d, EndReason::Deadlock),
             };
             self.accrue_time(t);
-            if self.prefetch {
+            if PREFETCH {
                 self.prefetch_events();
             }
             // The instant's events: the first is the one taken above; after each, one look at the
