@@ -1,8 +1,10 @@
 //! The queue's tests: its order against a plain `BinaryHeap<Reverse<(t, seq)>>`, and its
 //! invariants (`EventQueue::check`).
 
+use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
+use super::levels::{COARSE, FINE, SORTED};
 use super::*;
 
 /// The widest epoch's ticks.
