@@ -38,7 +38,7 @@ impl Sim {
         WpRef { ty: wp.ty, k: wp.k }
     }
 
-    // Inlined into both copies of the event loop (see `Sim::advance`).
+    // Inlined into every copy of the event loop (see `Sim::advance`).
     #[inline(always)]
     pub(super) fn apply(&mut self, ev: Event) {
         // Each handler takes the records it changes once, field by field, rather than through

@@ -309,12 +309,12 @@ impl Sim {
 
     /// The event loop: finish the current decision round, then process instants until a robot
     /// must decide or the episode ends; at a decision point, `d` returns it to the caller or
-    /// takes the decision and goes on. There are two copies of the loop, one per `Decider`: what
-    /// it calls once per event or decision is `#[inline(always)]` (the handlers, `start_move`,
-    /// the marking), since the compiler would otherwise make a call of a large function that
-    /// has two callers.
+    /// takes the decision and goes on. There are four copies of the loop, one per `Decider` with
+    /// and without the prefetch (`run_loop`): what it calls once per event or decision is
+    /// `#[inline(always)]` (the handlers, `start_move`, the marking), since the compiler would
+    /// otherwise make a call of a large function that has several callers.
     fn advance<D: Decider>(&mut self, d: &mut D) -> D::Out {
-        // A copy of the loop per answer: a cell that does not prefetch runs one without it.
+        // A cell that does not prefetch runs a copy of the loop without it.
         if self.prefetch {
             self.run_loop::<D, true>(d)
         } else {

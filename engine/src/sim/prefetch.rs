@@ -6,10 +6,13 @@
 //!
 //! At each instant, once its first event is taken, for the second event after it: the
 //! records the event's own id names (its robot's state, a machine's state and its station's
-//! record); for the first after it: those that these name (the move's station, its machine or
-//! buffer, the workpiece, and for a place the robot's action records and flags, which the
-//! round re-checks), read from the lines the previous instant asked for. At a decision point: what starting one of the robot's feasible moves reads (both
-//! stations, their stamps, the move's loaded ticks), while the policy decides. Only hints:
+//! record); for the first after it: those that these name, by kind (a pick: the station it
+//! picks from, its machine state and buffer list; a place: the workpiece, the station it
+//! places at, its machine state and stamp, and the robot's action records and flags, which
+//! the round re-checks; a process end: the workpiece), read from the lines the previous
+//! instant asked for. At a decision point: what starting one of the robot's feasible moves
+//! reads (both stations, their stamps, the move's loaded ticks), while the policy decides.
+//! Only hints:
 //! nothing that the simulation does depends on them, and a cell whose records fit the L2
 //! (`Sim::prefetch` off) never comes here. Deeper pipelines (three events ahead, the robots
 //! that an event's marking dirties and their stale moves' stations) cost more instructions
@@ -47,13 +50,14 @@ fn fetch<T>(slice: &[T], i: usize) {
 /// Asks for every line of `slice[start..end]` (nothing is read).
 #[inline(always)]
 fn fetch_run<T>(slice: &[T], start: usize, end: usize) {
-    let base = slice.as_ptr().cast::<u8>();
     let size = std::mem::size_of::<T>();
-    // From the line of the first byte to the line of the last.
-    let (mut at, last) = ((start * size) & !63, end * size);
+    // From the line of the first byte to the line of the last, by address: the slice need not
+    // start on a line.
+    let first = slice.as_ptr().cast::<u8>().wrapping_add(start * size);
+    let (mut at, last) = (first.wrapping_sub(first as usize & 63), first.wrapping_add((end - start) * size));
     while at < last {
-        fetch_line(base.wrapping_add(at));
-        at += 64;
+        fetch_line(at);
+        at = at.wrapping_add(64);
     }
 }
 
