@@ -18,8 +18,10 @@
 //! that an event's marking dirties and their stale moves' stations) cost more instructions
 //! than they saved (BENCHMARKS.md, "scaling").
 
-use super::hot::Station;
-use super::state::Event;
+use std::mem::size_of;
+
+use super::hot::{Act, RobotHot, Station};
+use super::state::{Event, MachineState, RobotState};
 use super::Sim;
 use crate::cell::RobotId;
 
@@ -50,7 +52,7 @@ fn fetch<T>(slice: &[T], i: usize) {
 /// Asks for every line of `slice[start..end]` (nothing is read).
 #[inline(always)]
 fn fetch_run<T>(slice: &[T], start: usize, end: usize) {
-    let size = std::mem::size_of::<T>();
+    let size = size_of::<T>();
     // From the line of the first byte to the line of the last, by address: the slice need not
     // start on a line.
     let first = slice.as_ptr().cast::<u8>().wrapping_add(start * size);
@@ -77,9 +79,11 @@ fn fetch_station_moves(st: &[Station], s: usize) {
 
 impl Sim {
     /// Whether a cell of these sizes prefetches (see [`PREFETCH_BYTES`]): its station records
-    /// and machine states, its action records and robot states.
+    /// and machine states, its action records, its robots' states and hot records.
     pub(super) fn worth_prefetching(stations: usize, acts: usize, robots: usize) -> bool {
-        let bytes = stations * (std::mem::size_of::<Station>() + 64) + acts * 32 + robots * 128;
+        let bytes = stations * (size_of::<Station>() + size_of::<MachineState>())
+            + acts * size_of::<Act>()
+            + robots * (size_of::<RobotState>() + size_of::<RobotHot>());
         bytes > PREFETCH_BYTES
     }
 
