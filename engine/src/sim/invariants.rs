@@ -62,7 +62,7 @@ impl Sim {
                     k
                 }
                 _ => {
-                    if self.hot.st[s.index()].occ != 0 || self.hot.st[s.index()].reserved != 0 {
+                    if self.hot.st[s.index()].occ != 0 || self.hot.room[s.index()] != u32::MAX {
                         bad(format!("unbounded station {} counts occupancy or reservations", name(s)));
                     }
                     continue;
@@ -71,14 +71,12 @@ impl Sim {
             if held != self.hot.st[s.index()].occ {
                 bad(format!("{} holds {held} workpieces but counts {}", name(s), self.hot.st[s.index()].occ));
             }
-            if u64::from(self.hot.st[s.index()].occ) + u64::from(self.hot.st[s.index()].reserved)
-                > u64::from(st.capacity)
-            {
+            if self.hot.reserved(s).is_none() {
                 bad(format!(
-                    "{} over capacity: {} held + {} reserved > {}",
+                    "{} over capacity: {} held, room for {} more, capacity {}",
                     name(s),
                     self.hot.st[s.index()].occ,
-                    self.hot.st[s.index()].reserved,
+                    self.hot.room[s.index()],
                     st.capacity
                 ));
             }
@@ -182,11 +180,11 @@ impl Sim {
             }
         }
         for s in sc.cell.station_ids() {
-            if sc.station(s).is_bounded() && reserved_in[s.index()] != self.hot.st[s.index()].reserved {
+            if sc.station(s).is_bounded() && self.hot.reserved(s) != Some(reserved_in[s.index()]) {
                 bad(format!(
-                    "{} counts {} reservations, robots hold {}",
+                    "{} counts {:?} reservations, robots hold {}",
                     name(s),
-                    self.hot.st[s.index()].reserved,
+                    self.hot.reserved(s),
                     reserved_in[s.index()]
                 ));
             }

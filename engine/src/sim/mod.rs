@@ -209,9 +209,7 @@ impl Sim {
         self.seed = seed;
         self.now = 0;
         self.queue.clear();
-        for f in &mut self.hot.st {
-            (f.occ, f.reserved) = (0, 0);
-        }
+        self.hot.empty_all();
         for q in &mut self.items {
             q.clear();
         }
