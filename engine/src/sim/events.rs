@@ -266,6 +266,9 @@ impl Sim {
                 self.hot.empty[(table.at + u32::from(st.loc()) * k + u32::from(act.from_loc)) as usize],
             ),
         };
+        if super::feasible::RECHECK {
+            assert_eq!(empty, self.hot.travel(r, st.pos, act.from), "travel table of robot {}", r.index());
+        }
         let pick_at = self.now.saturating_add(empty).saturating_add(rh.pick);
         let end = pick_at.saturating_add(self.hot.loaded[act_index]).saturating_add(rh.place);
         (pick_at, end)

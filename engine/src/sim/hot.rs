@@ -81,11 +81,13 @@ impl Act {
 /// square root and the rounding of `travel_ticks`) at every move.
 pub(super) const TABLE_STATIONS: usize = 16;
 
-/// The most entries all the robots' travel tables may hold together (128 KiB): beyond it, as
-/// in a cell of thousands of stations, the tables would push the cell's state out of the
-/// cache (more misses than the few stations' positions they replace), and every robot
-/// computes its travel instead.
-pub(super) const TABLE_ENTRIES: usize = 1 << 15;
+/// The most entries all the robots' travel tables may hold together (256 KiB, half the L2 of
+/// the machines measured): beyond it the tables would push the cell's state out of the cache
+/// (more misses than the two stations' positions that each lookup replaces), and every robot
+/// computes its travel instead. The 10,000-station line cell of the scaling bench has 57,120
+/// entries (2,856 robots); its tables cost it 0.1 more L2 misses per event in cachegrind and
+/// save 34 instructions (BENCHMARKS.md, "scaling").
+pub(super) const TABLE_ENTRIES: usize = 1 << 16;
 
 /// Where a robot's travel table lies in `Hot::empty`: `k` columns (0 for no table), the ticks
 /// from the robot's `i`-th idle station to its `j`-th pick station at `at + i * k + j`. A row
