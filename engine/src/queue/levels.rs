@@ -251,8 +251,8 @@ impl<E: Copy> Levels<E> {
             if lists == 0 {
                 // Moved over, not swapped: every list keeps its own buffer, so that an episode
                 // run again finds each as large as it grew the first time (no allocation).
-                self.now.append(&mut self.lists[list]);
-                self.sort_now();
+                sort_into(&mut self.now, &mut self.lists[list]);
+                self.spill();
                 return;
             }
             if self.fine.is_empty() {
@@ -277,17 +277,16 @@ impl<E: Copy> Levels<E> {
         self.bits[w] &= !(1 << (i % 64));
         self.current = (self.current & !((FINE >> self.shift) as u64 - 1)) | i as u64;
         // The fine list's events become the current ones (moved over, as above).
-        self.now.append(&mut self.fine[i]);
+        sort_into(&mut self.now, &mut self.fine[i]);
         self.fine_len -= self.now.len();
-        self.sort_now();
+        self.spill();
     }
 
-    /// Sorts a promoted list into `now`, latest first. A list of more than [`SORTED`] events
-    /// (a cluster inside one fine epoch) keeps its earliest `SORTED` there and puts the rest in
-    /// `over` (empty at a promotion), as a burst pushed one by one would be, so that a push
-    /// into the cluster does not shift a long list.
-    fn sort_now(&mut self) {
-        self.now.sort_unstable_by(|a, b| b.cmp(a));
+    /// Of a promoted list sorted into `now`, a list of more than [`SORTED`] events (a cluster
+    /// inside one fine epoch) keeps its earliest `SORTED` there and puts the rest in `over`
+    /// (empty at a promotion), as a burst pushed one by one would be, so that a push into the
+    /// cluster does not shift a long list.
+    fn spill(&mut self) {
         if self.now.len() > SORTED {
             let rest = self.now.len() - SORTED;
             self.over.extend(self.now.drain(..rest).map(Reverse));
@@ -322,5 +321,30 @@ impl<E: Copy> Levels<E> {
         }
         self.free.clear();
         self.free.extend((0..self.lists.len() as u32).rev());
+    }
+}
+
+/// Moves a fine or coarse list's events into `now` (empty), latest first, and empties the list.
+///
+/// A list holds its events in `seq` order: only events pushed behind the front array with the
+/// counter that counts up reach the lists (an entry the front hands back is not later than the
+/// levels' head, so it goes to `now`), each appended in the order pushed, and a coarse list is
+/// spread over empty fine lists in its order. So ties need no look at `seq`: the list is copied
+/// as it is and sorted by time alone, from its end, by an insertion that puts each event after
+/// the ties already placed (all of a later `seq`), as `now` wants. The lists are short (about
+/// 11 events at 10,000 stations), where an insertion on one key beats the generic sort.
+#[inline]
+fn sort_into<E: Copy>(now: &mut Vec<Entry<E>>, list: &mut Vec<Entry<E>>) {
+    now.append(list);
+    let a = now.as_mut_slice();
+    let n = a.len();
+    for i in (0..n.saturating_sub(1)).rev() {
+        let x = a[i];
+        let mut j = i;
+        while j + 1 < n && a[j + 1].t >= x.t {
+            a[j] = a[j + 1];
+            j += 1;
+        }
+        a[j] = x;
     }
 }

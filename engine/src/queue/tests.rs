@@ -48,6 +48,7 @@ impl<E: Copy> EventQueue<E> {
                 assert!(e.t >> COARSE == coarse && n > b.current && n as usize & mask == i);
                 all.push(key(e));
             }
+            in_push_order(list);
             fine_len += list.len();
         }
         assert_eq!(fine_len, b.fine_len, "fine_len");
@@ -55,6 +56,7 @@ impl<E: Copy> EventQueue<E> {
             assert!(e.n > coarse, "a listed epoch at or before the current one");
             let list = &b.lists[e.list as usize];
             assert!(!list.is_empty() && list.iter().all(|x| x.t >> COARSE == e.n));
+            in_push_order(list);
             all.extend(list.iter().map(key));
         }
         assert_eq!(all.len(), b.len, "len");
@@ -69,6 +71,13 @@ impl<E: Copy> EventQueue<E> {
         }
         assert!(self.down < UP && UP <= self.seq, "the counters crossed");
     }
+}
+
+/// A fine or coarse list holds events pushed behind the front array only, in the order pushed
+/// (`seq` counting up), which the promotion's sort by time alone relies on for ties.
+fn in_push_order<E>(list: &[Entry<E>]) {
+    assert!(list.iter().all(|e| e.seq >= UP), "an entry handed back by the front in a list");
+    assert!(list.windows(2).all(|w| w[0].seq < w[1].seq), "a list not in push order");
 }
 
 #[test]
