@@ -18,10 +18,14 @@
 //! Behind it, two tiers of epochs (`Levels`, in `queue/levels.rs`), so that the cost of an
 //! event barely grows with the number pending:
 //!
-//! - Time is cut into *coarse epochs* of 2^`COARSE` ticks. The `priority-queue` crate orders
-//!   the later coarse epochs that hold pending events (a few dozen in a large cell), keyed by
-//!   epoch number with a one-multiply hash; each holds its events unordered in a list, so
-//!   scheduling into one is one lookup and one push.
+//! - Time is cut into *coarse epochs* of 2^`COARSE` ticks. Each of the next `RING` (64)
+//!   coarse epochs after the current one holds its events unordered in a list of a ring (the
+//!   one numbered `c` at `c % RING`), with a bit per list that holds events: scheduling into
+//!   one is one push, and the next is found by one `trailing_zeros` (at 10,000 stations events
+//!   go at most 20 coarse epochs ahead). Later coarse epochs go to an index, the
+//!   `priority-queue` crate keyed by epoch number with a one-multiply hash, each with its list;
+//!   when the ring comes to reach one, its list moves into the ring before any push can go
+//!   there.
 //! - When the current coarse epoch runs out, the next one's events are spread over *fine*
 //!   lists, `PER_FINE` to twice as many events each on average: `2^k` lists of
 //!   `2^(COARSE - k)` ticks, `k` from the epoch's event count, so the width adapts to the cell
@@ -29,7 +33,8 @@
 //!   epoch on average). A bit per fine list that holds events finds the next; events
 //!   scheduled into the current coarse epoch go straight to their fine list.
 //! - The current fine epoch's events sit in a list sorted latest first (`now`), popped from its
-//!   end: a promotion takes the next fine list and sorts its handful of events (at 10,000
+//!   end: a promotion takes the next fine list and sorts its handful of events by time alone,
+//!   since every list holds its events in the order pushed, which is `seq` order (at 10,000
 //!   stations `now` holds 14 events at a pop, against 536 in the binary heap of a whole coarse
 //!   epoch that it replaces).
 //! - Past `SORTED` events (a burst at one instant), the current epoch's later events go to a
@@ -37,13 +42,14 @@
 //!   burst costs each event a logarithm, not a shift of a long sorted list.
 //! - While `now` holds fewer than `SMALL` events and nothing else is pending, it takes later
 //!   events directly and the current epoch moves up to theirs, so a small cell never touches
-//!   the fine lists or the index. The price: a far event taken so (a release interval's next
+//!   the fine lists, the ring or the index. The price: a far event taken so (a release interval's next
 //!   release, say) makes every event up to it current, and those run on `now` and its heap, as
 //!   on one binary heap, until the clock reaches it.
 //!
 //! Every event in `now` belongs to a fine epoch at or before the current one, every fine-listed
-//! event to a later fine epoch of the current coarse epoch, and every indexed event to a later
-//! coarse epoch, so the last of `now` is the levels' minimum. The array and the lists keep
+//! event to a later fine epoch of the current coarse epoch, every event in the ring to one of
+//! the next `RING` coarse epochs, and every indexed event to a coarse epoch past those, so the
+//! last of `now` is the levels' minimum. The array and the lists keep
 //! their allocations between epochs and episodes (the fine lists are allocated the first time
 //! a cell needs them): a steady-state step allocates nothing.
 

@@ -1,6 +1,7 @@
 //! The event queue's levels behind its front array (see the parent module's header): the
 //! current fine epoch's sorted list and the heap behind it, the current coarse epoch's fine
-//! lists, and the index of the later coarse epochs; and the entry they hold, with its `seq`.
+//! lists, the ring of the next coarse epochs and the index of the later ones; and the entry
+//! they hold, with its `seq`.
 
 use std::cmp::{Ordering, Reverse};
 use std::collections::BinaryHeap;
@@ -18,6 +19,10 @@ pub(super) const FINE: usize = 1 << COARSE;
 
 /// The events a fine epoch is cut to hold, about.
 pub(super) const PER_FINE: usize = 4;
+
+/// The coarse epochs after the current one that the ring holds (at 10,000 stations events go
+/// at most 20 ahead); later ones go to the index.
+pub(super) const RING: usize = 64;
 
 /// Up to this many events, the current list takes later events while nothing else is pending.
 pub(super) const SMALL: usize = 64;
@@ -106,7 +111,8 @@ impl std::borrow::Borrow<u64> for Epoch {
 }
 
 /// The events behind the front array: the current fine epoch's events, the later fine epochs
-/// of the current coarse epoch, and the index of the later coarse epochs.
+/// of the current coarse epoch, the ring of the next coarse epochs and the index of the later
+/// ones.
 #[derive(Clone, Debug)]
 pub(super) struct Levels<E> {
     /// The current fine epoch's events (and any scheduled before it), latest first.
@@ -129,7 +135,12 @@ pub(super) struct Levels<E> {
     pub(super) bits: [u64; FINE / 64],
     /// The events in `fine`.
     pub(super) fine_len: usize,
-    /// Later coarse epochs with events, earliest first.
+    /// The next [`RING`] coarse epochs after the current one, the one numbered `c` at
+    /// `c % RING`: unordered lists.
+    pub(super) ring: [Vec<Entry<E>>; RING],
+    /// Which of `ring`'s lists hold events, a bit each.
+    pub(super) ring_bits: u64,
+    /// Later coarse epochs with events (past the ring's), earliest first.
     pub(super) epochs: PriorityQueue<Epoch, Reverse<u64>, BuildHasherDefault<SeqHasher>>,
     /// The event lists of `epochs`, and lists not in use (`free`).
     pub(super) lists: Vec<Vec<Entry<E>>>,
@@ -148,6 +159,8 @@ impl<E> Default for Levels<E> {
             fine: Vec::new(),
             bits: [0; FINE / 64],
             fine_len: 0,
+            ring: std::array::from_fn(|_| Vec::new()),
+            ring_bits: 0,
             epochs: PriorityQueue::with_default_hasher(),
             lists: Vec::new(),
             free: Vec::new(),
@@ -157,6 +170,12 @@ impl<E> Default for Levels<E> {
 }
 
 impl<E: Copy> Levels<E> {
+    /// The current coarse epoch.
+    #[inline]
+    fn coarse(&self) -> u64 {
+        self.current >> (COARSE - self.shift)
+    }
+
     /// Out of line, so that the front array's push stays small where it is inlined.
     #[inline(never)]
     pub(super) fn push(&mut self, entry: Entry<E>) {
@@ -165,50 +184,65 @@ impl<E: Copy> Levels<E> {
             (self.shift, self.current) = (COARSE, c);
         }
         self.len += 1;
-        // A short current list takes later events too while nothing else is pending: a cell
-        // with few events pending never touches the fine lists or the index.
-        if c > self.current >> (COARSE - self.shift)
-            && self.now.len() < SMALL
-            && self.fine_len == 0
-            && self.epochs.is_empty()
-        {
-            (self.shift, self.current) = (COARSE, c);
-        }
-        let n = entry.t >> self.shift;
-        if n <= self.current {
-            // Not necessarily the latest `seq`: the front array hands back its latest entry.
-            let key = (entry.t, entry.seq);
-            let i = self.now.partition_point(|e| (e.t, e.seq) > key);
-            if i == 0 && (self.now.len() >= SORTED || !self.over.is_empty()) {
-                self.over.push(Reverse(entry));
-            } else if self.now.len() < SORTED {
-                self.now.insert(i, entry);
+        let coarse = self.coarse();
+        if c > coarse {
+            // A short current list takes later events too while nothing else is pending: a
+            // cell with few events pending never touches the fine lists, the ring or the index.
+            if self.now.len() < SMALL && self.fine_len == 0 && self.ring_bits == 0 && self.epochs.is_empty() {
+                (self.shift, self.current) = (COARSE, c);
+                self.push_now(entry);
+            } else if c - coarse <= RING as u64 {
+                let s = c as usize % RING;
+                self.ring_bits |= 1 << s;
+                self.ring[s].push(entry);
             } else {
-                // Full: its latest entry makes room (it is before everything in `over`).
-                self.over.push(Reverse(self.now[0]));
-                self.now.copy_within(1..i, 0);
-                self.now[i - 1] = entry;
+                self.push_far(c, entry);
             }
-            self.head = self.head.min(entry.t);
-        } else if c == self.current >> (COARSE - self.shift) {
-            let i = (n as usize) & ((FINE >> self.shift) - 1);
+        } else if entry.t >> self.shift > self.current {
+            // Into the current coarse epoch, after the current fine epoch.
+            let i = (entry.t >> self.shift) as usize & ((FINE >> self.shift) - 1);
             self.bits[i / 64] |= 1 << (i % 64);
             self.fine[i].push(entry);
             self.fine_len += 1;
         } else {
-            let list = match self.epochs.get(&c) {
-                Some((e, _)) => e.list,
-                None => {
-                    let list = self.free.pop().unwrap_or_else(|| {
-                        self.lists.push(Vec::new());
-                        (self.lists.len() - 1) as u32
-                    });
-                    self.epochs.push(Epoch { n: c, list }, Reverse(c));
-                    list
-                }
-            };
-            self.lists[list as usize].push(entry);
+            self.push_now(entry);
         }
+    }
+
+    /// Into the current fine epoch (or before it): its sorted list, or the heap behind it.
+    #[inline(never)]
+    fn push_now(&mut self, entry: Entry<E>) {
+        // Not necessarily the latest `seq`: the front array hands back its latest entry.
+        let key = (entry.t, entry.seq);
+        let i = self.now.partition_point(|e| (e.t, e.seq) > key);
+        if i == 0 && (self.now.len() >= SORTED || !self.over.is_empty()) {
+            self.over.push(Reverse(entry));
+        } else if self.now.len() < SORTED {
+            self.now.insert(i, entry);
+        } else {
+            // Full: its latest entry makes room (it is before everything in `over`).
+            self.over.push(Reverse(self.now[0]));
+            self.now.copy_within(1..i, 0);
+            self.now[i - 1] = entry;
+        }
+        self.head = self.head.min(entry.t);
+    }
+
+    /// Into coarse epoch `c`, past the ring: its list in the index.
+    #[inline(never)]
+    fn push_far(&mut self, c: u64, entry: Entry<E>) {
+        let list = match self.epochs.get(&c) {
+            Some((e, _)) => e.list,
+            None => {
+                let list = self.free.pop().unwrap_or_else(|| {
+                    self.lists.push(Vec::new());
+                    (self.lists.len() - 1) as u32
+                });
+                self.epochs.push(Epoch { n: c, list }, Reverse(c));
+                list
+            }
+        };
+        self.lists[list as usize].push(entry);
     }
 
     /// Out of line, as `push`.
@@ -226,7 +260,9 @@ impl<E: Copy> Levels<E> {
 
     /// Makes the next fine epoch with events the current one (`now` is empty, `len` is not 0):
     /// the current coarse epoch's next, or else the first of the next coarse epoch, whose
-    /// events are first spread over fine lists of about `PER_FINE` events each.
+    /// events are first spread over fine lists of about `PER_FINE` events each. Out of line:
+    /// one pop in some ten promotes, and the others need none of its registers.
+    #[inline(never)]
     fn promote(&mut self) {
         if !self.over.is_empty() {
             // The rest of a burst: its earliest events, latest first.
@@ -240,31 +276,10 @@ impl<E: Copy> Levels<E> {
         }
         let from = if self.fine_len > 0 {
             (self.current as usize & ((FINE >> self.shift) - 1)) + 1
+        } else if self.next_coarse() {
+            // Few events: sorted into `now` whole.
+            return;
         } else {
-            let (epoch, _) = self.epochs.pop().expect("pending events beyond the fine lists");
-            let list = epoch.list as usize;
-            let k = self.lists[list].len();
-            let lists = (k / PER_FINE).max(1).ilog2().min(COARSE);
-            self.shift = COARSE - lists;
-            self.current = epoch.n << lists;
-            self.free.push(epoch.list);
-            if lists == 0 {
-                // Moved over, not swapped: every list keeps its own buffer, so that an episode
-                // run again finds each as large as it grew the first time (no allocation).
-                sort_into(&mut self.now, &mut self.lists[list]);
-                self.spill();
-                return;
-            }
-            if self.fine.is_empty() {
-                self.fine.resize_with(FINE, Vec::new);
-            }
-            let mask = (1usize << lists) - 1;
-            for e in self.lists[list].drain(..) {
-                let i = (e.t >> self.shift) as usize & mask;
-                self.bits[i / 64] |= 1 << (i % 64);
-                self.fine[i].push(e);
-            }
-            self.fine_len = k;
             0
         };
         let mut w = from / 64;
@@ -276,10 +291,76 @@ impl<E: Copy> Levels<E> {
         let i = w * 64 + word.trailing_zeros() as usize;
         self.bits[w] &= !(1 << (i % 64));
         self.current = (self.current & !((FINE >> self.shift) as u64 - 1)) | i as u64;
-        // The fine list's events become the current ones (moved over, as above).
+        // The fine list's events become the current ones (copied: every list keeps its own
+        // buffer, so that an episode run again finds each as large as it grew the first time).
         sort_into(&mut self.now, &mut self.fine[i]);
         self.fine_len -= self.now.len();
         self.spill();
+    }
+
+    /// Makes the next coarse epoch the current one (the fine lists are empty): the ring's
+    /// first, or the index's when the ring is empty (every indexed epoch is past the ring's).
+    /// Its events are spread over `2^k` fine lists, or, if `k` is 0, sorted into `now` (which
+    /// it says).
+    fn next_coarse(&mut self) -> bool {
+        let (c, ring) = if self.ring_bits != 0 {
+            let next = self.coarse() + 1;
+            let c =
+                next + u64::from(self.ring_bits.rotate_right((next % RING as u64) as u32).trailing_zeros());
+            let s = c as usize % RING;
+            self.ring_bits &= !(1 << s);
+            (c, true)
+        } else {
+            let (epoch, _) = self.epochs.pop().expect("pending events beyond the fine lists");
+            self.free.push(epoch.list);
+            (epoch.n, false)
+        };
+        // Taken out and put back emptied: every list keeps its own buffer, so that an episode
+        // run again finds each as large as it grew the first time (no allocation).
+        let slot = match ring {
+            true => &mut self.ring[c as usize % RING],
+            false => &mut self.lists[*self.free.last().expect("just freed") as usize],
+        };
+        let mut list = std::mem::take(slot);
+        let k = list.len();
+        let lists = (k / PER_FINE).max(1).ilog2().min(COARSE);
+        self.shift = COARSE - lists;
+        self.current = c << lists;
+        if lists == 0 {
+            sort_into(&mut self.now, &mut list);
+        } else {
+            if self.fine.is_empty() {
+                self.fine.resize_with(FINE, Vec::new);
+            }
+            let mask = (1usize << lists) - 1;
+            for e in list.drain(..) {
+                let i = (e.t >> self.shift) as usize & mask;
+                self.bits[i / 64] |= 1 << (i % 64);
+                self.fine[i].push(e);
+            }
+            self.fine_len = k;
+        }
+        match ring {
+            true => self.ring[c as usize % RING] = list,
+            false => self.lists[*self.free.last().expect("just freed") as usize] = list,
+        }
+        // The indexed epochs that the ring now reaches move into it before any push can go
+        // there: their slots are those of the epochs after the previous current one up to `c`,
+        // all empty.
+        while let Some((e, _)) = self.epochs.peek() {
+            if e.n > c + RING as u64 {
+                break;
+            }
+            let (e, _) = self.epochs.pop().expect("peeked");
+            self.free.push(e.list);
+            let s = e.n as usize % RING;
+            self.ring_bits |= 1 << s;
+            self.ring[s].append(&mut self.lists[e.list as usize]);
+        }
+        if lists == 0 {
+            self.spill();
+        }
+        lists == 0
     }
 
     /// Of a promoted list sorted into `now`, a list of more than [`SORTED`] events (a cluster
@@ -302,7 +383,7 @@ impl<E: Copy> Levels<E> {
         self.len = 0;
         // A queue that never used the fine lists or the index (a small cell's) has nothing
         // more to empty.
-        if self.fine_len > 0 || !self.lists.is_empty() {
+        if self.fine_len > 0 || self.ring_bits != 0 || !self.lists.is_empty() {
             self.clear_lists();
         }
     }
@@ -315,6 +396,10 @@ impl<E: Copy> Levels<E> {
             }
         }
         self.fine_len = 0;
+        while self.ring_bits != 0 {
+            self.ring[self.ring_bits.trailing_zeros() as usize].clear();
+            self.ring_bits &= self.ring_bits - 1;
+        }
         self.epochs.clear();
         for list in &mut self.lists {
             list.clear();

@@ -4,7 +4,7 @@
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
-use super::levels::{COARSE, FINE, SORTED};
+use super::levels::{COARSE, FINE, RING, SMALL, SORTED};
 use super::*;
 
 /// The widest epoch's ticks.
@@ -52,8 +52,17 @@ impl<E: Copy> EventQueue<E> {
             fine_len += list.len();
         }
         assert_eq!(fine_len, b.fine_len, "fine_len");
+        for (s, list) in b.ring.iter().enumerate() {
+            assert_eq!(b.ring_bits >> s & 1 == 1, !list.is_empty(), "ring bit {s}");
+            for e in list {
+                let c = e.t >> COARSE;
+                assert!(c > coarse && c - coarse <= RING as u64 && c as usize % RING == s, "ring slot {s}");
+                all.push(key(e));
+            }
+            in_push_order(list);
+        }
         for (e, _) in b.epochs.iter() {
-            assert!(e.n > coarse, "a listed epoch at or before the current one");
+            assert!(e.n > coarse + RING as u64, "an indexed epoch the ring reaches");
             let list = &b.lists[e.list as usize];
             assert!(!list.is_empty() && list.iter().all(|x| x.t >> COARSE == e.n));
             in_push_order(list);
@@ -309,6 +318,58 @@ fn a_promoted_cluster_keeps_its_order() {
         }
     }
     assert!(reference.is_empty() && !first);
+}
+
+/// Events in a coarse epoch past the ring's reach (in the index), and ties pushed into the
+/// same epoch once the ring reaches it: the earlier pushed pop first, through the move from the
+/// index into the ring, an empty ring (the index's epoch taken directly) and a clear.
+#[test]
+fn an_indexed_epoch_keeps_its_order_when_the_ring_reaches_it() {
+    let mut q = EventQueue::default();
+    let mut reference = BinaryHeap::new();
+    let mut seq = 0u64;
+    let mut push = |q: &mut EventQueue<u64>, reference: &mut BinaryHeap<Reverse<(Tick, u64)>>, t: Tick| {
+        q.push(t, seq);
+        reference.push(Reverse((t, seq)));
+        seq += 1;
+    };
+    for round in 0..2 {
+        let base = round * 1_000 * EPOCH_TICKS;
+        // Enough pending that later events go to the ring and the index, not the current list.
+        for i in 0..2 * SMALL as u64 {
+            push(&mut q, &mut reference, base + i);
+        }
+        // Two far epochs: one that the ring reaches while events run up to it, one after a gap
+        // that only the index holds (the ring empty when it comes).
+        let (near, far) = (base + (RING as u64 + 40) * EPOCH_TICKS + 5, base + 700 * EPOCH_TICKS + 3);
+        for t in [near, far, near + 1, far, near] {
+            push(&mut q, &mut reference, t);
+        }
+        q.check();
+        assert_eq!(q.back.epochs.len(), 2, "both far epochs indexed");
+        let mut moved = false;
+        while let Some((t, v)) = q.pop() {
+            assert_eq!(Some(Reverse((t, v))), reference.pop());
+            // A chain of events an epoch apart up to `near`, each pushing ties of the far
+            // events once the ring reaches `near`'s epoch.
+            if t < near - EPOCH_TICKS && t + EPOCH_TICKS < near {
+                push(&mut q, &mut reference, t + EPOCH_TICKS);
+            }
+            if t + (RING as u64 - 8) * EPOCH_TICKS >= near && !moved {
+                // The ring reaches `near`'s epoch: it moved there from the index.
+                moved = true;
+                assert_eq!(q.back.epochs.len(), 1, "round {round}");
+                for t in [near, near + 1, far, near] {
+                    push(&mut q, &mut reference, t);
+                }
+            }
+            q.check();
+        }
+        assert!(moved && reference.is_empty(), "round {round}");
+        push(&mut q, &mut reference, base + 9 * EPOCH_TICKS);
+        q.clear();
+        reference.clear();
+    }
 }
 
 /// An instant's loop as the engine runs it: `pop_until` the time limit, then `pop_at` until
