@@ -128,6 +128,8 @@ pub(super) struct Levels<E> {
     pub(super) current: u64,
     /// The current coarse epoch's fine epochs are `2^shift` ticks, `2^(COARSE - shift)` of them.
     pub(super) shift: u32,
+    /// The current coarse epoch, `current >> (COARSE - shift)`.
+    pub(super) coarse: u64,
     /// The current coarse epoch's fine epochs after the current one, the one numbered `n` at
     /// `n % 2^(COARSE - shift)`: unordered lists. Empty until a queue first needs them.
     pub(super) fine: Vec<Vec<Entry<E>>>,
@@ -156,6 +158,7 @@ impl<E> Default for Levels<E> {
             head: Tick::MAX,
             current: 0,
             shift: COARSE,
+            coarse: 0,
             fine: Vec::new(),
             bits: [0; FINE / 64],
             fine_len: 0,
@@ -170,26 +173,17 @@ impl<E> Default for Levels<E> {
 }
 
 impl<E: Copy> Levels<E> {
-    /// The current coarse epoch.
-    #[inline]
-    fn coarse(&self) -> u64 {
-        self.current >> (COARSE - self.shift)
-    }
-
     /// Out of line, so that the front array's push stays small where it is inlined.
     #[inline(never)]
     pub(super) fn push(&mut self, entry: Entry<E>) {
         let c = entry.t >> COARSE;
-        if self.len == 0 {
-            (self.shift, self.current) = (COARSE, c);
-        }
+        let coarse = self.coarse;
         self.len += 1;
-        let coarse = self.coarse();
         if c > coarse {
             // A short current list takes later events too while nothing else is pending: a
             // cell with few events pending never touches the fine lists, the ring or the index.
             if self.now.len() < SMALL && self.fine_len == 0 && self.ring_bits == 0 && self.epochs.is_empty() {
-                (self.shift, self.current) = (COARSE, c);
+                (self.shift, self.current, self.coarse) = (COARSE, c, c);
                 self.push_now(entry);
             } else if c - coarse <= RING as u64 {
                 let s = c as usize % RING;
@@ -198,6 +192,10 @@ impl<E: Copy> Levels<E> {
             } else {
                 self.push_far(c, entry);
             }
+        } else if self.len == 1 {
+            // The levels were empty: the current epoch becomes this one's.
+            (self.shift, self.current, self.coarse) = (COARSE, c, c);
+            self.push_now(entry);
         } else if entry.t >> self.shift > self.current {
             // Into the current coarse epoch, after the current fine epoch.
             let i = (entry.t >> self.shift) as usize & ((FINE >> self.shift) - 1);
@@ -304,7 +302,7 @@ impl<E: Copy> Levels<E> {
     /// it says).
     fn next_coarse(&mut self) -> bool {
         let (c, ring) = if self.ring_bits != 0 {
-            let next = self.coarse() + 1;
+            let next = self.coarse + 1;
             let c =
                 next + u64::from(self.ring_bits.rotate_right((next % RING as u64) as u32).trailing_zeros());
             let s = c as usize % RING;
@@ -325,7 +323,7 @@ impl<E: Copy> Levels<E> {
         let k = list.len();
         let lists = (k / PER_FINE).max(1).ilog2().min(COARSE);
         self.shift = COARSE - lists;
-        self.current = c << lists;
+        (self.current, self.coarse) = (c << lists, c);
         if lists == 0 {
             sort_into(&mut self.now, &mut list);
         } else {

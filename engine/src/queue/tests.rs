@@ -39,6 +39,7 @@ impl<E: Copy> EventQueue<E> {
         assert_eq!(b.head, first.unwrap_or(Tick::MAX), "head");
         assert_eq!(self.front[0].t, b.head, "the sentinel");
         let coarse = b.current >> (COARSE - b.shift);
+        assert_eq!(b.coarse, coarse, "the current coarse epoch");
         let mask = (FINE >> b.shift) - 1;
         let mut fine_len = 0;
         for (i, list) in b.fine.iter().enumerate() {
