@@ -407,6 +407,9 @@ impl<E: Copy> Levels<E> {
     }
 }
 
+/// The longest list sorted by the insertion of [`sort_into`]; longer ones by the generic sort.
+const INSERTED: usize = 32;
+
 /// Moves a fine or coarse list's events into `now` (empty), latest first, and empties the list.
 ///
 /// A list holds its events in `seq` order: only events pushed behind the front array with the
@@ -415,9 +418,14 @@ impl<E: Copy> Levels<E> {
 /// spread over empty fine lists in its order. So ties need no look at `seq`: the list is copied
 /// as it is and sorted by time alone, from its end, by an insertion that puts each event after
 /// the ties already placed (all of a later `seq`), as `now` wants. The lists are short (about
-/// 11 events at 10,000 stations), where an insertion on one key beats the generic sort.
+/// 11 events at 10,000 stations, at most 29), where an insertion on one key beats the generic
+/// sort; past [`INSERTED`] events the generic sort on `(t, seq)` keeps the cost `n log n`.
 #[inline]
 fn sort_into<E: Copy>(now: &mut Vec<Entry<E>>, list: &mut Vec<Entry<E>>) {
+    if list.len() > INSERTED {
+        sort_long(now, list);
+        return;
+    }
     now.append(list);
     let a = now.as_mut_slice();
     let n = a.len();
@@ -430,4 +438,13 @@ fn sort_into<E: Copy>(now: &mut Vec<Entry<E>>, list: &mut Vec<Entry<E>>) {
         }
         a[j] = x;
     }
+}
+
+/// A long list (a burst at one instant scheduled ahead, say), where the insertion would shift
+/// past every tie, quadratic in its length: the generic sort on `(t, seq)`, out of line.
+#[cold]
+#[inline(never)]
+fn sort_long<E: Copy>(now: &mut Vec<Entry<E>>, list: &mut Vec<Entry<E>>) {
+    now.append(list);
+    now.sort_unstable_by(|a, b| b.cmp(a));
 }
