@@ -1,6 +1,7 @@
 //! The event queue's levels behind its front array (see the parent module's header): the
 //! current fine epoch's sorted list and the heap behind it, the current coarse epoch's fine
-//! lists, and the index of the later coarse epochs; and the entry they hold, with its `seq`.
+//! lists, the ring of the next coarse epochs and the index of the later ones; and the entry
+//! they hold, with its `seq`.
 
 use std::cmp::{Ordering, Reverse};
 use std::collections::BinaryHeap;
@@ -18,6 +19,10 @@ pub(super) const FINE: usize = 1 << COARSE;
 
 /// The events a fine epoch is cut to hold, about.
 pub(super) const PER_FINE: usize = 4;
+
+/// The coarse epochs after the current one that the ring holds (at 10,000 stations events go
+/// at most 20 ahead); later ones go to the index.
+pub(super) const RING: usize = 64;
 
 /// Up to this many events, the current list takes later events while nothing else is pending.
 pub(super) const SMALL: usize = 64;
@@ -106,7 +111,8 @@ impl std::borrow::Borrow<u64> for Epoch {
 }
 
 /// The events behind the front array: the current fine epoch's events, the later fine epochs
-/// of the current coarse epoch, and the index of the later coarse epochs.
+/// of the current coarse epoch, the ring of the next coarse epochs and the index of the later
+/// ones.
 #[derive(Clone, Debug)]
 pub(super) struct Levels<E> {
     /// The current fine epoch's events (and any scheduled before it), latest first.
@@ -122,6 +128,8 @@ pub(super) struct Levels<E> {
     pub(super) current: u64,
     /// The current coarse epoch's fine epochs are `2^shift` ticks, `2^(COARSE - shift)` of them.
     pub(super) shift: u32,
+    /// The current coarse epoch, `current >> (COARSE - shift)`.
+    pub(super) coarse: u64,
     /// The current coarse epoch's fine epochs after the current one, the one numbered `n` at
     /// `n % 2^(COARSE - shift)`: unordered lists. Empty until a queue first needs them.
     pub(super) fine: Vec<Vec<Entry<E>>>,
@@ -129,7 +137,12 @@ pub(super) struct Levels<E> {
     pub(super) bits: [u64; FINE / 64],
     /// The events in `fine`.
     pub(super) fine_len: usize,
-    /// Later coarse epochs with events, earliest first.
+    /// The next [`RING`] coarse epochs after the current one, the one numbered `c` at
+    /// `c % RING`: unordered lists.
+    pub(super) ring: [Vec<Entry<E>>; RING],
+    /// Which of `ring`'s lists hold events, a bit each.
+    pub(super) ring_bits: u64,
+    /// Later coarse epochs with events (past the ring's), earliest first.
     pub(super) epochs: PriorityQueue<Epoch, Reverse<u64>, BuildHasherDefault<SeqHasher>>,
     /// The event lists of `epochs`, and lists not in use (`free`).
     pub(super) lists: Vec<Vec<Entry<E>>>,
@@ -145,9 +158,12 @@ impl<E> Default for Levels<E> {
             head: Tick::MAX,
             current: 0,
             shift: COARSE,
+            coarse: 0,
             fine: Vec::new(),
             bits: [0; FINE / 64],
             fine_len: 0,
+            ring: std::array::from_fn(|_| Vec::new()),
+            ring_bits: 0,
             epochs: PriorityQueue::with_default_hasher(),
             lists: Vec::new(),
             free: Vec::new(),
@@ -161,54 +177,70 @@ impl<E: Copy> Levels<E> {
     #[inline(never)]
     pub(super) fn push(&mut self, entry: Entry<E>) {
         let c = entry.t >> COARSE;
-        if self.len == 0 {
-            (self.shift, self.current) = (COARSE, c);
-        }
+        let coarse = self.coarse;
         self.len += 1;
-        // A short current list takes later events too while nothing else is pending: a cell
-        // with few events pending never touches the fine lists or the index.
-        if c > self.current >> (COARSE - self.shift)
-            && self.now.len() < SMALL
-            && self.fine_len == 0
-            && self.epochs.is_empty()
-        {
-            (self.shift, self.current) = (COARSE, c);
-        }
-        let n = entry.t >> self.shift;
-        if n <= self.current {
-            // Not necessarily the latest `seq`: the front array hands back its latest entry.
-            let key = (entry.t, entry.seq);
-            let i = self.now.partition_point(|e| (e.t, e.seq) > key);
-            if i == 0 && (self.now.len() >= SORTED || !self.over.is_empty()) {
-                self.over.push(Reverse(entry));
-            } else if self.now.len() < SORTED {
-                self.now.insert(i, entry);
+        if c > coarse {
+            // A short current list takes later events too while nothing else is pending: a
+            // cell with few events pending never touches the fine lists, the ring or the index.
+            if self.now.len() < SMALL && self.fine_len == 0 && self.ring_bits == 0 && self.epochs.is_empty() {
+                (self.shift, self.current, self.coarse) = (COARSE, c, c);
+                self.push_now(entry);
+            } else if c - coarse <= RING as u64 {
+                let s = c as usize % RING;
+                self.ring_bits |= 1 << s;
+                self.ring[s].push(entry);
             } else {
-                // Full: its latest entry makes room (it is before everything in `over`).
-                self.over.push(Reverse(self.now[0]));
-                self.now.copy_within(1..i, 0);
-                self.now[i - 1] = entry;
+                self.push_far(c, entry);
             }
-            self.head = self.head.min(entry.t);
-        } else if c == self.current >> (COARSE - self.shift) {
-            let i = (n as usize) & ((FINE >> self.shift) - 1);
+        } else if self.len == 1 {
+            // The levels were empty: the current epoch becomes this one's.
+            (self.shift, self.current, self.coarse) = (COARSE, c, c);
+            self.push_now(entry);
+        } else if entry.t >> self.shift > self.current {
+            // Into the current coarse epoch, after the current fine epoch.
+            let i = (entry.t >> self.shift) as usize & ((FINE >> self.shift) - 1);
             self.bits[i / 64] |= 1 << (i % 64);
             self.fine[i].push(entry);
             self.fine_len += 1;
         } else {
-            let list = match self.epochs.get(&c) {
-                Some((e, _)) => e.list,
-                None => {
-                    let list = self.free.pop().unwrap_or_else(|| {
-                        self.lists.push(Vec::new());
-                        (self.lists.len() - 1) as u32
-                    });
-                    self.epochs.push(Epoch { n: c, list }, Reverse(c));
-                    list
-                }
-            };
-            self.lists[list as usize].push(entry);
+            self.push_now(entry);
         }
+    }
+
+    /// Into the current fine epoch (or before it): its sorted list, or the heap behind it.
+    #[inline(never)]
+    fn push_now(&mut self, entry: Entry<E>) {
+        // Not necessarily the latest `seq`: the front array hands back its latest entry.
+        let key = (entry.t, entry.seq);
+        let i = self.now.partition_point(|e| (e.t, e.seq) > key);
+        if i == 0 && (self.now.len() >= SORTED || !self.over.is_empty()) {
+            self.over.push(Reverse(entry));
+        } else if self.now.len() < SORTED {
+            self.now.insert(i, entry);
+        } else {
+            // Full: its latest entry makes room (it is before everything in `over`).
+            self.over.push(Reverse(self.now[0]));
+            self.now.copy_within(1..i, 0);
+            self.now[i - 1] = entry;
+        }
+        self.head = self.head.min(entry.t);
+    }
+
+    /// Into coarse epoch `c`, past the ring: its list in the index.
+    #[inline(never)]
+    fn push_far(&mut self, c: u64, entry: Entry<E>) {
+        let list = match self.epochs.get(&c) {
+            Some((e, _)) => e.list,
+            None => {
+                let list = self.free.pop().unwrap_or_else(|| {
+                    self.lists.push(Vec::new());
+                    (self.lists.len() - 1) as u32
+                });
+                self.epochs.push(Epoch { n: c, list }, Reverse(c));
+                list
+            }
+        };
+        self.lists[list as usize].push(entry);
     }
 
     /// Out of line, as `push`.
@@ -226,7 +258,9 @@ impl<E: Copy> Levels<E> {
 
     /// Makes the next fine epoch with events the current one (`now` is empty, `len` is not 0):
     /// the current coarse epoch's next, or else the first of the next coarse epoch, whose
-    /// events are first spread over fine lists of about `PER_FINE` events each.
+    /// events are first spread over fine lists of about `PER_FINE` events each. Out of line:
+    /// one pop in some ten promotes, and the others need none of its registers.
+    #[inline(never)]
     fn promote(&mut self) {
         if !self.over.is_empty() {
             // The rest of a burst: its earliest events, latest first.
@@ -240,31 +274,10 @@ impl<E: Copy> Levels<E> {
         }
         let from = if self.fine_len > 0 {
             (self.current as usize & ((FINE >> self.shift) - 1)) + 1
+        } else if self.next_coarse() {
+            // Few events: sorted into `now` whole.
+            return;
         } else {
-            let (epoch, _) = self.epochs.pop().expect("pending events beyond the fine lists");
-            let list = epoch.list as usize;
-            let k = self.lists[list].len();
-            let lists = (k / PER_FINE).max(1).ilog2().min(COARSE);
-            self.shift = COARSE - lists;
-            self.current = epoch.n << lists;
-            self.free.push(epoch.list);
-            if lists == 0 {
-                // Moved over, not swapped: every list keeps its own buffer, so that an episode
-                // run again finds each as large as it grew the first time (no allocation).
-                self.now.append(&mut self.lists[list]);
-                self.sort_now();
-                return;
-            }
-            if self.fine.is_empty() {
-                self.fine.resize_with(FINE, Vec::new);
-            }
-            let mask = (1usize << lists) - 1;
-            for e in self.lists[list].drain(..) {
-                let i = (e.t >> self.shift) as usize & mask;
-                self.bits[i / 64] |= 1 << (i % 64);
-                self.fine[i].push(e);
-            }
-            self.fine_len = k;
             0
         };
         let mut w = from / 64;
@@ -276,18 +289,83 @@ impl<E: Copy> Levels<E> {
         let i = w * 64 + word.trailing_zeros() as usize;
         self.bits[w] &= !(1 << (i % 64));
         self.current = (self.current & !((FINE >> self.shift) as u64 - 1)) | i as u64;
-        // The fine list's events become the current ones (moved over, as above).
-        self.now.append(&mut self.fine[i]);
+        // The fine list's events become the current ones (copied: every list keeps its own
+        // buffer, so that an episode run again finds each as large as it grew the first time).
+        sort_into(&mut self.now, &mut self.fine[i]);
         self.fine_len -= self.now.len();
-        self.sort_now();
+        self.spill();
     }
 
-    /// Sorts a promoted list into `now`, latest first. A list of more than [`SORTED`] events
-    /// (a cluster inside one fine epoch) keeps its earliest `SORTED` there and puts the rest in
-    /// `over` (empty at a promotion), as a burst pushed one by one would be, so that a push
-    /// into the cluster does not shift a long list.
-    fn sort_now(&mut self) {
-        self.now.sort_unstable_by(|a, b| b.cmp(a));
+    /// Makes the next coarse epoch the current one (the fine lists are empty): the ring's
+    /// first, or the index's when the ring is empty (every indexed epoch is past the ring's).
+    /// Its events are spread over `2^k` fine lists, or, if `k` is 0, sorted into `now` (which
+    /// it says).
+    fn next_coarse(&mut self) -> bool {
+        let (c, ring) = if self.ring_bits != 0 {
+            let next = self.coarse + 1;
+            let c =
+                next + u64::from(self.ring_bits.rotate_right((next % RING as u64) as u32).trailing_zeros());
+            let s = c as usize % RING;
+            self.ring_bits &= !(1 << s);
+            (c, true)
+        } else {
+            let (epoch, _) = self.epochs.pop().expect("pending events beyond the fine lists");
+            self.free.push(epoch.list);
+            (epoch.n, false)
+        };
+        // Taken out and put back emptied: every list keeps its own buffer, so that an episode
+        // run again finds each as large as it grew the first time (no allocation).
+        let slot = match ring {
+            true => &mut self.ring[c as usize % RING],
+            false => &mut self.lists[*self.free.last().expect("just freed") as usize],
+        };
+        let mut list = std::mem::take(slot);
+        let k = list.len();
+        let lists = (k / PER_FINE).max(1).ilog2().min(COARSE);
+        self.shift = COARSE - lists;
+        (self.current, self.coarse) = (c << lists, c);
+        if lists == 0 {
+            sort_into(&mut self.now, &mut list);
+        } else {
+            if self.fine.is_empty() {
+                self.fine.resize_with(FINE, Vec::new);
+            }
+            let mask = (1usize << lists) - 1;
+            for e in list.drain(..) {
+                let i = (e.t >> self.shift) as usize & mask;
+                self.bits[i / 64] |= 1 << (i % 64);
+                self.fine[i].push(e);
+            }
+            self.fine_len = k;
+        }
+        match ring {
+            true => self.ring[c as usize % RING] = list,
+            false => self.lists[*self.free.last().expect("just freed") as usize] = list,
+        }
+        // The indexed epochs that the ring now reaches move into it before any push can go
+        // there: their slots are those of the epochs after the previous current one up to `c`,
+        // all empty.
+        while let Some((e, _)) = self.epochs.peek() {
+            if e.n > c + RING as u64 {
+                break;
+            }
+            let (e, _) = self.epochs.pop().expect("peeked");
+            self.free.push(e.list);
+            let s = e.n as usize % RING;
+            self.ring_bits |= 1 << s;
+            self.ring[s].append(&mut self.lists[e.list as usize]);
+        }
+        if lists == 0 {
+            self.spill();
+        }
+        lists == 0
+    }
+
+    /// Of a promoted list sorted into `now`, a list of more than [`SORTED`] events (a cluster
+    /// inside one fine epoch) keeps its earliest `SORTED` there and puts the rest in `over`
+    /// (empty at a promotion), as a burst pushed one by one would be, so that a push into the
+    /// cluster does not shift a long list.
+    fn spill(&mut self) {
         if self.now.len() > SORTED {
             let rest = self.now.len() - SORTED;
             self.over.extend(self.now.drain(..rest).map(Reverse));
@@ -303,7 +381,7 @@ impl<E: Copy> Levels<E> {
         self.len = 0;
         // A queue that never used the fine lists or the index (a small cell's) has nothing
         // more to empty.
-        if self.fine_len > 0 || !self.lists.is_empty() {
+        if self.fine_len > 0 || self.ring_bits != 0 || !self.lists.is_empty() {
             self.clear_lists();
         }
     }
@@ -316,6 +394,10 @@ impl<E: Copy> Levels<E> {
             }
         }
         self.fine_len = 0;
+        while self.ring_bits != 0 {
+            self.ring[self.ring_bits.trailing_zeros() as usize].clear();
+            self.ring_bits &= self.ring_bits - 1;
+        }
         self.epochs.clear();
         for list in &mut self.lists {
             list.clear();
@@ -323,4 +405,46 @@ impl<E: Copy> Levels<E> {
         self.free.clear();
         self.free.extend((0..self.lists.len() as u32).rev());
     }
+}
+
+/// The longest list sorted by the insertion of [`sort_into`]; longer ones by the generic sort.
+const INSERTED: usize = 32;
+
+/// Moves a fine or coarse list's events into `now` (empty), latest first, and empties the list.
+///
+/// A list holds its events in `seq` order: only events pushed behind the front array with the
+/// counter that counts up reach the lists (an entry the front hands back is not later than the
+/// levels' head, so it goes to `now`), each appended in the order pushed, and a coarse list is
+/// spread over empty fine lists in its order. So ties need no look at `seq`: the list is copied
+/// as it is and sorted by time alone, from its end, by an insertion that puts each event after
+/// the ties already placed (all of a later `seq`), as `now` wants. The lists are short (about
+/// 11 events at 10,000 stations, at most 29), where an insertion on one key beats the generic
+/// sort; past [`INSERTED`] events the generic sort on `(t, seq)` keeps the cost `n log n`.
+#[inline]
+fn sort_into<E: Copy>(now: &mut Vec<Entry<E>>, list: &mut Vec<Entry<E>>) {
+    if list.len() > INSERTED {
+        sort_long(now, list);
+        return;
+    }
+    now.append(list);
+    let a = now.as_mut_slice();
+    let n = a.len();
+    for i in (0..n.saturating_sub(1)).rev() {
+        let x = a[i];
+        let mut j = i;
+        while j + 1 < n && a[j + 1].t >= x.t {
+            a[j] = a[j + 1];
+            j += 1;
+        }
+        a[j] = x;
+    }
+}
+
+/// A long list (a burst at one instant scheduled ahead, say), where the insertion would shift
+/// past every tie, quadratic in its length: the generic sort on `(t, seq)`, out of line.
+#[cold]
+#[inline(never)]
+fn sort_long<E: Copy>(now: &mut Vec<Entry<E>>, list: &mut Vec<Entry<E>>) {
+    now.append(list);
+    now.sort_unstable_by(|a, b| b.cmp(a));
 }

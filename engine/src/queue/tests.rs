@@ -4,7 +4,7 @@
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
-use super::levels::{COARSE, FINE, SORTED};
+use super::levels::{COARSE, FINE, RING, SMALL, SORTED};
 use super::*;
 
 /// The widest epoch's ticks.
@@ -39,6 +39,7 @@ impl<E: Copy> EventQueue<E> {
         assert_eq!(b.head, first.unwrap_or(Tick::MAX), "head");
         assert_eq!(self.front[0].t, b.head, "the sentinel");
         let coarse = b.current >> (COARSE - b.shift);
+        assert_eq!(b.coarse, coarse, "the current coarse epoch");
         let mask = (FINE >> b.shift) - 1;
         let mut fine_len = 0;
         for (i, list) in b.fine.iter().enumerate() {
@@ -48,13 +49,24 @@ impl<E: Copy> EventQueue<E> {
                 assert!(e.t >> COARSE == coarse && n > b.current && n as usize & mask == i);
                 all.push(key(e));
             }
+            in_push_order(list);
             fine_len += list.len();
         }
         assert_eq!(fine_len, b.fine_len, "fine_len");
+        for (s, list) in b.ring.iter().enumerate() {
+            assert_eq!(b.ring_bits >> s & 1 == 1, !list.is_empty(), "ring bit {s}");
+            for e in list {
+                let c = e.t >> COARSE;
+                assert!(c > coarse && c - coarse <= RING as u64 && c as usize % RING == s, "ring slot {s}");
+                all.push(key(e));
+            }
+            in_push_order(list);
+        }
         for (e, _) in b.epochs.iter() {
-            assert!(e.n > coarse, "a listed epoch at or before the current one");
+            assert!(e.n > coarse + RING as u64, "an indexed epoch the ring reaches");
             let list = &b.lists[e.list as usize];
             assert!(!list.is_empty() && list.iter().all(|x| x.t >> COARSE == e.n));
+            in_push_order(list);
             all.extend(list.iter().map(key));
         }
         assert_eq!(all.len(), b.len, "len");
@@ -69,6 +81,13 @@ impl<E: Copy> EventQueue<E> {
         }
         assert!(self.down < UP && UP <= self.seq, "the counters crossed");
     }
+}
+
+/// A fine or coarse list holds events pushed behind the front array only, in the order pushed
+/// (`seq` counting up), which the promotion's sort by time alone relies on for ties.
+fn in_push_order<E>(list: &[Entry<E>]) {
+    assert!(list.iter().all(|e| e.seq >= UP), "an entry handed back by the front in a list");
+    assert!(list.windows(2).all(|w| w[0].seq < w[1].seq), "a list not in push order");
 }
 
 #[test]
@@ -300,6 +319,58 @@ fn a_promoted_cluster_keeps_its_order() {
         }
     }
     assert!(reference.is_empty() && !first);
+}
+
+/// Events in a coarse epoch past the ring's reach (in the index), and ties pushed into the
+/// same epoch once the ring reaches it: the earlier pushed pop first, through the move from the
+/// index into the ring, an empty ring (the index's epoch taken directly) and a clear.
+#[test]
+fn an_indexed_epoch_keeps_its_order_when_the_ring_reaches_it() {
+    let mut q = EventQueue::default();
+    let mut reference = BinaryHeap::new();
+    let mut seq = 0u64;
+    let mut push = |q: &mut EventQueue<u64>, reference: &mut BinaryHeap<Reverse<(Tick, u64)>>, t: Tick| {
+        q.push(t, seq);
+        reference.push(Reverse((t, seq)));
+        seq += 1;
+    };
+    for round in 0..2 {
+        let base = round * 1_000 * EPOCH_TICKS;
+        // Enough pending that later events go to the ring and the index, not the current list.
+        for i in 0..2 * SMALL as u64 {
+            push(&mut q, &mut reference, base + i);
+        }
+        // Two far epochs: one that the ring reaches while events run up to it, one after a gap
+        // that only the index holds (the ring empty when it comes).
+        let (near, far) = (base + (RING as u64 + 40) * EPOCH_TICKS + 5, base + 700 * EPOCH_TICKS + 3);
+        for t in [near, far, near + 1, far, near] {
+            push(&mut q, &mut reference, t);
+        }
+        q.check();
+        assert_eq!(q.back.epochs.len(), 2, "both far epochs indexed");
+        let mut moved = false;
+        while let Some((t, v)) = q.pop() {
+            assert_eq!(Some(Reverse((t, v))), reference.pop());
+            // A chain of events an epoch apart up to `near`, each pushing ties of the far
+            // events once the ring reaches `near`'s epoch.
+            if t < near - EPOCH_TICKS && t + EPOCH_TICKS < near {
+                push(&mut q, &mut reference, t + EPOCH_TICKS);
+            }
+            if t + (RING as u64 - 8) * EPOCH_TICKS >= near && !moved {
+                // The ring reaches `near`'s epoch: it moved there from the index.
+                moved = true;
+                assert_eq!(q.back.epochs.len(), 1, "round {round}");
+                for t in [near, near + 1, far, near] {
+                    push(&mut q, &mut reference, t);
+                }
+            }
+            q.check();
+        }
+        assert!(moved && reference.is_empty(), "round {round}");
+        push(&mut q, &mut reference, base + 9 * EPOCH_TICKS);
+        q.clear();
+        reference.clear();
+    }
 }
 
 /// An instant's loop as the engine runs it: `pop_until` the time limit, then `pop_at` until
