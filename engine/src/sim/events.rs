@@ -82,14 +82,14 @@ impl Sim {
                         let m = &mut self.machines[a.index()];
                         m.wp = None;
                         m.set_phase(MachinePhase::Blocked, MachinePhase::Starved, now);
-                        self.hot.take(a);
+                        self.hot.st[a.index()].occ -= 1;
                     }
                     StationKind::Buffer => {
                         let q = &mut self.items[a.index()];
                         if let Some(i) = q.iter().position(|&(x, _)| x == w) {
                             q.remove(i);
                         }
-                        self.hot.take(a);
+                        self.hot.st[a.index()].occ -= 1;
                     }
                     StationKind::Source | StationKind::Sink => {}
                 }
@@ -118,7 +118,9 @@ impl Sim {
                 let kind = self.hot.kind(b);
                 match kind {
                     StationKind::Machine => {
-                        self.hot.arrive(b);
+                        let f = &mut self.hot.st[b.index()];
+                        f.reserved -= 1;
+                        f.occ += 1;
                         let wp = &mut self.wps[w as usize];
                         wp.reserved = false;
                         wp.came_from = a.0;
@@ -139,7 +141,9 @@ impl Sim {
                         self.pay(self.reward_spec.per_step);
                     }
                     StationKind::Buffer => {
-                        self.hot.arrive(b);
+                        let f = &mut self.hot.st[b.index()];
+                        f.reserved -= 1;
+                        f.occ += 1;
                         let wp = &mut self.wps[w as usize];
                         wp.reserved = false;
                         wp.ready = now;
@@ -221,7 +225,7 @@ impl Sim {
         self.stamps.touch(a);
         self.stamps.touch(b);
         if self.hot.bounded(b) {
-            self.hot.reserve(b);
+            self.hot.st[b.index()].reserved += 1;
         }
         // The workpiece is reserved: the moves from `a` (what they would take); `b` has one
         // place less: the moves to it. `a`'s contents and `b`'s workpieces are as they were.

@@ -6,7 +6,7 @@
 //! as *dirty* (a busy robot is dirtied by the place that ends its task); a decision round
 //! re-checks only the stale actions of the dirty robots.
 
-use super::hot::{Act, Found, SLOT_SOURCE, STEP_ANY, STEP_NEVER, STEP_SEVERAL};
+use super::hot::{Act, Found, Station, SLOT_SOURCE, STEP_ANY, STEP_NEVER, STEP_SEVERAL};
 use super::state::{MachinePhase, MachineState, SourceState, Wp};
 use super::Sim;
 use crate::cell::{RobotId, StationId, StationKind, WpType};
@@ -19,7 +19,7 @@ macro_rules! reads {
     ($s:expr) => {
         Reads {
             sc: &$s.sc,
-            room: &$s.hot.room,
+            st: &$s.hot.st,
             sources: &$s.sources,
             machines: &$s.machines,
             wps: &$s.wps,
@@ -68,7 +68,7 @@ fn release_time(sc: &Scenario, ty: WpType, k: u64) -> Tick {
 /// The state a move's check reads: what its `from` holds and its `to`'s fill.
 struct Reads<'a> {
     sc: &'a Scenario,
-    room: &'a [u32],
+    st: &'a [Station],
     sources: &'a [SourceState],
     machines: &'a [MachineState],
     wps: &'a [Wp],
@@ -112,7 +112,9 @@ impl Reads<'_> {
     /// of passing through memory.
     #[inline(always)]
     fn check(&self, act: &Act) -> Option<Found> {
-        if self.room[act.to.index()] == 0 {
+        let b = act.to.index();
+        let f = &self.st[b];
+        if f.occ + f.reserved >= f.cap {
             return None;
         }
         let found = self.available(act.from, act.from_kind, act.mv.ty)?;

@@ -1,8 +1,7 @@
 //! The hot flat records: the scenario data that the event loop reads on every event and
 //! decision, copied once per `Sim` into a few small arrays so that an event in a large cell
-//! touches few cache lines: per station one 128-byte record (its kind, position, contents and
-//! capacity in its first line, the moves from and to it in its second where they are few) and
-//! its room in a dense array of its own (what every feasibility check reads), per robot one
+//! touches few cache lines: per station one 128-byte record (its kind, position and fill in
+//! its first line, the moves from and to it in its second where they are few), per robot one
 //! line with where its actions lie and what planning a move reads, its actions with their ends,
 //! route step and loaded ticks, and the robots and actions at each station in flat lists (all
 //! of them; a station's record holds a copy of its moves where they fit).
@@ -139,8 +138,8 @@ pub(super) struct Lists {
 const _: () = assert!(std::mem::size_of::<Lists>() == 64);
 
 /// Everything an event or a feasibility check reads of a station, in one 128-byte record (two
-/// cache lines, side by side): its kind and position, its contents and its capacity (the
-/// contents, with `Hot::room`, the one part that changes, kept by the handlers), its runs of
+/// cache lines, side by side): its kind and position, its contents and reservations against
+/// its capacity (the one part that changes, kept by the handlers), its runs of
 /// `Hot::st_robots`, `Hot::st_from` and `Hot::st_to`, and in its second line its moves from and
 /// to it where they are few ([`Lists`]). In a cell of thousands of stations an event reaches
 /// its stations on lines that no recent event touched: two lines each at most, not one per
@@ -151,6 +150,8 @@ pub(super) struct Station {
     pub(super) pos: (f64, f64),
     /// Workpieces physically there (machines and buffers).
     pub(super) occ: u32,
+    /// Capacity reserved by robots on their way there.
+    pub(super) reserved: u32,
     /// The capacity (`u32::MAX` for sources and sinks).
     pub(super) cap: u32,
     pub(super) robots: u32,
@@ -165,7 +166,6 @@ pub(super) struct Station {
 }
 
 const _: () = assert!(std::mem::size_of::<Station>() == 128);
-
 const _: () = assert!(std::mem::offset_of!(Station, lists) == 64);
 
 /// The scenario's data that the event loop reads on every event and decision, flattened into
@@ -173,8 +173,7 @@ const _: () = assert!(std::mem::offset_of!(Station, lists) == 64);
 /// in a cell of thousands of stations each touch of one is a cache miss.
 #[derive(Clone, Debug)]
 pub(super) struct Hot {
-    /// Per station: its kind, position, contents and runs (the contents are the handlers' to
-    /// keep).
+    /// Per station: its kind, position, fill and runs (the fill is the handlers' to keep).
     pub(super) st: Vec<Station>,
     /// Loaded travel ticks of each action's robot along its link (`Sim::acts` order; read when
     /// a move starts).
@@ -189,12 +188,6 @@ pub(super) struct Hot {
     pub(super) robot: Vec<RobotHot>,
     /// The travel tables' ticks.
     pub(super) empty: Vec<u32>,
-    /// Per station, its room: the places neither held (`Station::occ`) nor reserved by a robot
-    /// on its way there (`u32::MAX` for a source or sink). What a feasibility check reads of a
-    /// move's `to`, four bytes a station, so that in a cell of thousands of stations the
-    /// checks read a few lines that stay in cache instead of each `to`'s record. The
-    /// reservations are what the capacity leaves of it ([`Hot::reserved`]).
-    pub(super) room: Vec<u32>,
 }
 
 /// Where a robot's actions lie in `Sim::acts` (`acts[0]..acts[1]`, both ends in one entry: one
@@ -291,6 +284,7 @@ impl Hot {
             st.push(Station {
                 pos: def.pos,
                 occ: 0,
+                reserved: 0,
                 cap: if def.is_bounded() { def.capacity } else { u32::MAX },
                 robots,
                 robots_end: st_robots.len() as u32,
@@ -341,7 +335,6 @@ impl Hot {
             travel_table.fill(TravelTable::default());
             empty = Vec::new();
         }
-        let room = st.iter().map(|f: &Station| f.cap).collect();
         let hot = Hot {
             st,
             loaded,
@@ -362,45 +355,8 @@ impl Hot {
                 })
                 .collect(),
             empty,
-            room,
         };
         (hot, acts)
-    }
-
-    /// A workpiece left station `s` (a machine or buffer).
-    #[inline(always)]
-    pub(super) fn take(&mut self, s: StationId) {
-        self.st[s.index()].occ -= 1;
-        self.room[s.index()] += 1;
-    }
-
-    /// A robot reserved a place at station `s` (a machine or buffer) for the workpiece it
-    /// brings.
-    #[inline(always)]
-    pub(super) fn reserve(&mut self, s: StationId) {
-        self.room[s.index()] -= 1;
-    }
-
-    /// The workpiece that a place was reserved for arrived at station `s` (its room is as it
-    /// was).
-    #[inline(always)]
-    pub(super) fn arrive(&mut self, s: StationId) {
-        self.st[s.index()].occ += 1;
-    }
-
-    /// The places at station `s` reserved by robots on their way there (`None` where its
-    /// contents and room pass its capacity, which [`Sim::check_invariants`] reports).
-    pub(super) fn reserved(&self, s: StationId) -> Option<u32> {
-        let f = &self.st[s.index()];
-        f.cap.checked_sub(f.occ)?.checked_sub(self.room[s.index()])
-    }
-
-    /// Every station empty and unreserved, as at the start of an episode.
-    pub(super) fn empty_all(&mut self) {
-        for (f, room) in self.st.iter_mut().zip(&mut self.room) {
-            f.occ = 0;
-            *room = f.cap;
-        }
     }
 
     /// Robot `r`'s actions as a range of `acts`.

@@ -62,7 +62,7 @@ impl Sim {
                     k
                 }
                 _ => {
-                    if self.hot.st[s.index()].occ != 0 || self.hot.room[s.index()] != u32::MAX {
+                    if self.hot.st[s.index()].occ != 0 || self.hot.st[s.index()].reserved != 0 {
                         bad(format!("unbounded station {} counts occupancy or reservations", name(s)));
                     }
                     continue;
@@ -71,12 +71,14 @@ impl Sim {
             if held != self.hot.st[s.index()].occ {
                 bad(format!("{} holds {held} workpieces but counts {}", name(s), self.hot.st[s.index()].occ));
             }
-            if self.hot.reserved(s).is_none() {
+            if u64::from(self.hot.st[s.index()].occ) + u64::from(self.hot.st[s.index()].reserved)
+                > u64::from(st.capacity)
+            {
                 bad(format!(
-                    "{} over capacity: {} held, room for {} more, capacity {}",
+                    "{} over capacity: {} held + {} reserved > {}",
                     name(s),
                     self.hot.st[s.index()].occ,
-                    self.hot.room[s.index()],
+                    self.hot.st[s.index()].reserved,
                     st.capacity
                 ));
             }
@@ -180,11 +182,11 @@ impl Sim {
             }
         }
         for s in sc.cell.station_ids() {
-            if sc.station(s).is_bounded() && self.hot.reserved(s) != Some(reserved_in[s.index()]) {
+            if sc.station(s).is_bounded() && reserved_in[s.index()] != self.hot.st[s.index()].reserved {
                 bad(format!(
-                    "{} counts {:?} reservations, robots hold {}",
+                    "{} counts {} reservations, robots hold {}",
                     name(s),
-                    self.hot.reserved(s),
+                    self.hot.st[s.index()].reserved,
                     reserved_in[s.index()]
                 ));
             }

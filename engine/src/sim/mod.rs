@@ -209,7 +209,9 @@ impl Sim {
         self.seed = seed;
         self.now = 0;
         self.queue.clear();
-        self.hot.empty_all();
+        for f in &mut self.hot.st {
+            (f.occ, f.reserved) = (0, 0);
+        }
         for q in &mut self.items {
             q.clear();
         }

@@ -215,7 +215,7 @@ impl Sim {
 
     /// Capacity reserved by robots on their way to a station.
     pub fn reserved_in(&self, s: StationId) -> u32 {
-        self.hot.reserved(s).unwrap_or(0)
+        self.hot.st[s.index()].reserved
     }
 
     /// Completed workpieces per type.
