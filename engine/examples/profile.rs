@@ -49,6 +49,15 @@ fn main() {
         },
         None => Baseline::Fifo,
     };
+    if rmc_engine::sim::RECHECK {
+        // A workspace build with the root package's tests (`cargo test --workspace`, `cargo
+        // build --workspace --all-targets`) unifies its `recheck` feature into this example.
+        eprintln!(
+            "warning: this build re-checks every feasibility and invariant (the `recheck` feature or \
+             a debug build): its counts and times are not the shipped engine's; build it with \
+             `cargo build --release -p rmc-engine --example profile`"
+        );
+    }
     let p = common::profile(&sc, policy.controller().as_mut(), common::SEED);
     if ab {
         prefetch_ab(&sc, policy, p.events, episodes);
