@@ -276,49 +276,64 @@ fn a_burst_at_one_instant_keeps_insertion_order() {
     assert!(q.is_empty());
 }
 
+/// A queue and a plain heap on `(time, seq)` fed the same events: each pop is checked against
+/// the heap's.
+#[derive(Default)]
+struct Paired {
+    q: EventQueue<u64>,
+    reference: BinaryHeap<Reverse<(Tick, u64)>>,
+    seq: u64,
+}
+
+impl Paired {
+    fn push(&mut self, t: Tick) {
+        self.q.push(t, self.seq);
+        self.reference.push(Reverse((t, self.seq)));
+        self.seq += 1;
+    }
+
+    /// The next event's time, after checking that the queue and the heap agree on the event.
+    fn pop(&mut self) -> Option<Tick> {
+        let got = self.q.pop();
+        assert_eq!(got.map(Reverse), self.reference.pop());
+        got.map(|(t, _)| t)
+    }
+}
+
 /// A cluster of events inside one fine epoch of a later coarse epoch: when its list becomes
 /// the current one, all but its earliest `SORTED` events go behind it into the heap, and
 /// events pushed into the cluster while it is popped keep the order.
 #[test]
 fn a_promoted_cluster_keeps_its_order() {
-    let mut q = EventQueue::default();
-    let mut reference = BinaryHeap::new();
-    let mut seq = 0u64;
-    let mut push = |q: &mut EventQueue<u64>, reference: &mut BinaryHeap<Reverse<(Tick, u64)>>, t: Tick| {
-        q.push(t, seq);
-        reference.push(Reverse((t, seq)));
-        seq += 1;
-    };
+    let mut p = Paired::default();
     // Enough pending before it that the cluster's epoch is indexed, not taken directly.
     for i in 0..200 {
-        push(&mut q, &mut reference, 10 + i);
+        p.push(10 + i);
     }
     let at = 5 * EPOCH_TICKS;
     for i in 0..8_000 {
-        push(&mut q, &mut reference, at + i % 2);
+        p.push(at + i % 2);
     }
-    q.check();
+    p.q.check();
     let mut popped = 0;
     let mut first = true;
-    while let Some((t, v)) = q.pop() {
-        let Reverse((rt, rv)) = reference.pop().expect("as many events");
-        assert_eq!((t, v), (rt, rv));
+    while let Some(t) = p.pop() {
         if t >= at && first {
             // The cluster's first pop: its list was promoted whole, its later part is behind.
             first = false;
-            assert!(q.back.now.len() < SORTED && q.back.over.len() >= 8_000 - SORTED, "not spilled");
+            assert!(p.q.back.now.len() < SORTED && p.q.back.over.len() >= 8_000 - SORTED, "not spilled");
         }
         popped += 1;
         // Into the cluster while it is popped: at its second tick, and at the tick popped.
         if t >= at && popped % 3 == 0 && popped < 9_000 {
-            push(&mut q, &mut reference, at + 1);
-            push(&mut q, &mut reference, t);
+            p.push(at + 1);
+            p.push(t);
         }
         if popped % 500 == 0 {
-            q.check();
+            p.q.check();
         }
     }
-    assert!(reference.is_empty() && !first);
+    assert!(p.reference.is_empty() && !first);
 }
 
 /// Events in a coarse epoch past the ring's reach (in the index), and ties pushed into the
@@ -326,50 +341,42 @@ fn a_promoted_cluster_keeps_its_order() {
 /// index into the ring, an empty ring (the index's epoch taken directly) and a clear.
 #[test]
 fn an_indexed_epoch_keeps_its_order_when_the_ring_reaches_it() {
-    let mut q = EventQueue::default();
-    let mut reference = BinaryHeap::new();
-    let mut seq = 0u64;
-    let mut push = |q: &mut EventQueue<u64>, reference: &mut BinaryHeap<Reverse<(Tick, u64)>>, t: Tick| {
-        q.push(t, seq);
-        reference.push(Reverse((t, seq)));
-        seq += 1;
-    };
+    let mut p = Paired::default();
     for round in 0..2 {
         let base = round * 1_000 * EPOCH_TICKS;
         // Enough pending that later events go to the ring and the index, not the current list.
         for i in 0..2 * SMALL as u64 {
-            push(&mut q, &mut reference, base + i);
+            p.push(base + i);
         }
         // Two far epochs: one that the ring reaches while events run up to it, one after a gap
         // that only the index holds (the ring empty when it comes).
         let (near, far) = (base + (RING as u64 + 40) * EPOCH_TICKS + 5, base + 700 * EPOCH_TICKS + 3);
         for t in [near, far, near + 1, far, near] {
-            push(&mut q, &mut reference, t);
+            p.push(t);
         }
-        q.check();
-        assert_eq!(q.back.epochs.len(), 2, "both far epochs indexed");
+        p.q.check();
+        assert_eq!(p.q.back.epochs.len(), 2, "both far epochs indexed");
         let mut moved = false;
-        while let Some((t, v)) = q.pop() {
-            assert_eq!(Some(Reverse((t, v))), reference.pop());
+        while let Some(t) = p.pop() {
             // A chain of events an epoch apart up to `near`, each pushing ties of the far
             // events once the ring reaches `near`'s epoch.
             if t < near - EPOCH_TICKS && t + EPOCH_TICKS < near {
-                push(&mut q, &mut reference, t + EPOCH_TICKS);
+                p.push(t + EPOCH_TICKS);
             }
             if t + (RING as u64 - 8) * EPOCH_TICKS >= near && !moved {
                 // The ring reaches `near`'s epoch: it moved there from the index.
                 moved = true;
-                assert_eq!(q.back.epochs.len(), 1, "round {round}");
+                assert_eq!(p.q.back.epochs.len(), 1, "round {round}");
                 for t in [near, near + 1, far, near] {
-                    push(&mut q, &mut reference, t);
+                    p.push(t);
                 }
             }
-            q.check();
+            p.q.check();
         }
-        assert!(moved && reference.is_empty(), "round {round}");
-        push(&mut q, &mut reference, base + 9 * EPOCH_TICKS);
-        q.clear();
-        reference.clear();
+        assert!(moved && p.reference.is_empty(), "round {round}");
+        p.push(base + 9 * EPOCH_TICKS);
+        p.q.clear();
+        p.reference.clear();
     }
 }
 
