@@ -34,9 +34,10 @@
 //!   scheduled into the current coarse epoch go straight to their fine list.
 //! - The current fine epoch's events sit in a list sorted latest first (`now`), popped from its
 //!   end: a promotion takes the next fine list and sorts its handful of events by time alone,
-//!   since every list holds its events in the order pushed, which is `seq` order (at 10,000
-//!   stations `now` holds 14 events at a pop, against 536 in the binary heap of a whole coarse
-//!   epoch that it replaces).
+//!   since every list holds its events in the order pushed, which is `seq` order (a list of
+//!   more than `INSERTED`, 32, a cluster at one instant, by the generic sort on `(t, seq)`; at
+//!   10,000 stations `now` holds 14 events at a pop, against 536 in the binary heap of a whole
+//!   coarse epoch that it replaces).
 //! - Past `SORTED` events (a burst at one instant), the current epoch's later events go to a
 //!   binary heap behind `now` (`over`), which refills `now` when it runs empty, so that a
 //!   burst costs each event a logarithm, not a shift of a long sorted list.

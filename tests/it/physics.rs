@@ -157,7 +157,7 @@ pub fn travel(sc: &Scenario, r: RobotId, a: StationId, b: StationId) -> Tick {
 
 /// Loaded travel ticks of the link `from -> to` for `r`: the robot's override, else the
 /// link's, else positions.
-fn loaded_travel(sc: &Scenario, r: RobotId, link: rmc_engine::LinkId) -> Tick {
+pub fn loaded_travel(sc: &Scenario, r: RobotId, link: rmc_engine::LinkId) -> Tick {
     let l = sc.link(link);
     l.robot_durations
         .iter()

@@ -41,3 +41,74 @@ fn whole_tick_distances_take_exactly_that_many_ticks() {
     // part is picked at IN after the first is placed in OUT (500 back), and so on.
     assert_eq!(sim.metrics().makespan, 2 * (500 + 400 + 1000 + 300));
 }
+
+/// A busy robot's moves are timed from where it stands (`Sim::duration_by`): before its pick
+/// the station it decided at, after it its move's `from`, which its travel table's row (of the
+/// station it last stood idle at) is not. At every decision of gRMC and sRMC episodes (every
+/// robot with a table) under the first feasible move, each busy robot's timing of each of its
+/// moves is its empty travel from there, computed apart from the engine, its pick, the loaded
+/// travel and its place.
+#[test]
+fn a_busy_robots_moves_are_timed_from_where_it_stands() {
+    use rmc_engine::sim::Candidate;
+    use rmc_engine::{Action, Sim, SimConfig, Status};
+
+    use crate::physics::loaded_travel;
+
+    let (mut loaded, mut empty) = (0, 0);
+    for file in ["scenarios/grmc.ron", "scenarios/srmc.ron"] {
+        let sc = crate::scenario(file);
+        let mut sim = Sim::new(Arc::clone(&sc), SimConfig::default());
+        // Where each robot last stood idle, and the move it is making.
+        let mut stood: Vec<_> = sc.robot_ids().map(|r| sc.robot(r).home).collect();
+        let mut making = vec![None; stood.len()];
+        let mut status = sim.reset(1).status;
+        while let Status::Decide(dp) = status {
+            for r in sc.robot_ids() {
+                let (at, carried, rem) = sim.robot_state(r);
+                let Some((from, to)) = making[r.index()] else { continue };
+                if rem.is_none() {
+                    // Placed since: it stands at the move's end.
+                    (stood[r.index()], making[r.index()]) = (to, None);
+                    continue;
+                }
+                let pos = if carried.is_some() { from } else { stood[r.index()] };
+                if carried.is_some() {
+                    assert_eq!(at, to);
+                    loaded += 1;
+                } else {
+                    empty += 1;
+                }
+                for (i, mv) in sc.robot(r).actions.iter().enumerate() {
+                    let l = sc.link(mv.link);
+                    let c = Candidate {
+                        action: i,
+                        mv: *mv,
+                        from: l.from,
+                        to: l.to,
+                        ready: 0,
+                        step: 0,
+                        came_from: None,
+                    };
+                    let def = sc.robot(r);
+                    let want =
+                        travel(&sc, r, pos, l.from) + def.pick + loaded_travel(&sc, r, mv.link) + def.place;
+                    assert_eq!(
+                        sim.duration_by(r, &c),
+                        want,
+                        "{file}: robot {} at t = {}, move {i}",
+                        r.index(),
+                        sim.now()
+                    );
+                }
+            }
+            let action = sim.mask().iter().position(|&f| f).map_or(Action::Wait, Action::Move);
+            if let Action::Move(i) = action {
+                let l = sc.link(sc.robot(dp.robot).actions[i].link);
+                making[dp.robot.index()] = Some((l.from, l.to));
+            }
+            status = sim.step(action).expect("a feasible action").status;
+        }
+    }
+    assert!(loaded > 0 && empty > 0, "{loaded} loaded and {empty} empty busy robots seen");
+}

@@ -24,8 +24,8 @@ pub(super) const PER_FINE: usize = 4;
 /// at most 20 ahead); later ones go to the index.
 pub(super) const RING: usize = 64;
 
-/// Up to this many events, the current list takes later events while nothing else is pending.
-/// Few: a longer current list costs each push a binary search and a shift of half the list,
+/// While it holds fewer than this many events and nothing else is pending, the current list
+/// takes later events directly. Few: a longer current list costs each push a binary search and a shift of half the list,
 /// where the ring costs an index (the 102-station line cell, 45 events pending, all of them in
 /// the current list with 64 here: 892 instructions per event, 806 with 8; see BENCHMARKS.md).
 pub(super) const SMALL: usize = 8;

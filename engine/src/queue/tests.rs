@@ -306,7 +306,7 @@ impl Paired {
 #[test]
 fn a_promoted_cluster_keeps_its_order() {
     let mut p = Paired::default();
-    // Enough pending before it that the cluster's epoch is indexed, not taken directly.
+    // Enough pending before it that the cluster's epoch goes to the ring, not taken directly.
     for i in 0..200 {
         p.push(10 + i);
     }

@@ -259,7 +259,9 @@ impl Sim {
     }
 
     /// [`Sim::plan`] with the robot's state `st` and the action `act` at `act_index` already
-    /// read (`start_move` has both at hand).
+    /// read (`start_move` has both at hand). For an idle robot: a busy one's table row
+    /// (`RobotState::loc`) is of the station it last stood idle at, which after its pick is
+    /// not `pos` (see [`Sim::duration_by`]).
     #[inline(always)]
     fn plan_from(&self, r: RobotId, st: &RobotState, act: &Act, act_index: usize) -> (Tick, Tick) {
         let rh = &self.hot.robot[r.index()];
@@ -273,6 +275,14 @@ impl Sim {
         if super::feasible::RECHECK {
             assert_eq!(empty, self.hot.travel(r, st.pos, act.from), "travel table of robot {}", r.index());
         }
+        self.plan_after(r, empty, act_index)
+    }
+
+    /// When robot `r`, `empty` ticks of travel away from action `act_index`'s `from`, would
+    /// pick and place if it started that action now.
+    #[inline(always)]
+    pub(super) fn plan_after(&self, r: RobotId, empty: Tick, act_index: usize) -> (Tick, Tick) {
+        let rh = &self.hot.robot[r.index()];
         let pick_at = self.now.saturating_add(empty).saturating_add(rh.pick);
         let end = pick_at.saturating_add(self.hot.loaded[act_index]).saturating_add(rh.place);
         (pick_at, end)

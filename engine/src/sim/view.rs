@@ -131,7 +131,15 @@ impl Sim {
     /// actions) from where it stands, would place the workpiece: what a policy asks about a
     /// robot other than the deciding one.
     pub fn duration_by(&self, r: RobotId, c: &Candidate) -> Tick {
-        let (_, end) = self.plan(r, self.hot.range(r).start + c.action);
+        let i = self.hot.range(r).start + c.action;
+        let st = &self.robots[r.index()];
+        let (_, end) = if st.busy {
+            // From where it stands (its move's `from` once it has picked), computed: its travel
+            // table's row is of the station it last stood idle at.
+            self.plan_after(r, self.hot.travel(r, st.pos, self.acts[i].from), i)
+        } else {
+            self.plan(r, i)
+        };
         end - self.now
     }
 
