@@ -58,6 +58,14 @@ pub fn traced(sc: &Arc<Scenario>, policy: Baseline, seed: u64) -> (String, Sim) 
     (trace::to_jsonl(sc, seed, sim.trace()), sim)
 }
 
+/// Robot `r`'s move `i` as a candidate, for asking its timing (`Sim::duration_by`); the
+/// workpiece fields, which the timing does not read, zero.
+pub fn candidate(sc: &Scenario, r: rmc_engine::RobotId, i: usize) -> rmc_engine::sim::Candidate {
+    let mv = sc.robot(r).actions[i];
+    let l = sc.link(mv.link);
+    rmc_engine::sim::Candidate { action: i, mv, from: l.from, to: l.to, ready: 0, step: 0, came_from: None }
+}
+
 /// The path of `file` relative to the root, with forward slashes (stable snapshot names).
 pub fn rel(file: &Path) -> String {
     file.strip_prefix(root()).unwrap_or(file).to_string_lossy().replace('\\', "/")

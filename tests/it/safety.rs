@@ -295,23 +295,8 @@ fn a_later_robots_move_is_timed_with_its_own_actions() {
     let mut sim = Sim::new(Arc::clone(&sc), SimConfig::default());
     let Status::Decide(first) = sim.reset(1).status else { panic!("no decision at t = 0") };
     let later = sc.robot_ids().find(|&o| o > first.robot).expect("a second robot");
-    let cands: Vec<rmc_engine::sim::Candidate> = sc
-        .robot(later)
-        .actions
-        .iter()
-        .enumerate()
-        .map(|(i, mv)| {
-            let l = sc.link(mv.link);
-            rmc_engine::sim::Candidate {
-                action: i,
-                mv: *mv,
-                from: l.from,
-                to: l.to,
-                ready: 0,
-                step: 0,
-                came_from: None,
-            }
-        })
+    let cands: Vec<rmc_engine::sim::Candidate> = (0..sc.robot(later).actions.len())
+        .map(|i| crate::candidate(&sc, later, i))
         .filter(|c| c.action < sc.robot(first.robot).actions.len())
         .collect();
     assert!(!cands.is_empty());

@@ -50,7 +50,6 @@ fn whole_tick_distances_take_exactly_that_many_ticks() {
 /// travel and its place.
 #[test]
 fn a_busy_robots_moves_are_timed_from_where_it_stands() {
-    use rmc_engine::sim::Candidate;
     use rmc_engine::{Action, Sim, SimConfig, Status};
 
     use crate::physics::loaded_travel;
@@ -80,16 +79,7 @@ fn a_busy_robots_moves_are_timed_from_where_it_stands() {
                     empty += 1;
                 }
                 for (i, mv) in sc.robot(r).actions.iter().enumerate() {
-                    let l = sc.link(mv.link);
-                    let c = Candidate {
-                        action: i,
-                        mv: *mv,
-                        from: l.from,
-                        to: l.to,
-                        ready: 0,
-                        step: 0,
-                        came_from: None,
-                    };
+                    let (l, c) = (sc.link(mv.link), crate::candidate(&sc, r, i));
                     let def = sc.robot(r);
                     let want =
                         travel(&sc, r, pos, l.from) + def.pick + loaded_travel(&sc, r, mv.link) + def.place;
