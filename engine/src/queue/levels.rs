@@ -25,9 +25,10 @@ pub(super) const PER_FINE: usize = 4;
 pub(super) const RING: usize = 64;
 
 /// While it holds fewer than this many events and nothing else is pending, the current list
-/// takes later events directly. Few: a longer current list costs each push a binary search and a shift of half the list,
-/// where the ring costs an index (the 102-station line cell, 45 events pending, all of them in
-/// the current list with 64 here: 892 instructions per event, 806 with 8; see BENCHMARKS.md).
+/// takes later events directly. Few: a longer current list costs each push a binary search and
+/// a shift of half the list, where the ring costs an index (the 102-station line cell, 45
+/// events pending, all of them in the current list with 64 here: 892 instructions per event,
+/// 806 with 8; see BENCHMARKS.md).
 pub(super) const SMALL: usize = 8;
 
 /// The most events the current list keeps sorted; more (pushed, or promoted with a list) go to
@@ -304,25 +305,22 @@ impl<E: Copy> Levels<E> {
     /// Its events are spread over `2^k` fine lists, or, if `k` is 0, sorted into `now` (which
     /// it says).
     fn next_coarse(&mut self) -> bool {
-        let (c, ring) = if self.ring_bits != 0 {
+        // The epoch, and its index list (`None`: its ring slot).
+        let (c, indexed) = if self.ring_bits != 0 {
             let next = self.coarse + 1;
             let c =
                 next + u64::from(self.ring_bits.rotate_right((next % RING as u64) as u32).trailing_zeros());
             let s = c as usize % RING;
             self.ring_bits &= !(1 << s);
-            (c, true)
+            (c, None)
         } else {
             let (epoch, _) = self.epochs.pop().expect("pending events beyond the fine lists");
             self.free.push(epoch.list);
-            (epoch.n, false)
+            (epoch.n, Some(epoch.list as usize))
         };
         // Taken out and put back emptied: every list keeps its own buffer, so that an episode
         // run again finds each as large as it grew the first time (no allocation).
-        let slot = match ring {
-            true => &mut self.ring[c as usize % RING],
-            false => &mut self.lists[*self.free.last().expect("just freed") as usize],
-        };
-        let mut list = std::mem::take(slot);
+        let mut list = std::mem::take(self.coarse_list(c, indexed));
         let k = list.len();
         let lists = (k / PER_FINE).max(1).ilog2().min(COARSE);
         self.shift = COARSE - lists;
@@ -341,10 +339,7 @@ impl<E: Copy> Levels<E> {
             }
             self.fine_len = k;
         }
-        match ring {
-            true => self.ring[c as usize % RING] = list,
-            false => self.lists[*self.free.last().expect("just freed") as usize] = list,
-        }
+        *self.coarse_list(c, indexed) = list;
         // The indexed epochs that the ring now reaches move into it before any push can go
         // there: their slots are those of the epochs after the previous current one up to `c`,
         // all empty.
@@ -362,6 +357,14 @@ impl<E: Copy> Levels<E> {
             self.spill();
         }
         lists == 0
+    }
+
+    /// Coarse epoch `c`'s list: index list `indexed`, or else its ring slot.
+    fn coarse_list(&mut self, c: u64, indexed: Option<usize>) -> &mut Vec<Entry<E>> {
+        match indexed {
+            Some(l) => &mut self.lists[l],
+            None => &mut self.ring[c as usize % RING],
+        }
     }
 
     /// Of a promoted list sorted into `now`, a list of more than [`SORTED`] events (a cluster
